@@ -1,0 +1,100 @@
+//! `playfusion bench`: training-step time and sampling latency of a model preset on this machine,
+//! reported as medians over repeated runs (the machine is shared and noisy), with peak resident memory.
+
+use crate::config::{ModelConfig, SamplerKind};
+use crate::model::policy::PlayFusionPolicy;
+use crate::optimizer::{Optimizer, OptimizerSettings};
+use crate::synthetic::SyntheticPlay;
+use std::time::Instant;
+use tch::Device;
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchReport {
+    pub preset: String,
+    pub parameters: i64,
+    pub threads: i32,
+    pub train_batch: i64,
+    pub train_step_ms: Vec<f64>,
+    pub train_step_ms_median: f64,
+    pub ddpm_steps: usize,
+    pub ddpm_chunk_ms_median: f64,
+    pub ddim_steps: usize,
+    pub ddim_chunk_ms_median: f64,
+    pub peak_rss_mib: f64,
+}
+
+pub fn median(xs: &[f64]) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) }
+}
+
+/// Peak resident set size of this process (VmHWM), MiB.
+pub fn peak_rss_mib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+fn time_ms(f: impl FnOnce()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Measures `train_iters` AdamW steps at `batch` and `sample_iters` single-chunk samples per sampler
+/// (after one warm-up each).
+pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
+    let play = SyntheticPlay::new(config, &["open the microwave", "turn on the light"], &[1, 1], 0, device);
+    let mut policy = PlayFusionPolicy::new(config, device);
+    policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    let mut opt = Optimizer::new(&policy.vs, &OptimizerSettings::default(), 1000).expect("AdamW over the policy");
+    let mut train_step_ms = Vec::new();
+    for i in 0..=train_iters {
+        let (obs, actions) = play.batch(batch);
+        let ms = time_ms(|| {
+            let loss = policy.loss(&obs, &actions).expect("synthetic batch matches the config");
+            opt.step(&loss.total);
+        });
+        if i > 0 {
+            train_step_ms.push(ms);
+        }
+    }
+    let obs = play.observation(0, 1);
+    let d = &config.diffusion;
+    let mut sample = |sampler: SamplerKind| {
+        let mut ms = Vec::new();
+        for i in 0..=sample_iters {
+            let t = time_ms(|| {
+                policy.sample(&obs, sampler, d.inference_steps, Some(i as i64)).expect("observation matches");
+            });
+            if i > 0 {
+                ms.push(t);
+            }
+        }
+        median(&ms)
+    };
+    let ddim = sample(SamplerKind::Ddim);
+    let ddpm = sample(SamplerKind::Ddpm);
+    BenchReport {
+        preset: preset.to_string(),
+        parameters: policy.parameter_count(),
+        threads: tch::get_num_threads(),
+        train_batch: batch,
+        train_step_ms_median: median(&train_step_ms),
+        train_step_ms,
+        ddpm_steps: d.train_steps,
+        ddpm_chunk_ms_median: ddpm,
+        ddim_steps: d.inference_steps,
+        ddim_chunk_ms_median: ddim,
+        peak_rss_mib: peak_rss_mib(),
+    }
+}

@@ -1,0 +1,11 @@
+//! playfusion: the PlayFusion method (Chen, Bahl, Pathak, CoRL 2023) as a library: the policy network
+//! (`model`), its configuration (`config`) and self-describing checkpoints (`checkpoint`).
+
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
+pub mod model;
+pub mod synthetic;
+pub mod demo;
+pub mod optimizer;
+pub mod plot;

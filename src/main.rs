@@ -1,0 +1,142 @@
+//! The `playfusion` command line.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+use playfusion::config::{BetaSchedule, DiffusionConfig, ModelConfig, SamplerKind};
+use playfusion::model::diffusion::NoiseScheduler;
+use playfusion::{bench, checkpoint, demo};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "playfusion", version, about = "PlayFusion: language-conditioned discrete diffusion policies learned from play (CoRL 2023)")]
+struct Cli {
+    /// Intra-op threads for libtorch (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<i32>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ScheduleArg {
+    SquaredcosCapV2,
+    Linear,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train the network on generated play for a few hundred steps, save, reload, sample and plot.
+    Demo {
+        /// Model preset (YAML).
+        #[arg(long, default_value = "config/model/cpu.yaml")]
+        model: PathBuf,
+        #[arg(long, default_value_t = 400)]
+        steps: i64,
+        #[arg(long, default_value_t = 32)]
+        batch: i64,
+        /// Where the checkpoint and the PNG go.
+        #[arg(long, default_value = ".cache/demo")]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = SamplerKind::Ddim)]
+        sampler: SamplerKind,
+        #[arg(long, default_value_t = 0)]
+        seed: i64,
+    },
+    /// Print a noise schedule: betas, alphas_cumprod and the sampler's timesteps.
+    InspectScheduler {
+        #[arg(long, value_enum, default_value_t = ScheduleArg::SquaredcosCapV2)]
+        schedule: ScheduleArg,
+        /// N, number of diffusion timesteps.
+        #[arg(long, default_value_t = 50)]
+        train_steps: usize,
+        #[arg(long, value_enum, default_value_t = SamplerKind::Ddpm)]
+        sampler: SamplerKind,
+        /// K, DDIM steps.
+        #[arg(long, default_value_t = 10)]
+        inference_steps: usize,
+        #[arg(long, default_value_t = 1e-4)]
+        beta_start: f64,
+        #[arg(long, default_value_t = 0.02)]
+        beta_end: f64,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure training-step time and sampling latency (medians) and peak memory for a model preset.
+    Bench {
+        #[arg(long, default_value = "config/model/cpu.yaml")]
+        model: PathBuf,
+        #[arg(long, default_value_t = 64)]
+        batch: i64,
+        #[arg(long, default_value_t = 10)]
+        train_iters: usize,
+        #[arg(long, default_value_t = 7)]
+        sample_iters: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
+    InspectCheckpoint { file: PathBuf },
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).with_writer(std::io::stderr).init();
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        tch::set_num_threads(n);
+    }
+    match cli.command {
+        Command::Demo { model, steps, batch, out, sampler, seed } => {
+            let config = ModelConfig::from_yaml_file(&model)?;
+            demo::run(&demo::DemoOptions { config: &config, steps, batch, out_dir: &out, sampler, seed })?;
+        }
+        Command::InspectScheduler { schedule, train_steps, sampler, inference_steps, beta_start, beta_end, json } => {
+            let beta_schedule = match schedule {
+                ScheduleArg::SquaredcosCapV2 => BetaSchedule::SquaredcosCapV2,
+                ScheduleArg::Linear => BetaSchedule::Linear,
+            };
+            let cfg = DiffusionConfig { beta_schedule, train_steps, beta_start, beta_end, inference_steps, ..Default::default() };
+            let probe = ModelConfig { diffusion: cfg.clone(), ..Default::default() };
+            probe.validate("command line")?;
+            let s = NoiseScheduler::new(&cfg);
+            let timesteps = s.timesteps(sampler, inference_steps);
+            if json {
+                let v = serde_json::json!({
+                    "schedule": format!("{beta_schedule:?}"), "train_steps": train_steps, "sampler": format!("{sampler:?}"),
+                    "betas": s.betas, "alphas_cumprod": s.alphas_cumprod, "timesteps": timesteps,
+                });
+                println!("{}", serde_json::to_string_pretty(&v)?);
+            } else {
+                println!("{:>5} {:>12} {:>14}", "t", "beta", "alpha_cumprod");
+                for t in 0..train_steps {
+                    println!("{t:>5} {:>12.8} {:>14.8}", s.betas[t], s.alphas_cumprod[t]);
+                }
+                println!("{sampler:?} timesteps ({}): {timesteps:?}", timesteps.len());
+            }
+        }
+        Command::Bench { model, batch, train_iters, sample_iters, json } => {
+            let config = ModelConfig::from_yaml_file(&model)?;
+            let name = model.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+            let r = bench::run(&name, &config, batch, train_iters, sample_iters, tch::Device::Cpu);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("preset {} ({} parameters, {} threads)", r.preset, r.parameters, r.threads);
+                println!("  train step, batch {}: median {:.1} ms over {} steps", r.train_batch, r.train_step_ms_median, r.train_step_ms.len());
+                println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
+                println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
+                println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
+            }
+        }
+        Command::InspectCheckpoint { file } => {
+            let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;
+            let c = &policy.config;
+            println!("{}: PlayFusion policy, {} parameters", file.display(), policy.parameter_count());
+            println!("  joints {:?} + gripper, dt {} s, T_o {}, horizon {}, T_a {}", c.joint_names, c.dt_s, c.obs_horizon, c.horizon, c.action_horizon);
+            println!("  cameras {:?}", c.cameras.iter().map(|c| format!("{} {}x{}", c.name, c.height, c.width)).collect::<Vec<_>>());
+            println!("  U-Net {:?}, VQ {} ({} codes, {:.0}% of channels); language VQ {} ({} codes)", c.unet.down_dims, c.unet.vq.enabled, c.unet.vq.codebook_size, c.unet.quantised_fraction * 100.0, c.language.vq.enabled, c.language.vq.codebook_size);
+            println!("  diffusion {:?}, N {}, sampler {:?} K {}", c.diffusion.beta_schedule, c.diffusion.train_steps, c.diffusion.sampler, c.diffusion.inference_steps);
+        }
+    }
+    Ok(())
+}

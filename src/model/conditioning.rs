@@ -1,0 +1,82 @@
+//! The condition g = [quantised phi_l(z_l), phi_v(images over T_o), joint state over T_o] (paper
+//! section 3.1), shared by PlayFusion and the GCBC baseline so both see exactly the same inputs.
+
+use super::language_goal::LanguageGoal;
+use super::normalizer::LimitsNormalizer;
+use super::vision::VisionEncoder;
+use super::vq::Quantised;
+use crate::config::ModelConfig;
+use tch::{nn, Tensor};
+
+/// What the policy observes at one decision time (a batch of B).
+pub struct Observation {
+    /// One tensor per configured camera, [B, T_o, 3, H, W], floats in [0, 1].
+    pub images: Vec<Tensor>,
+    /// Joint positions and gripper width [B, T_o, state_dim], robot units.
+    pub state: Tensor,
+    /// Sentence embedding z_l of the instruction [B, embedding_dim].
+    pub instruction: Tensor,
+}
+
+impl Observation {
+    pub fn batch_size(&self) -> i64 {
+        self.state.size()[0]
+    }
+
+    pub fn shallow_clone(&self) -> Self {
+        Self {
+            images: self.images.iter().map(|t| t.shallow_clone()).collect(),
+            state: self.state.shallow_clone(),
+            instruction: self.instruction.shallow_clone(),
+        }
+    }
+}
+
+pub struct Conditioning {
+    pub language: LanguageGoal,
+    vision: Vec<VisionEncoder>,
+    pub state_normalizer: LimitsNormalizer,
+    dim: i64,
+}
+
+/// g and the language quantisation that went into it.
+pub struct Condition {
+    pub g: Tensor,
+    pub language: Option<Quantised>,
+}
+
+impl Conditioning {
+    pub fn new(p: nn::Path, config: &ModelConfig) -> Self {
+        let vision = config
+            .cameras
+            .iter()
+            .map(|cam| VisionEncoder::new(&p / "vision" / cam.name.as_str(), &config.vision))
+            .collect();
+        let dim = config.language.goal_dim
+            + config.cameras.len() as i64 * config.obs_horizon * config.vision.feature_dim
+            + config.obs_horizon * config.state_dim;
+        Self {
+            language: LanguageGoal::new(&p / "language", &config.language),
+            vision,
+            state_normalizer: LimitsNormalizer::identity(config.state_dim as usize),
+            dim,
+        }
+    }
+
+    /// Size of g.
+    pub fn dim(&self) -> i64 {
+        self.dim
+    }
+
+    pub fn forward(&mut self, obs: &Observation, train: bool) -> Condition {
+        let b = obs.batch_size();
+        let goal = self.language.forward(&obs.instruction, train);
+        let mut parts = vec![goal.goal];
+        for (encoder, images) in self.vision.iter().zip(&obs.images) {
+            let flat = images.flatten(0, 1);
+            parts.push(encoder.forward(&flat).view([b, -1]));
+        }
+        parts.push(self.state_normalizer.normalize(&obs.state).view([b, -1]));
+        Condition { g: Tensor::cat(&parts, 1), language: goal.quantised }
+    }
+}

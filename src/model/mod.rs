@@ -1,0 +1,13 @@
+//! The PlayFusion network in tch, one concept a file. In: normalised-by-the-policy observations
+//! (images in [0, 1], joint state and actions in robot units, 384-d instruction embeddings).
+//! Out: losses for training and chunks of H actions in robot units for serving. Knows nothing of ROS.
+
+pub mod baselines;
+pub mod conditioning;
+pub mod diffusion;
+pub mod language_goal;
+pub mod normalizer;
+pub mod policy;
+pub mod unet;
+pub mod vision;
+pub mod vq;

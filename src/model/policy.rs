@@ -1,0 +1,185 @@
+//! PlayFusionPolicy (paper section 3): DDPM over normalised action chunks with the conditional U-Net
+//! epsilon_theta(g, a^k, k), trained with L_PlayFusion (eq. 5) = diffusion loss
+//! + beta_1 (U-Net codebook + commitment) + beta_2 (language codebook + commitment), and sampled from
+//! N(0, I) through DDPM or DDIM (eq. 3). Observations and actions are in robot units at this boundary.
+
+use super::conditioning::{Conditioning, Observation};
+use super::diffusion::NoiseScheduler;
+use super::normalizer::LimitsNormalizer;
+use super::unet::ConditionalUnet1d;
+use super::vq::Quantised;
+use crate::config::{ModelConfig, SamplerKind};
+use tch::{nn, Device, Kind, Tensor};
+
+/// An observation or batch whose shape does not match the policy's configuration.
+#[derive(Debug, thiserror::Error)]
+#[error("{what} has shape {got:?}, the policy expects {expected}")]
+pub struct ShapeError {
+    pub what: String,
+    pub got: Vec<i64>,
+    pub expected: String,
+}
+
+/// Statistics of one vector quantiser on one batch.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct VqStats {
+    pub codebook_loss: f64,
+    pub commitment_loss: f64,
+    pub perplexity: f64,
+    pub fraction_used: f64,
+}
+
+impl VqStats {
+    fn of(q: &Quantised) -> Self {
+        Self {
+            codebook_loss: q.codebook_loss.double_value(&[]),
+            commitment_loss: q.commitment_loss.double_value(&[]),
+            perplexity: q.perplexity,
+            fraction_used: q.fraction_used,
+        }
+    }
+}
+
+/// The terms of L_PlayFusion for one batch; `total` carries the graph for backward.
+pub struct LossTerms {
+    pub total: Tensor,
+    pub diffusion: f64,
+    /// None when that bottleneck is disabled.
+    pub unet_vq: Option<VqStats>,
+    pub language_vq: Option<VqStats>,
+}
+
+/// A sampled chunk and the discrete codes it went through.
+pub struct Chunk {
+    /// [B, H, action_dim] in robot units (joint targets, then gripper width).
+    pub actions: Tensor,
+    /// Language code index per batch element (None without the language VQ).
+    pub language_codes: Option<Vec<i64>>,
+    /// U-Net code indices of the last denoising step, [B][T'] (None without the U-Net VQ).
+    pub unet_codes: Option<Vec<Vec<i64>>>,
+}
+
+pub struct PlayFusionPolicy {
+    pub config: ModelConfig,
+    pub vs: nn::VarStore,
+    pub conditioning: Conditioning,
+    pub unet: ConditionalUnet1d,
+    pub scheduler: NoiseScheduler,
+    pub action_normalizer: LimitsNormalizer,
+}
+
+impl PlayFusionPolicy {
+    /// Builds a randomly initialised policy (config must already be validated).
+    pub fn new(config: &ModelConfig, device: Device) -> Self {
+        let vs = nn::VarStore::new(device);
+        let root = vs.root();
+        let conditioning = Conditioning::new(&root / "cond", config);
+        let unet = ConditionalUnet1d::new(&root / "unet", config, conditioning.dim());
+        Self {
+            config: config.clone(),
+            scheduler: NoiseScheduler::new(&config.diffusion),
+            action_normalizer: LimitsNormalizer::identity(config.action_dim as usize),
+            conditioning,
+            unet,
+            vs,
+        }
+    }
+
+    /// Fits the action and state normalisers on training data ([..., action_dim], [..., state_dim]).
+    pub fn fit_normalizers(&mut self, actions: &Tensor, states: &Tensor) {
+        self.action_normalizer = LimitsNormalizer::fit(actions);
+        self.conditioning.state_normalizer = LimitsNormalizer::fit(states);
+    }
+
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// Checks every tensor of an observation against the configuration.
+    pub fn check_observation(&self, obs: &Observation) -> Result<(), ShapeError> {
+        let c = &self.config;
+        let b = obs.state.size().first().copied().unwrap_or(0);
+        let expect = |what: &str, t: &Tensor, shape: Vec<i64>| {
+            if t.size() == shape { Ok(()) } else { Err(ShapeError { what: what.into(), got: t.size(), expected: format!("{shape:?}") }) }
+        };
+        expect("state", &obs.state, vec![b, c.obs_horizon, c.state_dim])?;
+        expect("instruction embedding", &obs.instruction, vec![b, c.language.embedding_dim])?;
+        if obs.images.len() != c.cameras.len() {
+            return Err(ShapeError { what: "images".into(), got: vec![obs.images.len() as i64], expected: format!("{} cameras", c.cameras.len()) });
+        }
+        for (cam, img) in c.cameras.iter().zip(&obs.images) {
+            expect(&format!("camera '{}'", cam.name), img, vec![b, c.obs_horizon, 3, cam.height, cam.width])?;
+        }
+        Ok(())
+    }
+
+    /// L_PlayFusion (eq. 5) on a batch; `actions` is [B, H, action_dim] in robot units.
+    pub fn loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<LossTerms, ShapeError> {
+        self.check_observation(obs)?;
+        let (b, c) = (obs.batch_size(), &self.config);
+        if actions.size() != [b, c.horizon, c.action_dim] {
+            return Err(ShapeError { what: "actions".into(), got: actions.size(), expected: format!("[{b}, {}, {}]", c.horizon, c.action_dim) });
+        }
+        let (beta_u, beta_l) = (c.unet.vq.beta, c.language.vq.beta);
+        let cond = self.conditioning.forward(obs, true);
+        let x0 = self.action_normalizer.normalize(actions);
+        let noise = x0.randn_like();
+        let k = Tensor::randint(self.scheduler.train_steps as i64, [b], (Kind::Int64, x0.device()));
+        let noisy = self.scheduler.add_noise(&x0, &noise, &k);
+        let out = self.unet.forward(&noisy, &k, &cond.g, true);
+        let diffusion = out.eps.mse_loss(&noise, tch::Reduction::Mean);
+        let mut total = diffusion.shallow_clone();
+        if let Some(q) = &out.quantised {
+            total = total + (&q.codebook_loss + &q.commitment_loss) * beta_u;
+        }
+        if let Some(q) = &cond.language {
+            total = total + (&q.codebook_loss + &q.commitment_loss) * beta_l;
+        }
+        Ok(LossTerms {
+            diffusion: diffusion.double_value(&[]),
+            unet_vq: out.quantised.as_ref().map(VqStats::of),
+            language_vq: cond.language.as_ref().map(VqStats::of),
+            total,
+        })
+    }
+
+    /// Samples one chunk per batch element with the given sampler; `seed` makes it reproducible.
+    pub fn sample(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
+        self.check_observation(obs)?;
+        if let Some(s) = seed {
+            tch::manual_seed(s);
+        }
+        tch::no_grad(|| {
+            let b = obs.batch_size();
+            let cond = self.conditioning.forward(obs, false);
+            let shape = [b, self.config.horizon, self.config.action_dim];
+            let mut x = Tensor::randn(shape, (Kind::Float, self.device()));
+            let steps = self.scheduler.timesteps(sampler, inference_steps);
+            let mut unet_codes = None;
+            for (i, &t) in steps.iter().enumerate() {
+                let k = Tensor::full([b], t as i64, (Kind::Int64, self.device()));
+                let out = self.unet.forward(&x, &k, &cond.g, false);
+                if i + 1 == steps.len() {
+                    unet_codes = out.quantised.as_ref().map(|q| {
+                        let idx = q.indices.view([b, -1]);
+                        (0..b).map(|j| Vec::<i64>::try_from(&idx.get(j)).unwrap_or_default()).collect()
+                    });
+                }
+                x = match sampler {
+                    SamplerKind::Ddpm => {
+                        let noise = if t > 0 { x.randn_like() } else { x.zeros_like() };
+                        self.scheduler.ddpm_step(&out.eps, t, &x, &noise)
+                    }
+                    SamplerKind::Ddim => self.scheduler.ddim_step(&out.eps, t, steps.get(i + 1).copied(), &x),
+                };
+            }
+            let language_codes = cond.language.as_ref().map(|q| Vec::<i64>::try_from(&q.indices).unwrap_or_default());
+            Ok(Chunk { actions: self.action_normalizer.unnormalize(&x), language_codes, unet_codes })
+        })
+    }
+
+    /// Number of trainable parameters.
+    pub fn parameter_count(&self) -> i64 {
+        self.vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+    }
+}

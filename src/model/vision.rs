@@ -1,0 +1,95 @@
+//! Visual encoder phi_v (paper section 3.1): a ResNet trained from scratch (pre-training did not help,
+//! section 4.4), one encoder per camera, applied to each of the T_o frames. BatchNorm is replaced by
+//! GroupNorm as in diffusion_policy, so training and serving statistics are the same. Images enter as
+//! [N, 3, H, W] floats in [0, 1] and are mapped to [-1, 1] here, once, for training and serving alike.
+
+use crate::config::{VisionBackbone, VisionConfig};
+use tch::{nn, nn::Module, Tensor};
+
+fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> nn::Conv2D {
+    let cfg = nn::ConvConfig { stride, padding: k / 2, bias: false, ..Default::default() };
+    nn::conv2d(p, c_in, c_out, k, cfg)
+}
+
+fn norm(p: nn::Path, groups: i64, c: i64) -> nn::GroupNorm {
+    nn::group_norm(p, groups.min(c), c, Default::default())
+}
+
+/// ResNet basic block: two 3x3 convs with GroupNorm, projection shortcut when the shape changes.
+struct BasicBlock {
+    conv1: nn::Conv2D,
+    norm1: nn::GroupNorm,
+    conv2: nn::Conv2D,
+    norm2: nn::GroupNorm,
+    shortcut: Option<(nn::Conv2D, nn::GroupNorm)>,
+}
+
+impl BasicBlock {
+    fn new(p: nn::Path, c_in: i64, c_out: i64, stride: i64, groups: i64) -> Self {
+        let shortcut = (stride != 1 || c_in != c_out)
+            .then(|| (conv(&p / "shortcut" / "conv", c_in, c_out, 1, stride), norm(&p / "shortcut" / "norm", groups, c_out)));
+        Self {
+            conv1: conv(&p / "conv1", c_in, c_out, 3, stride),
+            norm1: norm(&p / "norm1", groups, c_out),
+            conv2: conv(&p / "conv2", c_out, c_out, 3, 1),
+            norm2: norm(&p / "norm2", groups, c_out),
+            shortcut,
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let h = self.norm1.forward(&self.conv1.forward(x)).relu();
+        let h = self.norm2.forward(&self.conv2.forward(&h));
+        let s = match &self.shortcut {
+            Some((c, n)) => n.forward(&c.forward(x)),
+            None => x.shallow_clone(),
+        };
+        (h + s).relu()
+    }
+}
+
+/// One camera's encoder: image -> feature vector of `feature_dim`.
+pub struct VisionEncoder {
+    stem: (nn::Conv2D, nn::GroupNorm),
+    stem_pool: bool,
+    blocks: Vec<BasicBlock>,
+    head: nn::Linear,
+}
+
+impl VisionEncoder {
+    pub fn new(p: nn::Path, config: &VisionConfig) -> Self {
+        let (c, g) = (config.base_channels, config.group_norm_groups);
+        let (stem_k, stem_stride, stem_pool, stages): (i64, i64, bool, Vec<(i64, i64, usize)>) = match config.backbone {
+            // ResNet-18: 7x7/2 stem, max-pool, four stages of two blocks at C, 2C, 4C, 8C.
+            VisionBackbone::Resnet18 => (7, 2, true, vec![(c, 1, 2), (2 * c, 2, 2), (4 * c, 2, 2), (8 * c, 2, 2)]),
+            // Small: 3x3/2 stem and three single-block stages: ~40x fewer FLOPs at 96x96.
+            VisionBackbone::Small => (3, 2, false, vec![(c, 2, 1), (2 * c, 2, 1), (4 * c, 2, 1)]),
+        };
+        let stem = (conv(&p / "stem" / "conv", 3, c, stem_k, stem_stride), norm(&p / "stem" / "norm", g, c));
+        let mut blocks = Vec::new();
+        let mut c_in = c;
+        for (s, &(c_out, stride, n)) in stages.iter().enumerate() {
+            for b in 0..n {
+                let stride = if b == 0 { stride } else { 1 };
+                blocks.push(BasicBlock::new(&p / "stage" / s / b, c_in, c_out, stride, g));
+                c_in = c_out;
+            }
+        }
+        let head = nn::linear(&p / "head", c_in, config.feature_dim, Default::default());
+        Self { stem, stem_pool, blocks, head }
+    }
+
+    /// Images [N, 3, H, W] in [0, 1] -> features [N, feature_dim].
+    pub fn forward(&self, images: &Tensor) -> Tensor {
+        let x = images * 2.0 - 1.0;
+        let mut x = self.stem.1.forward(&self.stem.0.forward(&x)).relu();
+        if self.stem_pool {
+            x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        }
+        for block in &self.blocks {
+            x = block.forward(&x);
+        }
+        let pooled = x.adaptive_avg_pool2d([1, 1]).flatten(1, -1);
+        self.head.forward(&pooled)
+    }
+}
