@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# Idempotent set-up of everything playfusion needs on a fresh Debian 12 machine:
+#   Debian packages (C toolchain, OSMesa for MuJoCo rendering, DejaVu fonts for plots),
+#   a project-local Python venv (.venv) from launch_scripts/requirements.lock,
+#   the playfusion_msgs ROS 2 interface package (msg/) built with colcon from PyPI wheels.
+# A second run checks stamps and finishes in seconds without changing anything.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+log() { printf '[bootstrap] %s\n' "$*"; }
+
+# 1. Debian packages, only when missing.
+need=()
+for pkg in build-essential libosmesa6 fonts-dejavu-core; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
+done
+if [ ${#need[@]} -gt 0 ]; then
+  log "installing Debian packages: ${need[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+command -v cargo >/dev/null || [ -x "$HOME/.cargo/bin/cargo" ] || { echo "bootstrap: no Rust toolchain (cargo) found; install rustup first" >&2; exit 1; }
+
+# 2. Python venv from the lock file (re-installed only when the lock changes).
+PY="${PYTHON:-python3.11}"; command -v "$PY" >/dev/null || PY=python3
+if [ ! -x .venv/bin/python ]; then
+  log "creating .venv with $($PY --version)"
+  "$PY" -m venv .venv
+fi
+lock_sum="$(sha256sum launch_scripts/requirements.lock | cut -d' ' -f1)"
+if [ "$(cat .venv/.lock.sha256 2>/dev/null)" != "$lock_sum" ]; then
+  log "installing Python packages from launch_scripts/requirements.lock (torch brings ~4.7 GB)"
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -r launch_scripts/requirements.lock
+  echo "$lock_sum" > .venv/.lock.sha256
+fi
+
+# 3. The wheels' CMake exports name their builder's paths; point those at this venv (FACTS).
+py_include="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
+np_include="$(.venv/bin/python -c 'import numpy, os; print(os.path.join(os.path.dirname(numpy.__file__), "_core", "include"))')"
+link() { # link TARGET NAME
+  if [ "$(readlink "$2" 2>/dev/null)" != "$1" ]; then
+    mkdir -p "$(dirname "$2")"; ln -sfn "$1" "$2"; log "linked $2 -> $1"
+  fi
+}
+link "$py_include" /opt/python/cp311-cp311/include/python3.11
+link "$np_include" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include
+
+# 4. playfusion_msgs with colcon (rebuilt only when msg/ changes).
+msg_sum="$(cat msg/package.xml msg/CMakeLists.txt msg/msg/*.msg | sha256sum | cut -d' ' -f1)"
+if [ "$(cat msg_build/.msg.sha256 2>/dev/null)" != "$msg_sum" ] || [ ! -f msg_build/install/setup.bash ]; then
+  log "building msg/ (playfusion_msgs) with colcon"
+  rm -rf msg_build; mkdir -p msg_build
+  (
+    # shellcheck disable=SC1091
+    source launch_scripts/env.sh
+    cd msg_build
+    colcon build --base-paths "$ROOT/msg" --event-handlers console_cohesion- >colcon.log 2>&1 \
+      || { cat colcon.log >&2; echo "bootstrap: colcon build of msg/ failed (log above)" >&2; exit 1; }
+  )
+  echo "$msg_sum" > msg_build/.msg.sha256
+fi
+log "ready: source launch_scripts/env.sh to build (cargo build --release) and run"

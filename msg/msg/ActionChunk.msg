@@ -1,0 +1,17 @@
+# One chunk of actions planned by the PlayFusion policy, with the discrete codes it went through.
+# header.stamp is the observation time t_obs; action k is meant for t_obs + k * dt_s.
+std_msgs/Header header
+string instruction
+# Index of the language code chosen by the policy's language VQ; -1 when that VQ is disabled.
+int32 language_code
+# U-Net bottleneck codes (one per bottleneck position) of the last denoising step; empty when disabled.
+int32[] unet_codes
+# Arm joints in action order; each action is these joint targets (rad) followed by the gripper width (m).
+string[] joint_names
+float64 dt_s
+uint32 horizon
+uint32 action_horizon
+uint32 action_dim
+# horizon x action_dim targets, row-major.
+float64[] actions
+float64 inference_ms

@@ -1,0 +1,19 @@
+# State of the playfusion policy node.
+uint8 WAITING_FOR_OBSERVATIONS=0
+uint8 WAITING_FOR_INSTRUCTION=1
+uint8 RUNNING=2
+uint8 HOLDING=3
+uint8 STALE_INPUT=4
+
+builtin_interfaces/Time stamp
+uint8 state
+string state_name
+string instruction
+string checkpoint
+uint64 chunks_planned
+float64 last_inference_ms
+uint64 rejected_images
+uint64 rejected_joint_states
+uint64 rejected_instructions
+uint64 watchdog_holds
+string last_error

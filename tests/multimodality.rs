@@ -1,0 +1,60 @@
+//! Multimodal play: one instruction whose data holds two distinct ways to do the task. PlayFusion's
+//! samples land near one way or the other and cover both; a deterministic MSE regressor (the GCBC
+//! baseline, same inputs) predicts their average, which is near neither.
+
+mod common;
+
+use playfusion::config::SamplerKind;
+use playfusion::demo::fit;
+use playfusion::model::baselines::GcbcPolicy;
+use playfusion::model::policy::PlayFusionPolicy;
+use playfusion::optimizer::{Optimizer, OptimizerSettings};
+use playfusion::synthetic::{chunk_rms, SyntheticPlay};
+use tch::Device;
+
+fn steps() -> i64 {
+    std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1200)
+}
+
+#[test]
+fn diffusion_covers_both_modes_and_regression_averages_them() {
+    tch::set_num_threads(2);
+    let config = common::tiny_config();
+    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
+    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
+    let apart = chunk_rms(a, b);
+    // A sample "lands on a mode" within a quarter of the modes' distance; the average of the two
+    // modes is half of it from each.
+    let threshold = 0.25 * apart;
+    let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
+
+    let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
+    fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
+    let chunk = policy.sample(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(5)).unwrap();
+    let (mut near_a, mut near_b) = (0, 0);
+    for i in 0..32 {
+        let s = chunk.actions.get(i);
+        let (da, db) = (chunk_rms(&s, a), chunk_rms(&s, b));
+        eprintln!("sample {i}: {da:.4} from mode A, {db:.4} from mode B (modes {apart:.4} apart)");
+        assert!(da.min(db) < threshold, "sample {i} is on neither mode: {da:.4} / {db:.4} > {threshold:.4}");
+        if da < db { near_a += 1 } else { near_b += 1 }
+    }
+    assert!(near_a >= 5 && near_b >= 5, "both modes covered: {near_a} near A, {near_b} near B of 32");
+
+    let mut gcbc = GcbcPolicy::new(&config, 256, Device::Cpu);
+    gcbc.fit_normalizers(&play.all_actions(), &play.all_states());
+    let mut opt = Optimizer::new(&gcbc.vs, &settings, steps()).unwrap();
+    let mut last = 0.0;
+    for _ in 0..steps() {
+        let (obs, actions) = play.batch(64);
+        let loss = gcbc.loss(&obs, &actions).unwrap();
+        last = loss.double_value(&[]);
+        opt.step(&loss);
+    }
+    let pred = gcbc.predict(&play.observation(0, 4)).get(0);
+    let mean = (a + b) / 2.0;
+    let (da, db, dm) = (chunk_rms(&pred, a), chunk_rms(&pred, b), chunk_rms(&pred, &mean));
+    eprintln!("GCBC (final loss {last:.4}): {da:.4} from A, {db:.4} from B, {dm:.4} from their average");
+    assert!(dm < threshold, "the regressor converged to the average of the modes");
+    assert!(da.min(db) > threshold, "and therefore lies on neither mode: {da:.4} / {db:.4}");
+}
