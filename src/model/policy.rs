@@ -43,6 +43,8 @@ impl VqStats {
 /// The terms of L_PlayFusion for one batch; `total` carries the graph for backward.
 pub struct LossTerms {
     pub total: Tensor,
+    /// ||eps - eps_theta||^2 alone, with its graph (for tests of the gradient paths).
+    pub diffusion_loss: Tensor,
     pub diffusion: f64,
     /// None when that bottleneck is disabled.
     pub unet_vq: Option<VqStats>,
@@ -140,6 +142,7 @@ impl PlayFusionPolicy {
             unet_vq: out.quantised.as_ref().map(VqStats::of),
             language_vq: cond.language.as_ref().map(VqStats::of),
             total,
+            diffusion_loss: diffusion,
         })
     }
 
