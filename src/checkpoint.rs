@@ -63,6 +63,7 @@ pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointErro
     metadata.insert("horizon".to_string(), c.horizon.to_string());
     metadata.insert("action_horizon".to_string(), c.action_horizon.to_string());
     metadata.insert("language_model".to_string(), LANGUAGE_MODEL.to_string());
+    metadata.insert("training_instructions".to_string(), meta_json(&policy.training_instructions));
     let variables: BTreeMap<String, Tensor> = policy.vs.variables().into_iter().collect();
     let mut buffers = Vec::with_capacity(variables.len());
     for (name, t) in &variables {
@@ -128,6 +129,9 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
     let mut policy = PlayFusionPolicy::new(&config, device);
     policy.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
     policy.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
+    if meta.contains_key("training_instructions") {
+        policy.training_instructions = parse_json(&meta, path, "training_instructions")?;
+    }
     check_normalizer(&policy.action_normalizer, config.action_dim, path, "action_normalizer")?;
     check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
     let variables = policy.vs.variables();

@@ -7,5 +7,6 @@ pub mod config;
 pub mod model;
 pub mod synthetic;
 pub mod demo;
+pub mod embed;
 pub mod optimizer;
 pub mod plot;

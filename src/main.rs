@@ -4,7 +4,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use playfusion::config::{BetaSchedule, DiffusionConfig, ModelConfig, SamplerKind};
 use playfusion::model::diffusion::NoiseScheduler;
-use playfusion::{bench, checkpoint, demo};
+use playfusion::{bench, checkpoint, demo, embed};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -75,6 +75,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Embed instructions with all-MiniLM-L6-v2 (384-d); with --checkpoint, also the policy's language
+    /// code, the distance to it and the nearest instruction seen in training.
+    Embed {
+        /// One or more instructions.
+        #[arg(required = true)]
+        text: Vec<String>,
+        /// all-MiniLM-L6-v2 folder (default: $PLAYFUSION_MINILM_DIR, then the project venv).
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
     InspectCheckpoint { file: PathBuf },
 }
@@ -128,6 +142,7 @@ fn main() -> anyhow::Result<()> {
                 println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
             }
         }
+        Command::Embed { text, model_dir, checkpoint, json } => embed::run(&text, model_dir.as_deref(), checkpoint.as_deref(), json)?,
         Command::InspectCheckpoint { file } => {
             let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;
             let c = &policy.config;

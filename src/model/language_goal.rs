@@ -28,6 +28,25 @@ impl LanguageGoal {
         Self { mlp, vq }
     }
 
+    /// phi_l(z_l) before quantisation [B, goal_dim].
+    pub fn project(&self, z_l: &Tensor) -> Tensor {
+        self.mlp.forward(z_l)
+    }
+
+    /// The language code each z_l [B, embedding_dim] is snapped to and the L2 distance to it
+    /// (None without the language VQ).
+    pub fn code_of(&self, z_l: &Tensor) -> Option<Vec<(i64, f64)>> {
+        let vq = self.vq.as_ref()?;
+        tch::no_grad(|| {
+            let phi = self.project(z_l);
+            let idx = vq.nearest(&phi);
+            let d = (&phi - vq.codebook.index_select(0, &idx)).norm_scalaropt_dim(2, [1], false);
+            let idx = Vec::<i64>::try_from(&idx).ok()?;
+            let d = Vec::<f64>::try_from(&d.to_kind(tch::Kind::Double)).ok()?;
+            Some(idx.into_iter().zip(d).collect())
+        })
+    }
+
     /// z_l [B, embedding_dim] -> quantised phi_l(z_l) [B, goal_dim].
     pub fn forward(&mut self, z_l: &Tensor, train: bool) -> Goal {
         let phi = self.mlp.forward(z_l);

@@ -5,9 +5,11 @@
 pub mod baselines;
 pub mod conditioning;
 pub mod diffusion;
+pub mod embedding_cache;
 pub mod language_goal;
 pub mod normalizer;
 pub mod policy;
+pub mod sentence_encoder;
 pub mod unet;
 pub mod vision;
 pub mod vq;

@@ -68,6 +68,9 @@ pub struct PlayFusionPolicy {
     pub unet: ConditionalUnet1d,
     pub scheduler: NoiseScheduler,
     pub action_normalizer: LimitsNormalizer,
+    /// The distinct instructions of the training annotations (saved in the checkpoint, so a user can
+    /// see how far a new command is from anything the robot learned).
+    pub training_instructions: Vec<String>,
 }
 
 impl PlayFusionPolicy {
@@ -84,6 +87,7 @@ impl PlayFusionPolicy {
             conditioning,
             unet,
             vs,
+            training_instructions: Vec::new(),
         }
     }
 

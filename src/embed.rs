@@ -1,0 +1,79 @@
+//! `playfusion embed`: instruction embeddings, and what a trained policy makes of them: the language
+//! code its VQ picks, the distance to that code, and the nearest instruction seen in training (cosine
+//! similarity), so a user can tell when a command is far from anything the robot learned.
+
+use crate::checkpoint;
+use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::sentence_encoder::SentenceEncoder;
+use std::path::Path;
+use tch::{Device, Tensor};
+
+#[derive(serde::Serialize)]
+struct Nearest {
+    instruction: String,
+    cosine_similarity: f64,
+}
+
+#[derive(serde::Serialize)]
+struct Report {
+    text: String,
+    tokens: usize,
+    embedding_ms: f64,
+    embedding: Vec<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    language_code: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    code_distance: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    nearest_training_instruction: Option<Nearest>,
+}
+
+pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&Path>, json: bool) -> anyhow::Result<()> {
+    let encoder = SentenceEncoder::load(model_dir, Device::Cpu)?;
+    let policy = checkpoint_path.map(|p| checkpoint::load(p, Device::Cpu)).transpose()?;
+    let mut cache = EmbeddingCache::new(4096);
+    let training: Vec<(String, Vec<f32>)> = match &policy {
+        Some(p) => {
+            let texts: Vec<&str> = p.training_instructions.iter().map(String::as_str).collect();
+            let e = cache.embed_all(&encoder, &texts, 64)?;
+            p.training_instructions.iter().cloned().zip(e).collect()
+        }
+        None => Vec::new(),
+    };
+    let mut reports = Vec::new();
+    for text in texts {
+        let t0 = std::time::Instant::now();
+        let embedding = encoder.embed(text)?;
+        let embedding_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let (mut language_code, mut code_distance, mut nearest) = (None, None, None);
+        if let Some(p) = &policy {
+            let z = Tensor::from_slice(&embedding).unsqueeze(0);
+            if let Some(codes) = p.conditioning.language.code_of(&z) {
+                language_code = Some(codes[0].0);
+                code_distance = Some(codes[0].1);
+            }
+            nearest = training
+                .iter()
+                .map(|(t, e)| Nearest { instruction: t.clone(), cosine_similarity: e.iter().zip(&embedding).map(|(a, b)| (a * b) as f64).sum() })
+                .max_by(|a, b| a.cosine_similarity.total_cmp(&b.cosine_similarity));
+        }
+        let tokens = encoder.token_ids(text)?.len();
+        reports.push(Report { text: text.clone(), tokens, embedding_ms, embedding, language_code, code_distance, nearest_training_instruction: nearest });
+    }
+    if json {
+        println!("{}", serde_json::to_string(&reports)?);
+        return Ok(());
+    }
+    for r in &reports {
+        println!("\"{}\" ({} tokens, {:.1} ms)", r.text, r.tokens, r.embedding_ms);
+        let head: Vec<String> = r.embedding.iter().take(8).map(|v| format!("{v:+.4}")).collect();
+        println!("  embedding [{}] = [{}, ...]", r.embedding.len(), head.join(", "));
+        if let (Some(c), Some(d)) = (r.language_code, r.code_distance) {
+            println!("  language code {c} (distance {d:.4})");
+        }
+        if let Some(n) = &r.nearest_training_instruction {
+            println!("  nearest training instruction: \"{}\" (cosine {:.3})", n.instruction, n.cosine_similarity);
+        }
+    }
+    Ok(())
+}
