@@ -98,3 +98,40 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
         peak_rss_mib: peak_rss_mib(),
     }
 }
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LanguageBenchReport {
+    pub threads: i32,
+    pub single_ms: Vec<f64>,
+    pub single_ms_median: f64,
+    pub batch: usize,
+    pub batch_ms_median: f64,
+    pub batch_sentences_per_s: f64,
+    pub peak_rss_mib: f64,
+}
+
+/// Latency of one instruction (uncached, after warm-up) and of batches of `batch` instructions.
+pub fn run_language(encoder: &crate::model::sentence_encoder::SentenceEncoder, iters: usize, batch: usize) -> LanguageBenchReport {
+    let verbs = ["open", "close", "push", "pull", "slide", "turn on", "turn off", "move"];
+    let things = ["the microwave", "the light switch", "the kettle", "the hinge cabinet", "the slide cabinet", "the top burner", "the bottom burner"];
+    let text = |i: usize| format!("{} {} {} times", verbs[i % verbs.len()], things[(i / verbs.len()) % things.len()], i);
+    encoder.embed("warm up the encoder").expect("embeds");
+    let single_ms: Vec<f64> = (0..iters).map(|i| time_ms(|| drop(encoder.embed(&text(i)).expect("embeds")))).collect();
+    let batches: Vec<f64> = (0..iters.div_ceil(4).max(3))
+        .map(|k| {
+            let texts: Vec<String> = (0..batch).map(|i| text(1000 + k * batch + i)).collect();
+            let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
+            time_ms(|| drop(encoder.embed_batch(&refs).expect("embeds")))
+        })
+        .collect();
+    let batch_ms_median = median(&batches);
+    LanguageBenchReport {
+        threads: tch::get_num_threads(),
+        single_ms_median: median(&single_ms),
+        single_ms,
+        batch,
+        batch_ms_median,
+        batch_sentences_per_s: batch as f64 / (batch_ms_median / 1e3),
+        peak_rss_mib: peak_rss_mib(),
+    }
+}

@@ -1,10 +1,13 @@
 //! `playfusion demo`: the network end to end on generated play (synthetic.rs): trains PlayFusion for a
 //! few hundred steps with a progress bar, saves and reloads the checkpoint, samples a chunk for every
 //! instruction, reports how close each lands to its own task versus the others, and plots them.
+//! Instructions are embedded with the real all-MiniLM-L6-v2.
 
 use crate::checkpoint;
 use crate::config::{ModelConfig, SamplerKind};
+use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::policy::{LossTerms, PlayFusionPolicy};
+use crate::model::sentence_encoder::SentenceEncoder;
 use crate::optimizer::{Optimizer, OptimizerSettings};
 use crate::plot::{self, Panel, Series};
 use crate::synthetic::{chunk_rms, SyntheticPlay};
@@ -48,12 +51,16 @@ pub struct DemoOptions<'a> {
 pub fn run(o: &DemoOptions) -> Result<(), anyhow::Error> {
     std::fs::create_dir_all(o.out_dir)?;
     let device = Device::Cpu;
-    let play = SyntheticPlay::new(o.config, &INSTRUCTIONS, &MODES, o.seed, device);
+    let encoder = SentenceEncoder::load(None, device)?;
+    let embeddings = EmbeddingCache::new(64).embed_all(&encoder, &INSTRUCTIONS, 64)?;
+    println!("instructions embedded with all-MiniLM-L6-v2 from {}", encoder.model_dir.display());
+    let play = SyntheticPlay::new(o.config, &INSTRUCTIONS, &MODES, o.seed, device).with_embeddings(&embeddings);
     let mut policy = PlayFusionPolicy::new(o.config, device);
+    policy.training_instructions = INSTRUCTIONS.iter().map(|s| s.to_string()).collect();
     println!("PlayFusion policy: {} parameters, horizon {} x {} actions, T_o {}", policy.parameter_count(), o.config.horizon, o.config.action_dim, o.config.obs_horizon);
     let bar = ProgressBar::new(o.steps as u64);
     bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}, {per_sec}] {msg}")?);
-    let settings = OptimizerSettings { learning_rate: 1e-3, warmup_steps: 50, ..Default::default() };
+    let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     fit(&mut policy, &play, o.steps, o.batch, &settings, |_, t, _| {
         let vq = |s: Option<crate::model::policy::VqStats>| s.map_or("off".to_string(), |s| format!("{:.1}", s.perplexity));
         bar.set_message(format!("loss {:.4} diffusion {:.4} ppl unet {} lang {}", t.total.double_value(&[]), t.diffusion, vq(t.unet_vq), vq(t.language_vq)));

@@ -30,7 +30,7 @@ enum Command {
         /// Model preset (YAML).
         #[arg(long, default_value = "config/model/cpu.yaml")]
         model: PathBuf,
-        #[arg(long, default_value_t = 400)]
+        #[arg(long, default_value_t = 800)]
         steps: i64,
         #[arg(long, default_value_t = 32)]
         batch: i64,
@@ -72,6 +72,17 @@ enum Command {
         train_iters: usize,
         #[arg(long, default_value_t = 7)]
         sample_iters: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure the sentence encoder: one instruction's latency and the throughput of batches.
+    BenchLanguage {
+        #[arg(long, default_value_t = 50)]
+        iters: usize,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -139,6 +150,18 @@ fn main() -> anyhow::Result<()> {
                 println!("  train step, batch {}: median {:.1} ms over {} steps", r.train_batch, r.train_step_ms_median, r.train_step_ms.len());
                 println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
                 println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
+                println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
+            }
+        }
+        Command::BenchLanguage { iters, batch, model_dir, json } => {
+            let encoder = playfusion::model::sentence_encoder::SentenceEncoder::load(model_dir.as_deref(), tch::Device::Cpu)?;
+            let r = bench::run_language(&encoder, iters, batch);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                println!("all-MiniLM-L6-v2 ({} threads)", r.threads);
+                println!("  one instruction: median {:.2} ms over {}", r.single_ms_median, r.single_ms.len());
+                println!("  batch of {}: median {:.1} ms ({:.0} sentences/s)", r.batch, r.batch_ms_median, r.batch_sentences_per_s);
                 println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
             }
         }

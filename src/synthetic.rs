@@ -1,8 +1,8 @@
 //! A generated stand-in for language-annotated play, for the demo, the tests and the benchmarks until
 //! recorded play is imported: each instruction maps to its own smooth joint-space chunk around the
 //! Franka home pose, optionally with several distinct ways ("modes") to do it, as human play has.
-//! Instruction embeddings are fixed pseudo-random unit vectors (one per instruction), standing in for
-//! all-MiniLM-L6-v2 embeddings; images carry no information about the instruction, so the policy can
+//! Instruction embeddings default to fixed pseudo-random unit vectors (one per instruction; the demo
+//! swaps in real all-MiniLM-L6-v2 embeddings with `with_embeddings`); images carry no information about the instruction, so the policy can
 //! only tell tasks apart through language.
 
 use crate::config::ModelConfig;
@@ -49,6 +49,14 @@ fn trajectory(horizon: i64, action_dim: i64, amplitude: f64) -> Tensor {
 }
 
 impl SyntheticPlay {
+    /// Replaces the stand-in embeddings with real ones (e.g. all-MiniLM-L6-v2), one row per task.
+    pub fn with_embeddings(mut self, embeddings: &[Vec<f32>]) -> Self {
+        for (task, e) in self.tasks.iter_mut().zip(embeddings) {
+            task.embedding = Tensor::from_slice(e);
+        }
+        self
+    }
+
     /// `modes[i]` is the number of distinct ways to do instruction i.
     pub fn new(config: &ModelConfig, instructions: &[&str], modes: &[usize], seed: i64, device: Device) -> Self {
         tch::manual_seed(seed);

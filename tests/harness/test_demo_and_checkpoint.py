@@ -59,3 +59,15 @@ def test_inspect_checkpoint_and_refusal_of_a_corrupt_file(run, demo, tmp_path):
     lying.write_bytes(struct.pack("<Q", 10**12) + b"{}")
     proc = run("inspect-checkpoint", str(lying))
     assert proc.returncode != 0 and "lying.safetensors" in proc.stderr
+
+
+def test_embed_with_checkpoint_reports_code_and_nearest_training_instruction(run, demo):
+    out_dir, _ = demo
+    proc = run("embed", "--json", "--checkpoint", str(out_dir / "demo_policy.safetensors"),
+               "please open the microwave door", "turn the light switch on")
+    assert proc.returncode == 0, proc.stderr
+    first, second = json.loads(proc.stdout)
+    assert 0 <= first["language_code"] < 32 and first["code_distance"] >= 0
+    assert first["nearest_training_instruction"]["instruction"] == "open the microwave"
+    assert second["nearest_training_instruction"]["instruction"] == "turn on the light switch"
+    assert 0.5 < first["nearest_training_instruction"]["cosine_similarity"] <= 1.0
