@@ -6,6 +6,7 @@ mod common;
 use playfusion::checkpoint::{self, CheckpointError};
 use playfusion::config::SamplerKind;
 use playfusion::demo::fit;
+use playfusion::model::conditioning::Observation;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::OptimizerSettings;
 use playfusion::synthetic::SyntheticPlay;
@@ -22,10 +23,8 @@ fn trained() -> (PlayFusionPolicy, SyntheticPlay) {
     (policy, play)
 }
 
-fn samples(policy: &mut PlayFusionPolicy, play: &SyntheticPlay, sampler: SamplerKind) -> Vec<f32> {
-    tch::manual_seed(99);
-    let obs = play.observation(1, 3);
-    let chunk = policy.sample(&obs, sampler, 10, Some(42)).unwrap();
+fn samples(policy: &mut PlayFusionPolicy, obs: &Observation, sampler: SamplerKind) -> Vec<f32> {
+    let chunk = policy.sample(obs, sampler, 10, Some(42)).unwrap();
     Vec::<f32>::try_from(&chunk.actions.flatten(0, -1)).unwrap()
 }
 
@@ -54,10 +53,11 @@ fn round_trip_gives_bit_identical_samples() {
     let mut loaded = checkpoint::load(&path, Device::Cpu).unwrap();
     assert_eq!(loaded.config, policy.config);
     assert_eq!(loaded.action_normalizer, policy.action_normalizer);
+    let obs = play.observation(1, 3);
     for sampler in [SamplerKind::Ddim, SamplerKind::Ddpm] {
-        let a = samples(&mut policy, &play, sampler);
-        let b = samples(&mut loaded, &play, sampler);
-        assert_eq!(a, b, "{sampler:?} samples differ after the round trip");
+        let a = samples(&mut policy, &obs, sampler);
+        let b = samples(&mut loaded, &obs, sampler);
+        assert!(a == b, "{sampler:?} samples differ after the round trip: {:?} vs {:?}", &a[..4], &b[..4]);
     }
     // Metadata a user (or another tool) can read without playfusion.
     let bytes = std::fs::read(&path).unwrap();

@@ -61,6 +61,31 @@ pub struct Chunk {
     pub unet_codes: Option<Vec<Vec<i64>>>,
 }
 
+/// N(0, I) draws for sampling: a seeded private generator, or libtorch's global one.
+struct NoiseSource {
+    rng: Option<rand::rngs::StdRng>,
+    device: Device,
+}
+
+impl NoiseSource {
+    fn new(seed: Option<i64>, device: Device) -> Self {
+        use rand::SeedableRng;
+        Self { rng: seed.map(|s| rand::rngs::StdRng::seed_from_u64(s as u64)), device }
+    }
+
+    fn randn(&mut self, shape: &[i64]) -> Tensor {
+        use rand_distr::Distribution;
+        match self.rng.as_mut() {
+            Some(rng) => {
+                let n: i64 = shape.iter().product();
+                let v: Vec<f32> = (0..n).map(|_| rand_distr::StandardNormal.sample(rng)).collect();
+                Tensor::from_slice(&v).view(shape).to_device(self.device)
+            }
+            None => Tensor::randn(shape, (Kind::Float, self.device)),
+        }
+    }
+}
+
 pub struct PlayFusionPolicy {
     pub config: ModelConfig,
     pub vs: nn::VarStore,
@@ -150,17 +175,16 @@ impl PlayFusionPolicy {
         })
     }
 
-    /// Samples one chunk per batch element with the given sampler; `seed` makes it reproducible.
+    /// Samples one chunk per batch element with the given sampler. With `seed`, the noise comes from a
+    /// private generator, so the result is reproducible whatever else uses libtorch's global RNG.
     pub fn sample(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
         self.check_observation(obs)?;
-        if let Some(s) = seed {
-            tch::manual_seed(s);
-        }
+        let mut noise = NoiseSource::new(seed, self.device());
         tch::no_grad(|| {
             let b = obs.batch_size();
             let cond = self.conditioning.forward(obs, false);
             let shape = [b, self.config.horizon, self.config.action_dim];
-            let mut x = Tensor::randn(shape, (Kind::Float, self.device()));
+            let mut x = noise.randn(&shape);
             let steps = self.scheduler.timesteps(sampler, inference_steps);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {
@@ -174,8 +198,8 @@ impl PlayFusionPolicy {
                 }
                 x = match sampler {
                     SamplerKind::Ddpm => {
-                        let noise = if t > 0 { x.randn_like() } else { x.zeros_like() };
-                        self.scheduler.ddpm_step(&out.eps, t, &x, &noise)
+                        let z = if t > 0 { noise.randn(&shape) } else { x.zeros_like() };
+                        self.scheduler.ddpm_step(&out.eps, t, &x, &z)
                     }
                     SamplerKind::Ddim => self.scheduler.ddim_step(&out.eps, t, steps.get(i + 1).copied(), &x),
                 };
