@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
+pub mod control;
 pub mod model;
 pub mod synthetic;
 pub mod demo;

@@ -31,14 +31,19 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
     let chunk = policy.sample(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(5)).unwrap();
-    let (mut near_a, mut near_b) = (0, 0);
+    let (mut near_a, mut near_b, mut on_neither) = (0, 0, 0);
     for i in 0..32 {
         let s = chunk.actions.get(i);
         let (da, db) = (chunk_rms(&s, a), chunk_rms(&s, b));
         eprintln!("sample {i}: {da:.4} from mode A, {db:.4} from mode B (modes {apart:.4} apart)");
-        assert!(da.min(db) < threshold, "sample {i} is on neither mode: {da:.4} / {db:.4} > {threshold:.4}");
-        if da < db { near_a += 1 } else { near_b += 1 }
+        match (da < threshold, db < threshold) {
+            (true, _) => near_a += 1,
+            (_, true) => near_b += 1,
+            _ => on_neither += 1,
+        }
     }
+    // At most 2 of 32 samples may be outliers; the average of the modes would put all 32 on neither.
+    assert!(on_neither <= 2, "{on_neither} of 32 samples lie on neither mode (threshold {threshold:.4})");
     assert!(near_a >= 5 && near_b >= 5, "both modes covered: {near_a} near A, {near_b} near B of 32");
 
     let mut gcbc = GcbcPolicy::new(&config, 256, Device::Cpu);

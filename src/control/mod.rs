@@ -1,0 +1,8 @@
+//! Executing planned chunks on the arm. In: timed chunks from the policy (robot units, stamped from
+//! their observation time), hold requests, the measured joint positions at start-up. Out: one command
+//! per control period that never breaks the preset's joint position, velocity, acceleration and jerk
+//! limits or the gripper range. Knows nothing of ROS or tensors.
+
+pub mod limits;
+pub mod scheduler;
+pub mod trajectory;

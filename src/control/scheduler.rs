@@ -1,0 +1,201 @@
+//! Chunk execution at control rate. Chunks arrive stamped from their observation time (trajectory.rs);
+//! at every tick the scheduler builds a reference from the active chunk (blended with the previous one
+//! after a switch, so there is no jump at chunk boundaries), tracks it with a critically damped law, and
+//! hands the desired jerk to the limit filter (limits.rs), which is always last. A hold (stop
+//! instruction, stale inputs) brakes to rest within limits; start-up begins at the measured positions.
+
+use super::limits::{ArmLimits, AxisState};
+use super::trajectory::{ChunkError, TimedChunk};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// How the stream passes from one chunk to the next.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Blend {
+    /// Switch at once (the limit filter still smooths the step).
+    None,
+    /// Cross-fade from the old chunk's reference to the new one over `window_s`.
+    Linear { window_s: f64 },
+    /// ACT temporal ensembling: average every recent chunk's plan for time t with weights
+    /// exp(-decay * i), i = 0 the oldest.
+    Ensemble { decay: f64 },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SchedulerConfig {
+    pub blend: Blend,
+    /// Bandwidth of the tracking law, Hz (higher follows the plan more tightly).
+    pub tracking_bandwidth_hz: f64,
+    /// Chunks kept for ensembling.
+    pub max_chunks: usize,
+}
+
+impl Default for SchedulerConfig {
+    fn default() -> Self {
+        Self { blend: Blend::Linear { window_s: 0.2 }, tracking_bandwidth_hz: 4.0, max_chunks: 8 }
+    }
+}
+
+/// One control-rate command.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Command {
+    pub t_s: f64,
+    /// Arm joint position targets, rad.
+    pub joints: Vec<f64>,
+    pub gripper_m: f64,
+}
+
+enum Reference {
+    /// Hold these positions (brake to rest there).
+    Hold(Vec<f64>),
+    Chunk(TimedChunk),
+}
+
+impl Reference {
+    fn sample(&self, t: f64, col: usize) -> (f64, f64) {
+        match self {
+            Reference::Hold(p) => (p[col], 0.0),
+            Reference::Chunk(c) => c.sample(t, col),
+        }
+    }
+}
+
+pub struct ChunkScheduler {
+    limits: ArmLimits,
+    config: SchedulerConfig,
+    dt_s: f64,
+    axes: Vec<AxisState>,
+    gripper_m: f64,
+    /// Newest last.
+    chunks: VecDeque<TimedChunk>,
+    /// Reference before the latest switch and the blend's [start, end].
+    previous: Option<(Reference, f64, f64)>,
+    holding: bool,
+}
+
+impl ChunkScheduler {
+    /// Starts from the measured joint positions and gripper width, at rest (no jump at start-up).
+    pub fn new(limits: ArmLimits, config: SchedulerConfig, control_rate_hz: f64, measured: &[f64], gripper_m: f64) -> Self {
+        let axes = measured.iter().zip(&limits.joints).map(|(&q, l)| AxisState { q: q.clamp(l.position_min, l.position_max), v: 0.0, a: 0.0 }).collect();
+        let gripper_m = gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m);
+        Self { limits, config, dt_s: 1.0 / control_rate_hz, axes, gripper_m, chunks: VecDeque::new(), previous: None, holding: true }
+    }
+
+    pub fn joints(&self) -> usize {
+        self.axes.len()
+    }
+
+    pub fn is_holding(&self) -> bool {
+        self.holding
+    }
+
+    /// The active chunk (newest accepted), if any.
+    pub fn active(&self) -> Option<&TimedChunk> {
+        self.chunks.back()
+    }
+
+    /// What the stream follows right now, to blend out of: the newest chunk, or the commanded positions.
+    fn current_reference(&self) -> Reference {
+        match self.chunks.back() {
+            Some(c) if !self.holding => Reference::Chunk(c.clone()),
+            _ => Reference::Hold(self.axes.iter().map(|s| s.q).chain([self.gripper_m]).collect()),
+        }
+    }
+
+    /// Accepts a new chunk at time `now` and blends into it. Rejects malformed chunks.
+    pub fn accept(&mut self, chunk: TimedChunk, now: f64) -> Result<(), ChunkError> {
+        chunk.validate(self.axes.len() + 1)?;
+        let window = match self.config.blend {
+            Blend::Linear { window_s } => window_s.max(0.0),
+            _ => 0.0,
+        };
+        self.previous = Some((self.current_reference(), now, now + window));
+        if self.holding {
+            // Coming out of a hold: only the newest plan counts.
+            self.chunks.clear();
+        }
+        self.chunks.push_back(chunk);
+        while self.chunks.len() > self.config.max_chunks.max(1) {
+            self.chunks.pop_front();
+        }
+        self.holding = false;
+        Ok(())
+    }
+
+    /// Brakes to rest and holds (stop instruction, stale inputs). New chunks resume motion.
+    pub fn hold(&mut self) {
+        if !self.holding {
+            self.holding = true;
+            self.previous = None;
+        }
+    }
+
+    /// True when the executed part (T_a actions) of the active chunk ends within `lead_s`: start the next
+    /// inference now so its chunk arrives before the arm runs out of plan.
+    pub fn replan_due(&self, now: f64, action_horizon: usize, lead_s: f64) -> bool {
+        match self.chunks.back() {
+            None => true,
+            Some(c) => now + lead_s >= c.t_obs_s + action_horizon as f64 * c.dt_s,
+        }
+    }
+
+    /// Reference (position, velocity) of column `col` from the chunks, before the switch blend.
+    fn blended(&self, t: f64, col: usize) -> (f64, f64) {
+        let newest = self.chunks.back().expect("called with a chunk");
+        match self.config.blend {
+            Blend::Ensemble { decay } => {
+                let (mut p, mut v, mut w) = (0.0, 0.0, 0.0);
+                for (i, c) in self.chunks.iter().enumerate().filter(|(_, c)| c.covers(t)) {
+                    let wi = (-decay * i as f64).exp();
+                    let (pi, vi) = c.sample(t, col);
+                    p += wi * pi;
+                    v += wi * vi;
+                    w += wi;
+                }
+                if w > 0.0 { (p / w, v / w) } else { newest.sample(t, col) }
+            }
+            _ => newest.sample(t, col),
+        }
+    }
+
+    fn reference(&self, t: f64, col: usize) -> (f64, f64) {
+        if self.holding || self.chunks.is_empty() {
+            return (if col < self.axes.len() { self.axes[col].q } else { self.gripper_m }, 0.0);
+        }
+        let (p, v) = self.blended(t, col);
+        match &self.previous {
+            Some((old, start, end)) if t < *end && end > start => {
+                let w = ((t - start) / (end - start)).clamp(0.0, 1.0);
+                let (po, vo) = old.sample(t, col);
+                ((1.0 - w) * po + w * p, (1.0 - w) * vo + w * v)
+            }
+            _ => (p, v),
+        }
+    }
+
+    /// The command for the tick at time `t` (call once per control period, on absolute deadlines).
+    pub fn tick(&mut self, t: f64) -> Command {
+        let dt = self.dt_s;
+        let omega = std::f64::consts::TAU * self.config.tracking_bandwidth_hz;
+        let t_next = t + dt;
+        for i in 0..self.axes.len() {
+            let l = self.limits.joints[i];
+            let s = self.axes[i];
+            let j_des = if self.holding {
+                l.brake(s, dt)
+            } else {
+                let (p, v) = self.reference(t_next, i);
+                let a_t = (omega * omega * (p - s.q) + 2.0 * omega * (v - s.v)).clamp(-l.acceleration, l.acceleration);
+                (a_t - s.a) / dt
+            };
+            self.axes[i] = l.filter(s, j_des, dt).0;
+        }
+        let (g, _) = self.reference(t_next, self.axes.len());
+        let g = g.clamp(self.limits.gripper_min_m, self.limits.gripper_max_m);
+        let step = self.limits.gripper_speed_m_s * dt;
+        self.gripper_m += (g - self.gripper_m).clamp(-step, step);
+        Command { t_s: t_next, joints: self.axes.iter().map(|s| s.q).collect(), gripper_m: self.gripper_m }
+    }
+}
