@@ -11,3 +11,4 @@ pub mod demo;
 pub mod embed;
 pub mod optimizer;
 pub mod plot;
+pub mod ros;

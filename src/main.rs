@@ -100,12 +100,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the ROS 2 policy node (stop with Ctrl-C / SIGTERM). Accepts `--ros-args -r __node:=NAME
+    /// -r __ns:=/NS -r FROM:=TO -p use_sim_time:=true` after the options.
+    Serve {
+        /// Node preset (YAML), e.g. config/node/franka_fr3.yaml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Policy checkpoint (.safetensors).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Stop after this many seconds (for tests and benchmarks).
+        #[arg(long)]
+        run_for_s: Option<f64>,
+        /// ROS arguments (everything after --ros-args).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+        ros_args: Vec<String>,
+    },
     /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
     InspectCheckpoint { file: PathBuf },
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=warn,ros2_client=warn"))).with_writer(std::io::stderr).init();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         tch::set_num_threads(n);
@@ -166,6 +182,11 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Command::Embed { text, model_dir, checkpoint, json } => embed::run(&text, model_dir.as_deref(), checkpoint.as_deref(), json)?,
+        Command::Serve { config, checkpoint, run_for_s, ros_args } => {
+            let node_config = playfusion::ros::node_config::NodeConfig::from_yaml_file(&config)?;
+            let ros_args = playfusion::ros::node::RosArgs::parse(&ros_args)?;
+            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, ros_args, run_for_s })?;
+        }
         Command::InspectCheckpoint { file } => {
             let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;
             let c = &policy.config;

@@ -4,5 +4,6 @@
 //! limits or the gripper range. Knows nothing of ROS or tensors.
 
 pub mod limits;
+pub mod observation;
 pub mod scheduler;
 pub mod trajectory;

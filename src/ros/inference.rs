@@ -1,0 +1,125 @@
+//! The inference thread: the one place where the node's plain data becomes tensors. It owns the policy
+//! and the sentence encoder (tch tensors are not Sync), takes planning requests from a latest-wins slot
+//! (a newer request replaces one not yet served, so the planner never falls behind), and returns timed
+//! chunks with their codes and inference time.
+
+use crate::config::SamplerKind;
+use crate::control::observation::ObservationWindow;
+use crate::control::trajectory::TimedChunk;
+use crate::model::conditioning::Observation;
+use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::policy::PlayFusionPolicy;
+use crate::model::sentence_encoder::SentenceEncoder;
+use std::sync::{mpsc, Arc, Condvar, Mutex};
+use std::time::Instant;
+use tch::{Kind, Tensor};
+
+pub struct Request {
+    pub window: ObservationWindow,
+    pub instruction: String,
+}
+
+/// A planned chunk and what produced it.
+pub struct Plan {
+    pub chunk: TimedChunk,
+    pub instruction: String,
+    pub language_code: i32,
+    pub unet_codes: Vec<i32>,
+    pub inference_ms: f64,
+}
+
+/// The latest-wins request slot shared with the node.
+#[derive(Default)]
+pub struct RequestSlot {
+    pending: Mutex<(Option<Request>, bool)>,
+    ready: Condvar,
+}
+
+impl RequestSlot {
+    /// Replaces any unserved request; returns true if one was replaced.
+    pub fn submit(&self, r: Request) -> bool {
+        let mut g = self.pending.lock().expect("slot lock");
+        let replaced = g.0.replace(r).is_some();
+        self.ready.notify_one();
+        replaced
+    }
+
+    pub fn is_pending(&self) -> bool {
+        self.pending.lock().expect("slot lock").0.is_some()
+    }
+
+    pub fn close(&self) {
+        self.pending.lock().expect("slot lock").1 = true;
+        self.ready.notify_all();
+    }
+
+    fn take(&self) -> Option<Request> {
+        let mut g = self.pending.lock().expect("slot lock");
+        loop {
+            if let Some(r) = g.0.take() {
+                return Some(r);
+            }
+            if g.1 {
+                return None;
+            }
+            g = self.ready.wait(g).expect("slot lock");
+        }
+    }
+}
+
+pub struct Planner {
+    pub policy: PlayFusionPolicy,
+    pub encoder: SentenceEncoder,
+    pub sampler: SamplerKind,
+    pub inference_steps: usize,
+}
+
+impl Planner {
+    /// Plans one chunk from plain observation data.
+    pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Plan> {
+        let t0 = Instant::now();
+        let c = self.policy.config.clone();
+        let embedding = cache.get_or_embed(&self.encoder, &r.instruction)?;
+        let to = r.window.states.len() as i64;
+        let images = c
+            .cameras
+            .iter()
+            .zip(&r.window.images)
+            .map(|(cam, frames)| {
+                let flat: Vec<u8> = frames.concat();
+                Tensor::from_slice(&flat).view([1, to, cam.height, cam.width, 3]).permute([0, 1, 4, 2, 3]).to_kind(Kind::Float) / 255.0
+            })
+            .collect();
+        let state: Vec<f32> = r.window.states.iter().flatten().map(|&x| x as f32).collect();
+        let obs = Observation {
+            images,
+            state: Tensor::from_slice(&state).view([1, to, c.state_dim]),
+            instruction: Tensor::from_slice(&embedding).unsqueeze(0),
+        };
+        let sample = self.policy.sample(&obs, self.sampler, self.inference_steps, None)?;
+        let actions = sample.actions.get(0).to_kind(Kind::Double);
+        let rows: Vec<Vec<f64>> = (0..c.horizon).map(|k| Vec::<f64>::try_from(&actions.get(k)).unwrap_or_default()).collect();
+        Ok(Plan {
+            chunk: TimedChunk { t_obs_s: r.window.t_obs_s, dt_s: c.dt_s, actions: rows },
+            instruction: r.instruction.clone(),
+            language_code: sample.language_codes.map_or(-1, |v| v[0] as i32),
+            unet_codes: sample.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()),
+            inference_ms: t0.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+}
+
+/// Runs the planner on its own thread until the slot closes; plans (or errors) go to `out`.
+pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<anyhow::Result<Plan>>) -> std::thread::JoinHandle<()> {
+    std::thread::Builder::new()
+        .name("playfusion-inference".into())
+        .spawn(move || {
+            let mut cache = EmbeddingCache::new(4096);
+            while let Some(r) = slot.take() {
+                if out.send(planner.plan(&r, &mut cache)).is_err() {
+                    break;
+                }
+            }
+        })
+        .expect("spawn inference thread")
+}

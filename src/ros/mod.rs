@@ -1,0 +1,9 @@
+//! The ROS 2 policy node (ros2-client, no ROS install needed). In: camera images, joint states and
+//! instruction strings. Out: the control-rate command stream, per-chunk trajectories and metadata,
+//! status and diagnostics. Tensors appear only in `inference.rs`, the node's one boundary to the model.
+
+pub mod convert;
+pub mod inference;
+pub mod messages;
+pub mod node;
+pub mod node_config;

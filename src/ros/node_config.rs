@@ -1,0 +1,139 @@
+//! The node's configuration (`config/node/*.yaml`): topics, rates, the robot's limits and joint names,
+//! freshness bounds and the scheduler. Every field is also declared as a ROS 2 parameter of the node.
+
+use crate::config::{ConfigError, SamplerKind};
+use crate::control::limits::ArmLimits;
+use crate::control::scheduler::SchedulerConfig;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Robot {
+    Fr3,
+    Panda,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Topics {
+    /// Camera name (as in the model config) -> sensor_msgs/Image topic.
+    pub cameras: BTreeMap<String, String>,
+    pub joint_states: String,
+    pub instruction: String,
+    pub joint_command: String,
+    pub gripper_command: String,
+    pub joint_trajectory: String,
+    pub action_chunk: String,
+    pub status: String,
+    pub diagnostics: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Self {
+            cameras: BTreeMap::from([("front".to_string(), "/camera/image_raw".to_string())]),
+            joint_states: "/joint_states".into(),
+            instruction: "/playfusion/instruction".into(),
+            joint_command: "/playfusion/joint_command".into(),
+            gripper_command: "/playfusion/gripper_command".into(),
+            joint_trajectory: "/fr3_arm_controller/joint_trajectory".into(),
+            action_chunk: "/playfusion/action_chunk".into(),
+            status: "/playfusion/status".into(),
+            diagnostics: "/diagnostics".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeConfig {
+    pub node_name: String,
+    pub namespace: String,
+    pub robot: Robot,
+    /// Names in /joint_states of the arm joints, in the policy's action order.
+    pub arm_joint_names: Vec<String>,
+    /// Finger joints whose positions sum to the gripper width (m); empty: width 0.
+    pub gripper_joint_names: Vec<String>,
+    pub topics: Topics,
+    /// Command stream rate (100 Hz default; up to 1000).
+    pub control_rate_hz: f64,
+    pub status_rate_hz: f64,
+    pub diagnostics_rate_hz: f64,
+    /// Observations older than this stop planning and bring the arm to a hold (watchdog).
+    pub max_obs_age_ms: f64,
+    /// Largest allowed gap between the newest camera frame and the joint state it is paired with.
+    pub max_camera_joint_skew_ms: f64,
+    /// Sampler and steps used when serving (DDIM 10 by default).
+    pub sampler: SamplerKind,
+    pub inference_steps: usize,
+    /// Extra lead added to the measured inference latency when deciding to re-plan.
+    pub replan_margin_ms: f64,
+    pub max_instruction_bytes: usize,
+    /// Minimum interval between two rate-limited warnings of one kind.
+    pub warn_interval_s: f64,
+    /// Follow /clock instead of the wall clock.
+    pub use_sim_time: bool,
+    pub scheduler: SchedulerConfig,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self {
+            node_name: "playfusion".into(),
+            namespace: "/".into(),
+            robot: Robot::Fr3,
+            arm_joint_names: (1..=7).map(|i| format!("fr3_joint{i}")).collect(),
+            gripper_joint_names: vec!["fr3_finger_joint1".into(), "fr3_finger_joint2".into()],
+            topics: Topics::default(),
+            control_rate_hz: 100.0,
+            status_rate_hz: 10.0,
+            diagnostics_rate_hz: 1.0,
+            max_obs_age_ms: 500.0,
+            max_camera_joint_skew_ms: 100.0,
+            sampler: SamplerKind::Ddim,
+            inference_steps: 10,
+            replan_margin_ms: 30.0,
+            max_instruction_bytes: 1024,
+            warn_interval_s: 5.0,
+            use_sim_time: false,
+            scheduler: SchedulerConfig::default(),
+        }
+    }
+}
+
+impl NodeConfig {
+    pub fn from_yaml_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let c: Self = serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
+        c.validate(&path.display().to_string())?;
+        Ok(c)
+    }
+
+    pub fn limits(&self) -> ArmLimits {
+        match self.robot {
+            Robot::Fr3 => ArmLimits::fr3(),
+            Robot::Panda => ArmLimits::panda(),
+        }
+    }
+
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid { origin: origin.into(), field: field.into(), value, allowed: allowed.into() };
+        if !(1.0..=1000.0).contains(&self.control_rate_hz) {
+            return Err(bad("control_rate_hz", self.control_rate_hz.to_string(), "must be in 1..=1000"));
+        }
+        if self.arm_joint_names.len() != self.limits().joints.len() {
+            return Err(bad("arm_joint_names", format!("{} names", self.arm_joint_names.len()), "must name the robot's 7 arm joints"));
+        }
+        for (field, v) in [("status_rate_hz", self.status_rate_hz), ("diagnostics_rate_hz", self.diagnostics_rate_hz), ("max_obs_age_ms", self.max_obs_age_ms), ("max_camera_joint_skew_ms", self.max_camera_joint_skew_ms), ("warn_interval_s", self.warn_interval_s)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(bad(field, v.to_string(), "must be a positive number"));
+            }
+        }
+        if self.inference_steps == 0 {
+            return Err(bad("inference_steps", "0".into(), "must be >= 1"));
+        }
+        Ok(())
+    }
+}

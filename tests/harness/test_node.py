@@ -1,0 +1,176 @@
+"""The policy node for real: `playfusion serve` in its own process, a stand-in robot (robot.py) over DDS.
+Checks what a user relies on: nothing is sent before an instruction, then the command stream at its
+rate within the FR3 limits, chunks, trajectories, status and diagnostics with the right names and types;
+bad messages are counted, not fatal; the watchdog holds on frozen joint states; clean shutdown."""
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+from robot import ARM, HOME, RobotRunner
+
+FR3_POS = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518), (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)]
+FR3_VEL = [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy")
+    proc = run("demo", "--model", "tests/data/tiny_model.yaml", "--steps", "40", "--batch", "8", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    return out / "demo_policy.safetensors"
+
+
+def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info")
+    env.pop("LD_LIBRARY_PATH", None)
+    return subprocess.Popen([str(playfusion_bin), "serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), *extra],
+                            cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)
+
+
+def wait_for(pred, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.05)
+    pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def system(playfusion_bin, root, checkpoint, tmp_path_factory):
+    domain = 40 + os.getpid() % 50
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
+    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_under_test", log=log)
+    runner = RobotRunner()
+    yield node, runner.robot
+    runner.close()
+    if node.poll() is None:
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=10)
+    log.seek(0)
+    print(log.read()[-4000:])
+
+
+def last_status(robot):
+    s = robot.snapshot(robot.statuses)
+    return s[-1][1] if s else None
+
+
+def test_waits_for_an_instruction_then_streams_within_limits(system):
+    node, robot = system
+    wait_for(lambda: last_status(robot), 30, "PolicyStatus")
+    wait_for(lambda: last_status(robot).state_name == "WAITING_FOR_INSTRUCTION", 15, "fresh observations")
+    assert robot.snapshot(robot.commands) == [], "nothing is commanded before an instruction"
+    robot.say("open the microwave")
+    wait_for(lambda: len(robot.snapshot(robot.chunks)) >= 2, 30, "two action chunks")
+    t0 = time.monotonic()
+    time.sleep(2.0)
+    cmds = [(t, m) for t, m in robot.snapshot(robot.commands) if t >= t0]
+    rate = len(cmds) / 2.0
+    assert 80 <= rate <= 120, f"command stream at {rate:.0f} Hz, configured 100 Hz"
+    q = np.array([m.data for _, m in robot.snapshot(robot.commands)])
+    assert q.shape[1] == 7
+    for j, (lo, hi) in enumerate(FR3_POS):
+        assert q[:, j].min() >= lo and q[:, j].max() <= hi
+    # Consecutive received commands (some may be lost in transport) never move faster than the limit.
+    step = np.abs(np.diff(q, axis=0)).max(axis=0)
+    assert np.all(step <= np.array(FR3_VEL) * 3 / 100), f"per-message steps {step}"
+    first = q[0]
+    assert np.abs(first - np.array(HOME)).max() < 0.03, "the first command starts at the measured pose"
+    chunk = robot.snapshot(robot.chunks)[-1][1]
+    assert chunk.instruction == "open the microwave" and list(chunk.joint_names) == ARM
+    assert chunk.horizon == 16 and chunk.action_dim == 8 and len(chunk.actions) == 16 * 8
+    assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_ms > 0
+    traj = robot.snapshot(robot.trajectories)[-1][1]
+    assert list(traj.joint_names) == ARM and len(traj.points) >= 1 and len(traj.points[0].positions) == 7
+    status = last_status(robot)
+    assert status.state_name == "RUNNING" and status.chunks_planned >= 2 and status.instruction == "open the microwave"
+    diag = wait_for(lambda: robot.snapshot(robot.diagnostics), 5, "diagnostics")[-1][1]
+    assert diag.status[0].name == "playfusion: policy"
+    assert {kv.key for kv in diag.status[0].values} >= {"chunks_planned", "rejected_images", "watchdog_holds"}
+    assert robot.snapshot(robot.gripper), "gripper command published"
+
+
+def test_bad_messages_are_counted_and_the_node_keeps_running(system):
+    node, robot = system
+    robot.say("turn on the light switch")
+    before = last_status(robot)
+    bad = Image(height=4, width=4, encoding="rgba16", step=32, data=bytes(128))
+    robot.image_pub.publish(bad)
+    truncated = Image(height=48, width=64, encoding="rgb8", step=192, data=bytes(100))
+    robot.image_pub.publish(truncated)
+    missing = robot.joint_state()
+    missing.name = list(missing.name)[:-4] + ["x", "y", "z", "w"]
+    robot.joint_pub.publish(missing)
+    nan = robot.joint_state(positions=[float("nan")] + HOME[1:])
+    robot.joint_pub.publish(nan)
+    short = robot.joint_state()
+    short.position = list(short.position)[:-1]
+    robot.joint_pub.publish(short)
+    robot.instruction_pub.publish(String(data="open\x1b[31m the door"))
+    robot.instruction_pub.publish(String(data="x" * 1_000_000))
+    s = wait_for(lambda: (lambda s: s if s.rejected_images >= before.rejected_images + 2 and s.rejected_joint_states >= before.rejected_joint_states + 3
+                          and s.rejected_instructions >= before.rejected_instructions + 2 else None)(last_status(robot)), 10, "rejections counted")
+    assert s.last_error, "the last error is reported"
+    # A burst of 1000 instructions in a second: the node stays up and follows the last one.
+    for i in range(1000):
+        robot.instruction_pub.publish(String(data=f"move the kettle {i % 7}"))
+        time.sleep(0.001)
+    robot.say("move the kettle")
+    wait_for(lambda: (last_status(robot).instruction == "move the kettle") or None, 10, "the last instruction")
+    wait_for(lambda: any(m.instruction == "move the kettle" for _, m in robot.snapshot(robot.chunks)), 10, "a chunk for it")
+    assert node.poll() is None, "node still running"
+    n = len(robot.snapshot(robot.commands))
+    time.sleep(0.5)
+    assert len(robot.snapshot(robot.commands)) > n + 30, "command stream continues"
+
+
+def test_watchdog_holds_on_frozen_joint_states_and_resumes(system):
+    node, robot = system
+    robot.say("slide the cabinet open")
+    before = last_status(robot).watchdog_holds
+    robot.publish_joints = False
+    s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(last_status(robot)), 5, "STALE_INPUT")
+    assert s.watchdog_holds >= before + 1
+    time.sleep(1.0)
+    q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
+    assert np.abs(np.diff(q, axis=0)).max() < 1e-3, "held at rest while inputs are stale"
+    robot.publish_joints = True
+    wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 10, "RUNNING again")
+
+
+def test_stop_holds_position(system):
+    node, robot = system
+    robot.say("stop")
+    wait_for(lambda: last_status(robot).state_name == "HOLDING" or None, 5, "HOLDING")
+    time.sleep(1.0)
+    q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
+    assert np.abs(np.diff(q, axis=0)).max() < 1e-3
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_clean_shutdown_on_signals(playfusion_bin, root, checkpoint, sig):
+    node = start_node(playfusion_bin, root, checkpoint, 90 + int(sig))
+    time.sleep(3)
+    assert node.poll() is None
+    node.send_signal(sig)
+    assert node.wait(timeout=10) == 0
+
+
+def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):
+    cut = tmp_path / "cut.safetensors"
+    cut.write_bytes(checkpoint.read_bytes()[:1000])
+    p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(cut), "--run-for-s", "5")
+    assert p.returncode != 0 and "cut.safetensors" in p.stderr
+    bad = tmp_path / "node.yaml"
+    bad.write_text("control_rate_hz: 5000\n")
+    p = run("serve", "--config", str(bad), "--checkpoint", str(checkpoint), "--run-for-s", "5")
+    assert p.returncode != 0 and "control_rate_hz" in p.stderr and "1..=1000" in p.stderr
