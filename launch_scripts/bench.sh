@@ -14,6 +14,7 @@ for preset in cpu paper; do
 done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
+python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
 python - <<'PY'
 import json
 r = {k: json.load(open(f".cache/bench/{k}.json")) for k in ["policy_cpu", "policy_paper", "language", "reference_pytorch"]}
@@ -32,3 +33,4 @@ l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")
 PY
+cat .cache/bench/node_table.md

@@ -112,6 +112,9 @@ enum Command {
         /// Stop after this many seconds (for tests and benchmarks).
         #[arg(long)]
         run_for_s: Option<f64>,
+        /// Write control-loop timing statistics (JSON) here on exit.
+        #[arg(long)]
+        stats_json: Option<PathBuf>,
         /// ROS arguments (everything after --ros-args).
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
         ros_args: Vec<String>,
@@ -182,10 +185,10 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Command::Embed { text, model_dir, checkpoint, json } => embed::run(&text, model_dir.as_deref(), checkpoint.as_deref(), json)?,
-        Command::Serve { config, checkpoint, run_for_s, ros_args } => {
+        Command::Serve { config, checkpoint, run_for_s, stats_json, ros_args } => {
             let node_config = playfusion::ros::node_config::NodeConfig::from_yaml_file(&config)?;
             let ros_args = playfusion::ros::node::RosArgs::parse(&ros_args)?;
-            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, ros_args, run_for_s })?;
+            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, ros_args, run_for_s, stats_json })?;
         }
         Command::InspectCheckpoint { file } => {
             let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;

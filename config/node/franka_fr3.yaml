@@ -25,6 +25,9 @@ replan_margin_ms: 30            # added to the measured inference latency when s
 max_instruction_bytes: 1024
 warn_interval_s: 5
 use_sim_time: false
+continuous_replanning: false   # true: re-plan as soon as each plan arrives
+inference_threads: 1           # libtorch threads; leaves a core to the control loop
+realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
 scheduler:
   blend: {mode: linear, window_s: 0.2}   # none | linear {window_s} | ensemble {decay}
   tracking_bandwidth_hz: 4.0

@@ -4,6 +4,7 @@
 
 pub mod convert;
 pub mod inference;
+pub mod loop_stats;
 pub mod messages;
 pub mod node;
 pub mod node_config;

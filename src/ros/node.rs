@@ -7,6 +7,7 @@
 
 use super::convert::{clean_instruction, image_to_rgb, joint_state_to_state};
 use super::inference::{self, Plan, Planner, Request, RequestSlot};
+use super::loop_stats::LoopStats;
 use super::messages::*;
 use super::node_config::NodeConfig;
 use crate::checkpoint;
@@ -56,6 +57,8 @@ pub struct ServeOptions {
     pub ros_args: RosArgs,
     /// Stop after this long (tests and benchmarks); None runs until SIGINT / SIGTERM.
     pub run_for_s: Option<f64>,
+    /// Write loop timing statistics (loop_stats.rs) here on exit.
+    pub stats_json: Option<PathBuf>,
 }
 
 /// Counters reported in PolicyStatus and diagnostics.
@@ -219,7 +222,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
     let remaps = &opts.ros_args.remaps;
     let sensor_qos = QosProfile::subscription_default();
-    let reliable = QosProfile::publisher_default();
+    // Reliable, but a full send window fails the write at once instead of blocking the control loop.
+    let reliable = QosProfile::publisher_default().reliability(ros2_client::qos::Reliability::Reliable { when_full: ros2_client::qos::WhenFull::Fail });
     let command_qos = reliable.clone().history(ros2_client::qos::History::KeepLast { depth: 1 });
     macro_rules! topic {
         ($t:expr, $pkg:expr, $ty:expr, $qos:expr) => {
@@ -331,14 +335,34 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps };
     let worker = inference::spawn(planner, slot.clone(), plan_tx);
 
+    tch::set_num_threads(cfg.inference_threads);
+    if cfg.realtime_priority > 0 {
+        raise_priority(cfg.realtime_priority);
+    }
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
-    let result = control_loop(&cfg, &model, &out, &shared, &clock, &slot, &plan_rx, &stop, opts.run_for_s, &checkpoint_name);
+    let mut stats = LoopStats::default();
+    let result = control_loop(&cfg, &model, &out, &shared, &clock, &slot, &plan_rx, &stop, opts.run_for_s, &checkpoint_name, &mut stats);
     slot.close();
+    if let Some(path) = &opts.stats_json {
+        std::fs::write(path, serde_json::to_string_pretty(&stats.summary(cfg.control_rate_hz))?)?;
+    }
     let _ = worker.join();
     tracing::info!("node stopped");
     result
+}
+
+/// Puts the calling (control) thread on SCHED_FIFO at `priority`, or says why it could not.
+fn raise_priority(priority: i32) {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: plain libc call on the current thread with a valid sched_param.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!("control loop runs at SCHED_FIFO priority {priority}");
+    } else {
+        tracing::warn!("cannot raise the control loop to SCHED_FIFO {priority} (error {rc}: needs CAP_SYS_NICE or an rtprio limit); running at normal priority, expect more jitter under load");
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -353,6 +377,7 @@ fn control_loop(
     stop: &AtomicBool,
     run_for_s: Option<f64>,
     checkpoint_name: &str,
+    stats: &mut LoopStats,
 ) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / cfg.control_rate_hz);
     let started_at = Instant::now();
@@ -370,7 +395,11 @@ fn control_loop(
         if deadline > now_i {
             let wait = deadline - now_i;
             if wait > Duration::from_micros(300) {
-                std::thread::sleep(wait - Duration::from_micros(200));
+                let target = wait - Duration::from_micros(200);
+                let t_sleep = Instant::now();
+                std::thread::sleep(target);
+                let overshoot = t_sleep.elapsed().saturating_sub(target).as_secs_f64() * 1e3;
+                stats.sleep_overshoot_ms_max = stats.sleep_overshoot_ms_max.max(overshoot);
             }
             while Instant::now() < deadline {
                 std::hint::spin_loop();
@@ -378,8 +407,13 @@ fn control_loop(
         } else if now_i - deadline > period * 4 {
             deadline = now_i; // fell far behind (suspended): re-anchor instead of bursting
         }
+        let woke = Instant::now();
+        if woke > deadline {
+            stats.late_ms_max = stats.late_ms_max.max((woke - deadline).as_secs_f64() * 1e3);
+        }
         let now = clock.now_s();
         let mut s = shared.lock().expect("state lock");
+        stats.lock_ms_max = stats.lock_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
         if scheduler.is_none() {
             if let Some(j) = s.buffer.latest_state() {
                 let (arm, grip) = j.state.split_at(j.state.len() - 1);
@@ -397,7 +431,10 @@ fn control_loop(
                         match sch.accept(plan.chunk.clone(), now) {
                             Ok(()) => {
                                 s.counters.chunks_planned += 1;
+                                stats.chunk((now - plan.chunk.t_obs_s) * 1e3, plan.inference_ms);
+                                let t_pub = Instant::now();
                                 publish_chunk(out, cfg, model, &plan, now);
+                                stats.chunk_publish_ms_max = stats.chunk_publish_ms_max.max(t_pub.elapsed().as_secs_f64() * 1e3);
                             }
                             Err(e) => {
                                 s.counters.plan_errors += 1;
@@ -443,7 +480,8 @@ fn control_loop(
                 streaming = true;
                 let new_instruction = s.instruction_version != planned_version;
                 let lead = latency_s + cfg.replan_margin_ms / 1e3;
-                if new_instruction || (!in_flight && (sch.is_holding() || sch.replan_due(now, model.action_horizon as usize, lead))) {
+                let due = cfg.continuous_replanning || sch.is_holding() || sch.replan_due(now, model.action_horizon as usize, lead);
+                if new_instruction || (!in_flight && due) {
                     match s.buffer.window(model.obs_horizon as usize, model.dt_s, now, max_age, cfg.max_camera_joint_skew_ms / 1e3) {
                         Ok(window) => {
                             if slot.submit(Request { window, instruction: text.to_string() }) {
@@ -462,11 +500,16 @@ fn control_loop(
         let last_error = s.last_error.clone();
         drop(s);
         if streaming {
+            let t_tick = Instant::now();
             let cmd = sch.tick(now);
+            stats.tick(t_tick.elapsed().as_secs_f64() * 1e3);
+            let t_pub = Instant::now();
             let _ = out.command.publish(Float64MultiArray {
                 layout: MultiArrayLayout { dim: vec![MultiArrayDimension { label: "joints".into(), size: cmd.joints.len() as u32, stride: cmd.joints.len() as u32 }], data_offset: 0 },
                 data: cmd.joints,
             });
+            stats.publish_ms_max = stats.publish_ms_max.max(t_pub.elapsed().as_secs_f64() * 1e3);
+            stats.published();
             if (cmd.gripper_m - last_gripper).abs() > 1e-4 || last_gripper.is_nan() {
                 let _ = out.gripper.publish(Float64 { data: cmd.gripper_m });
                 last_gripper = cmd.gripper_m;
@@ -519,6 +562,7 @@ fn control_loop(
                 }],
             });
         }
+        stats.iteration_ms_max = stats.iteration_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
     }
     Ok(())
 }

@@ -75,6 +75,14 @@ pub struct NodeConfig {
     pub warn_interval_s: f64,
     /// Follow /clock instead of the wall clock.
     pub use_sim_time: bool,
+    /// Re-plan as soon as the previous plan arrives instead of when the executed part runs low (ACT-style
+    /// querying for temporal ensembling; also the stress case of the benchmarks).
+    pub continuous_replanning: bool,
+    /// libtorch threads for inference; the default 1 leaves a core to the control loop on small machines.
+    pub inference_threads: i32,
+    /// SCHED_FIFO priority of the control loop (1-99; 0 keeps the normal scheduler). Needs CAP_SYS_NICE
+    /// or an rtprio limit; without it the node warns once and runs at normal priority.
+    pub realtime_priority: i32,
     pub scheduler: SchedulerConfig,
 }
 
@@ -98,6 +106,9 @@ impl Default for NodeConfig {
             max_instruction_bytes: 1024,
             warn_interval_s: 5.0,
             use_sim_time: false,
+            continuous_replanning: false,
+            inference_threads: 1,
+            realtime_priority: 80,
             scheduler: SchedulerConfig::default(),
         }
     }
@@ -130,6 +141,12 @@ impl NodeConfig {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(bad(field, v.to_string(), "must be a positive number"));
             }
+        }
+        if !(0..=99).contains(&self.realtime_priority) {
+            return Err(bad("realtime_priority", self.realtime_priority.to_string(), "must be in 0..=99"));
+        }
+        if self.inference_threads < 1 {
+            return Err(bad("inference_threads", self.inference_threads.to_string(), "must be >= 1"));
         }
         if self.inference_steps == 0 {
             return Err(bad("inference_steps", "0".into(), "must be >= 1"));

@@ -20,8 +20,13 @@ ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 
 
 class FakeRobot(Node):
-    def __init__(self, name="fake_franka", image_size=(48, 64), encoding="rgb8"):
+    def __init__(self, name="fake_franka", image_size=(48, 64), encoding="rgb8", sim_time_start=None):
         super().__init__(name)
+        self.sim_start, self.wall_start = sim_time_start, time.monotonic()
+        if sim_time_start is not None:
+            from rosgraph_msgs.msg import Clock
+            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self.create_timer(0.01, lambda: self.clock_pub.publish(Clock(clock=self.stamp())))
         self.lock = threading.Lock()
         self.commands, self.chunks, self.statuses, self.diagnostics, self.trajectories, self.gripper = [], [], [], [], [], []
         self.publish_joints = True
@@ -42,6 +47,14 @@ class FakeRobot(Node):
         self.create_timer(0.02, self._joints)
         self.rng = np.random.default_rng(0)
 
+    def stamp(self):
+        """Header stamp: wall time, or simulated time advancing from `sim_time_start`."""
+        if self.sim_start is None:
+            return self.get_clock().now().to_msg()
+        from builtin_interfaces.msg import Time
+        t = self.sim_start + (time.monotonic() - self.wall_start)
+        return Time(sec=int(t), nanosec=int((t % 1) * 1e9))
+
     def _record(self, store, msg):
         with self.lock:
             store.append((time.monotonic(), msg))
@@ -52,7 +65,7 @@ class FakeRobot(Node):
         h, w = self.image_size
         ch = 1 if self.encoding == "mono8" else 3
         msg = Image(height=h, width=w, encoding=self.encoding, step=w * ch)
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self.stamp()
         msg.data = (self.rng.random(h * w * ch) * 255).astype(np.uint8).tobytes()
         self.image_pub.publish(msg)
 
@@ -61,7 +74,7 @@ class FakeRobot(Node):
         pos = list(positions or HOME) + [0.02, 0.02, 1.0]
         order = self.rng.permutation(len(names))
         msg = JointState(name=[names[i] for i in order], position=[float(pos[i]) for i in order])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self.stamp()
         return msg
 
     def _joints(self):

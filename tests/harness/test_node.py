@@ -27,7 +27,7 @@ def checkpoint(run, tmp_path_factory):
 
 
 def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
     env.pop("LD_LIBRARY_PATH", None)
     return subprocess.Popen([str(playfusion_bin), "serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), *extra],
                             cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)

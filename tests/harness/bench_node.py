@@ -1,0 +1,78 @@
+"""Benchmark of the running node (not a test; launch_scripts/bench.sh runs it): `playfusion serve` with
+the cpu preset against the stand-in robot over DDS, re-planning back to back (continuous_replanning),
+at 100 Hz and 500 Hz with DDIM 10 and at 100 Hz with DDPM 50. Reports the node's own loop statistics:
+command interval p50 / p99 / max, gaps over two periods, inference time, observation-to-command
+latency, CPU use and peak memory."""
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import yaml
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from robot import RobotRunner  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+EXE = ROOT / "target" / "release" / "playfusion"
+OUT = ROOT / ".cache" / "bench"
+
+
+def sleep_loop_reference(rate, seconds):
+    """The machine's own floor: a plain sleep loop at `rate`, no work, in this process (same run)."""
+    period, intervals, last = 1.0 / rate, [], time.monotonic()
+    deadline, end = last, last + seconds
+    while last < end:
+        deadline += period
+        time.sleep(max(0.0, deadline - time.monotonic()))
+        now = time.monotonic()
+        intervals.append((now - last) * 1e3)
+        last = now
+    intervals.sort()
+    return intervals[len(intervals) // 2], intervals[int(len(intervals) * 0.99)], intervals[-1], sum(x > 2e3 / rate for x in intervals)
+
+
+def main():
+    OUT.mkdir(parents=True, exist_ok=True)
+    ckpt = OUT / "node_policy" / "demo_policy.safetensors"
+    if not ckpt.exists():
+        subprocess.run([str(EXE), "demo", "--steps", "20", "--out", str(ckpt.parent)], cwd=ROOT, check=True, capture_output=True)
+    base = yaml.safe_load((ROOT / "config/node/franka_fr3.yaml").read_text())
+    os.environ["ROS_DOMAIN_ID"] = "77"
+    runner = RobotRunner(image_size=(96, 96))
+    rows = []
+    try:
+        plan = [(100, "ddim", 10), (500, "ddim", 10), (100, "ddpm", 50)]
+        if len(sys.argv) > 1:
+            plan = plan[: int(sys.argv[1])]
+        for rate, sampler, steps in plan:
+            cfg = dict(base, control_rate_hz=rate, sampler=sampler, inference_steps=steps, continuous_replanning=True)
+            cfg_path = OUT / f"node_{rate}_{sampler}.yaml"
+            cfg_path.write_text(yaml.safe_dump(cfg))
+            stats = OUT / f"node_{rate}_{sampler}.json"
+            env = dict(os.environ, RUST_LOG="warn")
+            node = subprocess.Popen([str(EXE), "serve", "--config", str(cfg_path), "--checkpoint", str(ckpt), "--run-for-s", "25",
+                                     "--stats-json", str(stats)], cwd=ROOT, env=env)
+            time.sleep(4)
+            runner.robot.say("open the microwave")
+            node.wait(timeout=60)
+            s = json.loads(stats.read_text())
+            s.update(sampler=f"{sampler.upper()} {steps}")
+            rows.append(s)
+    finally:
+        runner.close()
+    for rate in [100, 500]:
+        p50, p99, mx, gaps = sleep_loop_reference(rate, 20)
+        print(f"reference: plain Python sleep loop at {rate} Hz, idle machine, 20 s: interval p50 {p50:.3f} / p99 {p99:.3f} / max {mx:.2f} ms, {gaps} gaps > 2 periods")
+    print("| rate | sampler | chunks | inference ms (median) | obs-to-command ms (median) | interval p50 / p99 / max ms | gaps > 2 periods | CPU (cores) | peak RSS |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for s in rows:
+        cores = s["cpu_seconds"] / max(s["streaming_seconds"], 1e-9)
+        print(f"| {s['control_rate_hz']:.0f} Hz | {s['sampler']} | {s['chunks']} | {s['inference_ms_median']:.1f} | {s['obs_to_command_ms_median']:.1f} | "
+              f"{s['interval_ms_p50']:.3f} / {s['interval_ms_p99']:.3f} / {s['interval_ms_max']:.2f} | {s['gaps_over_two_periods']} | {cores:.2f} | {s['peak_rss_mib']:.0f} MiB |")
+
+
+if __name__ == "__main__":
+    main()

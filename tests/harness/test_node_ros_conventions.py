@@ -1,0 +1,42 @@
+"""ROS conventions of the node: parameters readable through the standard parameter services, and
+use_sim_time (the node follows /clock: with simulated stamps it runs only if it uses simulated time)."""
+import os
+import signal
+import time
+
+import pytest
+from rcl_interfaces.srv import GetParameters
+
+from robot import RobotRunner
+from test_node import checkpoint, last_status, start_node, wait_for  # noqa: F401  (fixture re-use)
+
+
+@pytest.fixture(scope="module")
+def sim_system(playfusion_bin, root, checkpoint):  # noqa: F811
+    domain = 140 + os.getpid() % 50
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_sim", "-r", "__ns:=/lab", "-p", "use_sim_time:=true")
+    runner = RobotRunner(sim_time_start=1000.0)
+    yield node, runner.robot
+    runner.close()
+    node.send_signal(signal.SIGINT)
+    node.wait(timeout=10)
+
+
+def test_follows_sim_time_and_exposes_parameters(sim_system):
+    node, robot = sim_system
+    wait_for(lambda: last_status(robot), 30, "PolicyStatus")
+    robot.say("open the microwave")
+    status = wait_for(lambda: (lambda s: s if s and s.state_name == "RUNNING" else None)(last_status(robot)), 30, "RUNNING on sim time")
+    assert 1000 <= status.stamp.sec < 1100, f"status stamped in simulated time, got {status.stamp.sec}"
+    client = robot.create_client(GetParameters, "/lab/pf_sim/get_parameters")
+    assert client.wait_for_service(timeout_sec=10), "parameter services of the remapped node /lab/pf_sim"
+    future = client.call_async(GetParameters.Request(names=["control_rate_hz", "topics.joint_states", "use_sim_time", "scheduler.tracking_bandwidth_hz"]))
+    deadline = time.monotonic() + 10
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    values = future.result().values
+    assert values[0].double_value == 100.0
+    assert values[1].string_value == "/joint_states"
+    assert values[2].bool_value is True
+    assert values[3].double_value == 4.0
