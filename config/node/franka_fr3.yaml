@@ -25,6 +25,7 @@ replan_margin_ms: 30            # added to the measured inference latency when s
 max_instruction_bytes: 1024
 warn_interval_s: 5
 use_sim_time: false
+language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv
 continuous_replanning: false   # true: re-plan as soon as each plan arrives
 inference_threads: 1           # libtorch threads; leaves a core to the control loop
 realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)

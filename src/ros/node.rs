@@ -206,7 +206,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     if model.action_dim as usize != cfg.arm_joint_names.len() + 1 {
         anyhow::bail!("{}: the checkpoint drives {} arm joints, arm_joint_names lists {}", opts.config_path.display(), model.action_dim - 1, cfg.arm_joint_names.len());
     }
-    let encoder = SentenceEncoder::load(None, tch::Device::Cpu)?;
+    let encoder = SentenceEncoder::load(cfg.language_model_dir.as_deref(), tch::Device::Cpu)?;
     let checkpoint_name = opts.checkpoint.display().to_string();
 
     // ROS entities.

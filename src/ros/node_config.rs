@@ -75,6 +75,8 @@ pub struct NodeConfig {
     pub warn_interval_s: f64,
     /// Follow /clock instead of the wall clock.
     pub use_sim_time: bool,
+    /// all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then the project venv.
+    pub language_model_dir: Option<std::path::PathBuf>,
     /// Re-plan as soon as the previous plan arrives instead of when the executed part runs low (ACT-style
     /// querying for temporal ensembling; also the stress case of the benchmarks).
     pub continuous_replanning: bool,
@@ -106,6 +108,7 @@ impl Default for NodeConfig {
             max_instruction_bytes: 1024,
             warn_interval_s: 5.0,
             use_sim_time: false,
+            language_model_dir: None,
             continuous_replanning: false,
             inference_threads: 1,
             realtime_priority: 80,
