@@ -114,13 +114,13 @@ impl Shared {
     }
 }
 
-/// Node clock: wall time, or the latest /clock.
+/// The node's clock: wall time, or the latest /clock.
 #[derive(Clone)]
-struct Clock {
+struct NodeClock {
     sim_ns: Option<Arc<AtomicI64>>,
 }
 
-impl Clock {
+impl NodeClock {
     fn now_s(&self) -> f64 {
         match &self.sim_ns {
             Some(ns) => ns.load(Ordering::Relaxed) as f64 * 1e-9,
@@ -129,7 +129,7 @@ impl Clock {
     }
 }
 
-fn stamp_s(t: &Time, clock: &Clock) -> f64 {
+fn stamp_s(t: &Time, clock: &NodeClock) -> f64 {
     let ns = t.to_nanos();
     if ns == 0 { clock.now_s() } else { ns as f64 * 1e-9 }
 }
@@ -241,7 +241,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let instruction_sub = node.create_subscription::<StringMsg>(&t, Some(reliable.clone()))?;
     let clock_sub = if cfg.use_sim_time {
         let t = topic!("/clock", "rosgraph_msgs", "Clock", sensor_qos);
-        Some(node.create_subscription::<super::messages::Clock>(&t, Some(sensor_qos.clone()))?)
+        Some(node.create_subscription::<Clock>(&t, Some(sensor_qos.clone()))?)
     } else {
         None
     };
@@ -257,7 +257,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
     tracing::info!("node {} up on ROS domain {domain_id}, checkpoint {checkpoint_name}", node.fully_qualified_name());
 
-    let clock = Clock { sim_ns: clock_sub.as_ref().map(|_| Arc::new(AtomicI64::new(0))) };
+    let clock = NodeClock { sim_ns: clock_sub.as_ref().map(|_| Arc::new(AtomicI64::new(0))) };
     let capacity = (model.obs_horizon as usize + 2) * 8;
     let shared = Arc::new(Mutex::new(Shared {
         buffer: ObservationBuffer::new(model.cameras.iter().map(|c| c.name.clone()).collect(), capacity),
@@ -371,7 +371,7 @@ fn control_loop(
     model: &crate::config::ModelConfig,
     out: &Outputs,
     shared: &Mutex<Shared>,
-    clock: &Clock,
+    clock: &NodeClock,
     slot: &RequestSlot,
     plans: &mpsc::Receiver<anyhow::Result<Plan>>,
     stop: &AtomicBool,
