@@ -7,6 +7,7 @@ pub mod config;
 pub mod control;
 pub mod model;
 pub mod synthetic;
+pub mod data;
 pub mod demo;
 pub mod embed;
 pub mod optimizer;

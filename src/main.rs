@@ -119,8 +119,30 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
         ros_args: Vec<String>,
     },
+    /// Play-data tools.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
     /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
     InspectCheckpoint { file: PathBuf },
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Topics, types, counts, rates and time spans of rosbag2 recordings (MCAP or sqlite3), with a
+    /// decode check of every image, joint-state and command message.
+    Inspect {
+        /// Bag folders (with metadata.yaml) or single .mcap / .db3 files.
+        #[arg(required = true)]
+        bags: Vec<PathBuf>,
+        /// Also check a hindsight-annotations YAML against these bags (segment bag names are the bags'
+        /// folder or file names).
+        #[arg(long)]
+        annotations: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -189,6 +211,33 @@ fn main() -> anyhow::Result<()> {
             let node_config = playfusion::ros::node_config::NodeConfig::from_yaml_file(&config)?;
             let ros_args = playfusion::ros::node::RosArgs::parse(&ros_args)?;
             playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, ros_args, run_for_s, stats_json })?;
+        }
+        Command::Dataset { command: DatasetCommand::Inspect { bags, annotations, json } } => {
+            let reports = bags.iter().map(|b| playfusion::data::inspect::inspect(b)).collect::<Result<Vec<_>, _>>()?;
+            if let Some(path) = annotations {
+                let durations = bags
+                    .iter()
+                    .zip(&reports)
+                    .map(|(b, r)| (b.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(), r.duration_s))
+                    .collect();
+                let a = playfusion::data::annotations::Annotations::from_yaml_file(&path)?;
+                a.validate(&path, &durations)?;
+                let distinct: std::collections::BTreeSet<&str> = a.segments.iter().map(|s| s.instruction.as_str()).collect();
+                eprintln!("{}: {} segments, {} distinct instructions, all within their bags", path.display(), a.segments.len(), distinct.len());
+            }
+            if json {
+                println!("{}", serde_json::to_string_pretty(&reports)?);
+            } else {
+                for r in &reports {
+                    println!("{} ({:.1} s)", r.path, r.duration_s);
+                    for t in &r.topics {
+                        println!("  {:<40} {:<34} {:>6} msgs {:>7.1} Hz  {}", t.name, t.type_name, t.count, t.rate_hz, t.detail.as_deref().unwrap_or(""));
+                        if let Some(e) = &t.first_error {
+                            println!("    {} undecodable, first: {e}", t.undecodable);
+                        }
+                    }
+                }
+            }
         }
         Command::InspectCheckpoint { file } => {
             let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;

@@ -166,3 +166,13 @@ pub struct Clock {
     pub clock: Time,
 }
 impl Message for Clock {}
+
+/// sensor_msgs/CompressedImage (JPEG or PNG; real robots often record these).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    #[serde(with = "serde_bytes")]
+    pub data: Vec<u8>,
+}
+impl Message for CompressedImage {}

@@ -1,0 +1,110 @@
+"""rosbag2 reading: bags written by the Python `rosbags` library (MCAP and sqlite3; raw and compressed
+images, joint states, commands) are read by `playfusion dataset inspect` with the right topics, types,
+counts, rates, spans and contents; a truncated or foreign file is refused with a message naming it."""
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image as PILImage
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+TS = get_typestore(Stores.ROS2_KILTED)
+T0 = 1_700_000_000 * 10**9
+ARM = [f"fr3_joint{i}" for i in range(1, 8)]
+
+
+def msg(type_name, **kw):
+    return TS.types[type_name](**kw)
+
+
+def header(t_ns):
+    return msg("std_msgs/msg/Header", stamp=msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="")
+
+
+def write_bag(path, plugin):
+    """3 s of play: 30 raw images (10 Hz), 30 PNG images, 150 joint states (50 Hz), 30 commands."""
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        img = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
+        png = w.add_connection("/camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage", typestore=TS)
+        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
+        cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
+        layout = msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0)
+        for k in range(150):
+            t = T0 + k * 20_000_000
+            q = np.array([0.01 * k] + [0.0] * 6 + [0.02, 0.02], dtype=np.float64)
+            m = msg("sensor_msgs/msg/JointState", header=header(t), name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], position=q,
+                    velocity=np.zeros(0), effort=np.zeros(0))
+            w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
+            if k % 5 == 0:
+                pixels = np.full((24, 32, 3), k, dtype=np.uint8)
+                m = msg("sensor_msgs/msg/Image", header=header(t), height=24, width=32, encoding="rgb8", is_bigendian=0, step=96, data=pixels.ravel())
+                w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
+                buf = io.BytesIO()
+                PILImage.fromarray(pixels).save(buf, format="PNG")
+                m = msg("sensor_msgs/msg/CompressedImage", header=header(t), format="png", data=np.frombuffer(buf.getvalue(), dtype=np.uint8))
+                w.write(png, t, TS.serialize_cdr(m, "sensor_msgs/msg/CompressedImage"))
+                m = msg("std_msgs/msg/Float64MultiArray", layout=layout, data=np.arange(7, dtype=np.float64))
+                w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))
+
+
+@pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_inspect_reads_both_storage_formats(run, tmp_path, plugin):
+    bag = tmp_path / f"play_{plugin.name.lower()}"
+    write_bag(bag, plugin)
+    proc = run("dataset", "inspect", "--json", str(bag))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)[0]
+    topics = {t["name"]: t for t in report["topics"]}
+    assert abs(report["duration_s"] - 2.98) < 1e-6
+    js = topics["/joint_states"]
+    assert js["type_name"] == "sensor_msgs/msg/JointState" and js["count"] == 150 and js["undecodable"] == 0
+    assert abs(js["rate_hz"] - 50.0) < 1e-6
+    assert js["detail"] == ",".join(ARM + ["fr3_finger_joint1", "fr3_finger_joint2"])
+    raw = topics["/camera/image_raw"]
+    assert raw["count"] == 30 and raw["detail"] == "32x24 rgb8" and abs(raw["rate_hz"] - 10.0) < 1e-6
+    assert topics["/camera/image_raw/compressed"]["detail"] == "png"
+    assert topics["/playfusion/joint_command"]["detail"] == "7 values"
+    # The single storage file works too.
+    single = next(bag.glob("*.mcap")) if plugin == StoragePlugin.MCAP else next(bag.glob("*.db3"))
+    proc = run("dataset", "inspect", "--json", str(single))
+    assert proc.returncode == 0, proc.stderr
+    assert sum(t["count"] for t in json.loads(proc.stdout)[0]["topics"]) == 240
+
+
+def test_truncated_and_foreign_files_are_refused_with_their_name(run, tmp_path):
+    bag = tmp_path / "play"
+    write_bag(bag, StoragePlugin.MCAP)
+    mcap = next(bag.glob("*.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    proc = run("dataset", "inspect", str(cut))
+    assert proc.returncode != 0 and "cut.mcap" in proc.stderr and "truncated or corrupt" in proc.stderr
+    foreign = tmp_path / "notes.txt"
+    foreign.write_text("hello")
+    proc = run("dataset", "inspect", str(foreign))
+    assert proc.returncode != 0 and "notes.txt" in proc.stderr and "not a rosbag2 recording" in proc.stderr
+    empty_dir = tmp_path / "empty"
+    empty_dir.mkdir()
+    proc = run("dataset", "inspect", str(empty_dir))
+    assert proc.returncode != 0 and "metadata.yaml" in proc.stderr
+
+
+def test_annotations_are_checked_against_the_bags(run, tmp_path):
+    bag = tmp_path / "play_0"
+    write_bag(bag, StoragePlugin.MCAP)
+    good = tmp_path / "annotations.yaml"
+    good.write_text("segments:\n  - {bag: play_0, start: 0.0, end: 1.5, instruction: open the microwave}\n"
+                    "  - {bag: play_0, start: 1.0, end: 2.9, instruction: open the microwave and then switch on the light}\n")
+    proc = run("dataset", "inspect", str(bag), "--annotations", str(good))
+    assert proc.returncode == 0, proc.stderr
+    assert "2 segments, 2 distinct instructions" in proc.stderr
+    bad = tmp_path / "late.yaml"
+    bad.write_text("segments:\n  - {bag: play_0, start: 2.0, end: 31.2, instruction: turn on the light}\n")
+    proc = run("dataset", "inspect", str(bag), "--annotations", str(bad))
+    assert proc.returncode != 0 and "late.yaml segment 0: ends at 31.2 s, after the end of bag 'play_0' at 3.0 s" in proc.stderr
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("segments:\n  - {bag: play_0, start: 0.0, end: 1.0, instruction: ''}\n")
+    proc = run("dataset", "inspect", str(bag), "--annotations", str(empty))
+    assert proc.returncode != 0 and "empty instruction" in proc.stderr
