@@ -143,6 +143,17 @@ enum DatasetCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Align, resample and cache play recordings for training (see config/dataset/).
+    Import {
+        /// Dataset config (YAML): bags, annotations, topics, joints, dt.
+        #[arg(long)]
+        config: PathBuf,
+        /// Cache folder to write.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -236,6 +247,19 @@ fn main() -> anyhow::Result<()> {
                             println!("    {} undecodable, first: {e}", t.undecodable);
                         }
                     }
+                }
+            }
+        }
+        Command::Dataset { command: DatasetCommand::Import { config, out, json } } => {
+            let summaries = playfusion::data::import::import_dataset(&config, &out)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summaries)?);
+            } else {
+                let steps: usize = summaries.iter().map(|s| s.steps).sum();
+                let hours: f64 = summaries.iter().map(|s| s.duration_s).sum::<f64>() / 3600.0;
+                println!("{}: {} episodes, {steps} steps, {hours:.3} h", out.display(), summaries.len());
+                for s in &summaries {
+                    println!("  {}: {} steps ({:.1} s), {} segments, rates {:?}, {} unsorted / {} duplicate stamps", s.bag, s.steps, s.duration_s, s.segments, s.rates_hz, s.warnings.unsorted_stamps, s.warnings.duplicate_stamps);
                 }
             }
         }

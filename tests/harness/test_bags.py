@@ -108,3 +108,76 @@ def test_annotations_are_checked_against_the_bags(run, tmp_path):
     empty.write_text("segments:\n  - {bag: play_0, start: 0.0, end: 1.0, instruction: ''}\n")
     proc = run("dataset", "inspect", str(bag), "--annotations", str(empty))
     assert proc.returncode != 0 and "empty instruction" in proc.stderr
+
+
+def dataset_config(tmp_path, bag_name="play_0", **overrides):
+    cfg = {
+        "bags": [bag_name], "annotations": "annotations.yaml",
+        "cameras": {"front": {"topic": "/camera/image_raw", "height": 12, "width": 16}},
+        "joint_states_topic": "/joint_states", "command_topic": "/playfusion/joint_command", "gripper_command_topic": None,
+        "arm_joint_names": ARM, "gripper_joint_names": ["fr3_finger_joint1", "fr3_finger_joint2"], "dt_s": 0.1,
+    }
+    cfg.update(overrides)
+    (tmp_path / "annotations.yaml").write_text(f"segments:\n  - {{bag: {bag_name}, start: 0.5, end: 1.5, instruction: open the microwave}}\n")
+    path = tmp_path / "dataset.yaml"
+    path.write_text(json.dumps(cfg))  # JSON is YAML
+    return path
+
+
+@pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_import_aligns_resamples_and_caches_exactly(run, tmp_path, plugin):
+    write_bag(tmp_path / "play_0", plugin)
+    out = tmp_path / "cache"
+    proc = run("dataset", "import", "--config", str(dataset_config(tmp_path)), "--out", str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)[0]
+    assert summary["steps"] == 30 and summary["segments"] == 1
+    assert abs(summary["rates_hz"]["/joint_states"] - 50.0) < 1e-6
+    index = json.loads((out / "dataset.json").read_text())
+    assert index["episodes"] == ["play_0"] and index["state_dim"] == 8 and index["action_dim"] == 8
+    states = np.fromfile(out / "play_0" / "states.f32", dtype="<f4").reshape(30, 8)
+    # joint 1 moves 0.01 rad per 20 ms joint state: 0.05 rad per 0.1 s step; fingers sum to 0.04 m.
+    np.testing.assert_allclose(states[:, 0], 0.05 * np.arange(30), atol=1e-6)
+    np.testing.assert_allclose(states[:, 7], 0.04, atol=1e-7)
+    actions = np.fromfile(out / "play_0" / "actions.f32", dtype="<f4").reshape(30, 8)
+    np.testing.assert_allclose(actions[:, :7], np.tile(np.arange(7), (30, 1)))
+    np.testing.assert_allclose(actions[:, 7], 0.04, atol=1e-7)  # no gripper command: measured width
+    frames = np.fromfile(out / "play_0" / "camera_front.u8", dtype=np.uint8).reshape(30, 12, 16, 3)
+    # frame k (pixel value 5k) is the newest at or before step k; resizing a flat image keeps its value.
+    assert [int(f[0, 0, 0]) for f in frames] == [5 * k for k in range(30)]
+    ep = json.loads((out / "play_0" / "index.json").read_text())
+    assert ep["segments"] == [{"start": 5, "end": 15, "instruction": "open the microwave"}]
+
+
+def test_import_refuses_bad_inputs_with_bag_topic_and_time(run, tmp_path):
+    write_bag(tmp_path / "play_0", StoragePlugin.MCAP)
+    out = tmp_path / "cache"
+    cfg = dataset_config(tmp_path, cameras={"front": {"topic": "/camera/missing", "height": 12, "width": 16}})
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
+    assert proc.returncode != 0 and "bag play_0: topic /camera/missing is missing" in proc.stderr
+    cfg = dataset_config(tmp_path, arm_joint_names=ARM[:6] + ["panda_joint7"])
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
+    assert proc.returncode != 0 and "bag play_0 topic /joint_states at 0.000 s" in proc.stderr and "lacks joint 'panda_joint7'" in proc.stderr
+    cfg = dataset_config(tmp_path, cameras={"front": {"topic": "/camera/image_raw/compressed", "height": 12, "width": 16}})
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
+    assert proc.returncode == 0, "compressed PNG frames decode: " + proc.stderr
+    # An image whose size changes mid-recording.
+    bag = tmp_path / "resized"
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        img = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
+        for k, (h, wd) in enumerate([(24, 32), (24, 32), (48, 64)]):
+            t = T0 + k * 100_000_000
+            m = msg("sensor_msgs/msg/Image", header=header(t), height=h, width=wd, encoding="rgb8", is_bigendian=0, step=wd * 3, data=np.zeros(h * wd * 3, dtype=np.uint8))
+            w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
+        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
+        cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
+        for k in range(3):
+            t = T0 + k * 100_000_000
+            m = msg("sensor_msgs/msg/JointState", header=header(t), name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], position=np.zeros(9), velocity=np.zeros(0), effort=np.zeros(0))
+            w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
+            m = msg("std_msgs/msg/Float64MultiArray", layout=msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0), data=np.zeros(7))
+            w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))
+    cfg = dataset_config(tmp_path, bag_name="resized", bags=["resized"])
+    (tmp_path / "annotations.yaml").write_text("segments:\n  - {bag: resized, start: 0.0, end: 0.1, instruction: x}\n")
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
+    assert proc.returncode != 0 and "at 0.200 s: image size changed from 32x24 to 64x48" in proc.stderr, proc.stderr
