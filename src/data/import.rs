@@ -143,8 +143,12 @@ fn decode_image(m: &RawMessage, cam: &CameraStream, origin_ns: i64) -> Result<(f
 }
 
 /// Imports one bag into `writer`.
-pub fn import_bag(config: &DatasetConfig, bag_path: &Path, name: &str, annotations: &Annotations, writer: &mut EpisodeWriter) -> Result<EpisodeSummary, ImportError> {
+pub fn import_bag(config: &DatasetConfig, bag_path: &Path, name: &str, annotations: &Annotations, annotations_path: &Path, writer: &mut EpisodeWriter) -> Result<EpisodeSummary, ImportError> {
     let bag = Bag::open(bag_path)?;
+    let span = bag.span_s().unwrap_or((0.0, 0.0));
+    let mut durations: BTreeMap<String, f64> = annotations.segments.iter().map(|s| (s.bag.clone(), f64::INFINITY)).collect();
+    durations.insert(name.into(), span.1 - span.0);
+    annotations.validate(annotations_path, &durations)?;
     let origin_ns = bag.messages.first().map_or(0, |m| m.log_time_ns);
     let have: Vec<String> = bag.topics().into_iter().map(|t| t.name).collect();
     let mut needed: Vec<&String> = vec![&config.joint_states_topic, &config.command_topic];
@@ -261,18 +265,15 @@ pub fn import_dataset(config_path: &Path, out: &Path) -> Result<Vec<EpisodeSumma
     let annotations_path = base.join(&config.annotations);
     let annotations = Annotations::from_yaml_file(&annotations_path)?;
     let names: Vec<String> = config.bags.iter().map(|b| b.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default()).collect();
-    let mut durations = BTreeMap::new();
-    for (bag, name) in config.bags.iter().zip(&names) {
-        let span = Bag::open(&base.join(bag))?.span_s().unwrap_or((0.0, 0.0));
-        durations.insert(name.clone(), span.1 - span.0);
-    }
-    annotations.validate(&annotations_path, &durations)?;
+    // Names, spans and instructions now; each segment's end against its bag's length once the bag is read.
+    let unbounded: BTreeMap<String, f64> = names.iter().map(|n| (n.clone(), f64::INFINITY)).collect();
+    annotations.validate(&annotations_path, &unbounded)?;
     let mut writer = EpisodeWriter::new(out).map_err(|e| ImportError::Write { path: out.into(), reason: e.to_string() })?;
     let bar = indicatif::ProgressBar::new(config.bags.len() as u64);
     let mut summaries = Vec::new();
     for (bag, name) in config.bags.iter().zip(&names) {
         bar.set_message(name.clone());
-        summaries.push(import_bag(&config, &base.join(bag), name, &annotations, &mut writer)?);
+        summaries.push(import_bag(&config, &base.join(bag), name, &annotations, &annotations_path, &mut writer)?);
         bar.inc(1);
     }
     bar.finish_and_clear();

@@ -161,6 +161,10 @@ def test_import_refuses_bad_inputs_with_bag_topic_and_time(run, tmp_path):
     cfg = dataset_config(tmp_path, cameras={"front": {"topic": "/camera/image_raw/compressed", "height": 12, "width": 16}})
     proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
     assert proc.returncode == 0, "compressed PNG frames decode: " + proc.stderr
+    cfg = dataset_config(tmp_path)
+    (tmp_path / "annotations.yaml").write_text("segments:\n  - {bag: play_0, start: 1.0, end: 31.2, instruction: turn on the light}\n")
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
+    assert proc.returncode != 0 and "annotations.yaml segment 0: ends at 31.2 s, after the end of bag 'play_0' at 3.0 s" in proc.stderr
     # An image whose size changes mid-recording.
     bag = tmp_path / "resized"
     with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
