@@ -49,7 +49,6 @@ fn meta_json<T: serde::Serialize>(v: &T) -> String {
 
 /// Writes `policy` to `path`.
 pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointError> {
-    let werr = |reason: String| CheckpointError::Write { path: path.into(), reason };
     let c = &policy.config;
     let mut metadata = HashMap::new();
     metadata.insert("format".to_string(), FORMAT.to_string());
@@ -65,8 +64,27 @@ pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointErro
     metadata.insert("language_model".to_string(), LANGUAGE_MODEL.to_string());
     metadata.insert("training_instructions".to_string(), meta_json(&policy.training_instructions));
     let variables: BTreeMap<String, Tensor> = policy.vs.variables().into_iter().collect();
-    let mut buffers = Vec::with_capacity(variables.len());
-    for (name, t) in &variables {
+    write_tensors(&variables, metadata, path)
+}
+
+/// Writes the GCBC baseline (format `playfusion-gcbc`: its weights, model config and normalisers).
+/// Only the trainer reads it back (through its training state); the node serves PlayFusion.
+pub fn save_gcbc(policy: &crate::model::baselines::GcbcPolicy, path: &Path) -> Result<(), CheckpointError> {
+    let mut metadata = HashMap::new();
+    metadata.insert("format".to_string(), "playfusion-gcbc".to_string());
+    metadata.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+    metadata.insert("model_config".to_string(), meta_json(&policy.config));
+    metadata.insert("action_normalizer".to_string(), meta_json(&policy.action_normalizer));
+    metadata.insert("state_normalizer".to_string(), meta_json(&policy.conditioning.state_normalizer));
+    let variables: BTreeMap<String, Tensor> = policy.vs.variables().into_iter().collect();
+    write_tensors(&variables, metadata, path)
+}
+
+/// Writes named tensors (as F32) and string metadata to one safetensors file, atomically.
+pub fn write_tensors(tensors: &BTreeMap<String, Tensor>, metadata: HashMap<String, String>, path: &Path) -> Result<(), CheckpointError> {
+    let werr = |reason: String| CheckpointError::Write { path: path.into(), reason };
+    let mut buffers = Vec::with_capacity(tensors.len());
+    for (name, t) in tensors {
         let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
         let n = t.numel();
         let mut data = vec![0f32; n];
@@ -86,6 +104,25 @@ pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointErro
     }
     safetensors::tensor::serialize_to_file(views, &Some(metadata), &tmp).map_err(|e| werr(e.to_string()))?;
     std::fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
+}
+
+/// Reads every F32 tensor and the metadata of a safetensors file written by `write_tensors`.
+pub fn read_tensors(path: &Path) -> Result<(HashMap<String, String>, BTreeMap<String, Tensor>), CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
+    let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() };
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let file = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
+    let mut out = BTreeMap::new();
+    for (name, view) in file.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(CheckpointError::Shape { path: path.into(), name, file: view.shape().to_vec(), dtype: format!("{:?}", view.dtype()), model: vec![] });
+        }
+        let data: Vec<f32> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+        out.insert(name, Tensor::from_slice(&data).view(shape.as_slice()));
+    }
+    Ok((meta, out))
 }
 
 fn metadata_field<'a>(meta: &'a HashMap<String, String>, path: &Path, key: &str) -> Result<&'a str, CheckpointError> {

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod checkpoint;
+pub mod codebook;
 pub mod config;
 pub mod control;
 pub mod model;
@@ -13,3 +14,4 @@ pub mod embed;
 pub mod optimizer;
 pub mod plot;
 pub mod ros;
+pub mod train;

@@ -4,6 +4,8 @@ use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use playfusion::config::{BetaSchedule, DiffusionConfig, ModelConfig, SamplerKind};
 use playfusion::model::diffusion::NoiseScheduler;
+use playfusion::train::config::TrainConfig;
+use playfusion::train::run::TrainOptions;
 use playfusion::{bench, checkpoint, demo, embed};
 use std::path::PathBuf;
 
@@ -123,6 +125,42 @@ enum Command {
     Dataset {
         #[command(subcommand)]
         command: DatasetCommand,
+    },
+    /// Train PlayFusion (or the GCBC baseline) on an imported play dataset: progress bar, metrics CSV,
+    /// PNG plots, checkpoints (EMA weights) every N steps plus last and best. Ctrl-C saves and stops.
+    Train {
+        /// Train config (YAML), e.g. config/train/cpu.yaml.
+        #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
+        config: Option<PathBuf>,
+        /// Continue the run in this folder exactly where it stopped (its train_config.yaml and
+        /// train_state.safetensors).
+        #[arg(long, value_name = "RUN_DIR")]
+        resume: Option<PathBuf>,
+        /// Stop after this many updates in total, saving the state (as an interruption would).
+        #[arg(long)]
+        stop_after: Option<i64>,
+        /// all-MiniLM-L6-v2 folder (default: $PLAYFUSION_MINILM_DIR, then the bootstrap's copy).
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
+        /// Print the run summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Which language and U-Net codes each instruction uses (the paper's codebook figure), as PNG and JSON.
+    Codebook {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Imported dataset folder whose instructions and windows to run.
+        #[arg(long)]
+        data: PathBuf,
+        /// PNG to write; the JSON goes beside it.
+        #[arg(long, default_value = "codebook.png")]
+        out: PathBuf,
+        /// Windows sampled per instruction.
+        #[arg(long, default_value_t = 16)]
+        windows: usize,
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
     },
     /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
     InspectCheckpoint { file: PathBuf },
@@ -262,6 +300,26 @@ fn main() -> anyhow::Result<()> {
                     println!("  {}: {} steps ({:.1} s), {} segments, rates {:?}, {} unsorted / {} duplicate stamps", s.bag, s.steps, s.duration_s, s.segments, s.rates_hz, s.warnings.unsorted_stamps, s.warnings.duplicate_stamps);
                 }
             }
+        }
+        Command::Train { config, resume, stop_after, model_dir, json } => {
+            let (config, resume) = match (config, resume) {
+                (Some(path), None) => (TrainConfig::from_yaml_file(&path)?, false),
+                (None, Some(dir)) => (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true),
+                _ => unreachable!("clap requires exactly one of --config and --resume"),
+            };
+            let device = tch::Device::cuda_if_available();
+            let s = playfusion::train::run::train(&TrainOptions { config, resume, stop_after, language_model_dir: model_dir, device })?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            } else {
+                println!("{} of {} steps in {:.0} s ({:.0} samples/s median); last checkpoint {}", s.steps_done, s.steps_total, s.wall_s, s.samples_per_s_median.unwrap_or(0.0), s.last_checkpoint.display());
+                if let (Some(u), Some(l)) = (s.untrained, s.last) {
+                    println!("held-out open-loop RMS: {:.4} rad untrained -> {:.4} rad now (best {:.4} at step {})", u.action_rmse_rad, l.action_rmse_rad, s.best_val_action_rmse_rad.unwrap_or(f64::NAN), s.best_step.unwrap_or(0));
+                }
+            }
+        }
+        Command::Codebook { checkpoint, data, out, windows, model_dir } => {
+            playfusion::codebook::run(&checkpoint, &data, &out, windows, model_dir.as_deref())?;
         }
         Command::InspectCheckpoint { file } => {
             let policy = checkpoint::load(&file, tch::Device::Cpu).with_context(|| format!("inspecting {}", file.display()))?;

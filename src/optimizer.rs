@@ -1,9 +1,12 @@
-//! The optimiser every trainer here uses: AdamW (betas 0.95 / 0.999, weight decay 1e-6, as
-//! diffusion_policy), a linear warm-up then cosine decay of the learning rate, and gradient clipping.
+//! The optimiser every trainer here uses: AdamW (Loshchilov and Hutter; betas 0.95 / 0.999, weight decay
+//! 1e-6, as diffusion_policy), a linear warm-up then cosine decay of the learning rate, and global-norm
+//! gradient clipping. Written over tch rather than taken from `tch::nn::AdamW` so its moments can be
+//! saved and restored: `playfusion train --resume` continues bit for bit.
 
-use tch::nn::{self, OptimizerConfig};
+use std::collections::BTreeMap;
+use tch::{nn, Kind, Tensor};
 
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OptimizerSettings {
     /// Peak learning rate (paper: 1e-4 CALVIN, 2.5e-4 Franka Kitchen and real world).
@@ -22,18 +25,35 @@ impl Default for OptimizerSettings {
     }
 }
 
+const EPS: f64 = 1e-8;
+
+/// One trainable variable and its first and second moments.
+struct Slot {
+    name: String,
+    param: Tensor,
+    m: Tensor,
+    v: Tensor,
+}
+
 pub struct Optimizer {
-    opt: nn::Optimizer,
+    slots: Vec<Slot>,
     settings: OptimizerSettings,
     total_steps: i64,
     step: i64,
 }
 
 impl Optimizer {
+    /// AdamW over every trainable variable of `vs`, for a run of `total_steps` (the cosine's length).
     pub fn new(vs: &nn::VarStore, settings: &OptimizerSettings, total_steps: i64) -> Result<Self, tch::TchError> {
-        let adamw = nn::AdamW { beta1: settings.beta1, beta2: settings.beta2, wd: settings.weight_decay, eps: 1e-8, amsgrad: false };
-        let opt = adamw.build(vs, settings.learning_rate)?;
-        Ok(Self { opt, settings: settings.clone(), total_steps: total_steps.max(1), step: 0 })
+        let trainable: Vec<Tensor> = vs.trainable_variables();
+        let mut slots: Vec<Slot> = vs
+            .variables()
+            .into_iter()
+            .filter(|(_, t)| trainable.iter().any(|p| p.data_ptr() == t.data_ptr()))
+            .map(|(name, param)| Slot { m: param.zeros_like(), v: param.zeros_like(), name, param })
+            .collect();
+        slots.sort_by(|a, b| a.name.cmp(&b.name));
+        Ok(Self { slots, settings: settings.clone(), total_steps: total_steps.max(1), step: 0 })
     }
 
     /// Learning rate at `step`: linear warm-up to the peak, then cosine decay to 0 at `total_steps`.
@@ -47,18 +67,75 @@ impl Optimizer {
         peak * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
     }
 
+    /// Updates taken so far.
+    pub fn steps_taken(&self) -> i64 {
+        self.step
+    }
+
     /// One update from `loss`; returns the learning rate used.
-    pub fn step(&mut self, loss: &tch::Tensor) -> f64 {
-        let lr = self.learning_rate_at(self.step);
-        self.opt.set_lr(lr);
-        self.opt.zero_grad();
-        loss.backward();
-        if self.settings.grad_clip_norm > 0.0 {
-            self.opt.clip_grad_norm(self.settings.grad_clip_norm);
+    pub fn step(&mut self, loss: &Tensor) -> f64 {
+        for s in &mut self.slots {
+            s.param.zero_grad();
         }
-        self.opt.step();
+        loss.backward();
+        let lr = self.learning_rate_at(self.step);
         self.step += 1;
+        let (b1, b2, wd) = (self.settings.beta1, self.settings.beta2, self.settings.weight_decay);
+        let (c1, c2) = (1.0 - b1.powi(self.step as i32), 1.0 - b2.powi(self.step as i32));
+        tch::no_grad(|| {
+            let grads: Vec<Tensor> = self.slots.iter().map(|s| s.param.grad()).collect();
+            let clip = self.clip_coefficient(&grads);
+            for (s, g) in self.slots.iter_mut().zip(grads) {
+                if !g.defined() {
+                    continue;
+                }
+                let g = if clip < 1.0 { g * clip } else { g };
+                let _ = s.param.g_mul_scalar_(1.0 - lr * wd);
+                let _ = s.m.lerp_(&g, 1.0 - b1);
+                let _ = s.v.g_mul_scalar_(b2).addcmul_(&(&g * (1.0 - b2)), &g);
+                let denom = (&s.v / c2).sqrt() + EPS;
+                let _ = s.param.addcdiv_(&(&s.m * (-lr / c1)), &denom);
+            }
+        });
         lr
+    }
+
+    fn clip_coefficient(&self, grads: &[Tensor]) -> f64 {
+        if self.settings.grad_clip_norm <= 0.0 {
+            return 1.0;
+        }
+        let norms: Vec<Tensor> = grads.iter().filter(|g| g.defined()).map(|g| g.norm()).collect();
+        if norms.is_empty() {
+            return 1.0;
+        }
+        let total = Tensor::stack(&norms, 0).norm().double_value(&[]);
+        (self.settings.grad_clip_norm / (total + 1e-6)).min(1.0)
+    }
+
+    /// The moments by variable name (`<name>.m`, `<name>.v`) and the step count, for a training state file.
+    pub fn state(&self) -> (BTreeMap<String, Tensor>, i64) {
+        let mut out = BTreeMap::new();
+        for s in &self.slots {
+            out.insert(format!("{}.m", s.name), s.m.shallow_clone());
+            out.insert(format!("{}.v", s.name), s.v.shallow_clone());
+        }
+        (out, self.step)
+    }
+
+    /// Restores what `state` returned; names the first moment that is missing or reshaped.
+    pub fn restore(&mut self, moments: &BTreeMap<String, Tensor>, step: i64) -> Result<(), String> {
+        for s in &mut self.slots {
+            for (suffix, dst) in [("m", &mut s.m), ("v", &mut s.v)] {
+                let key = format!("{}.{suffix}", s.name);
+                let src = moments.get(&key).ok_or_else(|| format!("optimiser moment `{key}` is missing"))?;
+                if src.size() != dst.size() {
+                    return Err(format!("optimiser moment `{key}` has shape {:?}, the model needs {:?}", src.size(), dst.size()));
+                }
+                tch::no_grad(|| dst.copy_(&src.to_kind(Kind::Float)));
+            }
+        }
+        self.step = step;
+        Ok(())
     }
 }
 
@@ -74,5 +151,40 @@ mod tests {
         assert!((o.learning_rate_at(9) - 2.5e-4).abs() < 1e-12);
         assert!((o.learning_rate_at(60) - 1.25e-4).abs() < 1e-9);
         assert!(o.learning_rate_at(110) < 1e-12);
+    }
+
+    /// Two steps of AdamW on f(w) = sum(w^2), checked against the update written out by hand.
+    #[test]
+    fn matches_the_adamw_update_by_hand() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let w = vs.root().var("w", &[2], nn::Init::Const(1.0));
+        let s = OptimizerSettings { learning_rate: 0.1, warmup_steps: 0, weight_decay: 0.01, grad_clip_norm: 0.0, ..Default::default() };
+        let mut o = Optimizer::new(&vs, &s, 1_000_000).unwrap();
+        let (mut p, mut m, mut v) = (1.0f64, 0.0, 0.0);
+        for t in 1..=2 {
+            o.step(&(&w * &w).sum(Kind::Float));
+            let g = 2.0 * p;
+            p *= 1.0 - 0.1 * 0.01;
+            m = 0.95 * m + 0.05 * g;
+            v = 0.999 * v + 0.001 * g * g;
+            p -= 0.1 * (m / (1.0 - 0.95f64.powi(t))) / ((v / (1.0 - 0.999f64.powi(t))).sqrt() + EPS);
+        }
+        assert!((w.double_value(&[0]) - p).abs() < 1e-6, "{} vs {p}", w.double_value(&[0]));
+    }
+
+    #[test]
+    fn state_round_trips() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let w = vs.root().var("w", &[3], nn::Init::Const(1.0));
+        let mut a = Optimizer::new(&vs, &OptimizerSettings::default(), 100).unwrap();
+        a.step(&(&w * &w).sum(Kind::Float));
+        let (moments, step) = a.state();
+        let mut b = Optimizer::new(&vs, &OptimizerSettings::default(), 100).unwrap();
+        b.restore(&moments, step).unwrap();
+        assert_eq!(b.steps_taken(), 1);
+        assert!(b.state().0["w.v"].allclose(&moments["w.v"], 0.0, 0.0, false));
+        let mut bad = BTreeMap::new();
+        bad.insert("w.m".to_string(), Tensor::zeros([2], (Kind::Float, tch::Device::Cpu)));
+        assert!(b.restore(&bad, 1).unwrap_err().contains("w.m"));
     }
 }

@@ -95,3 +95,40 @@ pub fn draw_panels(path: &Path, panels: &[Panel], columns: usize) -> Result<(), 
     }
     root.present().map_err(|e| err(e.to_string()))
 }
+
+/// A heat map: one row per label, one column per label, cell shade = value in [0, 1] (white to blue).
+pub struct Heatmap<'a> {
+    pub title: &'a str,
+    pub row_labels: &'a [String],
+    pub column_labels: &'a [String],
+    /// [rows][columns]
+    pub values: &'a [Vec<f64>],
+}
+
+pub fn draw_heatmap(path: &Path, h: &Heatmap) -> Result<(), PlotError> {
+    register_font()?;
+    let err = |e: String| PlotError::Draw { path: path.display().to_string(), reason: e };
+    let (rows, cols) = (h.row_labels.len().max(1) as i32, h.column_labels.len().max(1) as i32);
+    let (cell_w, cell_h, left, top) = (18, 24, 380, 60);
+    let size = ((left + cols * cell_w + 30) as u32, (top + rows * cell_h + 70) as u32);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let text = |s: &str, x: i32, y: i32, size: i32| Text::new(s.to_string(), (x, y), ("sans-serif", size).into_font());
+    root.draw(&text(h.title, 10, 15, 18)).map_err(|e| err(e.to_string()))?;
+    for (r, label) in h.row_labels.iter().enumerate() {
+        let y = top + r as i32 * cell_h;
+        root.draw(&text(label, 10, y + 5, 13)).map_err(|e| err(e.to_string()))?;
+        for c in 0..h.column_labels.len() {
+            let v = h.values[r][c].clamp(0.0, 1.0);
+            let shade = RGBColor((255.0 * (1.0 - v)) as u8, (255.0 * (1.0 - 0.7 * v)) as u8, 255);
+            let x = left + c as i32 * cell_w;
+            root.draw(&Rectangle::new([(x, y), (x + cell_w - 1, y + cell_h - 1)], shade.filled())).map_err(|e| err(e.to_string()))?;
+        }
+    }
+    for (c, label) in h.column_labels.iter().enumerate() {
+        let x = left + c as i32 * cell_w;
+        let t = Text::new(label.clone(), (x + 3, top + rows * cell_h + 5), ("sans-serif", 10).into_font().transform(FontTransform::Rotate90));
+        root.draw(&t).map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))
+}

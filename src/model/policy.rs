@@ -7,7 +7,7 @@ use super::conditioning::{Conditioning, Observation};
 use super::diffusion::NoiseScheduler;
 use super::normalizer::LimitsNormalizer;
 use super::unet::ConditionalUnet1d;
-use super::vq::Quantised;
+use super::vq::{Quantised, VectorQuantiser};
 use crate::config::{ModelConfig, SamplerKind};
 use tch::{nn, Device, Kind, Tensor};
 
@@ -144,20 +144,29 @@ impl PlayFusionPolicy {
         Ok(())
     }
 
-    /// L_PlayFusion (eq. 5) on a batch; `actions` is [B, H, action_dim] in robot units.
+    /// L_PlayFusion (eq. 5) on a training batch; `actions` is [B, H, action_dim] in robot units.
     pub fn loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<LossTerms, ShapeError> {
+        self.loss_terms(obs, actions, true)
+    }
+
+    /// L_PlayFusion on held-out data: no gradient and no codebook maintenance.
+    pub fn validation_loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<LossTerms, ShapeError> {
+        tch::no_grad(|| self.loss_terms(obs, actions, false))
+    }
+
+    fn loss_terms(&mut self, obs: &Observation, actions: &Tensor, train: bool) -> Result<LossTerms, ShapeError> {
         self.check_observation(obs)?;
         let (b, c) = (obs.batch_size(), &self.config);
         if actions.size() != [b, c.horizon, c.action_dim] {
             return Err(ShapeError { what: "actions".into(), got: actions.size(), expected: format!("[{b}, {}, {}]", c.horizon, c.action_dim) });
         }
         let (beta_u, beta_l) = (c.unet.vq.beta, c.language.vq.beta);
-        let cond = self.conditioning.forward(obs, true);
+        let cond = self.conditioning.forward(obs, train);
         let x0 = self.action_normalizer.normalize(actions);
         let noise = x0.randn_like();
         let k = Tensor::randint(self.scheduler.train_steps as i64, [b], (Kind::Int64, x0.device()));
         let noisy = self.scheduler.add_noise(&x0, &noise, &k);
-        let out = self.unet.forward(&noisy, &k, &cond.g, true);
+        let out = self.unet.forward(&noisy, &k, &cond.g, train);
         let diffusion = out.eps.mse_loss(&noise, tch::Reduction::Mean);
         let mut total = diffusion.shallow_clone();
         if let Some(q) = &out.quantised {
@@ -207,6 +216,18 @@ impl PlayFusionPolicy {
             let language_codes = cond.language.as_ref().map(|q| Vec::<i64>::try_from(&q.indices).unwrap_or_default());
             Ok(Chunk { actions: self.action_normalizer.unnormalize(&x), language_codes, unet_codes })
         })
+    }
+
+    /// The two vector quantisers by name ("unet", "language"), where enabled.
+    pub fn quantisers(&mut self) -> Vec<(&'static str, &mut VectorQuantiser)> {
+        let mut out = Vec::new();
+        if let Some(q) = self.unet.vq.as_mut() {
+            out.push(("unet", q));
+        }
+        if let Some(q) = self.conditioning.language.vq.as_mut() {
+            out.push(("language", q));
+        }
+        out
     }
 
     /// Number of trainable parameters.

@@ -55,6 +55,22 @@ impl VectorQuantiser {
         self.initialised = true;
     }
 
+    /// What training changes outside the codebook tensor: the usage EMA, the step count and whether
+    /// the data-dependent initialisation ran (saved in a training state for exact resume).
+    pub fn training_state(&self) -> (Tensor, i64, bool) {
+        (self.usage.shallow_clone(), self.steps, self.initialised)
+    }
+
+    pub fn restore_training_state(&mut self, usage: &Tensor, steps: i64, initialised: bool) -> Result<(), String> {
+        if usage.size() != self.usage.size() {
+            return Err(format!("codebook usage has shape {:?}, the codebook needs {:?}", usage.size(), self.usage.size()));
+        }
+        tch::no_grad(|| self.usage.copy_(usage));
+        self.steps = steps;
+        self.initialised = initialised;
+        Ok(())
+    }
+
     /// Nearest code index for each row of `z` [N, D] by squared L2 distance.
     pub fn nearest(&self, z: &Tensor) -> Tensor {
         let d = z.pow_tensor_scalar(2).sum_dim_intlist(1, true, Kind::Float) - z.matmul(&self.codebook.tr()) * 2.0

@@ -4,7 +4,8 @@
 - language: sentence-transformers all-MiniLM-L6-v2, one instruction and batches of 64;
 - policy: the CPU preset's PlayFusion network (config/model/cpu.yaml: small GroupNorm vision encoder,
   language MLP + VQ, FiLM U-Net (64, 128, 256) with a 25 % VQ bottleneck) sampling one chunk with DDIM 10
-  and DDPM 50, with the same shapes and op sequence as the Rust model (weights random: timing only).
+  and DDPM 50, with the same shapes and op sequence as the Rust model (weights random: timing only);
+- train: one training update of that network (L_PlayFusion, backward, clipping, AdamW) at batch 32.
 """
 import argparse
 import json
@@ -95,7 +96,9 @@ class Unet(nn.Module):
         b, ch, t = x.shape
         z = x[:, : self.q].permute(0, 2, 1).reshape(b * t, self.q)
         idx = torch.cdist(z, self.codebook).argmin(1)
-        zq = self.codebook[idx].view(b, t, self.q).permute(0, 2, 1)
+        e = self.codebook[idx]
+        self.vq_loss = ((e - z.detach()) ** 2).mean() + ((z - e.detach()) ** 2).mean()
+        zq = (z + (e - z).detach()).view(b, t, self.q).permute(0, 2, 1)
         x = torch.cat([zq, x[:, self.q:]], 1)
         for r1, r2, us in self.up:
             x = us(r2(r1(torch.cat([x, skips.pop()], 1), c), c))
@@ -157,6 +160,40 @@ def policy_bench(cfg, iters):
             "ddpm50_chunk_ms_median": median_ms(lambda: sample("ddpm"), max(3, iters // 3))}
 
 
+def train_bench(cfg, batch, iters):
+    """One training update of the whole network at `batch`: L_PlayFusion (diffusion loss + 0.5 x both VQ
+    losses, straight-through), backward, global-norm clipping at 1.0 and AdamW (0.95, 0.999, 1e-6)."""
+    to, cam, lang = cfg["obs_horizon"], cfg["cameras"][0], cfg["language"]
+    gdim = lang["goal_dim"] + to * cfg["vision"]["feature_dim"] + to * cfg["state_dim"]
+    unet, vision = Unet(cfg, gdim).train(), Vision(cfg["vision"]).train()
+    mlp = nn.Sequential(nn.Linear(lang["embedding_dim"], lang["hidden_dim"]), nn.Mish(), nn.Linear(lang["hidden_dim"], lang["goal_dim"]))
+    lcode = nn.Parameter(torch.randn(lang["vq"]["codebook_size"], lang["goal_dim"]))
+    params = [*unet.parameters(), *vision.parameters(), *mlp.parameters(), lcode]
+    opt = torch.optim.AdamW(params, lr=2.5e-4, betas=(0.95, 0.999), weight_decay=1e-6)
+    n = cfg["diffusion"]["train_steps"]
+    abar = torch.cumprod(1 - torch.linspace(1e-4, 0.02, n), 0)
+    img = torch.rand(batch, to, 3, cam["height"], cam["width"])
+    state, z = torch.randn(batch, to, cfg["state_dim"]), torch.randn(batch, lang["embedding_dim"])
+    actions = torch.rand(batch, cfg["horizon"], cfg["action_dim"]) * 2 - 1
+
+    def step():
+        phi = mlp(z)
+        e = lcode[torch.cdist(phi, lcode).argmin(1)]
+        lvq = ((e - phi.detach()) ** 2).mean() + ((phi - e.detach()) ** 2).mean()
+        g = torch.cat([phi + (e - phi).detach(), vision(img.flatten(0, 1)).view(batch, -1), state.view(batch, -1)], 1)
+        noise, k = torch.randn_like(actions), torch.randint(0, n, (batch,))
+        a = abar[k].view(-1, 1, 1)
+        eps = unet(a.sqrt() * actions + (1 - a).sqrt() * noise, k, g)
+        loss = F.mse_loss(eps, noise) + 0.5 * (unet.vq_loss + lvq)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+
+    ms = median_ms(step, iters)
+    return {"batch": batch, "train_step_ms_median": ms, "train_samples_per_s": batch / (ms / 1e3)}
+
+
 def language_bench(iters):
     from sentence_transformers import SentenceTransformer
 
@@ -177,13 +214,16 @@ def main():
     ap.add_argument("--model", default="config/model/cpu.yaml")
     ap.add_argument("--iters", type=int, default=15)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
+    ap.add_argument("--train-batch", type=int, default=32)
+    ap.add_argument("--only-train", action="store_true", help="measure the training update only")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     with open(args.model) as f:
         cfg = yaml.safe_load(f)
-    out = {"torch": torch.__version__, "threads": torch.get_num_threads(),
-           "policy": policy_bench(cfg, args.iters), "language": language_bench(args.iters * 3)}
+    out = {"torch": torch.__version__, "threads": torch.get_num_threads(), "train": train_bench(cfg, args.train_batch, args.iters)}
+    if not args.only_train:
+        out |= {"policy": policy_bench(cfg, args.iters), "language": language_bench(args.iters * 3)}
     print(json.dumps(out, indent=2))
 
 

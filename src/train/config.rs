@@ -1,0 +1,210 @@
+//! `config/train/*.yaml`: what to train, on which imported dataset, for how long, and the paper's
+//! ablations and baseline as switches. Paths are relative to the config file. Validated once at load.
+
+use crate::config::{ConfigError, ModelConfig};
+use crate::optimizer::OptimizerSettings;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which policy the trainer fits (paper section 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    /// DDPM over action chunks with both discrete bottlenecks (eq. 5).
+    Playfusion,
+    /// Goal-conditioned behaviour cloning: the same encoders, a deterministic MSE head.
+    Gcbc,
+}
+
+/// The paper's ablations, applied on top of the model config (null keeps the model's value).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ablation {
+    /// false: no U-Net bottleneck VQ ("no discretization in the U-Net").
+    pub unet_vq: Option<bool>,
+    /// false: no language VQ ("no discretization of language").
+    pub language_vq: Option<bool>,
+    pub unet_codebook_size: Option<i64>,
+    pub language_codebook_size: Option<i64>,
+    /// Fraction of the U-Net bottleneck channels that are quantised (paper: 25/50/100 %).
+    pub quantised_fraction: Option<f64>,
+    /// Number of diffusion steps N in training.
+    pub diffusion_train_steps: Option<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmaSettings {
+    /// false: checkpoints hold the raw weights.
+    pub enabled: bool,
+    /// decay = 1 - (1 + step)^-power, clamped to [0, max_decay] (diffusion_policy's EMAModel).
+    pub power: f64,
+    pub max_decay: f64,
+}
+
+impl Default for EmaSettings {
+    fn default() -> Self {
+        Self { enabled: true, power: 0.75, max_decay: 0.9999 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationSettings {
+    /// Fraction of recordings held out (at least one when there are two or more), chosen by `seed`.
+    pub fraction: f64,
+    /// Held-out recordings by episode name; overrides `fraction` when non-empty.
+    pub recordings: Vec<String>,
+    pub every_steps: i64,
+    /// Held-out windows scored per validation (the same ones every time).
+    pub windows: usize,
+}
+
+impl Default for ValidationSettings {
+    fn default() -> Self {
+        Self { fraction: 0.1, recordings: Vec::new(), every_steps: 500, windows: 64 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Augmentation {
+    /// Random shift of each image by up to this many pixels (edge-padded, then cropped back), the same
+    /// for all T_o frames of a sample. 0 disables it.
+    pub random_shift_px: u32,
+}
+
+impl Default for Augmentation {
+    fn default() -> Self {
+        Self { random_shift_px: 4 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Model config (config/model/*.yaml).
+    pub model: PathBuf,
+    /// Imported dataset folder (`playfusion dataset import --out`).
+    pub dataset: PathBuf,
+    /// Run folder: checkpoints, training state, metrics, plots.
+    pub out_dir: PathBuf,
+    #[serde(default = "default_policy")]
+    pub policy: PolicyKind,
+    /// Hidden width of the GCBC head.
+    #[serde(default = "default_gcbc_hidden")]
+    pub gcbc_hidden_dim: i64,
+    pub steps: i64,
+    pub batch_size: i64,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub optimizer: OptimizerSettings,
+    #[serde(default)]
+    pub ema: EmaSettings,
+    #[serde(default)]
+    pub validation: ValidationSettings,
+    #[serde(default)]
+    pub augmentation: Augmentation,
+    #[serde(default)]
+    pub ablation: Ablation,
+    /// A checkpoint every this many steps, besides `last` and `best`.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every_steps: i64,
+    #[serde(default = "default_log_every")]
+    pub log_every_steps: i64,
+    /// Batches prepared ahead on a loader thread.
+    #[serde(default = "default_prefetch")]
+    pub prefetch_batches: usize,
+}
+
+fn default_policy() -> PolicyKind {
+    PolicyKind::Playfusion
+}
+fn default_gcbc_hidden() -> i64 {
+    512
+}
+fn default_checkpoint_every() -> i64 {
+    1000
+}
+fn default_log_every() -> i64 {
+    10
+}
+fn default_prefetch() -> usize {
+    2
+}
+
+fn invalid(origin: &Path, field: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
+    ConfigError::Invalid { origin: origin.display().to_string(), field: field.into(), value: value.to_string(), allowed: allowed.into() }
+}
+
+impl TrainConfig {
+    /// Reads, resolves the paths against the file's folder, and validates.
+    pub fn from_yaml_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let mut c: Self = serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for p in [&mut c.model, &mut c.dataset, &mut c.out_dir] {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    pub fn validate(&self, origin: &Path) -> Result<(), ConfigError> {
+        let positive = [("steps", self.steps), ("batch_size", self.batch_size), ("checkpoint_every_steps", self.checkpoint_every_steps), ("log_every_steps", self.log_every_steps), ("validation.every_steps", self.validation.every_steps), ("gcbc_hidden_dim", self.gcbc_hidden_dim)];
+        for (field, v) in positive {
+            if v < 1 {
+                return Err(invalid(origin, field, v, "must be at least 1"));
+            }
+        }
+        if !(0.0..1.0).contains(&self.validation.fraction) {
+            return Err(invalid(origin, "validation.fraction", self.validation.fraction, "must be in [0, 1)"));
+        }
+        if self.validation.windows < 1 {
+            return Err(invalid(origin, "validation.windows", self.validation.windows, "must be at least 1"));
+        }
+        let o = &self.optimizer;
+        if !(o.learning_rate > 0.0 && o.learning_rate < 1.0) {
+            return Err(invalid(origin, "optimizer.learning_rate", o.learning_rate, "must be in (0, 1)"));
+        }
+        for (field, b) in [("optimizer.beta1", o.beta1), ("optimizer.beta2", o.beta2)] {
+            if !(0.0..1.0).contains(&b) {
+                return Err(invalid(origin, field, b, "must be in [0, 1)"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.ema.max_decay) || self.ema.power <= 0.0 {
+            return Err(invalid(origin, "ema", format!("power {} max_decay {}", self.ema.power, self.ema.max_decay), "power > 0 and max_decay in [0, 1]"));
+        }
+        Ok(())
+    }
+
+    /// The model config with the ablation switches applied, validated.
+    pub fn model_config(&self) -> Result<ModelConfig, ConfigError> {
+        let mut m = ModelConfig::from_yaml_file(&self.model)?;
+        let a = &self.ablation;
+        if let Some(on) = a.unet_vq {
+            m.unet.vq.enabled = on;
+        }
+        if let Some(on) = a.language_vq {
+            m.language.vq.enabled = on;
+        }
+        if let Some(k) = a.unet_codebook_size {
+            m.unet.vq.codebook_size = k;
+        }
+        if let Some(k) = a.language_codebook_size {
+            m.language.vq.codebook_size = k;
+        }
+        if let Some(f) = a.quantised_fraction {
+            m.unet.quantised_fraction = f;
+        }
+        if let Some(n) = a.diffusion_train_steps {
+            m.diffusion.train_steps = n;
+            m.diffusion.inference_steps = m.diffusion.inference_steps.min(n);
+        }
+        m.validate(&format!("{} with the ablation of {}", self.model.display(), "the train config"))?;
+        Ok(m)
+    }
+}

@@ -1,0 +1,13 @@
+//! Training (paper sections 3-4, appendix hyperparameters): an imported play dataset in, a servable
+//! checkpoint out. config.rs is `config/train/*.yaml`; learner.rs puts PlayFusion and the GCBC baseline
+//! behind one interface; ema.rs, state.rs (exact resume), validation.rs (held-out recordings),
+//! metrics.rs (CSV and PNG) and run.rs (the loop) do the rest. The model never sees ROS or bags here:
+//! batches come from data/batch.rs.
+
+pub mod config;
+pub mod ema;
+pub mod learner;
+pub mod metrics;
+pub mod run;
+pub mod state;
+pub mod validation;

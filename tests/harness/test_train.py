@@ -1,0 +1,128 @@
+"""The trainer end to end through the CLI: play bags written with `rosbags` (synthetic_play.py), imported
+with `playfusion dataset import`, trained with `playfusion train`; the held-out open-loop error falls well
+below the untrained model's, a resumed run repeats an uninterrupted one, the GCBC baseline and the
+ablations train from the same config, `playfusion codebook` draws its figure, and bad set-ups are refused
+with messages that name the problem."""
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import yaml
+from safetensors.numpy import load_file
+
+import synthetic_play
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+TINY = ROOT / "tests" / "data" / "tiny_play_model.yaml"
+
+
+@pytest.fixture(scope="module")
+def play_cache(tmp_path_factory, run):
+    out = tmp_path_factory.mktemp("play")
+    cfg = synthetic_play.generate(out / "bags", episodes=8, image_size=16, seed=0)
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(out / "cache"))
+    assert proc.returncode == 0, proc.stderr
+    return out / "cache"
+
+
+def train_config(path, cache, out_dir, **overrides):
+    cfg = {"model": str(TINY), "dataset": str(cache), "out_dir": str(out_dir), "steps": 40, "batch_size": 32, "seed": 3,
+           "optimizer": {"learning_rate": 2e-3, "warmup_steps": 30}, "validation": {"fraction": 0.25, "every_steps": 20, "windows": 32},
+           "augmentation": {"random_shift_px": 1}, "checkpoint_every_steps": 20, "log_every_steps": 5}
+    for k, v in overrides.items():
+        cfg[k] = v
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def metrics(run_dir):
+    lines = (run_dir / "metrics.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    return [{k: (float(v) if v else None) for k, v in zip(head, row.split(","))} for row in lines[1:]]
+
+
+def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, play_cache):
+    # Measured on this data (seed 3): untrained ~0.45 rad, after 1000 steps ~0.2 rad. The bar, 0.6x
+    # the untrained error, leaves a wide margin either side.
+    cfg = train_config(tmp_path / "train.yaml", play_cache, tmp_path / "run", steps=1000,
+                       validation={"fraction": 0.25, "every_steps": 500, "windows": 48}, checkpoint_every_steps=500, log_every_steps=20)
+    proc = run("train", "--config", str(cfg), "--json", timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout[proc.stdout.index("{"):])
+    assert s["finished"] and s["steps_done"] == 1000 and s["held_out_recordings"] == ["play_000", "play_006"]
+    assert s["last"]["action_rmse_rad"] < 0.6 * s["untrained"]["action_rmse_rad"], s
+    run_dir = tmp_path / "run"
+    for name in ["step_0000500", "step_0001000", "last", "best"]:
+        assert (run_dir / "checkpoints" / f"{name}.safetensors").exists(), name
+    assert (run_dir / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = metrics(run_dir)
+    assert [r["step"] for r in rows if r["loss"] is not None] == list(range(20, 1001, 20))
+    assert [r["step"] for r in rows if r["val_action_rmse_rad"] is not None] == [0, 500, 1000]
+    assert all(r["unet_perplexity"] >= 1 and 0 < r["language_fraction_used"] <= 1 for r in rows if r["loss"] is not None)
+    proc = run("inspect-checkpoint", str(run_dir / "checkpoints" / "best.safetensors"))
+    assert proc.returncode == 0 and "PlayFusion policy" in proc.stdout, proc.stderr
+    # The codebook figure: one row per instruction, each with its language code.
+    proc = run("codebook", "--checkpoint", str(run_dir / "checkpoints" / "last.safetensors"), "--data", str(play_cache), "--out", str(tmp_path / "codebook.png"), "--windows", "4")
+    assert proc.returncode == 0, proc.stderr
+    codes = json.loads((tmp_path / "codebook.json").read_text())
+    assert sorted(c["instruction"] for c in codes) == sorted({p for t in synthetic_play.TASKS.values() for p in t[2]})
+    assert all(c["language_code"] is not None and sum(c["unet_code_counts"].values()) > 0 for c in codes)
+    assert (tmp_path / "codebook.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_resume_repeats_the_uninterrupted_run(run, tmp_path, play_cache):
+    whole = train_config(tmp_path / "whole.yaml", play_cache, tmp_path / "whole")
+    assert run("train", "--config", str(whole)).returncode == 0
+    split = train_config(tmp_path / "split.yaml", play_cache, tmp_path / "split")
+    first = run("train", "--config", str(split), "--stop-after", "20")
+    assert first.returncode == 0, first.stderr
+    assert json.loads((tmp_path / "split" / "summary.json").read_text())["steps_done"] == 20
+    refused = run("train", "--config", str(split))
+    assert refused.returncode != 0 and "--resume" in refused.stderr
+    second = run("train", "--resume", str(tmp_path / "split"))
+    assert second.returncode == 0, second.stderr
+    a, b = metrics(tmp_path / "whole"), metrics(tmp_path / "split")
+    assert [r["step"] for r in a] == [r["step"] for r in b]
+    for ra, rb in zip(a, b):
+        for key in ["loss", "action_loss", "learning_rate", "unet_perplexity", "val_action_loss", "val_action_rmse_rad"]:
+            if ra[key] is None:
+                assert rb[key] is None
+            else:
+                assert rb[key] == pytest.approx(ra[key], rel=1e-5, abs=1e-7), (ra["step"], key)
+    wa, wb = load_file(str(tmp_path / "whole" / "checkpoints" / "last.safetensors")), load_file(str(tmp_path / "split" / "checkpoints" / "last.safetensors"))
+    assert wa.keys() == wb.keys()
+    assert max(float(np.abs(wa[k] - wb[k]).max()) for k in wa) < 1e-5
+
+
+def test_gcbc_and_ablations_train_from_the_same_config(run, tmp_path, play_cache):
+    gcbc = train_config(tmp_path / "gcbc.yaml", play_cache, tmp_path / "gcbc", policy="gcbc", steps=20)
+    proc = run("train", "--config", str(gcbc), "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = [r for r in metrics(tmp_path / "gcbc") if r["loss"] is not None]
+    assert rows and all(r["unet_perplexity"] is None and r["loss"] == pytest.approx(r["action_loss"]) for r in rows)
+    ablated = train_config(tmp_path / "abl.yaml", play_cache, tmp_path / "abl", steps=10,
+                           ablation={"unet_vq": False, "language_codebook_size": 8, "diffusion_train_steps": 20})
+    proc = run("train", "--config", str(ablated))
+    assert proc.returncode == 0, proc.stderr
+    out = run("inspect-checkpoint", str(tmp_path / "abl" / "checkpoints" / "last.safetensors")).stdout
+    assert "VQ false" in out and "(8 codes)" in out and "N 20" in out, out
+    assert all(r["unet_perplexity"] is None for r in metrics(tmp_path / "abl") if r["loss"] is not None)
+
+
+def test_bad_setups_are_refused_with_what_to_do(run, tmp_path, play_cache):
+    cfg = train_config(tmp_path / "a.yaml", play_cache.parent / "nowhere", tmp_path / "a")
+    proc = run("train", "--config", str(cfg))
+    assert proc.returncode != 0 and "nowhere" in proc.stderr and "dataset import" in proc.stderr
+    wrong = tmp_path / "wrong_model.yaml"
+    m = yaml.safe_load(TINY.read_text())
+    m["cameras"] = [{"name": "front", "height": 24, "width": 24}]
+    wrong.write_text(yaml.safe_dump(m))
+    proc = run("train", "--config", str(train_config(tmp_path / "b.yaml", play_cache, tmp_path / "b", model=str(wrong))))
+    assert proc.returncode != 0 and "16x16 in the dataset, 24x24 in the model" in proc.stderr
+    proc = run("train", "--config", str(train_config(tmp_path / "c.yaml", play_cache, tmp_path / "c", batch_size=0)))
+    assert proc.returncode != 0 and "batch_size" in proc.stderr
+    proc = run("train", "--config", str(train_config(tmp_path / "d.yaml", play_cache, tmp_path / "d", validation={"recordings": ["play_999"]})))
+    assert proc.returncode != 0 and "play_999" in proc.stderr
+    proc = run("train", "--resume", str(tmp_path / "never_trained"))
+    assert proc.returncode != 0 and "never_trained" in proc.stderr
