@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The README's benchmark table: Rust (playfusion bench, bench-language) and the PyTorch-eager reference
-# of the same networks (tests/harness/reference_bench.py), in one run on this machine. JSON in .cache/bench/.
+# The README's benchmark tables: Rust (playfusion bench, bench-language, train, dataset import) and the
+# PyTorch-eager reference of the same networks (tests/harness/reference_bench.py), in one run on this
+# machine, then the running node (bench_node.py). JSON in .cache/bench/.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -14,6 +15,7 @@ for preset in cpu paper; do
 done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
+python tests/harness/bench_train.py > .cache/bench/train.txt
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
 python - <<'PY'
 import json
@@ -33,4 +35,5 @@ l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")
 PY
+grep '^|' .cache/bench/train.txt
 cat .cache/bench/node_table.md

@@ -147,6 +147,32 @@ def test_watchdog_holds_on_frozen_joint_states_and_resumes(system):
     wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 10, "RUNNING again")
 
 
+def test_a_publisher_that_vanishes_and_returns(system, root):
+    """The sensors move to another process, which is killed (SIGKILL) and restarted: the node holds on
+    stale input, counts it, keeps running, and resumes on the new publisher's data."""
+    import sys
+    node, robot = system
+    robot.say("open the microwave")
+    robot.publish_joints = robot.publish_images = False
+    start = lambda: subprocess.Popen([sys.executable, str(root / "tests" / "harness" / "sensor_process.py")], cwd=root)
+    sensors = start()
+    try:
+        wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 20, "RUNNING on the other process's data")
+        before = last_status(robot).watchdog_holds
+        sensors.kill()
+        sensors.wait(timeout=10)
+        s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(last_status(robot)), 5, "STALE_INPUT")
+        assert s.watchdog_holds >= before + 1
+        sensors = start()
+        wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 20, "RUNNING after the restart")
+        assert node.poll() is None, "the node kept running"
+    finally:
+        sensors.kill()
+        sensors.wait(timeout=10)
+        robot.publish_joints = robot.publish_images = True
+    wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 10, "RUNNING on the in-process robot again")
+
+
 def test_stop_holds_position(system):
     node, robot = system
     robot.say("stop")

@@ -1,0 +1,93 @@
+"""The Franka Kitchen world (gymnasium-robotics `FrankaKitchen-v1` on MuJoCo) driven the way a real arm
+is: joint position targets for the 7 arm joints plus a gripper width, tracked by the model's own
+position actuators, stepped in control ticks. Resets are randomised (arm pose and object noise), task
+completion uses the environment's own goals and threshold, and the camera renders with shadows and
+reflections off (FACTS: ~10x cheaper, same geometry and colours)."""
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import gymnasium as gym  # noqa: E402
+import gymnasium_robotics  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from gymnasium_robotics.envs.franka_kitchen.kitchen_env import BONUS_THRESH, OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES  # noqa: E402
+
+gym.register_envs(gymnasium_robotics)
+
+TASKS = ["microwave", "kettle", "light switch", "slide cabinet", "hinge cabinet", "bottom burner", "top burner"]
+ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
+FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
+PHYSICS_DT = 0.002
+TICK_S = 0.02  # control tick: joint states and commands at 50 Hz
+CAMERA = {"distance": 2.2, "azimuth": 70.0, "elevation": -35.0, "lookat": np.array([-0.2, 0.5, 2.0])}
+
+
+class KitchenWorld:
+    def __init__(self, image_size=96, render=True):
+        self.env = gym.make("FrankaKitchen-v1", tasks_to_complete=TASKS)
+        self.u = self.env.unwrapped
+        self.model, self.data = self.u.model, self.u.data
+        self.ticks_per_step = int(round(TICK_S / self.model.opt.timestep))
+        self.arm_q_limits = self.model.jnt_range[:7].copy()
+        self.renderer = mujoco.Renderer(self.model, image_size, image_size) if render else None
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self.camera.distance, self.camera.azimuth, self.camera.elevation = CAMERA["distance"], CAMERA["azimuth"], CAMERA["elevation"]
+        self.camera.lookat[:] = CAMERA["lookat"]
+        self.time_s = 0.0
+        self.done = set()
+
+    def reset(self, rng, arm_noise=0.05, object_noise=0.005):
+        """Home pose plus uniform noise on the arm (rad) and on every object joint (rad or m)."""
+        self.env.reset(seed=int(rng.integers(2**31)))
+        qpos = self.u.robot_env.init_qpos.copy()
+        qpos[:7] += rng.uniform(-arm_noise, arm_noise, 7)
+        qpos[9:23] += rng.uniform(-object_noise, object_noise, 14)
+        qpos[23:26] += rng.uniform(-object_noise, object_noise, 3)
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = 0
+        self.data.ctrl[:7] = qpos[:7]
+        self.data.ctrl[7:9] = qpos[7:9]
+        mujoco.mj_forward(self.model, self.data)
+        self.time_s = 0.0
+        self.done = set(self.completed())
+        return self.done
+
+    def arm_q(self):
+        return self.data.qpos[:7].copy()
+
+    def gripper_width(self):
+        return float(self.data.qpos[7] + self.data.qpos[8])
+
+    def command(self, arm_q, width):
+        """Sets the position targets: arm joints (rad) clipped to their range, gripper width (m) 0..0.08."""
+        self.data.ctrl[:7] = np.clip(arm_q, self.arm_q_limits[:, 0], self.arm_q_limits[:, 1])
+        self.data.ctrl[7:9] = np.clip(width, 0.0, 0.08) / 2
+
+    def tick(self):
+        """Advances one control tick; returns the tasks completed during it."""
+        mujoco.mj_step(self.model, self.data, nstep=self.ticks_per_step)
+        self.time_s += TICK_S
+        now = set(self.completed())
+        new = [t for t in TASKS if t in now and t not in self.done]
+        self.done |= now
+        return new
+
+    def completed(self):
+        q = self.data.qpos
+        return [t for t in TASKS if np.linalg.norm(q[OBS_ELEMENT_INDICES[t]] - OBS_ELEMENT_GOALS[t]) < BONUS_THRESH]
+
+    def image(self):
+        self.renderer.update_scene(self.data, self.camera)
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        return self.renderer.render()
+
+    def site(self, name):
+        return self.data.site(name).xpos.copy()
+
+    def close(self):
+        if self.renderer is not None:
+            self.renderer.close()
+        self.env.close()
