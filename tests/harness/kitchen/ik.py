@@ -5,8 +5,9 @@ import numpy as np
 
 
 class Ik:
-    def __init__(self, model, site="end_effector"):
-        self.model, self.site = model, model.site(site).id
+    def __init__(self, model, limits, site="end_effector"):
+        """`limits` [7, 2]: the arm joint range the solution must stay in."""
+        self.model, self.site, self.limits = model, model.site(site).id, limits
         self.scratch = mujoco.MjData(model)
 
     def pose(self, data_or_q, q=None):
@@ -24,7 +25,7 @@ class Ik:
         if q0 is not None:
             d.qpos[:7] = q0
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        lo, hi = m.jnt_range[:7, 0], m.jnt_range[:7, 1]
+        lo, hi = self.limits[:, 0], self.limits[:, 1]
         for _ in range(iters):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)

@@ -2,7 +2,8 @@
 is: joint position targets for the 7 arm joints plus a gripper width, tracked by the model's own
 position actuators, stepped in control ticks. Resets are randomised (arm pose and object noise), task
 completion uses the environment's own goals and threshold, and the camera renders with shadows and
-reflections off (FACTS: ~10x cheaper, same geometry and colours)."""
+reflections off (FACTS: ~10x cheaper, same geometry and colours) into an offscreen buffer of the
+image's own size."""
 import os
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -20,6 +21,9 @@ ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
 PHYSICS_DT = 0.002
 TICK_S = 0.02  # control tick: joint states and commands at 50 Hz
+# Panda joint position limits (rad, FACTS table): the policy node's preset and the sim enforce them,
+# so the experts stay within them too (the kitchen model's own ranges are wider on some joints).
+PANDA_POS = np.array([(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)])
 CAMERA = {"distance": 2.2, "azimuth": 70.0, "elevation": -35.0, "lookat": np.array([-0.2, 0.5, 2.0])}
 
 
@@ -29,7 +33,10 @@ class KitchenWorld:
         self.u = self.env.unwrapped
         self.model, self.data = self.u.model, self.u.data
         self.ticks_per_step = int(round(TICK_S / self.model.opt.timestep))
-        self.arm_q_limits = self.model.jnt_range[:7].copy()
+        r = self.model.jnt_range[:7]
+        self.arm_q_limits = np.stack([np.maximum(r[:, 0], PANDA_POS[:, 0]), np.minimum(r[:, 1], PANDA_POS[:, 1])], 1)
+        # An offscreen buffer of the image's size (the model asks for 2560x1920): the same pixels, ~20 % faster.
+        self.model.vis.global_.offwidth, self.model.vis.global_.offheight = image_size, image_size
         self.renderer = mujoco.Renderer(self.model, image_size, image_size) if render else None
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -43,6 +50,8 @@ class KitchenWorld:
         self.env.reset(seed=int(rng.integers(2**31)))
         qpos = self.u.robot_env.init_qpos.copy()
         qpos[:7] += rng.uniform(-arm_noise, arm_noise, 7)
+        # The environment's home has joint 2 at -1.768, just past the Panda's -1.7628: start inside.
+        qpos[:7] = np.clip(qpos[:7], PANDA_POS[:, 0] + 0.01, PANDA_POS[:, 1] - 0.01)
         qpos[9:23] += rng.uniform(-object_noise, object_noise, 14)
         qpos[23:26] += rng.uniform(-object_noise, object_noise, 3)
         self.data.qpos[:] = qpos

@@ -1,0 +1,36 @@
+# playfusion serve preset: the Franka Kitchen simulator (python -m kitchen sim, tests/harness/kitchen/),
+# a Panda with the sim's topics, following its /clock (fields: README "Node configuration").
+node_name: playfusion
+namespace: /
+robot: panda
+arm_joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+gripper_joint_names: [panda_finger_joint1, panda_finger_joint2]   # width = sum of finger positions
+topics:
+  cameras: {front: /camera/image_raw}    # model camera name -> sensor_msgs/Image topic
+  joint_states: /joint_states
+  instruction: /playfusion/instruction
+  joint_command: /playfusion/joint_command            # std_msgs/Float64MultiArray, control rate
+  gripper_command: /playfusion/gripper_command        # std_msgs/Float64, on change
+  joint_trajectory: /panda_arm_controller/joint_trajectory
+  action_chunk: /playfusion/action_chunk
+  status: /playfusion/status
+  diagnostics: /diagnostics
+control_rate_hz: 50              # the sim's control tick
+status_rate_hz: 10
+diagnostics_rate_hz: 1
+max_obs_age_ms: 500             # older inputs: no new plans, the arm holds (watchdog)
+max_camera_joint_skew_ms: 100
+sampler: ddim
+inference_steps: 10
+replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
+max_instruction_bytes: 1024
+warn_interval_s: 5
+use_sim_time: true              # the sim publishes /clock; ages and stamps are in sim time
+language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv
+continuous_replanning: false   # true: re-plan as soon as each plan arrives
+inference_threads: 1           # libtorch threads; leaves a core to the control loop
+realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
+scheduler:
+  blend: {mode: linear, window_s: 0.2}   # none | linear {window_s} | ensemble {decay}
+  tracking_bandwidth_hz: 4.0
+  max_chunks: 8

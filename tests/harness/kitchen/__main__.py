@@ -1,0 +1,111 @@
+"""python -m kitchen {experts,generate,sim,eval} (run from tests/harness, or with it on PYTHONPATH).
+
+  experts   --resets N               success rate of each scripted expert over N randomised resets
+  generate  --episodes N --out DIR   language-annotated play as MCAP bags + annotations [--image-size 96]
+  sim                                the simulator as an rclpy robot node (see sim_node.py)
+  eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
+"""
+import argparse
+import json
+import multiprocessing
+import pathlib
+import sys
+import time
+
+
+def cmd_experts(args):
+    import numpy as np
+
+    from .experts import EXPERTS, Hand, Style
+    from .world import TASKS, KitchenWorld
+
+    world = KitchenWorld(render=False)
+    report = {}
+    for task in args.tasks or TASKS:
+        ok = 0
+        t0 = time.perf_counter()
+        for i in range(args.resets):
+            rng = np.random.default_rng([args.seed, i])
+            world.reset(rng)
+            done = []
+            for q, width in EXPERTS[task](world, Hand(world), Style(rng)):
+                world.command(q, width)
+                done += world.tick()
+            for _ in range(25):
+                done += world.tick()
+            ok += task in done
+        report[task] = {"successes": ok, "resets": args.resets, "rate": ok / args.resets, "wall_s": time.perf_counter() - t0}
+        print(f"{task:14s} {ok}/{args.resets} ({100 * ok / args.resets:.0f} %)", file=sys.stderr)
+    print(json.dumps(report, indent=1))
+
+
+def _one(job):
+    from .play import generate_one
+    return generate_one(*job)
+
+
+def cmd_generate(args):
+    from tqdm import tqdm
+
+    from .play import write_sidecars
+
+    t0 = time.perf_counter()
+    jobs = [(args.out, i, args.seed, args.image_size) for i in range(args.episodes)]
+    with multiprocessing.get_context("fork").Pool(args.workers, maxtasksperchild=8) as pool:
+        episodes = list(tqdm(pool.imap(_one, jobs), total=len(jobs), desc="play episodes", unit="ep"))
+    write_sidecars(args.out, episodes, args.image_size)
+    wall = time.perf_counter() - t0
+    play_s = sum(e["duration_s"] for e in episodes)
+    n_seg = sum(len(e["segments"]) for e in episodes)
+    print(json.dumps({"episodes": len(episodes), "play_s": play_s, "segments": n_seg, "wall_s": wall, "workers": args.workers,
+                      "completions": sum(len(e["completions"]) for e in episodes)}, indent=1))
+
+
+def main():
+    ap = argparse.ArgumentParser(prog="python -m kitchen", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("experts", help="success rate of each scripted expert")
+    e.add_argument("--resets", type=int, default=50)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--tasks", nargs="*")
+    g = sub.add_parser("generate", help="language-annotated play as rosbag2 (MCAP)")
+    g.add_argument("--episodes", type=int, required=True)
+    g.add_argument("--out", required=True)
+    g.add_argument("--image-size", type=int, default=96)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--workers", type=int, default=max(1, multiprocessing.cpu_count()))
+    s = sub.add_parser("sim", help="the simulator as an rclpy robot node")
+    s.add_argument("--seed", type=int, default=0, help="the randomised reset")
+    s.add_argument("--image-size", type=int, default=96)
+    s.add_argument("--real-time-factor", type=float, default=1.0, help="sim seconds per wall second")
+    s.add_argument("--clock-start-s", type=float, default=0.0, help="sim time of the first tick (/clock)")
+    s.add_argument("--drive-expert", action="store_true", help="answer instructions with the scripted experts")
+    s.add_argument("--run-for-s", type=float, default=None, help="stop after this many wall seconds")
+    s.add_argument("--status-json", help="write counters and completions here on exit")
+    v = sub.add_parser("eval", help="closed-loop evaluation through ROS 2")
+    v.add_argument("--checkpoint", help="policy checkpoint served by the node")
+    v.add_argument("--policy", choices=["node", "expert"], default="node", help="the node with --checkpoint, or the scripted experts")
+    v.add_argument("--instructions", required=True, help="eval_instructions.yaml (held-out phrases) from `generate`")
+    v.add_argument("--episodes", type=int, default=14)
+    v.add_argument("--mode", choices=["single", "sequence"], default="single")
+    v.add_argument("--out", default="kitchen_eval")
+    v.add_argument("--timeout-s", type=float, default=40.0, help="sim-time budget per episode")
+    v.add_argument("--real-time-factor", type=float, default=0.5)
+    v.add_argument("--image-size", type=int, default=96)
+    v.add_argument("--seed", type=int, default=1000, help="resets are seeded seed + episode")
+    v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
+    args, rest = ap.parse_known_args()
+    if args.command == "experts":
+        cmd_experts(args)
+    elif args.command == "generate":
+        cmd_generate(args)
+    elif args.command == "eval":
+        from .evaluate import run
+        run(args)
+    elif args.command == "sim":
+        from .sim_node import run
+        run(args)
+
+
+if __name__ == "__main__":
+    main()

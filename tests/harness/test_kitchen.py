@@ -1,0 +1,173 @@
+"""The Franka Kitchen play world (issue 5): every scripted expert succeeds on randomised resets; generated
+play is a readable rosbag2 whose annotations match the completions the simulator reported; the simulator
+node answers a command stream and rejects bad commands; and the closed-loop evaluation runs through ROS
+2 with the scripted experts and with the policy node."""
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+from kitchen import language
+from kitchen.experts import EXPERTS, Hand, Style
+from kitchen.world import ARM_JOINTS, FINGER_JOINTS, TASKS, KitchenWorld
+
+HARNESS = pathlib.Path(__file__).resolve().parent
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_each_expert_succeeds_on_randomised_resets(task):
+    world = KitchenWorld(render=False)
+    ok = 0
+    for i in range(4):
+        rng = np.random.default_rng([99, i])
+        world.reset(rng)
+        done = []
+        for q, width in EXPERTS[task](world, Hand(world), Style(rng)):
+            world.command(q, width)
+            done += world.tick()
+        ok += task in done
+    world.close()
+    assert ok == 4, f"{task}: {ok}/4"
+
+
+def test_held_out_phrases_are_never_training_phrases():
+    assert language.check_disjoint() == []
+    assert all(len(v) >= 10 for v in language.TRAIN.values()) and set(language.TRAIN) == set(TASKS)
+
+
+@pytest.fixture(scope="module")
+def play(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kitchen_play")
+    proc = subprocess.run([sys.executable, "-m", "kitchen", "generate", "--episodes", "2", "--out", str(out), "--image-size", "24", "--workers", "2", "--seed", "5"],
+                          cwd=HARNESS, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_generated_play_reads_back_with_matching_annotations(run, play, tmp_path):
+    completions = json.loads((play / "completions.json").read_text())
+    bags = [str(play / e["bag"]) for e in completions]
+    proc = run("dataset", "inspect", "--json", "--annotations", str(play / "annotations.yaml"), *bags)
+    assert proc.returncode == 0, proc.stderr
+    for report, ep in zip(json.loads(proc.stdout), completions):
+        topics = {t["name"]: t for t in report["topics"]}
+        assert set(topics) == {"/camera/image_raw", "/joint_states", "/playfusion/joint_command", "/playfusion/gripper_command", "/clock"}
+        assert topics["/joint_states"]["detail"] == ",".join(ARM_JOINTS + FINGER_JOINTS)
+        assert abs(topics["/joint_states"]["rate_hz"] - 50) < 0.5 and abs(topics["/camera/image_raw"]["rate_hz"] - 10) < 0.2
+        assert topics["/camera/image_raw"]["detail"] == "24x24 rgb8" and topics["/playfusion/joint_command"]["detail"] == "7 values"
+        assert all(t["undecodable"] == 0 for t in report["topics"])
+        assert abs(report["duration_s"] - ep["duration_s"]) < 0.05
+    segments = yaml.safe_load((play / "annotations.yaml").read_text())["segments"]
+    train_phrases = {p for v in language.TRAIN.values() for p in v}
+    held_out = {p for v in language.HELD_OUT.values() for p in v}
+    for ep in completions:
+        own = [c for c in ep["completions"] if c["attempt_start_s"] is not None]
+        assert len(own) >= 1, ep
+        segs = [s for s in segments if s["bag"] == ep["bag"]]
+        singles = [s for s in segs if s["instruction"] in train_phrases]
+        assert len(singles) == len(own) and len(segs) == 2 * len(own) - 1
+        for c, s in zip(own, singles):
+            assert s["instruction"] in language.TRAIN[c["task"]]
+            assert s["start"] == pytest.approx(c["attempt_start_s"], abs=1e-3)
+            assert s["end"] == pytest.approx(min(c["time_s"] + 0.3, ep["duration_s"]), abs=1e-3)
+    assert not any(h in s["instruction"] for s in segments for h in held_out)
+    evals = yaml.safe_load((play / "eval_instructions.yaml").read_text())
+    assert {e["task"] for e in evals["single"]} == set(TASKS) and all(e["instruction"] in held_out for e in evals["single"])
+    assert len(evals["sequence"]) == len(TASKS) * (len(TASKS) - 1)
+    proc = run("dataset", "import", "--config", str(play / "dataset.yaml"), "--out", str(tmp_path / "cache"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert sum(e["segments"] for e in json.loads(proc.stdout)) == len(segments)
+
+
+@pytest.fixture
+def sim(tmp_path):
+    domain = 60 + os.getpid() % 30
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    status = tmp_path / "status.json"
+    proc = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--image-size", "24", "--seed", "3", "--status-json", str(status)], cwd=HARNESS, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    rclpy.init()
+    node = rclpy.create_node("sim_test")
+    yield node, proc, status
+    node.destroy_node()
+    rclpy.shutdown()
+    if proc.poll() is None:
+        proc.terminate()
+        proc.wait(timeout=15)
+
+
+def test_sim_node_tracks_commands_and_rejects_bad_ones(sim):
+    node, proc, status_file = sim
+    states, statuses = [], []
+    node.create_subscription(JointState, "/joint_states", lambda m: states.append(m), 10)
+    node.create_subscription(String, "/kitchen/status", lambda m: statuses.append(json.loads(m.data)), 10)
+    pub = node.create_publisher(Float64MultiArray, "/playfusion/joint_command", 10)
+    spin = lambda s: [rclpy.spin_once(node, timeout_sec=0.02) for _ in range(int(s / 0.02))]
+    deadline = time.monotonic() + 60
+    while not states and time.monotonic() < deadline:
+        spin(0.2)
+    assert states, "the sim publishes joint states"
+    assert list(states[-1].name) == ARM_JOINTS + FINGER_JOINTS
+    q0 = np.array(states[-1].position[:7])
+    target = q0.copy()
+    target[0] += 0.2
+    for k in range(50):  # a 1 s ramp at 50 Hz
+        pub.publish(Float64MultiArray(data=list(q0 + (target - q0) * (k + 1) / 50)))
+        spin(0.02)
+    spin(1.0)
+    moved = np.array(states[-1].position[:7])
+    assert abs(moved[0] - target[0]) < 0.03, (moved, target)
+    bad = [list(target[:6]), list(target) + [0.0], [float("nan")] + list(target[1:]), [5.0] + list(target[1:])]
+    for b in bad:
+        pub.publish(Float64MultiArray(data=b))
+        spin(0.1)
+    spin(1.5)
+    counts = statuses[-1]["counts"]
+    assert counts["rejected_wrong_length"] == 2 and counts["rejected_not_finite"] == 1 and counts["rejected_out_of_limits"] == 1, counts
+    held = np.array(states[-1].position[:7])
+    assert np.abs(held - moved).max() < 0.02, "the arm held its last good target"
+    assert proc.poll() is None
+
+
+def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
+    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--policy", "expert", "--instructions", str(play / "eval_instructions.yaml"),
+                           "--episodes", "2", "--out", str(tmp_path / "eval"), "--image-size", "24", "--real-time-factor", "1.0"],
+                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert r["summary"]["successes"] == 2 and [e["tasks"] for e in r["episodes"]] == [["microwave"], ["kettle"]]
+    assert "| microwave | 1 | 100 % |" in (tmp_path / "eval" / "results.md").read_text()
+
+
+def test_eval_drives_the_policy_node_in_closed_loop(run, play, tmp_path):
+    cfg = play / "dataset.yaml"
+    cfg_text = yaml.safe_load(cfg.read_text())
+    cfg_text["cameras"]["front"].update(height=32, width=32)
+    (tmp_path / "dataset.yaml").write_text(yaml.safe_dump(cfg_text | {"bags": [str(play / b) for b in cfg_text["bags"]], "annotations": str(play / "annotations.yaml")}))
+    assert run("dataset", "import", "--config", str(tmp_path / "dataset.yaml"), "--out", str(tmp_path / "cache")).returncode == 0
+    model = HARNESS.parents[1] / "tests" / "data" / "tiny_kitchen_model.yaml"
+    (tmp_path / "train.yaml").write_text(yaml.safe_dump({"model": str(model), "dataset": str(tmp_path / "cache"), "out_dir": str(tmp_path / "run"), "steps": 10, "batch_size": 8,
+                                                         "validation": {"fraction": 0.5, "every_steps": 10, "windows": 4}}))
+    proc = run("train", "--config", str(tmp_path / "train.yaml"))
+    assert proc.returncode == 0, proc.stderr
+    env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
+    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(tmp_path / "run" / "checkpoints" / "last.safetensors"), "--instructions", str(play / "eval_instructions.yaml"),
+                           "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "32", "--real-time-factor", "1.0", "--timeout-s", "5"],
+                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert r["summary"]["episodes"] == 1
+    counts = json.loads((tmp_path / "eval" / "sim_000.json").read_text())["counts"]
+    assert counts["commands"] > 50, f"the node's command stream reached the sim: {counts}"
+    assert counts["rejected_out_of_limits"] == 0 and counts["rejected_not_finite"] == 0
