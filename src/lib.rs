@@ -1,5 +1,7 @@
 //! playfusion: the PlayFusion method (Chen, Bahl, Pathak, CoRL 2023) as a library: the policy network
-//! (`model`), its configuration (`config`) and self-describing checkpoints (`checkpoint`).
+//! (`model`), its configuration (`config`) and self-describing checkpoints (`checkpoint`); play data from
+//! rosbag2 (`data`) and the trainer (`train`); the chunk scheduler and limit filter (`control`) and the
+//! ROS 2 node (`ros`).
 
 pub mod bench;
 pub mod checkpoint;

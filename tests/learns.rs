@@ -12,12 +12,15 @@ use tch::Device;
 #[test]
 fn sampled_chunks_follow_their_instruction() {
     tch::set_num_threads(2);
+    // SyntheticPlay seeds libtorch too, so a run is deterministic; PF_SEED picks other data and init.
+    // Measured: seed 7 passes at 1600 steps (at 1200, 14 of 16 samples were close: one short); seed 9
+    // fails, its language VQ putting two instructions on one code (README: known limits).
     let config = common::tiny_config();
     let instructions = ["open the microwave", "turn on the light", "slide the cabinet", "move the kettle"];
-    let play = SyntheticPlay::new(&config, &instructions, &[1, 1, 1, 1], 7, Device::Cpu);
+    let play = SyntheticPlay::new(&config, &instructions, &[1, 1, 1, 1], std::env::var("PF_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(7), Device::Cpu);
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
-    let steps = std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1200);
+    let steps = std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1600);
     fit(&mut policy, &play, steps, 64, &settings, |s, t, _| {
         if s % 100 == 0 {
             eprintln!("step {s} loss {:.4} diffusion {:.4}", t.total.double_value(&[]), t.diffusion);
