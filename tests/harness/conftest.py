@@ -7,6 +7,14 @@ import os
 import pathlib
 import subprocess
 
+# Load order matters: importing mujoco (the kitchen tests) before triton (pulled in by torch through
+# diffusers, the scheduler tests) segfaults inside triton's extension import; triton first is fine.
+# Measured here with `python -c "import mujoco; import triton"` (crash) against the reverse (works).
+try:
+    import triton  # noqa: F401
+except ImportError:
+    pass
+
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
