@@ -43,10 +43,10 @@ def metrics(run_dir):
 
 
 def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, play_cache):
-    # Measured with this set-up (12 generated recordings, 3 held out): untrained 0.46 rad RMS over the
-    # chunk and 0.45 over its executed part; after 1200 steps 0.28 and 0.19 (0.60x and 0.43x). A
+    # Measured with exactly this set-up (12 generated recordings, 3 held out): untrained 0.47 rad RMS over
+    # the chunk and 0.46 over its executed part; after 1200 steps 0.26 and 0.19 (0.56x and 0.42x). A
     # diffusion policy's open-loop error falls slowly (at high noise, x0 comes from eps scaled up by
-    # sqrt((1 - abar) / abar)); the held-out diffusion loss falls 30x in the same steps. The bars below,
+    # sqrt((1 - abar) / abar)); the held-out diffusion loss falls 27x in the same steps. The bars below,
     # 0.6x (executed) and 0.75x (chunk), sit between the untrained and the measured values.
     cfg = train_config(tmp_path / "train.yaml", play_cache, tmp_path / "run", steps=1200, batch_size=64, optimizer={"learning_rate": 3e-3, "warmup_steps": 50},
                        validation={"fraction": 0.25, "every_steps": 400, "windows": 48}, checkpoint_every_steps=600, log_every_steps=20)
