@@ -31,9 +31,7 @@ pub fn run(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_instruct
     let set = PlaySet::open(data, &model, &[], 0.0, 0)?;
     let instructions = set.all_instructions();
     let encoder = SentenceEncoder::load(model_dir, device)?;
-    let texts: Vec<&str> = instructions.iter().map(String::as_str).collect();
-    let vectors = EmbeddingCache::new(texts.len().max(1)).embed_all(&encoder, &texts, 64)?;
-    let embeddings: BTreeMap<String, Vec<f32>> = instructions.iter().cloned().zip(vectors).collect();
+    let embeddings = EmbeddingCache::embedding_map(&encoder, &instructions)?;
     let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
     let mut report = Vec::new();

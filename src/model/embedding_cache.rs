@@ -59,6 +59,14 @@ impl EmbeddingCache {
         Ok(e)
     }
 
+    /// Embeds a set of texts once each (in batches of 64) into a text -> embedding map: what the trainer
+    /// and the codebook figure need for a dataset's instructions.
+    pub fn embedding_map(encoder: &SentenceEncoder, texts: &[String]) -> Result<std::collections::BTreeMap<String, Vec<f32>>, EncoderError> {
+        let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
+        let vectors = Self::new(refs.len().max(1)).embed_all(encoder, &refs, 64)?;
+        Ok(texts.iter().cloned().zip(vectors).collect())
+    }
+
     /// Embeds every distinct text not yet cached, `batch` at a time; returns embeddings in input order.
     pub fn embed_all(&mut self, encoder: &SentenceEncoder, texts: &[&str], batch: usize) -> Result<Vec<Vec<f32>>, EncoderError> {
         let mut todo: Vec<&str> = texts.iter().copied().filter(|t| !self.map.contains_key(*t)).collect();

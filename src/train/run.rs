@@ -19,7 +19,6 @@ use crate::optimizer::Optimizer;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -109,17 +108,16 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     }
 
     let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
-    let instructions = set.all_instructions();
-    let texts: Vec<&str> = instructions.iter().map(String::as_str).collect();
-    let vectors = EmbeddingCache::new(texts.len().max(1)).embed_all(&encoder, &texts, 64)?;
-    let embeddings: BTreeMap<String, Vec<f32>> = instructions.iter().cloned().zip(vectors).collect();
+    let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
     drop(encoder);
 
     tch::manual_seed(c.seed as i64 & i64::MAX);
     let mut live = Learner::new(c.policy, &model, c.gcbc_hidden_dim, o.device);
     let (actions, states) = training_rows(&set);
     live.fit_normalizers(&actions.to_device(o.device), &states.to_device(o.device));
-    live.set_training_instructions(set.training_instructions());
+    let training_instructions = set.training_instructions();
+    let instruction_count = training_instructions.len();
+    live.set_training_instructions(training_instructions);
     let mut shadow = Learner::new(c.policy, &model, c.gcbc_hidden_dim, o.device);
     let mut ema = Ema::new(&c.ema, &live, &mut shadow);
     let mut opt = Optimizer::new(live.vs(), &c.optimizer, c.steps)?;
@@ -136,7 +134,7 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         set.index.episodes.len() - set.held_out_recordings.len(),
         set.held_out.len(),
         set.held_out_recordings,
-        set.training_instructions().len()
+        instruction_count
     );
 
     let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
