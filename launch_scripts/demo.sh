@@ -1,12 +1,51 @@
 #!/usr/bin/env bash
-# The main job until the ROS node lands: set up, build, then train PlayFusion on generated play, save and
-# reload the checkpoint, sample a chunk for each instruction and plot them (.cache/demo/).
-# Extra arguments go to `playfusion demo` (see `playfusion demo --help`).
+# The main job, end to end on this machine (README "Quick start"):
+#   1. set up (bootstrap.sh: Debian packages, .venv, playfusion_msgs) and build (cargo build --release);
+#   2. import the bundled Franka Kitchen play (tests/data/kitchen_play: 8 recordings, rosbag2 MCAP) to
+#      .cache/datasets/kitchen_play;
+#   3. train the demo policy (config/train/demo.yaml, about two minutes on 2 cores) into runs/demo, or
+#      reuse it when its inputs are unchanged (--retrain forces a new run);
+#   4. start the policy node (serve.sh, config/node/kitchen_sim.yaml), replay the held-out recording
+#      in place of the robot with its instructions, print a live summary, and write
+#      runs/demo/replay/commanded_vs_recorded.png and summary.json (tests/harness/demo_replay.py).
+# Usage: launch_scripts/demo.sh [--retrain] [--rate R]   (R: replay speed, default 1.0)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
+retrain=0; rate=1.0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --retrain) retrain=1 ;;
+    --rate) rate="${2:?--rate needs a value}"; shift ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    *) echo "demo.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
+  esac
+  shift
+done
+t0=$(date +%s)
+step() { printf '\n[demo %4ds] %s\n' "$(( $(date +%s) - t0 ))" "$*"; }
+
+step "set-up and build"
 bash launch_scripts/bootstrap.sh
 # shellcheck disable=SC1091
 source launch_scripts/env.sh
 cargo build --release --locked
-./target/release/playfusion demo "$@"
+pf=./target/release/playfusion
+
+step "importing the bundled play data (tests/data/kitchen_play)"
+"$pf" dataset import --config tests/data/kitchen_play/dataset.yaml --out .cache/datasets/kitchen_play
+
+run=runs/demo
+inputs="$(cat config/train/demo.yaml config/model/kitchen_demo.yaml tests/data/kitchen_play/annotations.yaml target/release/playfusion | sha256sum | cut -d' ' -f1)"
+if [ "$retrain" = 0 ] && [ -f "$run/checkpoints/last.safetensors" ] && [ "$(cat "$run/.inputs.sha256" 2>/dev/null)" = "$inputs" ]; then
+  step "reusing the demo policy in $run (same config, data and binary; --retrain to train anew)"
+else
+  step "training the demo policy (config/train/demo.yaml) into $run"
+  rm -rf "$run"
+  "$pf" train --config config/train/demo.yaml
+  echo "$inputs" > "$run/.inputs.sha256"
+fi
+
+step "serving it and replaying the held-out recording in place of the robot"
+python tests/harness/demo_replay.py --checkpoint "$run/checkpoints/last.safetensors" --out "$run/replay" --rate "$rate"
+step "done: $run/replay/commanded_vs_recorded.png, $run/training.png, $run/replay/summary.json"

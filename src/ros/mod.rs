@@ -8,3 +8,4 @@ pub mod loop_stats;
 pub mod messages;
 pub mod node;
 pub mod node_config;
+pub mod reports;

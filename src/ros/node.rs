@@ -10,7 +10,9 @@ use super::inference::{self, Plan, Planner, Request, RequestSlot};
 use super::loop_stats::LoopStats;
 use super::messages::*;
 use super::node_config::NodeConfig;
+use super::reports::{to_time, Counters, Reporter, Snapshot, HOLDING, RUNNING, STALE_INPUT, WAITING_FOR_INSTRUCTION, WAITING_FOR_OBSERVATIONS};
 use crate::checkpoint;
+use crate::control::limits::ArmLimits;
 use crate::control::observation::{Frame, JointSample, ObservationBuffer};
 use crate::control::scheduler::ChunkScheduler;
 use crate::model::sentence_encoder::SentenceEncoder;
@@ -59,18 +61,6 @@ pub struct ServeOptions {
     pub run_for_s: Option<f64>,
     /// Write loop timing statistics (loop_stats.rs) here on exit.
     pub stats_json: Option<PathBuf>,
-}
-
-/// Counters reported in PolicyStatus and diagnostics.
-#[derive(Default, Clone)]
-struct Counters {
-    rejected_images: u64,
-    rejected_joint_states: u64,
-    rejected_instructions: u64,
-    superseded_instructions: u64,
-    watchdog_holds: u64,
-    chunks_planned: u64,
-    plan_errors: u64,
 }
 
 /// Warnings of one kind at most once per interval, with the count of those suppressed.
@@ -134,10 +124,6 @@ fn stamp_s(t: &Time, clock: &NodeClock) -> f64 {
     if ns == 0 { clock.now_s() } else { ns as f64 * 1e-9 }
 }
 
-fn to_time(s: f64) -> Time {
-    Time::from_nanos((s * 1e9) as i64)
-}
-
 /// Resolves a topic against the namespace and remaps, then splits it for ros2-client.
 fn topic_name(topic: &str, namespace: &str, remaps: &[(String, String)]) -> anyhow::Result<Name> {
     let topic = remaps.iter().find(|(from, _)| from == topic).map_or(topic, |(_, to)| to.as_str());
@@ -174,12 +160,6 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
     }
 }
 
-const WAITING_FOR_OBSERVATIONS: u8 = 0;
-const WAITING_FOR_INSTRUCTION: u8 = 1;
-const RUNNING: u8 = 2;
-const HOLDING: u8 = 3;
-const STALE_INPUT: u8 = 4;
-const STATE_NAMES: [&str; 5] = ["WAITING_FOR_OBSERVATIONS", "WAITING_FOR_INSTRUCTION", "RUNNING", "HOLDING", "STALE_INPUT"];
 
 struct Outputs {
     command: Publisher<Float64MultiArray>,
@@ -263,7 +243,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         buffer: ObservationBuffer::new(model.cameras.iter().map(|c| c.name.clone()).collect(), capacity),
         instruction: None,
         instruction_version: 0,
-        counters: Counters::default(),
+        counters: Counters { images_accepted: vec![0; model.cameras.len()], ..Counters::default() },
         last_error: String::new(),
         warn: WarnLimiter { interval_s: cfg.warn_interval_s, last: Default::default() },
     }));
@@ -280,7 +260,10 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
                             let converted = image_to_rgb(&msg, cam.width as u32, cam.height as u32);
                             let mut s = shared.lock().expect("state lock");
                             match converted {
-                                Ok(rgb) => s.buffer.push_frame(i, Frame { stamp_s: stamp_s(&msg.header.stamp, &clock), rgb }),
+                                Ok(rgb) => {
+                                    s.buffer.push_frame(i, Frame { stamp_s: stamp_s(&msg.header.stamp, &clock), rgb });
+                                    s.counters.images_accepted[i] += 1;
+                                }
                                 Err(e) => s.reject("image", format!("camera '{}': {e}; image dropped", cam.name)),
                             }
                         }
@@ -294,7 +277,10 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
                     let converted = joint_state_to_state(&msg, &cfg.arm_joint_names, &cfg.gripper_joint_names);
                     let mut s = shared.lock().expect("state lock");
                     match converted {
-                        Ok(state) => s.buffer.push_joints(JointSample { stamp_s: stamp_s(&msg.header.stamp, &clock), state }),
+                        Ok(state) => {
+                            s.buffer.push_joints(JointSample { stamp_s: stamp_s(&msg.header.stamp, &clock), state });
+                            s.counters.joint_states_accepted += 1;
+                        }
                         Err(e) => s.reject("joint_state", format!("{}: {e}; joint state dropped", cfg.topics.joint_states)),
                     }
                 }
@@ -386,7 +372,7 @@ fn control_loop(
     let mut streaming = false;
     let (mut planned_version, mut in_flight, mut latency_s) = (0u64, false, 0.2f64);
     let (mut last_inference_ms, mut state, mut last_gripper) = (0.0, WAITING_FOR_OBSERVATIONS, f64::NAN);
-    let (mut next_status, mut next_diag) = (Instant::now(), Instant::now());
+    let mut reporter = Reporter::new(cfg, model, checkpoint_name);
     let max_age = cfg.max_obs_age_ms / 1e3;
     let lim = cfg.limits();
     while !stop.load(Ordering::Relaxed) && run_for_s.is_none_or(|d| started_at.elapsed().as_secs_f64() < d) {
@@ -433,7 +419,7 @@ fn control_loop(
                                 s.counters.chunks_planned += 1;
                                 stats.chunk((now - plan.chunk.t_obs_s) * 1e3, plan.inference_ms);
                                 let t_pub = Instant::now();
-                                publish_chunk(out, cfg, model, &plan, now);
+                                publish_chunk(out, cfg, &lim, model, &plan, now);
                                 stats.chunk_publish_ms_max = stats.chunk_publish_ms_max.max(t_pub.elapsed().as_secs_f64() * 1e3);
                             }
                             Err(e) => {
@@ -453,7 +439,10 @@ fn control_loop(
             }
         }
         let Some(sch) = scheduler.as_mut() else {
+            // No joint state yet: nothing to command, but users still see the node waiting.
+            let (counters, last_error, instruction) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone());
             drop(s);
+            reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
             continue;
         };
         let fresh = s.buffer.check(now, max_age);
@@ -515,61 +504,14 @@ fn control_loop(
                 last_gripper = cmd.gripper_m;
             }
         }
-        let wall = Instant::now();
-        if wall >= next_status {
-            next_status = wall + Duration::from_secs_f64(1.0 / cfg.status_rate_hz);
-            let _ = out.status.publish(PolicyStatus {
-                stamp: to_time(now),
-                state,
-                state_name: STATE_NAMES[state as usize].into(),
-                instruction: instruction.clone().unwrap_or_default(),
-                checkpoint: checkpoint_name.into(),
-                chunks_planned: counters.chunks_planned,
-                last_inference_ms,
-                rejected_images: counters.rejected_images,
-                rejected_joint_states: counters.rejected_joint_states,
-                rejected_instructions: counters.rejected_instructions,
-                watchdog_holds: counters.watchdog_holds,
-                last_error: last_error.clone(),
-            });
-        }
-        if wall >= next_diag {
-            next_diag = wall + Duration::from_secs_f64(1.0 / cfg.diagnostics_rate_hz);
-            let level = match state {
-                RUNNING | HOLDING | WAITING_FOR_INSTRUCTION => DiagnosticStatus::OK,
-                STALE_INPUT => DiagnosticStatus::WARN,
-                _ => DiagnosticStatus::STALE,
-            };
-            let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
-            let _ = out.diagnostics.publish(DiagnosticArray {
-                header: Header::at(to_time(now)),
-                status: vec![DiagnosticStatus {
-                    level,
-                    name: "playfusion: policy".into(),
-                    message: STATE_NAMES[state as usize].into(),
-                    hardware_id: checkpoint_name.into(),
-                    values: vec![
-                        kv("chunks_planned", counters.chunks_planned.to_string()),
-                        kv("last_inference_ms", format!("{last_inference_ms:.1}")),
-                        kv("rejected_images", counters.rejected_images.to_string()),
-                        kv("rejected_joint_states", counters.rejected_joint_states.to_string()),
-                        kv("rejected_instructions", counters.rejected_instructions.to_string()),
-                        kv("superseded_instructions", counters.superseded_instructions.to_string()),
-                        kv("watchdog_holds", counters.watchdog_holds.to_string()),
-                        kv("plan_errors", counters.plan_errors.to_string()),
-                        kv("last_error", last_error),
-                    ],
-                }],
-            });
-        }
+        reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
         stats.iteration_ms_max = stats.iteration_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
     }
     Ok(())
 }
 
-fn publish_chunk(out: &Outputs, cfg: &NodeConfig, model: &crate::config::ModelConfig, plan: &Plan, now: f64) {
+fn publish_chunk(out: &Outputs, cfg: &NodeConfig, lim: &ArmLimits, model: &crate::config::ModelConfig, plan: &Plan, now: f64) {
     let c = &plan.chunk;
-    let lim = cfg.limits();
     let arm = cfg.arm_joint_names.len();
     // JointTrajectory for a joint trajectory controller: the future part of the chunk, positions
     // clamped to the joint range (the controller applies its own velocity limits).

@@ -1,7 +1,8 @@
 //! `playfusion train`: the training loop. Each update draws its batch and its noise from seeds derived
 //! from (seed, step) alone, so an interrupted run resumed from its training state repeats the
 //! uninterrupted one. Batches are assembled on a loader thread ahead of the update. Every
-//! `checkpoint_every_steps` a servable checkpoint (EMA weights) and the training state are written;
+//! `checkpoint_every_steps` a servable checkpoint (EMA weights) and the training state are written (and
+//! `step_0000000`, the untrained weights, when a run starts);
 //! `last` and `best` (lowest held-out open-loop error) are kept up to date. SIGINT saves and stops.
 
 use super::config::{PolicyKind, TrainConfig};
@@ -144,6 +145,10 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     }
     let mut metrics = MetricsLog::open(&c.out_dir, o.resume.then_some(progress.step))?;
     let mut untrained = None;
+    if !o.resume {
+        // The untrained weights, servable: the baseline any trained checkpoint is compared with.
+        shadow.save(&checkpoint_dir(&c.out_dir).join(format!("step_{:07}.safetensors", 0)))?;
+    }
     if let (Some(v), false) = (&valset, o.resume) {
         let s = v.score(&mut shadow)?;
         metrics.push(val_row(0, &s))?;

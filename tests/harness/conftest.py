@@ -44,3 +44,36 @@ def run(playfusion_bin):
                               text=True, timeout=timeout)
 
     return _run
+
+
+BUNDLE = ROOT / "tests" / "data" / "kitchen_play"
+
+
+@pytest.fixture(scope="session")
+def kitchen_policy(run, tmp_path_factory):
+    """The demo policy, trained once per session exactly as `launch_scripts/demo.sh` trains it
+    (config/train/demo.yaml) on the bundled Franka Kitchen play, with the bundle imported afresh.
+    Its run folder holds the untrained weights too (checkpoints/step_0000000)."""
+    import json
+    import types
+
+    import yaml
+
+    reuse = os.environ.get("PLAYFUSION_TEST_POLICY_RUN")  # developers: a finished run of this config, to skip training
+    if reuse:
+        run_dir = pathlib.Path(reuse)
+        cfg = yaml.safe_load((run_dir / "train_config.yaml").read_text())
+        return types.SimpleNamespace(cache=pathlib.Path(cfg["dataset"]), run_dir=run_dir, summary=json.loads((run_dir / "summary.json").read_text()), config=cfg,
+                                     trained=run_dir / "checkpoints" / "last.safetensors", untrained=run_dir / "checkpoints" / "step_0000000.safetensors")
+    out = tmp_path_factory.mktemp("kitchen_policy")
+    proc = run("dataset", "import", "--config", str(BUNDLE / "dataset.yaml"), "--out", str(out / "cache"))
+    assert proc.returncode == 0, proc.stderr
+    cfg = yaml.safe_load((ROOT / "config" / "train" / "demo.yaml").read_text())
+    cfg.update(model=str(ROOT / "config" / "model" / "kitchen_demo.yaml"), dataset=str(out / "cache"), out_dir=str(out / "run"))
+    (out / "train.yaml").write_text(yaml.safe_dump(cfg))
+    proc = run("train", "--config", str(out / "train.yaml"), "--json", timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+    ckpt = out / "run" / "checkpoints"
+    return types.SimpleNamespace(cache=out / "cache", run_dir=out / "run", summary=summary, config=cfg,
+                                 trained=ckpt / "last.safetensors", untrained=ckpt / "step_0000000.safetensors")

@@ -3,14 +3,18 @@ original timing (and `/clock` when asked), and at each annotated segment's start
 `/playfusion/instruction`, the way `ros2 topic pub` does. Works on any bag with those topics (MCAP or
 sqlite3, read with the `rosbags` AnyReader and republished through rclpy with the recorded types).
 
-Fault injection for tests: drop a fraction of images, delay or freeze joint states for a window, and
-corrupt a fraction of messages (an image with a wrong data length, a joint state with a NaN).
+Fault injection for tests: drop a fraction of images, delay or freeze joint states for a window,
+corrupt a fraction of messages (an image with a wrong data length, a joint state with a NaN), and stop
+the publisher for a window and restart it (its ROS node and publishers destroyed and created anew).
 
 Recorded header stamps are kept, with `/clock` from the recording for a node with use_sim_time
 (`--clock`); `--restamp` stamps with the wall clock instead, for a wall-time node.
 
     python tests/harness/replay.py --bag PATH [--rate 1.0] [--loop] [--annotations FILE] [--clock | --restamp]
         [--drop-images 0.2] [--freeze-joints START_S DURATION_S] [--delay-joints-ms 50] [--corrupt 0.05]
+        [--restart START_S DURATION_S]
+
+Each instruction sent is printed on stdout as `instruction <bag time s> <text>`.
 """
 import argparse
 import math
@@ -62,7 +66,24 @@ def segments_for(annotations, bag):
         return []
     segs = yaml.safe_load(pathlib.Path(annotations).read_text())["segments"]
     name = pathlib.Path(bag).name
-    return sorted(((s["start"], s["instruction"]) for s in segs if s["bag"] == name))
+    # Overlapping segments that start together (a task and a compound that begins with it): the longer
+    # is sent first, so the shortest, most specific one is in force.
+    mine = sorted((s for s in segs if s["bag"] == name), key=lambda s: (s["start"], -s["end"]))
+    return [(s["start"], s["instruction"]) for s in mine]
+
+
+class Publishers:
+    """The replay's ROS node: a publisher per recorded topic, the instruction and (optionally) /clock."""
+
+    def __init__(self, messages, with_clock):
+        self.node = rclpy.create_node("playfusion_replay")
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {topic: self.node.create_publisher(type(m), topic, reliable) for _, topic, m in messages}
+        self.instruction = self.node.create_publisher(String, "/playfusion/instruction", 10)
+        self.clock = self.node.create_publisher(Clock, "/clock", 10) if with_clock else None
+
+    def close(self):
+        self.node.destroy_node()
 
 
 def main(argv=None):
@@ -77,6 +98,7 @@ def main(argv=None):
     ap.add_argument("--freeze-joints", type=float, nargs=2, metavar=("START_S", "DURATION_S"), help="send no joint states in this window")
     ap.add_argument("--delay-joints-ms", type=float, default=0.0, help="send joint states this much late")
     ap.add_argument("--corrupt", type=float, default=0.0, help="fraction of messages corrupted (bad image size, NaN joint)")
+    ap.add_argument("--restart", type=float, nargs=2, metavar=("START_S", "DURATION_S"), help="destroy the publisher here, send nothing for DURATION_S, then create it anew")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     start_ns, messages = load(args.bag)
@@ -85,20 +107,28 @@ def main(argv=None):
     segments = segments_for(args.annotations, args.bag)
     rng = np.random.default_rng(args.seed)
     rclpy.init()
-    node = rclpy.create_node("playfusion_replay")
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    pubs = {topic: node.create_publisher(type(m), topic, reliable) for _, topic, m in messages}
-    instruction = node.create_publisher(String, "/playfusion/instruction", 10)
-    clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
-    counts = {"sent": 0, "dropped_images": 0, "frozen_joints": 0, "corrupted": 0, "instructions": 0}
+    ros = Publishers(messages, args.clock)
+    counts = {"sent": 0, "dropped_images": 0, "frozen_joints": 0, "corrupted": 0, "instructions": 0, "restarts": 0}
+    pubs, instruction, clock, node = ros.pubs, ros.instruction, ros.clock, ros.node
+    restart = args.restart  # on the first pass only
     try:
         while True:
             wall0 = time.monotonic()
             pending = list(segments)
             for t, topic, msg in messages:
                 rel_s = (t - start_ns) * 1e-9
+                if restart and rel_s >= restart[0]:
+                    ros.close()
+                    time.sleep(restart[1] / args.rate)
+                    wall0 += restart[1] / args.rate
+                    ros = Publishers(messages, args.clock)
+                    pubs, instruction, clock, node = ros.pubs, ros.instruction, ros.clock, ros.node
+                    counts["restarts"] += 1
+                    restart = None
                 while pending and pending[0][0] <= rel_s:
-                    instruction.publish(String(data=pending.pop(0)[1]))
+                    text = pending.pop(0)[1]
+                    instruction.publish(String(data=text))
+                    print(f"instruction {rel_s:.2f} {text}", flush=True)
                     counts["instructions"] += 1
                 is_joint = isinstance(msg, JointState)
                 due = wall0 + rel_s / args.rate + (args.delay_joints_ms * 1e-3 if is_joint else 0.0)
@@ -132,7 +162,7 @@ def main(argv=None):
         pass
     finally:
         print(counts, file=sys.stderr)
-        node.destroy_node()
+        ros.close()
         rclpy.try_shutdown()
 
 

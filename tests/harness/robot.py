@@ -1,25 +1,19 @@
 """A stand-in robot for the node tests: an rclpy node that publishes camera images and joint states
 like a Franka does (FR3 names, fingers, an extra joint, shuffled order) and records everything the
 policy node publishes. Used by test_node.py; every message crosses real DDS between processes."""
-import threading
 import time
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from playfusion_msgs.msg import ActionChunk, PolicyStatus
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import Float64, Float64MultiArray, String
-from trajectory_msgs.msg import JointTrajectory
+
+from observer import Observer, Spinner
 
 HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 
 
-class FakeRobot(Node):
+class FakeRobot(Observer):
     def __init__(self, name="fake_franka", image_size=(48, 64), encoding="rgb8", sim_time_start=None):
         super().__init__(name)
         self.sim_start, self.wall_start = sim_time_start, time.monotonic()
@@ -27,22 +21,12 @@ class FakeRobot(Node):
             from rosgraph_msgs.msg import Clock
             self.clock_pub = self.create_publisher(Clock, "/clock", 10)
             self.create_timer(0.01, lambda: self.clock_pub.publish(Clock(clock=self.stamp())))
-        self.lock = threading.Lock()
-        self.commands, self.chunks, self.statuses, self.diagnostics, self.trajectories, self.gripper = [], [], [], [], [], []
         self.publish_joints = True
         self.publish_images = True
         self.image_size, self.encoding = image_size, encoding
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.image_pub = self.create_publisher(Image, "/camera/image_raw", reliable)
         self.joint_pub = self.create_publisher(JointState, "/joint_states", reliable)
-        self.instruction_pub = self.create_publisher(String, "/playfusion/instruction", 10)
-        rec = lambda store: (lambda m: self._record(store, m))
-        self.create_subscription(Float64MultiArray, "/playfusion/joint_command", rec(self.commands), 100)
-        self.create_subscription(ActionChunk, "/playfusion/action_chunk", rec(self.chunks), 10)
-        self.create_subscription(PolicyStatus, "/playfusion/status", rec(self.statuses), 10)
-        self.create_subscription(DiagnosticArray, "/diagnostics", rec(self.diagnostics), 10)
-        self.create_subscription(JointTrajectory, "/fr3_arm_controller/joint_trajectory", rec(self.trajectories), 10)
-        self.create_subscription(Float64, "/playfusion/gripper_command", rec(self.gripper), 10)
         self.create_timer(0.1, self._image)
         self.create_timer(0.02, self._joints)
         self.rng = np.random.default_rng(0)
@@ -54,10 +38,6 @@ class FakeRobot(Node):
         from builtin_interfaces.msg import Time
         t = self.sim_start + (time.monotonic() - self.wall_start)
         return Time(sec=int(t), nanosec=int((t % 1) * 1e9))
-
-    def _record(self, store, msg):
-        with self.lock:
-            store.append((time.monotonic(), msg))
 
     def _image(self):
         if not self.publish_images:
@@ -81,31 +61,10 @@ class FakeRobot(Node):
         if self.publish_joints:
             self.joint_pub.publish(self.joint_state())
 
-    def say(self, text):
-        """Like `ros2 topic pub --once /playfusion/instruction std_msgs/msg/String "{data: ...}"`."""
-        deadline = time.monotonic() + 10
-        while self.instruction_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        self.instruction_pub.publish(String(data=text))
 
-    def snapshot(self, store):
-        with self.lock:
-            return list(store)
-
-
-class RobotRunner:
+class RobotRunner(Spinner):
     """Spins a FakeRobot on a background thread."""
 
     def __init__(self, **kwargs):
-        rclpy.init()
-        self.robot = FakeRobot(**kwargs)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.robot)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def close(self):
-        self.executor.shutdown()
-        self.robot.destroy_node()
-        rclpy.shutdown()
-        self.thread.join(timeout=5)
+        super().__init__(lambda: FakeRobot(**kwargs))
+        self.robot = self.node

@@ -44,13 +44,26 @@ def test_held_out_phrases_are_never_training_phrases():
     assert all(len(v) >= 10 for v in language.TRAIN.values()) and set(language.TRAIN) == set(TASKS)
 
 
+BUNDLE = HARNESS.parents[1] / "tests" / "data" / "kitchen_play"
+BUNDLE_COMMAND = "python -m kitchen generate --episodes 8 --image-size 32 --seed 0 --out ../data/kitchen_play"
+
+
 @pytest.fixture(scope="module")
-def play(tmp_path_factory):
-    out = tmp_path_factory.mktemp("kitchen_play")
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "generate", "--episodes", "2", "--out", str(out), "--image-size", "24", "--workers", "2", "--seed", "5"],
-                          cwd=HARNESS, capture_output=True, text=True, timeout=600)
+def play():
+    """The bundled play data: what `BUNDLE_COMMAND` (run in tests/harness) writes."""
+    return BUNDLE
+
+
+def test_the_bundled_play_is_what_the_generator_writes(tmp_path):
+    # Its shortest episode, generated again: byte for byte the bundled bag, and the same segments.
+    code = f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32), sys.stdout)"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=HARNESS, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return out
+    episode = json.loads(proc.stdout)
+    fresh, bundled = tmp_path / "kitchen_0005" / "kitchen_0005.mcap", BUNDLE / "kitchen_0005" / "kitchen_0005.mcap"
+    assert fresh.read_bytes() == bundled.read_bytes(), f"the generator changed: regenerate the bundle with `{BUNDLE_COMMAND}` in tests/harness"
+    segments = yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"]
+    assert episode["segments"] == [x for x in segments if x["bag"] == "kitchen_0005"]
 
 
 def test_generated_play_reads_back_with_matching_annotations(run, play, tmp_path):
@@ -63,7 +76,7 @@ def test_generated_play_reads_back_with_matching_annotations(run, play, tmp_path
         assert set(topics) == {"/camera/image_raw", "/joint_states", "/playfusion/joint_command", "/playfusion/gripper_command", "/clock"}
         assert topics["/joint_states"]["detail"] == ",".join(ARM_JOINTS + FINGER_JOINTS)
         assert abs(topics["/joint_states"]["rate_hz"] - 50) < 0.5 and abs(topics["/camera/image_raw"]["rate_hz"] - 10) < 0.2
-        assert topics["/camera/image_raw"]["detail"] == "24x24 rgb8" and topics["/playfusion/joint_command"]["detail"] == "7 values"
+        assert topics["/camera/image_raw"]["detail"] == "32x32 rgb8" and topics["/playfusion/joint_command"]["detail"] == "7 values"
         assert all(t["undecodable"] == 0 for t in report["topics"])
         assert abs(report["duration_s"] - ep["duration_s"]) < 0.05
     segments = yaml.safe_load((play / "annotations.yaml").read_text())["segments"]
@@ -150,19 +163,9 @@ def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
     assert "| microwave | 1 | 100 % |" in (tmp_path / "eval" / "results.md").read_text()
 
 
-def test_eval_drives_the_policy_node_in_closed_loop(run, play, tmp_path):
-    cfg = play / "dataset.yaml"
-    cfg_text = yaml.safe_load(cfg.read_text())
-    cfg_text["cameras"]["front"].update(height=32, width=32)
-    (tmp_path / "dataset.yaml").write_text(yaml.safe_dump(cfg_text | {"bags": [str(play / b) for b in cfg_text["bags"]], "annotations": str(play / "annotations.yaml")}))
-    assert run("dataset", "import", "--config", str(tmp_path / "dataset.yaml"), "--out", str(tmp_path / "cache")).returncode == 0
-    model = HARNESS.parents[1] / "tests" / "data" / "tiny_kitchen_model.yaml"
-    (tmp_path / "train.yaml").write_text(yaml.safe_dump({"model": str(model), "dataset": str(tmp_path / "cache"), "out_dir": str(tmp_path / "run"), "steps": 10, "batch_size": 8,
-                                                         "validation": {"fraction": 0.5, "every_steps": 10, "windows": 4}}))
-    proc = run("train", "--config", str(tmp_path / "train.yaml"))
-    assert proc.returncode == 0, proc.stderr
+def test_eval_drives_the_policy_node_in_closed_loop(kitchen_policy, play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(tmp_path / "run" / "checkpoints" / "last.safetensors"), "--instructions", str(play / "eval_instructions.yaml"),
+    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(kitchen_policy.trained), "--instructions", str(play / "eval_instructions.yaml"),
                            "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "32", "--real-time-factor", "1.0", "--timeout-s", "5"],
                           cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -1,8 +1,8 @@
-"""The trainer end to end through the CLI: play bags written with `rosbags` (synthetic_play.py), imported
-with `playfusion dataset import`, trained with `playfusion train`; the held-out open-loop error falls well
-below the untrained model's, a resumed run repeats an uninterrupted one, the GCBC baseline and the
-ablations train from the same config, `playfusion codebook` draws its figure, and bad set-ups are refused
-with messages that name the problem."""
+"""The trainer end to end through the CLI: the demo policy trained on the bundled kitchen play brings the
+held-out open-loop error well below the untrained model's and `playfusion codebook` draws its figure;
+on play bags written with `rosbags` (synthetic_play.py) and imported with `playfusion dataset import`, a
+resumed run repeats an uninterrupted one, the GCBC baseline and the ablations train from the same
+config, and bad set-ups are refused with messages that name the problem."""
 import json
 import pathlib
 
@@ -42,37 +42,33 @@ def metrics(run_dir):
     return [{k: (float(v) if v else None) for k, v in zip(head, row.split(","))} for row in lines[1:]]
 
 
-def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, play_cache):
-    # Measured with exactly this set-up (12 generated recordings, 3 held out): untrained 0.47 rad RMS over
-    # the chunk and 0.46 over its executed part; after 1200 steps 0.26 and 0.19 (0.56x and 0.42x). A
-    # diffusion policy's open-loop error falls slowly (at high noise, x0 comes from eps scaled up by
-    # sqrt((1 - abar) / abar)); the held-out diffusion loss falls 27x in the same steps. The bars below,
-    # 0.6x (executed) and 0.75x (chunk), sit between the untrained and the measured values.
-    cfg = train_config(tmp_path / "train.yaml", play_cache, tmp_path / "run", steps=1200, batch_size=64, optimizer={"learning_rate": 3e-3, "warmup_steps": 50},
-                       validation={"fraction": 0.25, "every_steps": 400, "windows": 48}, checkpoint_every_steps=600, log_every_steps=20)
-    proc = run("train", "--config", str(cfg), "--json", timeout=900)
-    assert proc.returncode == 0, proc.stderr
-    s = json.loads(proc.stdout[proc.stdout.index("{"):])
-    assert s["finished"] and s["steps_done"] == 1200 and len(s["held_out_recordings"]) == 3
+def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, kitchen_policy):
+    # The demo policy (conftest.kitchen_policy: config/train/demo.yaml, 600 steps on the bundled Franka
+    # Kitchen play, kitchen_0003 held out), trained through the CLI as demo.sh trains it. Measured figures
+    # and the reasoning behind the bars: README "Replay tests and the demo policy".
+    s, cfg, run_dir = kitchen_policy.summary, kitchen_policy.config, kitchen_policy.run_dir
+    steps = cfg["steps"]
+    assert s["finished"] and s["steps_done"] == steps and s["held_out_recordings"] == ["kitchen_0003"]
     u, last = s["untrained"], s["last"]
     assert last["executed_rmse_rad"] < 0.6 * u["executed_rmse_rad"], s
-    assert last["action_rmse_rad"] < 0.75 * u["action_rmse_rad"], s
+    assert last["action_rmse_rad"] < 0.65 * u["action_rmse_rad"], s
     assert last["action_loss"] < 0.1 * u["action_loss"], s
-    run_dir = tmp_path / "run"
-    for name in ["step_0000600", "step_0001200", "last", "best"]:
+    for name in ["step_0000000", f"step_{steps:07d}", "last", "best"]:
         assert (run_dir / "checkpoints" / f"{name}.safetensors").exists(), name
     assert (run_dir / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = metrics(run_dir)
-    assert [r["step"] for r in rows if r["loss"] is not None] == list(range(20, 1201, 20))
-    assert [r["step"] for r in rows if r["val_action_rmse_rad"] is not None] == [0, 400, 800, 1200]
+    log, every = cfg["log_every_steps"], cfg["validation"]["every_steps"]
+    assert [r["step"] for r in rows if r["loss"] is not None] == list(range(log, steps + 1, log))
+    assert [r["step"] for r in rows if r["val_action_rmse_rad"] is not None] == list(range(0, steps + 1, every))
     assert all(r["unet_perplexity"] >= 1 and 0 < r["language_fraction_used"] <= 1 for r in rows if r["loss"] is not None)
     proc = run("inspect-checkpoint", str(run_dir / "checkpoints" / "best.safetensors"))
     assert proc.returncode == 0 and "PlayFusion policy" in proc.stdout, proc.stderr
-    # The codebook figure: one row per instruction, each with its language code.
-    proc = run("codebook", "--checkpoint", str(run_dir / "checkpoints" / "last.safetensors"), "--data", str(play_cache), "--out", str(tmp_path / "codebook.png"), "--windows", "4")
+    # The codebook figure: one row per training instruction, each with its language code.
+    proc = run("codebook", "--checkpoint", str(kitchen_policy.trained), "--data", str(kitchen_policy.cache), "--out", str(tmp_path / "codebook.png"), "--windows", "4")
     assert proc.returncode == 0, proc.stderr
     codes = json.loads((tmp_path / "codebook.json").read_text())
-    assert sorted(c["instruction"] for c in codes) == sorted({p for t in synthetic_play.TASKS.values() for p in t[2]})
+    segments = yaml.safe_load((ROOT / "tests" / "data" / "kitchen_play" / "annotations.yaml").read_text())["segments"]
+    assert {c["instruction"] for c in codes} >= {x["instruction"] for x in segments if x["bag"] != "kitchen_0003"}
     assert all(c["language_code"] is not None and sum(c["unet_code_counts"].values()) > 0 for c in codes)
     assert (tmp_path / "codebook.png").read_bytes()[:4] == b"\x89PNG"
 

@@ -50,7 +50,7 @@ def cmd_generate(args):
     from .play import write_sidecars
 
     t0 = time.perf_counter()
-    jobs = [(args.out, i, args.seed, args.image_size) for i in range(args.episodes)]
+    jobs = [(args.out, i, args.seed, args.image_size, not args.no_compress) for i in range(args.episodes)]
     with multiprocessing.get_context("fork").Pool(args.workers, maxtasksperchild=8) as pool:
         episodes = list(tqdm(pool.imap(_one, jobs), total=len(jobs), desc="play episodes", unit="ep"))
     write_sidecars(args.out, episodes, args.image_size)
@@ -74,6 +74,7 @@ def main():
     g.add_argument("--image-size", type=int, default=96)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--workers", type=int, default=max(1, multiprocessing.cpu_count()))
+    g.add_argument("--no-compress", action="store_true", help="plain MCAP chunks instead of zstd")
     s = sub.add_parser("sim", help="the simulator as an rclpy robot node")
     s.add_argument("--seed", type=int, default=0, help="the randomised reset")
     s.add_argument("--image-size", type=int, default=96)

@@ -13,7 +13,7 @@ import pathlib
 
 import numpy as np
 import yaml
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from . import language
@@ -37,8 +37,10 @@ def _stamp(t_ns):
 class Recorder:
     """Writes one episode's topics to an MCAP bag, one control tick at a time."""
 
-    def __init__(self, path, t0_ns, image_size):
+    def __init__(self, path, t0_ns, image_size, compress=True):
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:  # zstd MCAP chunks, as `ros2 bag record --storage-preset-profile zstd_fast` writes: ~4x smaller
+            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self.writer.open()
         add = lambda topic, t: self.writer.add_connection(topic, t, typestore=TS)
         self.cam = add("/camera/image_raw", "sensor_msgs/msg/Image")
@@ -160,13 +162,13 @@ def annotate(bag, completions, end_s, rng):
     return segs
 
 
-def generate_one(out, index, seed, image_size):
+def generate_one(out, index, seed, image_size, compress=True):
     """Generates episode `index` (its own RNG stream, so any worker count gives the same data)."""
     rng = np.random.default_rng([seed, index])
     world = KitchenWorld(image_size=image_size)
     world.reset(rng)
     name = f"kitchen_{index:04d}"
-    rec = Recorder(pathlib.Path(out) / name, T0_NS + index * 10**12, image_size)
+    rec = Recorder(pathlib.Path(out) / name, T0_NS + index * 10**12, image_size, compress)
     try:
         completions = play_episode(world, rec, rng)
         end_s = (rec.ticks - 1) * TICK_S

@@ -1,4 +1,6 @@
-# A tiny policy for the Franka Kitchen plumbing tests (Panda joints, 32x32 camera): trains in seconds.
+# The demo policy (launch_scripts/demo.sh, config/train/demo.yaml) and the replay tests: a small PlayFusion
+# for the bundled Franka Kitchen play (tests/data/kitchen_play: Panda joints, 32x32 camera). Trains in minutes
+# on 2 CPU cores; fields as in config/model/cpu.yaml.
 joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
 action_dim: 8
 state_dim: 8

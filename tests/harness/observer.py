@@ -1,0 +1,91 @@
+"""Records everything the policy node publishes, as a ROS 2 user's tools would see it: the command
+stream, gripper commands, action chunks, PolicyStatus, /diagnostics and trajectories; it sends
+instructions as `ros2 topic pub` would. Each message is kept with its arrival time (monotonic wall seconds) and, when the system runs on
+simulated time, the latest `/clock` at arrival (sim seconds; None before the first /clock).
+Used by the stand-in robot (robot.py), the replay tests and the demo."""
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from playfusion_msgs.msg import ActionChunk, PolicyStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
+
+
+def stamp_s(t):
+    return t.sec + t.nanosec * 1e-9
+
+
+class Observer(Node):
+    def __init__(self, name="playfusion_observer", trajectory_topic="/fr3_arm_controller/joint_trajectory"):
+        super().__init__(name)
+        self.lock = threading.Lock()
+        self.commands, self.chunks, self.statuses, self.diagnostics, self.trajectories, self.gripper = [], [], [], [], [], []
+        self.command_sim_s = []  # the sim time at each command's arrival, parallel to `commands`
+        self.sim_s = None
+        rec = lambda store: (lambda m: self._record(store, m))
+        self.create_subscription(Clock, "/clock", self._on_clock, 100)
+        self.create_subscription(Float64MultiArray, "/playfusion/joint_command", self._command, 100)
+        self.create_subscription(ActionChunk, "/playfusion/action_chunk", rec(self.chunks), 10)
+        self.create_subscription(PolicyStatus, "/playfusion/status", rec(self.statuses), 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", rec(self.diagnostics), 10)
+        self.create_subscription(JointTrajectory, trajectory_topic, rec(self.trajectories), 10)
+        self.create_subscription(Float64, "/playfusion/gripper_command", rec(self.gripper), 10)
+        self.instruction_pub = self.create_publisher(String, "/playfusion/instruction", 10)
+
+    def _on_clock(self, msg):
+        self.sim_s = stamp_s(msg.clock)
+
+    def _record(self, store, msg):
+        with self.lock:
+            store.append((time.monotonic(), msg))
+
+    def _command(self, msg):
+        with self.lock:
+            self.commands.append((time.monotonic(), msg))
+            self.command_sim_s.append(self.sim_s)
+
+    def say(self, text):
+        """Like `ros2 topic pub --once /playfusion/instruction std_msgs/msg/String "{data: ...}"`; returns
+        the monotonic time it was sent. Waits (up to 10 s) for the node to subscribe first."""
+        deadline = time.monotonic() + 10
+        while self.instruction_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sent = time.monotonic()
+        self.instruction_pub.publish(String(data=text))
+        return sent
+
+    def snapshot(self, store):
+        with self.lock:
+            return list(store)
+
+    def last_status(self):
+        s = self.snapshot(self.statuses)
+        return s[-1][1] if s else None
+
+    def diagnostic_values(self):
+        """The latest /diagnostics key-values of the policy, as a dict (empty before the first)."""
+        d = self.snapshot(self.diagnostics)
+        return {kv.key: kv.value for kv in d[-1][1].status[0].values} if d else {}
+
+
+class Spinner:
+    """Spins one rclpy node on a background thread: `Spinner(Observer())`, then `.close()`."""
+
+    def __init__(self, factory):
+        rclpy.init()
+        self.node = factory()
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown()
+        self.thread.join(timeout=5)

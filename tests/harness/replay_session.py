@@ -1,0 +1,74 @@
+"""A recording in place of the robot, end to end: the policy node started from the project's launch
+script (`launch_scripts/serve.sh CHECKPOINT NODE_CONFIG`), `replay.py` publishing a bag, and an
+Observer in this process recording what the node publishes. All three are separate DDS participants
+on a ROS domain of their own. Used by test_replay.py and the demo (demo_replay.py)."""
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+from observer import Observer, Spinner
+
+HARNESS = pathlib.Path(__file__).resolve().parent
+ROOT = HARNESS.parents[1]
+
+
+class ReplaySession:
+    def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, trajectory_topic="/panda_arm_controller/joint_trajectory"):
+        self.checkpoint, self.node_config, self.bag, self.annotations = checkpoint, node_config, bag, annotations
+        self.domain, self.log_dir = domain, pathlib.Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
+        os.environ["ROS_DOMAIN_ID"] = str(domain)  # the observer's rclpy context
+        self.spinner = Spinner(lambda: Observer(trajectory_topic=trajectory_topic))
+        self.observer = self.spinner.node
+        self.node = self.replay = None
+        self.replays = 0
+
+    def start_node(self, *ros_args):
+        self.node_log = open(self.log_dir / "node.log", "w+")
+        cmd = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(self.checkpoint), str(self.node_config)]
+        if ros_args:
+            cmd += ["--ros-args", *ros_args]
+        self.node = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=self.node_log, stderr=subprocess.STDOUT)
+        return self.node
+
+    def start_replay(self, *args):
+        """replay.py on the bag (with its annotations) and extra arguments, e.g. "--clock", "--drop-images", "0.2"."""
+        self.replays += 1
+        self.replay_log = open(self.log_dir / f"replay_{self.replays}.log", "w+")
+        cmd = [sys.executable, str(HARNESS / "replay.py"), "--bag", str(self.bag), *(["--annotations", str(self.annotations)] if self.annotations else []), *args]
+        self.replay = subprocess.Popen(cmd, env=self.env, stdout=self.replay_log, stderr=subprocess.STDOUT, text=True)
+        return self.replay
+
+    def wait_replay(self, timeout):
+        return self.replay.wait(timeout=timeout)
+
+    def kill_replay(self):
+        """SIGKILL: the publisher vanishes without a goodbye, as a crashed driver would."""
+        if self.replay and self.replay.poll() is None:
+            self.replay.kill()
+            self.replay.wait(timeout=10)
+
+    def stop_node(self, sig=signal.SIGINT, timeout=15):
+        """Sends `sig` and returns (exit code, seconds to exit)."""
+        t0 = time.monotonic()
+        self.node.send_signal(sig)
+        code = self.node.wait(timeout=timeout)
+        return code, time.monotonic() - t0
+
+    def node_log_tail(self, n=3000):
+        self.node_log.flush()
+        return (self.log_dir / "node.log").read_text()[-n:]
+
+    def close(self):
+        self.kill_replay()
+        if self.node and self.node.poll() is None:
+            self.node.send_signal(signal.SIGINT)
+            try:
+                self.node.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.node.kill()
+        self.spinner.close()
