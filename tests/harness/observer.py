@@ -67,10 +67,11 @@ class Observer(Node):
         s = self.snapshot(self.statuses)
         return s[-1][1] if s else None
 
-    def diagnostic_values(self):
-        """The latest /diagnostics key-values of the policy, as a dict (empty before the first)."""
-        d = self.snapshot(self.diagnostics)
-        return {kv.key: kv.value for kv in d[-1][1].status[0].values} if d else {}
+    def diagnostic_values(self, after=None):
+        """The latest /diagnostics key-values of the policy as a dict, from a message that arrived after
+        `after` (monotonic s) when given; empty when there is none."""
+        d = [m for t, m in self.snapshot(self.diagnostics) if after is None or t > after]
+        return {kv.key: kv.value for kv in d[-1].status[0].values} if d else {}
 
 
 class Spinner:

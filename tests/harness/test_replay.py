@@ -146,8 +146,10 @@ def test_faults_are_reported_and_the_node_keeps_running(live):
     obs = live.observer
     obs.say("turn the upper stove knob")
     wait_for(lambda: obs.last_status().state_name == "RUNNING", 10, "RUNNING")
+    t_clean = time.monotonic()
     before = obs.last_status()
-    clean_rate = float(wait_for(obs.diagnostic_values, 5, "diagnostics")["image_rate_hz/front"])
+    # Rates are counted over each 1 s diagnostics interval: take one that lies wholly in clean replay.
+    clean_rate = float(wait_for(lambda: obs.diagnostic_values(after=t_clean + 1.1), 5, "diagnostics")["image_rate_hz/front"])
     # The replay process killed outright (SIGKILL): inputs go stale, the arm holds.
     live.kill_replay()
     t, _ = next_status(obs, time.monotonic(), "STALE_INPUT", 10, "STALE_INPUT after the replay was killed")
@@ -158,15 +160,16 @@ def test_faults_are_reported_and_the_node_keeps_running(live):
     t_frozen, frozen = next_status(obs, t, "STALE_INPUT", 10, "STALE_INPUT while joint states are frozen")
     assert frozen.watchdog_holds >= before.watchdog_holds + 2 and "joint state" in frozen.last_error, frozen.last_error
     t, _ = next_status(obs, t_frozen, "RUNNING", 10, "RUNNING once joint states return")
-    held = [m.data for tc, m in obs.snapshot(obs.commands) if t_frozen + 0.1 <= tc <= t - 0.2]
-    assert len(held) > 20 and np.abs(np.diff(np.array(held), axis=0)).max() < 1e-3, "the arm holds while the joint states are frozen"
+    # The hold first brakes within the acceleration limits (a fraction of a second), then stays put.
+    held = [m.data for tc, m in obs.snapshot(obs.commands) if t_frozen + 0.4 <= tc <= t - 0.2]
+    assert len(held) > 15 and np.abs(np.diff(np.array(held), axis=0)).max() < 1e-3, "the arm holds while the joint states are frozen"
     t_gone, gone = next_status(obs, t, "STALE_INPUT", 15, "STALE_INPUT while the publisher is gone")
     assert gone.watchdog_holds >= frozen.watchdog_holds + 1
     t, _ = next_status(obs, t_gone, "RUNNING", 15, "RUNNING on the restarted publisher")
     s = obs.last_status()
     assert s.rejected_images > before.rejected_images and s.rejected_joint_states > before.rejected_joint_states, "corrupt messages are counted"
-    time.sleep(2.2)
-    rate = float(obs.diagnostic_values()["image_rate_hz/front"])
+    t_faulty = time.monotonic()
+    rate = float(wait_for(lambda: obs.diagnostic_values(after=t_faulty + 1.1), 5, "diagnostics")["image_rate_hz/front"])
     assert rate < 0.85 * clean_rate, f"diagnostics show the dropped images: {rate} Hz accepted now, {clean_rate} Hz before"
     assert live.node.poll() is None, "the node kept running through every fault"
 
