@@ -20,6 +20,20 @@ def stamp_s(t):
     return t.sec + t.nanosec * 1e-9
 
 
+def wait_for(pred, timeout, what):
+    """Polls `pred` every 50 ms until it returns something truthy, which it returns; fails the test
+    (pytest.fail) naming `what` after `timeout` seconds."""
+    import pytest
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.05)
+    pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+
 class Observer(Node):
     def __init__(self, name="playfusion_observer", trajectory_topic="/fr3_arm_controller/joint_trajectory"):
         super().__init__(name)

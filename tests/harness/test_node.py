@@ -12,6 +12,7 @@ import pytest
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
+from observer import wait_for
 from robot import ARM, HOME, RobotRunner
 
 FR3_POS = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518), (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)]
@@ -31,16 +32,6 @@ def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None):
     env.pop("LD_LIBRARY_PATH", None)
     return subprocess.Popen([str(playfusion_bin), "serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), *extra],
                             cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)
-
-
-def wait_for(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.05)
-    pytest.fail(f"timed out after {timeout} s waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from conftest import BUNDLE, ROOT
+from observer import wait_for
 from open_loop import chunk_errors, recorded
 from replay_session import ReplaySession
 
@@ -31,22 +32,12 @@ PANDA_VEL = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
 PERIOD_S = 0.8  # one inference period of the demo model: action_horizon 8 x dt 0.1 s
 
 
-def wait_for(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.05)
-    pytest.fail(f"timed out after {timeout} s waiting for {what}")
-
-
 def segments():
     segs = yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"]
     return [s for s in segs if s["bag"] == HELD_OUT]
 
 
-def open_loop_errors(policy, checkpoint, tmp_path, domain):
+def open_loop_errors(checkpoint, tmp_path, domain):
     """Replays the held-out bag on its own clock into a node serving `checkpoint`; returns the executed
     part's RMS error (rad) of every chunk planned inside a segment for that segment's instruction, and
     the chunks and the node's exit (code, seconds) on SIGINT once the replay has ended."""
@@ -69,8 +60,8 @@ def open_loop_errors(policy, checkpoint, tmp_path, domain):
 
 def test_open_loop_plans_follow_the_held_out_recording(kitchen_policy, tmp_path):
     domain = 10 + os.getpid() % 20
-    trained, chunks, exit_trained = open_loop_errors(kitchen_policy, kitchen_policy.trained, tmp_path / "trained", domain)
-    untrained, _, exit_untrained = open_loop_errors(kitchen_policy, kitchen_policy.untrained, tmp_path / "untrained", domain)
+    trained, chunks, exit_trained = open_loop_errors(kitchen_policy.trained, tmp_path / "trained", domain)
+    untrained, _, exit_untrained = open_loop_errors(kitchen_policy.untrained, tmp_path / "untrained", domain)
     assert exit_trained[0] == 0 and exit_untrained[0] == 0 and max(exit_trained[1], exit_untrained[1]) < 10, "SIGINT ends the node cleanly"
     assert len(trained) >= 10 and len(untrained) >= 10, f"chunks planned inside the annotated segments: {len(trained)}, {len(untrained)}"
     assert all(list(c.joint_names) == ARM and c.action_dim == 8 and c.horizon == 16 for c in chunks)
