@@ -160,7 +160,6 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
     }
 }
 
-
 struct Outputs {
     command: Publisher<Float64MultiArray>,
     gripper: Publisher<Float64>,
