@@ -155,11 +155,11 @@ def test_sim_node_tracks_commands_and_rejects_bad_ones(sim):
 def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
     proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--policy", "expert", "--instructions", str(play / "eval_instructions.yaml"),
-                           "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "24", "--real-time-factor", "1.0"],
+                           "--episodes", "2", "--out", str(tmp_path / "eval"), "--image-size", "24", "--real-time-factor", "1.0"],
                           cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert r["summary"]["successes"] == 1 and [e["tasks"] for e in r["episodes"]] == [["microwave"]]
+    assert r["summary"]["successes"] == 2 and [e["tasks"] for e in r["episodes"]] == [["microwave"], ["kettle"]]
     assert "| microwave | 1 | 100 % |" in (tmp_path / "eval" / "results.md").read_text()
 
 

@@ -12,6 +12,7 @@ With `drive_expert`, an expert driver inside the process answers instructions it
 phrase to its task, runs the scripted expert and publishes the targets on the command topic, so they
 travel the same ROS path as a policy's (the evaluation's stand-in policy, and a test of this node)."""
 import json
+import sys
 import threading
 import time
 
@@ -45,6 +46,8 @@ class KitchenSim(Node):
         self.world.reset(self.rng)
         self.rtf, self.clock_start = real_time_factor, clock_start_s
         self.lock = threading.Lock()
+        self.ticked = threading.Condition()  # notified after every tick (the expert driver paces on it)
+        self.ticks = 0
         self.target_q, self.target_width = self.world.arm_q(), self.world.gripper_width()
         self.counts = {"commands": 0, "rejected_wrong_length": 0, "rejected_not_finite": 0, "rejected_out_of_limits": 0,
                        "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0}
@@ -137,7 +140,9 @@ class KitchenSim(Node):
                 self.world.command(self.target_q, self.target_width)
                 done = self.world.tick()
             ticks += 1
-            self.ticks = ticks
+            with self.ticked:
+                self.ticks = ticks
+                self.ticked.notify_all()
             for task in done:
                 self.completions.append({"task": task, "sim_time_s": round(self.sim_time_s(), 3)})
                 self.get_logger().info(f"task completed: {task} at {self.sim_time_s():.2f} s")
@@ -206,12 +211,16 @@ class ExpertDriver:
                 q, width = step
                 self.pub.publish(Float64MultiArray(data=[float(x) for x in q]))
                 self.grip.publish(Float64(data=float(np.clip(width, 0.0, 0.08))))
-                while self.sim.ticks == tick and self.sim.running:  # one target per sim tick, however fast the sim runs
-                    time.sleep(0.001)
+                with self.sim.ticked:  # one target per sim tick, however fast the sim runs (no polling: it starves the sim of the GIL)
+                    self.sim.ticked.wait_for(lambda: self.sim.ticks != tick or not self.sim.running, timeout=0.5)
         self.busy = False
 
 
 def run(args):
+    # Four threads share the GIL here (sim loop, two executor threads, expert driver); at the default
+    # 5 ms switch interval a 20 ms tick waits for several hand-overs and the sim falls far behind.
+    # Measured with an expert-driven microwave episode: 0.26x real time at 5 ms, 0.5x at 0.5 ms.
+    sys.setswitchinterval(0.0005)
     rclpy.init()
     sim = KitchenSim(seed=args.seed, image_size=args.image_size, real_time_factor=args.real_time_factor, clock_start_s=args.clock_start_s, drive_expert=args.drive_expert)
     executor = MultiThreadedExecutor(num_threads=2)
