@@ -170,3 +170,19 @@ def test_sigterm_during_replay_ends_the_node_cleanly(live):
     assert live.replay.poll() is None, "the replay is streaming"
     code, seconds = live.stop_node(signal.SIGTERM)
     assert code == 0 and seconds < 10, f"exit {code} after {seconds:.1f} s"
+
+
+def test_the_demo_replay_writes_its_plot_and_summary(kitchen_policy, tmp_path):
+    """The demo's robot half (demo.sh step 4) on the test policy, at 4x: PNG, summary, clean exit."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "harness" / "demo_replay.py"), "--checkpoint", str(kitchen_policy.trained), "--out", str(out),
+                           "--rate", "4", "--domain", str(50 + os.getpid() % 20)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "-> instruction at" in proc.stdout and "RUNNING" in proc.stdout, "the live summary shows instructions and the node's state"
+    assert (out / "commanded_vs_recorded.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["node_exit_code"] == 0 and summary["chunks"] >= 5 and summary["commands"] > 100
+    assert set(summary["instructions_planned"]) <= {s["instruction"] for s in segments()}
