@@ -8,7 +8,8 @@ the rest of the bundle (conftest.kitchen_policy). Everything crosses real DDS be
 - a new instruction mid-replay changes the plan within one inference period, with no jump;
 - faults: dropped images, frozen joint states, corrupt messages, the publisher restarted, and the
   replay process killed and started again; the node keeps running and reports each;
-- SIGINT and SIGTERM end the node cleanly while the replay still streams."""
+- SIGINT (after the replay) and SIGTERM (while it streams) end the node cleanly;
+- the demo's robot half (demo_replay.py) writes its plot and summary."""
 import json
 import os
 import signal
@@ -45,7 +46,7 @@ def open_loop_errors(checkpoint, tmp_path, domain):
     try:
         session.start_node()
         wait_for(session.observer.last_status, 30, "the node's status")
-        session.start_replay("--clock", "--rate", "2.0")
+        session.start_replay("--clock", "--rate", "4.0")
         assert session.wait_replay(timeout=90) == 0
         t_rec, q_rec = recorded(BAG, "/playfusion/joint_command")
         chunks = [c for _, c in session.observer.snapshot(session.observer.chunks)]
@@ -67,9 +68,9 @@ def test_open_loop_plans_follow_the_held_out_recording(kitchen_policy, tmp_path)
     assert all(list(c.joint_names) == ARM and c.action_dim == 8 and c.horizon == 16 for c in chunks)
     a, b = float(np.median(trained)), float(np.median(untrained))
     print(json.dumps({"trained_median_executed_rmse_rad": a, "untrained_median_executed_rmse_rad": b, "ratio": a / b, "chunks": [len(trained), len(untrained)]}))
-    # Measured on exactly this set-up (config/train/demo.yaml, 1200 steps, seed 0): trained 0.543 rad,
-    # untrained 1.468 rad, a ratio of 0.37 over 21 chunks each. The bar, 0.6x, sits between the two with
-    # room for the run-to-run spread of which observations each chunk was planned from.
+    # Measured on exactly this set-up (config/train/demo.yaml, 1200 steps, seed 0, replay at 4x): trained
+    # 0.519 rad, untrained 1.451 rad, a ratio of 0.36 over 21 chunks each (0.37 at 2x). The bar, 0.6x,
+    # sits between the two with room for the run-to-run spread of which observations each chunk saw.
     assert a < 0.6 * b, f"trained {a:.3f} rad against untrained {b:.3f} rad (ratio {a / b:.2f})"
 
 
