@@ -439,9 +439,11 @@ fn control_loop(
         }
         let Some(sch) = scheduler.as_mut() else {
             // No joint state yet: nothing to command, but users still see the node waiting.
-            let (counters, last_error, instruction) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone());
+            let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone()));
             drop(s);
-            reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+            if let Some((counters, last_error, instruction)) = report {
+                reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+            }
             continue;
         };
         let fresh = s.buffer.check(now, max_age);
@@ -484,8 +486,8 @@ fn control_loop(
                 if sch.is_holding() && sch.active().is_none() { WAITING_FOR_INSTRUCTION } else { RUNNING }
             }
         };
-        let counters = s.counters.clone();
-        let last_error = s.last_error.clone();
+        // Copied out under the lock only when a report is due (status runs at 10 Hz, this loop up to 1 kHz).
+        let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone()));
         drop(s);
         if streaming {
             let t_tick = Instant::now();
@@ -503,7 +505,9 @@ fn control_loop(
                 last_gripper = cmd.gripper_m;
             }
         }
-        reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+        if let Some((counters, last_error)) = report {
+            reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+        }
         stats.iteration_ms_max = stats.iteration_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
     }
     Ok(())

@@ -72,6 +72,11 @@ impl Reporter {
         }
     }
 
+    /// Whether status or diagnostics are due now (the caller then takes a snapshot for `publish_due`).
+    pub fn due(&self) -> bool {
+        Instant::now() >= self.next_status.min(self.next_diagnostics)
+    }
+
     pub fn publish_due(&mut self, status: &Publisher<PolicyStatus>, diagnostics: &Publisher<DiagnosticArray>, r: &Snapshot) {
         let wall = Instant::now();
         let c = r.counters;

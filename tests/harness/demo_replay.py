@@ -37,12 +37,12 @@ def live_line(obs, t_start, wall0):
             f"\"{s.instruction}\"")
 
 
-def plot(path, obs, bag, t_start, segments, title):
+def plot(path, obs, bag, t_rec, q_rec, segments, title):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t_rec, q_rec = recorded(bag, "/playfusion/joint_command")
+    t_start = t_rec[0]
     t_js, q_js = recorded(bag, "/joint_states")
     cmds = obs.snapshot(obs.commands)
     sim = obs.snapshot(obs.command_sim_s)
@@ -135,7 +135,7 @@ def main():
         png = out / "commanded_vs_recorded.png"
         title = (f"{bag.name} replayed into the node ({pathlib.Path(args.checkpoint).name}): {len(chunks)} chunks, inference median "
                  f"{summary['inference_ms_median'] or 0:.0f} ms, open-loop RMS median {summary['open_loop_rmse_rad_median'] or float('nan'):.2f} rad")
-        plot(png, obs, bag, t_start, segments, title)
+        plot(png, obs, bag, t_rec, q_rec, segments, title)
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         print(json.dumps(summary, indent=1))
         print(f"demo: wrote {png} and {out / 'summary.json'}")

@@ -24,8 +24,7 @@ def recorded(bag, topic):
 
 def interpolate(t_rec, q_rec, t):
     """q_rec at times t (linear per joint); NaN outside the recording."""
-    out = np.stack([np.interp(t, t_rec, q_rec[:, j], left=np.nan, right=np.nan) for j in range(q_rec.shape[1])], axis=-1)
-    return out
+    return np.stack([np.interp(t, t_rec, q_rec[:, j], left=np.nan, right=np.nan) for j in range(q_rec.shape[1])], axis=-1)
 
 
 def chunk_errors(chunks, t_rec, q_rec):

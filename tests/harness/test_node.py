@@ -50,15 +50,10 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):
     print(log.read()[-4000:])
 
 
-def last_status(robot):
-    s = robot.snapshot(robot.statuses)
-    return s[-1][1] if s else None
-
-
 def test_waits_for_an_instruction_then_streams_within_limits(system):
     node, robot = system
-    wait_for(lambda: last_status(robot), 30, "PolicyStatus")
-    wait_for(lambda: last_status(robot).state_name == "WAITING_FOR_INSTRUCTION", 15, "fresh observations")
+    wait_for(lambda: robot.last_status(), 30, "PolicyStatus")
+    wait_for(lambda: robot.last_status().state_name == "WAITING_FOR_INSTRUCTION", 15, "fresh observations")
     assert robot.snapshot(robot.commands) == [], "nothing is commanded before an instruction"
     robot.say("open the microwave")
     wait_for(lambda: len(robot.snapshot(robot.chunks)) >= 2, 30, "two action chunks")
@@ -82,7 +77,7 @@ def test_waits_for_an_instruction_then_streams_within_limits(system):
     assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_ms > 0
     traj = robot.snapshot(robot.trajectories)[-1][1]
     assert list(traj.joint_names) == ARM and len(traj.points) >= 1 and len(traj.points[0].positions) == 7
-    status = last_status(robot)
+    status = robot.last_status()
     assert status.state_name == "RUNNING" and status.chunks_planned >= 2 and status.instruction == "open the microwave"
     diag = wait_for(lambda: robot.snapshot(robot.diagnostics), 5, "diagnostics")[-1][1]
     assert diag.status[0].name == "playfusion: policy"
@@ -93,7 +88,7 @@ def test_waits_for_an_instruction_then_streams_within_limits(system):
 def test_bad_messages_are_counted_and_the_node_keeps_running(system):
     node, robot = system
     robot.say("turn on the light switch")
-    before = last_status(robot)
+    before = robot.last_status()
     bad = Image(height=4, width=4, encoding="rgba16", step=32, data=bytes(128))
     robot.image_pub.publish(bad)
     truncated = Image(height=48, width=64, encoding="rgb8", step=192, data=bytes(100))
@@ -109,14 +104,14 @@ def test_bad_messages_are_counted_and_the_node_keeps_running(system):
     robot.instruction_pub.publish(String(data="open\x1b[31m the door"))
     robot.instruction_pub.publish(String(data="x" * 1_000_000))
     s = wait_for(lambda: (lambda s: s if s.rejected_images >= before.rejected_images + 2 and s.rejected_joint_states >= before.rejected_joint_states + 3
-                          and s.rejected_instructions >= before.rejected_instructions + 2 else None)(last_status(robot)), 10, "rejections counted")
+                          and s.rejected_instructions >= before.rejected_instructions + 2 else None)(robot.last_status()), 10, "rejections counted")
     assert s.last_error, "the last error is reported"
     # A burst of 1000 instructions in a second: the node stays up and follows the last one.
     for i in range(1000):
         robot.instruction_pub.publish(String(data=f"move the kettle {i % 7}"))
         time.sleep(0.001)
     robot.say("move the kettle")
-    wait_for(lambda: (last_status(robot).instruction == "move the kettle") or None, 10, "the last instruction")
+    wait_for(lambda: (robot.last_status().instruction == "move the kettle") or None, 10, "the last instruction")
     wait_for(lambda: any(m.instruction == "move the kettle" for _, m in robot.snapshot(robot.chunks)), 10, "a chunk for it")
     assert node.poll() is None, "node still running"
     n = len(robot.snapshot(robot.commands))
@@ -127,15 +122,15 @@ def test_bad_messages_are_counted_and_the_node_keeps_running(system):
 def test_watchdog_holds_on_frozen_joint_states_and_resumes(system):
     node, robot = system
     robot.say("slide the cabinet open")
-    before = last_status(robot).watchdog_holds
+    before = robot.last_status().watchdog_holds
     robot.publish_joints = False
-    s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(last_status(robot)), 5, "STALE_INPUT")
+    s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(robot.last_status()), 5, "STALE_INPUT")
     assert s.watchdog_holds >= before + 1
     time.sleep(1.0)
     q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
     assert np.abs(np.diff(q, axis=0)).max() < 1e-3, "held at rest while inputs are stale"
     robot.publish_joints = True
-    wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 10, "RUNNING again")
+    wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 10, "RUNNING again")
 
 
 def test_a_publisher_that_vanishes_and_returns(system, root):
@@ -148,26 +143,26 @@ def test_a_publisher_that_vanishes_and_returns(system, root):
     start = lambda: subprocess.Popen([sys.executable, str(root / "tests" / "harness" / "sensor_process.py")], cwd=root)
     sensors = start()
     try:
-        wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 20, "RUNNING on the other process's data")
-        before = last_status(robot).watchdog_holds
+        wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 20, "RUNNING on the other process's data")
+        before = robot.last_status().watchdog_holds
         sensors.kill()
         sensors.wait(timeout=10)
-        s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(last_status(robot)), 5, "STALE_INPUT")
+        s = wait_for(lambda: (lambda s: s if s.state_name == "STALE_INPUT" else None)(robot.last_status()), 5, "STALE_INPUT")
         assert s.watchdog_holds >= before + 1
         sensors = start()
-        wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 20, "RUNNING after the restart")
+        wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 20, "RUNNING after the restart")
         assert node.poll() is None, "the node kept running"
     finally:
         sensors.kill()
         sensors.wait(timeout=10)
         robot.publish_joints = robot.publish_images = True
-    wait_for(lambda: last_status(robot).state_name == "RUNNING" or None, 10, "RUNNING on the in-process robot again")
+    wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 10, "RUNNING on the in-process robot again")
 
 
 def test_stop_holds_position(system):
     node, robot = system
     robot.say("stop")
-    wait_for(lambda: last_status(robot).state_name == "HOLDING" or None, 5, "HOLDING")
+    wait_for(lambda: robot.last_status().state_name == "HOLDING" or None, 5, "HOLDING")
     time.sleep(1.0)
     q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
     assert np.abs(np.diff(q, axis=0)).max() < 1e-3

@@ -8,7 +8,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters
 
 from robot import RobotRunner
-from test_node import checkpoint, last_status, start_node, wait_for  # noqa: F401  (fixture re-use)
+from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture re-use)
 
 
 @pytest.fixture(scope="module")
@@ -25,9 +25,9 @@ def sim_system(playfusion_bin, root, checkpoint):  # noqa: F811
 
 def test_follows_sim_time_and_exposes_parameters(sim_system):
     node, robot = sim_system
-    wait_for(lambda: last_status(robot), 30, "PolicyStatus")
+    wait_for(lambda: robot.last_status(), 30, "PolicyStatus")
     robot.say("open the microwave")
-    status = wait_for(lambda: (lambda s: s if s and s.state_name == "RUNNING" else None)(last_status(robot)), 30, "RUNNING on sim time")
+    status = wait_for(lambda: (lambda s: s if s and s.state_name == "RUNNING" else None)(robot.last_status()), 30, "RUNNING on sim time")
     assert 1000 <= status.stamp.sec < 1100, f"status stamped in simulated time, got {status.stamp.sec}"
     client = robot.create_client(GetParameters, "/lab/pf_sim/get_parameters")
     assert client.wait_for_service(timeout_sec=10), "parameter services of the remapped node /lab/pf_sim"

@@ -20,6 +20,7 @@ import pytest
 import yaml
 
 from conftest import BUNDLE, ROOT
+from kitchen.world import PANDA_POS
 from observer import wait_for
 from open_loop import chunk_errors, recorded
 from replay_session import ReplaySession
@@ -27,8 +28,7 @@ from replay_session import ReplaySession
 HELD_OUT = "kitchen_0003"
 BAG = BUNDLE / HELD_OUT
 ARM = [f"panda_joint{i}" for i in range(1, 8)]
-# Panda limits (FACTS.md; src/control/limits.rs), position and velocity.
-PANDA_POS = [(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)]
+# Panda velocity limits (FACTS.md; src/control/limits.rs); positions: kitchen.world.PANDA_POS.
 PANDA_VEL = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
 PERIOD_S = 0.8  # one inference period of the demo model: action_horizon 8 x dt 0.1 s
 
@@ -100,7 +100,7 @@ def test_stream_rate_limits_names_chunks_status_and_diagnostics(live):
     cmds = since(obs.snapshot(obs.commands), t0)
     assert 85 <= len(cmds) / 3.0 <= 115, f"command stream at {len(cmds) / 3.0:.0f} Hz, configured 100 Hz"
     q = np.array([m.data for _, m in obs.snapshot(obs.commands)])
-    lo, hi = np.array(PANDA_POS).T
+    lo, hi = PANDA_POS.T
     assert q.shape[1] == 7 and np.all(q >= lo) and np.all(q <= hi), "every command within the Panda's joint range"
     step = np.abs(np.diff(q, axis=0)).max(axis=0)
     assert np.all(step <= np.array(PANDA_VEL) * 3 / 100), f"per-message steps {step} (3 periods allowed for lost messages)"

@@ -211,7 +211,7 @@ class ExpertDriver:
                 q, width = step
                 self.pub.publish(Float64MultiArray(data=[float(x) for x in q]))
                 self.grip.publish(Float64(data=float(np.clip(width, 0.0, 0.08))))
-                with self.sim.ticked:  # one target per sim tick, however fast the sim runs (no polling: it starves the sim of the GIL)
+                with self.sim.ticked:  # one target per sim tick, however fast the sim runs
                     self.sim.ticked.wait_for(lambda: self.sim.ticks != tick or not self.sim.running, timeout=0.5)
         self.busy = False
 
