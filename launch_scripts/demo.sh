@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# The main job, end to end on this machine (README "Quick start"):
+# The main job, end to end on this machine (README "What the demo does"):
 #   1. set up (bootstrap.sh: Debian packages, .venv, playfusion_msgs) and build (cargo build --release);
 #   2. import the bundled Franka Kitchen play (tests/data/kitchen_play: 8 recordings, rosbag2 MCAP) to
 #      .cache/datasets/kitchen_play;
-#   3. train the demo policy (config/train/demo.yaml, about two minutes on 2 cores) into runs/demo, or
+#   3. train the demo policy (config/train/demo.yaml, about 100 s on 2 cores) into runs/demo, or
 #      reuse it when its inputs are unchanged (--retrain forces a new run);
 #   4. start the policy node (serve.sh, config/node/kitchen_sim.yaml), replay the held-out recording
 #      in place of the robot with its instructions, print a live summary, and write
