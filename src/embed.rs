@@ -4,15 +4,10 @@
 
 use crate::checkpoint;
 use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::instruction_index::{InstructionIndex, Nearest};
 use crate::model::sentence_encoder::SentenceEncoder;
 use std::path::Path;
 use tch::{Device, Tensor};
-
-#[derive(serde::Serialize)]
-struct Nearest {
-    instruction: String,
-    cosine_similarity: f64,
-}
 
 #[derive(serde::Serialize)]
 struct Report {
@@ -32,14 +27,7 @@ pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&
     let encoder = SentenceEncoder::load(model_dir, Device::Cpu)?;
     let policy = checkpoint_path.map(|p| checkpoint::load(p, Device::Cpu)).transpose()?;
     let mut cache = EmbeddingCache::new(4096);
-    let training: Vec<(String, Vec<f32>)> = match &policy {
-        Some(p) => {
-            let texts: Vec<&str> = p.training_instructions.iter().map(String::as_str).collect();
-            let e = cache.embed_all(&encoder, &texts, 64)?;
-            p.training_instructions.iter().cloned().zip(e).collect()
-        }
-        None => Vec::new(),
-    };
+    let index = policy.as_ref().map(|p| InstructionIndex::build(&encoder, &mut cache, &p.training_instructions)).transpose()?;
     let mut reports = Vec::new();
     for text in texts {
         let t0 = std::time::Instant::now();
@@ -52,10 +40,7 @@ pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&
                 language_code = Some(codes[0].0);
                 code_distance = Some(codes[0].1);
             }
-            nearest = training
-                .iter()
-                .map(|(t, e)| Nearest { instruction: t.clone(), cosine_similarity: e.iter().zip(&embedding).map(|(a, b)| (a * b) as f64).sum() })
-                .max_by(|a, b| a.cosine_similarity.total_cmp(&b.cosine_similarity));
+            nearest = index.as_ref().and_then(|i| i.nearest(&embedding));
         }
         let tokens = encoder.token_ids(text)?.len();
         reports.push(Report { text: text.clone(), tokens, embedding_ms, embedding, language_code, code_distance, nearest_training_instruction: nearest });

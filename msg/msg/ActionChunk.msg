@@ -15,3 +15,7 @@ uint32 action_dim
 # horizon x action_dim targets, row-major.
 float64[] actions
 float64 inference_ms
+# The training instruction nearest to `instruction` (all-MiniLM-L6-v2 cosine similarity; NaN and
+# empty when the checkpoint lists no training instructions).
+string nearest_instruction
+float64 instruction_similarity

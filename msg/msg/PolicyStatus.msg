@@ -4,6 +4,8 @@ uint8 WAITING_FOR_INSTRUCTION=1
 uint8 RUNNING=2
 uint8 HOLDING=3
 uint8 STALE_INPUT=4
+# The instruction is too far from every training instruction (min_instruction_similarity): the arm holds.
+uint8 REFUSED_INSTRUCTION=5
 
 builtin_interfaces/Time stamp
 uint8 state
@@ -17,3 +19,7 @@ uint64 rejected_joint_states
 uint64 rejected_instructions
 uint64 watchdog_holds
 string last_error
+# The current instruction's nearest training instruction and its cosine similarity (empty and NaN
+# until the planner has seen the instruction).
+string nearest_instruction
+float64 instruction_similarity

@@ -1,13 +1,15 @@
 //! The inference thread: the one place where the node's plain data becomes tensors. It owns the policy
 //! and the sentence encoder (tch tensors are not Sync), takes planning requests from a latest-wins slot
 //! (a newer request replaces one not yet served, so the planner never falls behind), and returns timed
-//! chunks with their codes and inference time.
+//! chunks with their codes and inference time. An instruction farther from every training instruction
+//! than `min_similarity` (cosine, all-MiniLM-L6-v2) is refused instead of planned.
 
 use crate::config::SamplerKind;
 use crate::control::observation::ObservationWindow;
 use crate::control::trajectory::TimedChunk;
 use crate::model::conditioning::Observation;
 use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::instruction_index::{InstructionIndex, Nearest};
 use crate::model::policy::PlayFusionPolicy;
 use crate::model::sentence_encoder::SentenceEncoder;
 use std::sync::{mpsc, Arc, Condvar, Mutex};
@@ -26,6 +28,31 @@ pub struct Plan {
     pub language_code: i32,
     pub unet_codes: Vec<i32>,
     pub inference_ms: f64,
+    /// The nearest training instruction (None: the checkpoint lists none).
+    pub nearest: Option<Nearest>,
+}
+
+/// An instruction the planner will not execute: too far from everything the policy was trained on.
+pub struct Refusal {
+    pub instruction: String,
+    pub nearest: Nearest,
+    pub min_similarity: f64,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "instruction {:?} refused: its cosine similarity {:.3} to the nearest training instruction {:?} is below min_instruction_similarity {:.3}; the arm holds (send a task the policy knows, or lower the parameter)",
+            self.instruction, self.nearest.cosine_similarity, self.nearest.instruction, self.min_similarity
+        )
+    }
+}
+
+/// What the planner returns for a request.
+pub enum Outcome {
+    Planned(Plan),
+    Refused(Refusal),
 }
 
 /// The latest-wins request slot shared with the node.
@@ -72,14 +99,22 @@ pub struct Planner {
     pub encoder: SentenceEncoder,
     pub sampler: SamplerKind,
     pub inference_steps: usize,
+    /// The checkpoint's training instructions, embedded once at start-up.
+    pub index: InstructionIndex,
+    /// Instructions whose nearest training instruction is less similar than this are refused.
+    pub min_similarity: f64,
 }
 
 impl Planner {
     /// Plans one chunk from plain observation data.
-    pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Plan> {
+    pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Outcome> {
         let t0 = Instant::now();
         let c = self.policy.config.clone();
         let embedding = cache.get_or_embed(&self.encoder, &r.instruction)?;
+        let nearest = self.index.nearest(&embedding);
+        if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
+            return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), nearest: n.clone(), min_similarity: self.min_similarity }));
+        }
         let to = r.window.states.len() as i64;
         let images = c
             .cameras
@@ -99,18 +134,19 @@ impl Planner {
         let sample = self.policy.sample(&obs, self.sampler, self.inference_steps, None)?;
         let actions = sample.actions.get(0).to_kind(Kind::Double);
         let rows: Vec<Vec<f64>> = (0..c.horizon).map(|k| Vec::<f64>::try_from(&actions.get(k)).unwrap_or_default()).collect();
-        Ok(Plan {
+        Ok(Outcome::Planned(Plan {
             chunk: TimedChunk { t_obs_s: r.window.t_obs_s, dt_s: c.dt_s, actions: rows },
             instruction: r.instruction.clone(),
             language_code: sample.language_codes.map_or(-1, |v| v[0] as i32),
             unet_codes: sample.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()),
             inference_ms: t0.elapsed().as_secs_f64() * 1e3,
-        })
+            nearest,
+        }))
     }
 }
 
 /// Runs the planner on its own thread until the slot closes; plans (or errors) go to `out`.
-pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<anyhow::Result<Plan>>) -> std::thread::JoinHandle<()> {
+pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<anyhow::Result<Outcome>>) -> std::thread::JoinHandle<()> {
     std::thread::Builder::new()
         .name("playfusion-inference".into())
         .spawn(move || {

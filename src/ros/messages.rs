@@ -139,6 +139,8 @@ pub struct ActionChunk {
     pub action_dim: u32,
     pub actions: Vec<f64>,
     pub inference_ms: f64,
+    pub nearest_instruction: String,
+    pub instruction_similarity: f64,
 }
 impl Message for ActionChunk {}
 
@@ -157,6 +159,8 @@ pub struct PolicyStatus {
     pub rejected_instructions: u64,
     pub watchdog_holds: u64,
     pub last_error: String,
+    pub nearest_instruction: String,
+    pub instruction_similarity: f64,
 }
 impl Message for PolicyStatus {}
 

@@ -7,5 +7,6 @@ pub mod inference;
 pub mod loop_stats;
 pub mod messages;
 pub mod node;
+pub mod node_clock;
 pub mod node_config;
 pub mod reports;

@@ -6,18 +6,21 @@
 //! entity exists.
 
 use super::convert::{clean_instruction, image_to_rgb, joint_state_to_state};
-use super::inference::{self, Plan, Planner, Request, RequestSlot};
+use super::inference::{self, Outcome, Plan, Planner, Request, RequestSlot};
 use super::loop_stats::LoopStats;
 use super::messages::*;
+use super::node_clock::{stamp_s, NodeClock, Pacer, Tick};
 use super::node_config::NodeConfig;
-use super::reports::{to_time, Counters, Reporter, Snapshot, HOLDING, RUNNING, STALE_INPUT, WAITING_FOR_INSTRUCTION, WAITING_FOR_OBSERVATIONS};
+use super::reports::{to_time, Counters, Reporter, Snapshot, HOLDING, REFUSED_INSTRUCTION, RUNNING, STALE_INPUT, WAITING_FOR_INSTRUCTION, WAITING_FOR_OBSERVATIONS};
 use crate::checkpoint;
 use crate::control::limits::ArmLimits;
 use crate::control::observation::{Frame, JointSample, ObservationBuffer};
 use crate::control::scheduler::ChunkScheduler;
+use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::instruction_index::{InstructionIndex, Nearest};
 use crate::model::sentence_encoder::SentenceEncoder;
 use futures::StreamExt;
-use ros2_client::builtin_interfaces::{Duration as RosDuration, Time};
+use ros2_client::builtin_interfaces::Duration as RosDuration;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, Publisher, QosProfile};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
@@ -87,6 +90,10 @@ struct Shared {
     /// The current instruction and how many instructions were accepted so far.
     instruction: Option<String>,
     instruction_version: u64,
+    /// The instruction version the planner refused (too far from every training instruction).
+    refused_version: Option<u64>,
+    /// The current instruction's nearest training instruction, once the planner has seen it.
+    nearest: Option<Nearest>,
     counters: Counters,
     last_error: String,
     warn: WarnLimiter,
@@ -102,26 +109,6 @@ impl Shared {
         self.warn.warn(kind, &msg);
         self.last_error = msg;
     }
-}
-
-/// The node's clock: wall time, or the latest /clock.
-#[derive(Clone)]
-struct NodeClock {
-    sim_ns: Option<Arc<AtomicI64>>,
-}
-
-impl NodeClock {
-    fn now_s(&self) -> f64 {
-        match &self.sim_ns {
-            Some(ns) => ns.load(Ordering::Relaxed) as f64 * 1e-9,
-            None => Time::now().to_nanos() as f64 * 1e-9,
-        }
-    }
-}
-
-fn stamp_s(t: &Time, clock: &NodeClock) -> f64 {
-    let ns = t.to_nanos();
-    if ns == 0 { clock.now_s() } else { ns as f64 * 1e-9 }
 }
 
 /// Resolves a topic against the namespace and remaps, then splits it for ros2-client.
@@ -186,6 +173,16 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         anyhow::bail!("{}: the checkpoint drives {} arm joints, arm_joint_names lists {}", opts.config_path.display(), model.action_dim - 1, cfg.arm_joint_names.len());
     }
     let encoder = SentenceEncoder::load(cfg.language_model_dir.as_deref(), tch::Device::Cpu)?;
+    // Before any tensor work: more libtorch threads than free cores makes OpenMP spin against the
+    // other processes (the start-up embedding below took 6.2 s with 2 threads beside a trainer and the
+    // kitchen sim on 2 cores).
+    tch::set_num_threads(cfg.inference_threads);
+    let t_index = Instant::now();
+    let index = InstructionIndex::build(&encoder, &mut EmbeddingCache::new(policy.training_instructions.len().max(1)), &policy.training_instructions)?;
+    tracing::info!("{} training instructions embedded in {:.0} ms (min_instruction_similarity {})", index.len(), t_index.elapsed().as_secs_f64() * 1e3, cfg.min_instruction_similarity);
+    if index.is_empty() && cfg.min_instruction_similarity > -1.0 {
+        tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");
+    }
     let checkpoint_name = opts.checkpoint.display().to_string();
 
     // ROS entities.
@@ -242,6 +239,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         buffer: ObservationBuffer::new(model.cameras.iter().map(|c| c.name.clone()).collect(), capacity),
         instruction: None,
         instruction_version: 0,
+        refused_version: None,
+        nearest: None,
         counters: Counters { images_accepted: vec![0; model.cameras.len()], ..Counters::default() },
         last_error: String::new(),
         warn: WarnLimiter { interval_s: cfg.warn_interval_s, last: Default::default() },
@@ -294,6 +293,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
                             tracing::info!("instruction: {text:?}");
                             s.instruction = Some(text);
                             s.instruction_version += 1;
+                            s.nearest = None;
                         }
                         Err(e) => s.reject("instruction", format!("{}: {e}; instruction dropped", cfg.topics.instruction)),
                     }
@@ -317,7 +317,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // Inference thread.
     let slot = Arc::new(RequestSlot::default());
     let (plan_tx, plan_rx) = mpsc::channel();
-    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps };
+    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity };
     let worker = inference::spawn(planner, slot.clone(), plan_tx);
 
     tch::set_num_threads(cfg.inference_threads);
@@ -358,44 +358,24 @@ fn control_loop(
     shared: &Mutex<Shared>,
     clock: &NodeClock,
     slot: &RequestSlot,
-    plans: &mpsc::Receiver<anyhow::Result<Plan>>,
+    plans: &mpsc::Receiver<anyhow::Result<Outcome>>,
     stop: &AtomicBool,
     run_for_s: Option<f64>,
     checkpoint_name: &str,
     stats: &mut LoopStats,
 ) -> anyhow::Result<()> {
-    let period = Duration::from_secs_f64(1.0 / cfg.control_rate_hz);
+    let mut pacer = Pacer::new(Duration::from_secs_f64(1.0 / cfg.control_rate_hz));
     let started_at = Instant::now();
-    let mut deadline = Instant::now();
     let mut scheduler: Option<ChunkScheduler> = None;
     let mut streaming = false;
-    let (mut planned_version, mut in_flight, mut latency_s) = (0u64, false, 0.2f64);
+    let (mut planned_version, mut in_flight, mut latency_s, mut submitted_at) = (0u64, false, 0.2f64, 0.0f64);
     let (mut last_inference_ms, mut state, mut last_gripper) = (0.0, WAITING_FOR_OBSERVATIONS, f64::NAN);
     let mut reporter = Reporter::new(cfg, model, checkpoint_name);
     let max_age = cfg.max_obs_age_ms / 1e3;
     let lim = cfg.limits();
     while !stop.load(Ordering::Relaxed) && run_for_s.is_none_or(|d| started_at.elapsed().as_secs_f64() < d) {
-        deadline += period;
-        let now_i = Instant::now();
-        if deadline > now_i {
-            let wait = deadline - now_i;
-            if wait > Duration::from_micros(300) {
-                let target = wait - Duration::from_micros(200);
-                let t_sleep = Instant::now();
-                std::thread::sleep(target);
-                let overshoot = t_sleep.elapsed().saturating_sub(target).as_secs_f64() * 1e3;
-                stats.sleep_overshoot_ms_max = stats.sleep_overshoot_ms_max.max(overshoot);
-            }
-            while Instant::now() < deadline {
-                std::hint::spin_loop();
-            }
-        } else if now_i - deadline > period * 4 {
-            deadline = now_i; // fell far behind (suspended): re-anchor instead of bursting
-        }
+        let control_tick = pacer.wait(clock, stop, stats) == Tick::Control;
         let woke = Instant::now();
-        if woke > deadline {
-            stats.late_ms_max = stats.late_ms_max.max((woke - deadline).as_secs_f64() * 1e3);
-        }
         let now = clock.now_s();
         let mut s = shared.lock().expect("state lock");
         stats.lock_ms_max = stats.lock_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
@@ -409,8 +389,18 @@ fn control_loop(
         while let Ok(result) = plans.try_recv() {
             in_flight = false;
             match result {
-                Ok(plan) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
-                    latency_s = 0.8 * latency_s + 0.2 * (plan.inference_ms / 1e3);
+                Ok(Outcome::Refused(r)) if s.instruction.as_deref() == Some(r.instruction.as_str()) => {
+                    let msg = r.to_string();
+                    s.refused_version = Some(s.instruction_version);
+                    s.nearest = Some(r.nearest);
+                    s.counters.refused_instructions += 1;
+                    s.warn.warn("refused", &msg);
+                    s.last_error = msg;
+                }
+                Ok(Outcome::Planned(plan)) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
+                    s.nearest = plan.nearest.clone();
+                    // On the node's clock (sim time under use_sim_time), which is what re-planning is timed on.
+                    latency_s = 0.8 * latency_s + 0.2 * (now - submitted_at).max(plan.inference_ms / 1e3);
                     last_inference_ms = plan.inference_ms;
                     if let Some(sch) = scheduler.as_mut() {
                         match sch.accept(plan.chunk.clone(), now) {
@@ -439,10 +429,10 @@ fn control_loop(
         }
         let Some(sch) = scheduler.as_mut() else {
             // No joint state yet: nothing to command, but users still see the node waiting.
-            let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone()));
+            let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone()));
             drop(s);
-            if let Some((counters, last_error, instruction)) = report {
-                reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+            if let Some((counters, last_error, instruction, nearest)) = report {
+                reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms });
             }
             continue;
         };
@@ -461,6 +451,11 @@ fn control_loop(
                 if streaming { STALE_INPUT } else { WAITING_FOR_OBSERVATIONS }
             }
             (Ok(()), None) => WAITING_FOR_INSTRUCTION,
+            (Ok(()), Some(_)) if s.refused_version == Some(s.instruction_version) => {
+                sch.hold();
+                streaming = true;
+                REFUSED_INSTRUCTION
+            }
             (Ok(()), Some(text)) if text.is_empty() || text.eq_ignore_ascii_case("stop") => {
                 sch.hold();
                 streaming = true;
@@ -479,6 +474,7 @@ fn control_loop(
                             }
                             planned_version = s.instruction_version;
                             in_flight = true;
+                            submitted_at = now;
                         }
                         Err(e) => s.warn.warn("window", &format!("cannot assemble observations: {e}")),
                     }
@@ -487,9 +483,9 @@ fn control_loop(
             }
         };
         // Copied out under the lock only when a report is due (status runs at 10 Hz, this loop up to 1 kHz).
-        let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone()));
+        let report = reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.nearest.clone()));
         drop(s);
-        if streaming {
+        if streaming && control_tick {
             let t_tick = Instant::now();
             let cmd = sch.tick(now);
             stats.tick(t_tick.elapsed().as_secs_f64() * 1e3);
@@ -505,8 +501,8 @@ fn control_loop(
                 last_gripper = cmd.gripper_m;
             }
         }
-        if let Some((counters, last_error)) = report {
-            reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), counters: &counters, last_error: &last_error, last_inference_ms });
+        if let Some((counters, last_error, nearest)) = report {
+            reporter.publish_due(&out.status, &out.diagnostics, &Snapshot { now, state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms });
         }
         stats.iteration_ms_max = stats.iteration_ms_max.max(woke.elapsed().as_secs_f64() * 1e3);
     }
@@ -544,5 +540,7 @@ fn publish_chunk(out: &Outputs, cfg: &NodeConfig, lim: &ArmLimits, model: &crate
         action_dim: model.action_dim as u32,
         actions: c.actions.iter().flatten().copied().collect(),
         inference_ms: plan.inference_ms,
+        nearest_instruction: plan.nearest.as_ref().map_or_else(String::new, |n| n.instruction.clone()),
+        instruction_similarity: plan.nearest.as_ref().map_or(f64::NAN, |n| n.cosine_similarity),
     });
 }

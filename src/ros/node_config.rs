@@ -71,6 +71,9 @@ pub struct NodeConfig {
     /// Extra lead added to the measured inference latency when deciding to re-plan.
     pub replan_margin_ms: f64,
     pub max_instruction_bytes: usize,
+    /// Instructions whose nearest training instruction has a lower cosine similarity (all-MiniLM-L6-v2)
+    /// are refused: the arm holds and status names the nearest known instruction. -1 accepts all.
+    pub min_instruction_similarity: f64,
     /// Minimum interval between two rate-limited warnings of one kind.
     pub warn_interval_s: f64,
     /// Follow /clock instead of the wall clock.
@@ -106,6 +109,7 @@ impl Default for NodeConfig {
             inference_steps: 10,
             replan_margin_ms: 30.0,
             max_instruction_bytes: 1024,
+            min_instruction_similarity: -1.0,
             warn_interval_s: 5.0,
             use_sim_time: false,
             language_model_dir: None,
@@ -144,6 +148,9 @@ impl NodeConfig {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(bad(field, v.to_string(), "must be a positive number"));
             }
+        }
+        if !(-1.0..=1.0).contains(&self.min_instruction_similarity) {
+            return Err(bad("min_instruction_similarity", self.min_instruction_similarity.to_string(), "must be a cosine similarity in -1..=1 (-1 accepts every instruction)"));
         }
         if !(0..=99).contains(&self.realtime_priority) {
             return Err(bad("realtime_priority", self.realtime_priority.to_string(), "must be in 0..=99"));

@@ -14,7 +14,8 @@ pub const WAITING_FOR_INSTRUCTION: u8 = 1;
 pub const RUNNING: u8 = 2;
 pub const HOLDING: u8 = 3;
 pub const STALE_INPUT: u8 = 4;
-pub const STATE_NAMES: [&str; 5] = ["WAITING_FOR_OBSERVATIONS", "WAITING_FOR_INSTRUCTION", "RUNNING", "HOLDING", "STALE_INPUT"];
+pub const REFUSED_INSTRUCTION: u8 = 5;
+pub const STATE_NAMES: [&str; 6] = ["WAITING_FOR_OBSERVATIONS", "WAITING_FOR_INSTRUCTION", "RUNNING", "HOLDING", "STALE_INPUT", "REFUSED_INSTRUCTION"];
 
 /// Counters reported in PolicyStatus and diagnostics.
 #[derive(Default, Clone)]
@@ -22,6 +23,8 @@ pub struct Counters {
     pub rejected_images: u64,
     pub rejected_joint_states: u64,
     pub rejected_instructions: u64,
+    /// Instructions refused for being too far from every training instruction.
+    pub refused_instructions: u64,
     pub superseded_instructions: u64,
     pub watchdog_holds: u64,
     pub chunks_planned: u64,
@@ -36,6 +39,8 @@ pub struct Snapshot<'a> {
     pub now: f64,
     pub state: u8,
     pub instruction: Option<&'a str>,
+    /// The instruction's nearest training instruction, once the planner has seen it.
+    pub nearest: Option<&'a crate::model::instruction_index::Nearest>,
     pub counters: &'a Counters,
     pub last_error: &'a str,
     pub last_inference_ms: f64,
@@ -95,12 +100,15 @@ impl Reporter {
                 rejected_instructions: c.rejected_instructions,
                 watchdog_holds: c.watchdog_holds,
                 last_error: r.last_error.into(),
+                nearest_instruction: r.nearest.map_or_else(String::new, |n| n.instruction.clone()),
+                instruction_similarity: r.nearest.map_or(f64::NAN, |n| n.cosine_similarity),
             });
         }
         if wall >= self.next_diagnostics {
             self.next_diagnostics = wall + self.diagnostics_period;
             let level = match r.state {
                 RUNNING | HOLDING | WAITING_FOR_INSTRUCTION => DiagnosticStatus::OK,
+                REFUSED_INSTRUCTION => DiagnosticStatus::WARN,
                 STALE_INPUT => DiagnosticStatus::WARN,
                 _ => DiagnosticStatus::STALE,
             };
@@ -113,6 +121,7 @@ impl Reporter {
                 kv("rejected_images", c.rejected_images.to_string()),
                 kv("rejected_joint_states", c.rejected_joint_states.to_string()),
                 kv("rejected_instructions", c.rejected_instructions.to_string()),
+                kv("refused_instructions", c.refused_instructions.to_string()),
                 kv("superseded_instructions", c.superseded_instructions.to_string()),
                 kv("watchdog_holds", c.watchdog_holds.to_string()),
                 kv("plan_errors", c.plan_errors.to_string()),

@@ -45,7 +45,7 @@ def test_held_out_phrases_are_never_training_phrases():
 
 
 BUNDLE = HARNESS.parents[1] / "tests" / "data" / "kitchen_play"
-BUNDLE_COMMAND = "python -m kitchen generate --episodes 8 --image-size 32 --seed 0 --out ../data/kitchen_play"
+BUNDLE_COMMAND = "python -m kitchen generate --episodes 8 --image-size 32 --seed 0 --msaa 8 --out ../data/kitchen_play"
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +56,7 @@ def play():
 
 def test_the_bundled_play_is_what_the_generator_writes(tmp_path):
     # Its shortest episode, generated again: byte for byte the bundled bag, and the same segments.
-    code = f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32), sys.stdout)"
+    code = f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32, msaa=8), sys.stdout)"
     proc = subprocess.run([sys.executable, "-c", code], cwd=HARNESS, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     episode = json.loads(proc.stdout)
@@ -155,7 +155,7 @@ def test_sim_node_tracks_commands_and_rejects_bad_ones(sim):
 def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
     proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--policy", "expert", "--instructions", str(play / "eval_instructions.yaml"),
-                           "--episodes", "2", "--out", str(tmp_path / "eval"), "--image-size", "24", "--real-time-factor", "1.0"],
+                           "--episodes", "2", "--out", str(tmp_path / "eval"), "--image-size", "24"],
                           cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
@@ -166,7 +166,7 @@ def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
 def test_eval_drives_the_policy_node_in_closed_loop(kitchen_policy, play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
     proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(kitchen_policy.trained), "--instructions", str(play / "eval_instructions.yaml"),
-                           "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "32", "--real-time-factor", "1.0", "--timeout-s", "5"],
+                           "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "32", "--msaa", "8", "--timeout-s", "5"],
                           cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())

@@ -186,3 +186,4 @@ def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):
     bad.write_text("control_rate_hz: 5000\n")
     p = run("serve", "--config", str(bad), "--checkpoint", str(checkpoint), "--run-for-s", "5")
     assert p.returncode != 0 and "control_rate_hz" in p.stderr and "1..=1000" in p.stderr
+

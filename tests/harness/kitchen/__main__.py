@@ -50,10 +50,10 @@ def cmd_generate(args):
     from .play import write_sidecars
 
     t0 = time.perf_counter()
-    jobs = [(args.out, i, args.seed, args.image_size, not args.no_compress) for i in range(args.episodes)]
+    jobs = [(args.out, i, args.seed, args.image_size, not args.no_compress, args.msaa) for i in range(args.episodes)]
     with multiprocessing.get_context("fork").Pool(args.workers, maxtasksperchild=8) as pool:
         episodes = list(tqdm(pool.imap(_one, jobs), total=len(jobs), desc="play episodes", unit="ep"))
-    write_sidecars(args.out, episodes, args.image_size)
+    write_sidecars(args.out, episodes, args.image_size, world={"image_size": args.image_size, "msaa": args.msaa, "seed": args.seed, "episodes": args.episodes})
     wall = time.perf_counter() - t0
     play_s = sum(e["duration_s"] for e in episodes)
     n_seg = sum(len(e["segments"]) for e in episodes)
@@ -62,6 +62,7 @@ def cmd_generate(args):
 
 
 def main():
+    from .world import DEFAULT_MSAA
     ap = argparse.ArgumentParser(prog="python -m kitchen", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     e = sub.add_parser("experts", help="success rate of each scripted expert")
@@ -75,24 +76,32 @@ def main():
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--workers", type=int, default=max(1, multiprocessing.cpu_count()))
     g.add_argument("--no-compress", action="store_true", help="plain MCAP chunks instead of zstd")
+    g.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples (the bundled play: 8)")
     s = sub.add_parser("sim", help="the simulator as an rclpy robot node")
     s.add_argument("--seed", type=int, default=0, help="the randomised reset")
     s.add_argument("--image-size", type=int, default=96)
-    s.add_argument("--real-time-factor", type=float, default=1.0, help="sim seconds per wall second")
+    s.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples: as the policy's play was rendered")
+    s.add_argument("--real-time-factor", type=float, default=1.0, help="sim seconds per wall second at most (0: as fast as it goes)")
+    s.add_argument("--lockstep", action="store_true", help="while a command stream runs, each tick waits for its command")
     s.add_argument("--clock-start-s", type=float, default=0.0, help="sim time of the first tick (/clock)")
     s.add_argument("--drive-expert", action="store_true", help="answer instructions with the scripted experts")
     s.add_argument("--run-for-s", type=float, default=None, help="stop after this many wall seconds")
     s.add_argument("--status-json", help="write counters and completions here on exit")
+    s.add_argument("--video", help="write the video camera's frames (10 Hz of sim time) to this animated GIF on exit")
+    s.add_argument("--video-size", type=int, default=256, help="video camera resolution (px)")
     v = sub.add_parser("eval", help="closed-loop evaluation through ROS 2")
     v.add_argument("--checkpoint", help="policy checkpoint served by the node")
     v.add_argument("--policy", choices=["node", "expert"], default="node", help="the node with --checkpoint, or the scripted experts")
     v.add_argument("--instructions", required=True, help="eval_instructions.yaml (held-out phrases) from `generate`")
     v.add_argument("--episodes", type=int, default=14)
     v.add_argument("--mode", choices=["single", "sequence"], default="single")
+    v.add_argument("--tasks", nargs="*", help="only these tasks (single) or first tasks (sequence)")
     v.add_argument("--out", default="kitchen_eval")
     v.add_argument("--timeout-s", type=float, default=40.0, help="sim-time budget per episode")
-    v.add_argument("--real-time-factor", type=float, default=0.5)
+    v.add_argument("--real-time-factor", type=float, default=3.0, help="cap on sim seconds per wall second (0: none)")
+    v.add_argument("--no-lockstep", dest="lockstep", action="store_false", help="free-running sim instead of one tick per command")
     v.add_argument("--image-size", type=int, default=96)
+    v.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples: as the policy's play was rendered")
     v.add_argument("--seed", type=int, default=1000, help="resets are seeded seed + episode")
     v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
     args, rest = ap.parse_known_args()

@@ -33,8 +33,12 @@ def wilson(k, n, z=1.96):
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def episodes_from(path, mode, n):
+def episodes_from(path, mode, n, tasks=None):
     items = yaml.safe_load(pathlib.Path(path).read_text())[mode]
+    if tasks:  # only instructions whose (first) task is one of these
+        items = [it for it in items if (it["task"] if mode == "single" else it["tasks"][0]) in tasks]
+        if not items:
+            sys.exit(f"kitchen eval: no {mode} instructions in {path} for tasks {tasks}")
     # Round robin over tasks (the file lists each task's phrases together), so a short run covers them all.
     key = (lambda it: it["task"]) if mode == "single" else (lambda it: it["tasks"][0])
     seen = {}
@@ -47,16 +51,21 @@ def episodes_from(path, mode, n):
 
 
 class Listener:
+    """The evaluation's view of the ROS graph: sim time, completions, the node's status and chunks."""
+
     def __init__(self):
-        self.node = rclpy.create_node("kitchen_eval")
-        self.completed = []
-        self.sim_time_s = 0.0
+        from playfusion_msgs.msg import ActionChunk, PolicyStatus
         from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        self.node = rclpy.create_node("kitchen_eval")
+        self.completed, self.chunks = [], []
+        self.sim_time_s, self.joint_states, self.node_state = 0.0, 0, None
         self.node.create_subscription(Clock, "/clock", self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
-        from sensor_msgs.msg import JointState
-        self.joint_states = 0
         self.node.create_subscription(JointState, "/joint_states", self._js, 10)
+        self.node.create_subscription(PolicyStatus, "/playfusion/status", self._status, 10)
+        self.node.create_subscription(ActionChunk, "/playfusion/action_chunk", self._chunk, 10)
         self.pub = self.node.create_publisher(String, "/playfusion/instruction", 10)
 
     def _clock(self, m):
@@ -65,16 +74,33 @@ class Listener:
     def _js(self, _):
         self.joint_states += 1
 
+    def _status(self, m):
+        self.node_state = m.state_name
+
+    def _chunk(self, m):
+        # Latency in sim time: from the observation the chunk was planned on to its arrival here.
+        stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": m.inference_ms, "language_code": m.language_code})
+
+    def reset(self):
+        self.completed.clear()
+        self.chunks.clear()
+        self.node_state = None
+
     def spin(self, seconds):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             rclpy.spin_once(self.node, timeout_sec=0.05)
 
+    def spin_until(self, pred, timeout_s):
+        end = time.monotonic() + timeout_s
+        while not pred() and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return pred()
+
     def say(self, text, subscribers=1, timeout_s=20):
         """Like `ros2 topic pub --once`: waits for the subscriptions, publishes once."""
-        end = time.monotonic() + timeout_s
-        while self.pub.get_subscription_count() < subscribers and time.monotonic() < end:
-            self.spin(0.05)
+        self.spin_until(lambda: self.pub.get_subscription_count() >= subscribers, timeout_s)
         self.pub.publish(String(data=text))
 
 
@@ -88,36 +114,52 @@ def _stop(proc):
             proc.wait()
 
 
-def run_episode(ep, index, args, listener, out):
+def _median(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2] if xs else None
+
+
+def start_processes(index, args, out):
+    """The simulator (lockstep, at most --real-time-factor) and, for `--policy node`, the policy node."""
     env = dict(os.environ)
     sim_cmd = [sys.executable, "-m", "kitchen", "sim", "--seed", str(args.seed + index), "--real-time-factor", str(args.real_time_factor),
-               "--clock-start-s", str(1000.0 * (index + 1)), "--image-size", str(args.image_size), "--status-json", str(out / f"sim_{index:03d}.json")]
-    if args.policy == "expert":
-        sim_cmd.append("--drive-expert")
+               "--clock-start-s", str(1000.0 * (index + 1)), "--image-size", str(args.image_size), "--msaa", str(args.msaa), "--status-json", str(out / f"sim_{index:03d}.json")]
+    sim_cmd += ["--lockstep"] if args.lockstep else []
+    sim_cmd += ["--drive-expert"] if args.policy == "expert" else []
     sim = subprocess.Popen(sim_cmd, cwd=pathlib.Path(__file__).resolve().parents[1], env=env, stdout=subprocess.DEVNULL, stderr=open(out / f"sim_{index:03d}.log", "w"))
     node = None
+    if args.policy == "node":
+        node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
+        node_env.pop("LD_LIBRARY_PATH", None)
+        node = subprocess.Popen(["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)], cwd=ROOT, env=node_env,
+                                stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
+    return sim, node
+
+
+def run_episode(ep, index, args, listener, out):
+    t_start = time.monotonic()
+    listener.reset()
+    sim, node = start_processes(index, args, out)
     try:
-        if args.policy == "node":
-            node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
-            node_env.pop("LD_LIBRARY_PATH", None)
-            node = subprocess.Popen(["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)], cwd=ROOT, env=node_env,
-                                    stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
         start = listener.joint_states
-        deadline = time.monotonic() + 60
-        while listener.joint_states < start + 25 and time.monotonic() < deadline:
-            listener.spin(0.1)
-        listener.spin(1.0 if args.policy == "expert" else 3.0)
-        listener.completed.clear()
+        listener.spin_until(lambda: listener.joint_states >= start + 25, 60)
+        if args.policy == "node":  # the node has fresh observations and waits for an instruction
+            if not listener.spin_until(lambda: listener.node_state == "WAITING_FOR_INSTRUCTION" or node.poll() is not None, 60) or node.poll() is not None:
+                raise RuntimeError(f"episode {index}: the node never reported WAITING_FOR_INSTRUCTION (log: {out / f'node_{index:03d}.log'})")
+        else:
+            listener.spin(1.0)
+        listener.reset()
         t0 = time.monotonic()
         listener.say(ep["instruction"])
         sim_t0 = listener.sim_time_s
-        wall_budget = 3 * args.timeout_s / args.real_time_factor  # a slow machine runs the sim slower than asked
+        wall_budget = 4 * args.timeout_s  # lockstep runs slower than real time only on an overloaded machine
         while time.monotonic() - t0 < wall_budget and listener.sim_time_s - sim_t0 < args.timeout_s:
-            listener.spin(0.1)
+            listener.spin(0.05)
             done = [t for _, t in listener.completed]
             if all(t in done for t in ep["tasks"]):
                 break
         listener.say("stop", subscribers=0, timeout_s=0)
+        wall_s, sim_s = time.monotonic() - t0, listener.sim_time_s - sim_t0
     finally:
         _stop(node)
         _stop(sim)
@@ -126,8 +168,41 @@ def run_episode(ep, index, args, listener, out):
     in_order = [t for t in names if t in ep["tasks"]]
     success = in_order[: len(ep["tasks"])] == ep["tasks"]
     t_success = round(done[names.index(ep["tasks"][-1])][0] - sim_t0, 3) if success else None
+    sim_status = json.loads((out / f"sim_{index:03d}.json").read_text()) if (out / f"sim_{index:03d}.json").exists() else {}
+    chunks = listener.chunks
+    codes = [c["language_code"] for c in chunks]
     return {"index": index, "instruction": ep["instruction"], "tasks": ep["tasks"], "completed": names, "success": success,
-            "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success}
+            "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success,
+            "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
+            "real_time_factor": round(sim_s / wall_s, 3) if wall_s > 0 else None,
+            "latency_sim_ms_median": _median([c["latency_sim_ms"] for c in chunks]), "inference_ms_median": _median([c["inference_ms"] for c in chunks]),
+            "chunks": len(chunks), "language_code": max(set(codes), key=codes.count) if codes else None,
+            "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"), "sim_counts": sim_status.get("counts")}
+
+
+def confusion(results):
+    """Asked task(s) -> what was completed first ("none" when nothing was), episode counts."""
+    table = {}
+    for r in results:
+        row = table.setdefault(" -> ".join(r["tasks"]), {})
+        first = r["completed"][0] if r["completed"] else "none"
+        row[first] = row.get(first, 0) + 1
+    return table
+
+
+def code_purity(results):
+    """Per asked task: the share of its episodes whose language code is mostly used by that task's
+    episodes (1.0: the task owns its codes; lower: its instructions share codes with other tasks)."""
+    by_code = {}
+    for r in results:
+        if r["language_code"] is not None:
+            by_code.setdefault(r["language_code"], []).append(r["tasks"][0])
+    owner = {c: max(set(ts), key=ts.count) for c, ts in by_code.items()}
+    purity = {}
+    for r in results:
+        if r["language_code"] is not None:
+            purity.setdefault(r["tasks"][0], []).append(owner[r["language_code"]] == r["tasks"][0])
+    return {t: sum(v) / len(v) for t, v in purity.items()}
 
 
 def summarise(results, mode):
@@ -142,7 +217,13 @@ def summarise(results, mode):
         table.append({"task": key, "episodes": n, "successes": k, "rate": k / n, "ci95": wilson(k, n),
                       "other_task_rate": sum(bool(r["other_tasks"]) for r in rs) / n, "mean_time_to_success_s": sum(times) / len(times) if times else None})
     k, n = sum(r["success"] for r in results), len(results)
-    return {"mode": mode, "episodes": n, "successes": k, "rate": k / n if n else 0.0, "ci95": wilson(k, n), "per_task": table}
+    wrong = sum(bool(r["other_tasks"]) and not r["success"] for r in results)
+    pick = lambda key: [r[key] for r in results if r.get(key) is not None]
+    return {"mode": mode, "episodes": n, "successes": k, "rate": k / n if n else 0.0, "ci95": wilson(k, n), "per_task": table,
+            "wrong_task_rate": wrong / n if n else 0.0, "confusion": confusion(results), "language_code_purity": code_purity(results),
+            "real_time_factor_median": _median(pick("real_time_factor")), "latency_sim_ms_median": _median(pick("latency_sim_ms_median")),
+            "inference_ms_median": _median(pick("inference_ms_median")), "command_mean_abs_jerk_median": _median(pick("command_mean_abs_jerk")),
+            "wall_s": sum(pick("total_wall_s"))}
 
 
 def markdown(summary, label):
@@ -152,6 +233,16 @@ def markdown(summary, label):
     for r in summary["per_task"]:
         t = f"{r['mean_time_to_success_s']:.1f} s" if r["mean_time_to_success_s"] is not None else "-"
         lines.append(f"| {r['task']} | {r['episodes']} | {100 * r['rate']:.0f} % | {100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f} % | {100 * r['other_task_rate']:.0f} % | {t} |")
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)
+    lines += ["", f"Wrong task (another task done, the asked one not): {100 * summary['wrong_task_rate']:.0f} %. "
+              f"Real-time factor (median): {fmt(summary['real_time_factor_median'], '.2f')}x; observation-to-chunk latency in sim time "
+              f"{fmt(summary['latency_sim_ms_median'], '.0f')} ms (inference {fmt(summary['inference_ms_median'], '.1f')} ms wall); "
+              f"mean |jerk| of the commands {fmt(summary['command_mean_abs_jerk_median'], '.1f')} rad/s^3; wall time {summary['wall_s']:.0f} s.", ""]
+    done = sorted({c for row in summary["confusion"].values() for c in row} - {"none"}) + ["none"]
+    lines += ["Confusion (rows: asked; columns: first task completed):", "", "| asked | " + " | ".join(done) + " |", "|---" * (len(done) + 1) + "|"]
+    lines += [f"| {asked} | " + " | ".join(str(row.get(c, 0)) for c in done) + " |" for asked, row in sorted(summary["confusion"].items())]
+    if summary["language_code_purity"]:
+        lines += ["", "Language-code purity per task: " + ", ".join(f"{t} {100 * v:.0f} %" for t, v in sorted(summary["language_code_purity"].items()))]
     return "\n".join(lines) + "\n"
 
 
@@ -160,7 +251,11 @@ def run(args):
     out.mkdir(parents=True, exist_ok=True)
     if args.policy == "node" and not args.checkpoint:
         sys.exit("kitchen eval: --checkpoint is required with --policy node (or use --policy expert)")
-    episodes = episodes_from(args.instructions, args.mode, args.episodes)
+    if args.policy == "node":
+        args.checkpoint = pathlib.Path(args.checkpoint).resolve()  # the node runs from the repository root
+        if not args.checkpoint.is_file():
+            sys.exit(f"kitchen eval: no checkpoint at {args.checkpoint}")
+    episodes = episodes_from(args.instructions, args.mode, args.episodes, args.tasks)
     rclpy.init()
     listener = Listener()
     results = []

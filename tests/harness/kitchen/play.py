@@ -18,7 +18,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from . import language
 from .experts import EXPERTS, OPEN, Hand, Style
-from .world import ARM_JOINTS, FINGER_JOINTS, TASKS, TICK_S, KitchenWorld
+from .world import ARM_JOINTS, DEFAULT_MSAA, FINGER_JOINTS, TASKS, TICK_S, KitchenWorld
 
 TS = get_typestore(Stores.ROS2_KILTED)
 CAMERA_EVERY = 5  # ticks: 10 Hz
@@ -162,10 +162,10 @@ def annotate(bag, completions, end_s, rng):
     return segs
 
 
-def generate_one(out, index, seed, image_size, compress=True):
+def generate_one(out, index, seed, image_size, compress=True, msaa=DEFAULT_MSAA):
     """Generates episode `index` (its own RNG stream, so any worker count gives the same data)."""
     rng = np.random.default_rng([seed, index])
-    world = KitchenWorld(image_size=image_size)
+    world = KitchenWorld(image_size=image_size, msaa=msaa)
     world.reset(rng)
     name = f"kitchen_{index:04d}"
     rec = Recorder(pathlib.Path(out) / name, T0_NS + index * 10**12, image_size, compress)
@@ -179,7 +179,7 @@ def generate_one(out, index, seed, image_size, compress=True):
             "segments": annotate(name, completions, end_s, rng)}
 
 
-def write_sidecars(out, episodes, image_size):
+def write_sidecars(out, episodes, image_size, world=None):
     """annotations.yaml, completions.json, eval_instructions.yaml and the import config dataset.yaml."""
     out = pathlib.Path(out)
     segments = [s for e in episodes for s in e["segments"]]
@@ -197,3 +197,5 @@ def write_sidecars(out, episodes, image_size):
         "gripper_command_topic": "/playfusion/gripper_command", "arm_joint_names": ARM_JOINTS, "gripper_joint_names": FINGER_JOINTS, "dt_s": 0.1,
     }
     (out / "dataset.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    if world is not None:  # how the sim rendered this play: evaluate its policies with the same settings
+        (out / "world.json").write_text(json.dumps(world, indent=1))

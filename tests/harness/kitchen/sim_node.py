@@ -2,23 +2,29 @@
 names), `/camera/image_raw` (sensor_msgs/Image rgb8, 10 Hz) and `/clock` (sim time), takes the policy
 node's control-rate stream (`/playfusion/joint_command` std_msgs/Float64MultiArray of 7 arm targets,
 `/playfusion/gripper_command` std_msgs/Float64 width) or, while no stream runs, the first point of a
-trajectory_msgs/JointTrajectory on `/panda_arm_controller/joint_trajectory`, and tracks the targets with the model's joint position actuators. Task completions are logged and published
-on `/kitchen/task_completed` (std_msgs/String); counters on `/kitchen/status` (std_msgs/String, JSON).
-A command with the wrong length, NaN or outside the Panda's limits (FACTS) is rejected and counted, and
-the arm holds its last good target. Runs at a configurable real-time factor, so a slow machine only
-slows the experiment down, it does not change it.
+trajectory_msgs/JointTrajectory on `/panda_arm_controller/joint_trajectory`, and tracks the targets with
+the model's joint position actuators. Task completions are logged and published on
+`/kitchen/task_completed` (std_msgs/String); counters on `/kitchen/status` (std_msgs/String, JSON).
+A command with the wrong length, NaN or outside the Panda's limits is rejected and counted, and the arm
+holds its last good target.
+
+One thread does everything: each tick publishes its state, runs the rclpy callbacks, and steps the
+physics. `--real-time-factor` caps its speed (0: none). With `--lockstep`, while a command stream runs,
+each tick waits (at most 0.2 s) for a command newer than its state, so the node, which ticks on
+`/clock` under use_sim_time, commands every tick however fast or slow the machine is, and the policy's
+inference takes sim time in proportion to the real-time factor reached (reported by the evaluation).
 
 With `drive_expert`, an expert driver inside the process answers instructions itself: it maps a known
-phrase to its task, runs the scripted expert and publishes the targets on the command topic, so they
-travel the same ROS path as a policy's (the evaluation's stand-in policy, and a test of this node)."""
+phrase to its task, runs the scripted expert and publishes one target per tick on the command topic, so
+they travel the same ROS path as a policy's (the evaluation's stand-in policy, and a test of this node).
+`--video FILE.gif` records a separate 256 px video camera at 10 Hz of sim time."""
 import json
-import sys
-import threading
+import signal
 import time
 
 import numpy as np
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -31,6 +37,8 @@ from .experts import EXPERTS, Hand, Style
 from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 
 CAMERA_EVERY = 5
+VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
+STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
 
 
 def _time(t_s):
@@ -39,18 +47,20 @@ def _time(t_s):
 
 
 class KitchenSim(Node):
-    def __init__(self, seed=0, image_size=96, real_time_factor=1.0, clock_start_s=0.0, drive_expert=False, name="kitchen_sim"):
+    def __init__(self, seed=0, image_size=96, real_time_factor=1.0, clock_start_s=0.0, drive_expert=False, lockstep=False,
+                 lockstep_timeout_s=0.2, video_size=None, msaa=0, name="kitchen_sim"):
         super().__init__(name)
-        self.world = KitchenWorld(image_size=image_size)
+        self.world = KitchenWorld(image_size=image_size, video_size=video_size, msaa=msaa)
+        self.video = [] if video_size else None  # (sim time, frame) of the video camera
         self.rng = np.random.default_rng(seed)
         self.world.reset(self.rng)
         self.rtf, self.clock_start = real_time_factor, clock_start_s
-        self.lock = threading.Lock()
-        self.ticked = threading.Condition()  # notified after every tick (the expert driver paces on it)
-        self.ticks = 0
+        self.lockstep, self.lockstep_timeout_s = lockstep, lockstep_timeout_s
+        self.ticks, self.wall_s = 0, 0.0
+        self.targets = []  # the arm target in force at each tick while a command stream runs (for jerk)
         self.target_q, self.target_width = self.world.arm_q(), self.world.gripper_width()
         self.counts = {"commands": 0, "rejected_wrong_length": 0, "rejected_not_finite": 0, "rejected_out_of_limits": 0,
-                       "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0}
+                       "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0, "lockstep_timeouts": 0}
         self.completions = []
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,8 +73,7 @@ class KitchenSim(Node):
         self.create_subscription(Float64, "/playfusion/gripper_command", self.on_gripper, 10)
         self.create_subscription(JointTrajectory, "/panda_arm_controller/joint_trajectory", self.on_trajectory, 10)
         self.expert = ExpertDriver(self) if drive_expert else None
-        self.running, self.ticks = True, 0
-        self.thread = threading.Thread(target=self.loop, daemon=True)
+        self.running = True
 
     def sim_time_s(self):
         return self.clock_start + self.world.time_s
@@ -85,37 +94,34 @@ class KitchenSim(Node):
 
     def on_command(self, msg):
         q, key, why = self.check_arm(msg.data)
-        with self.lock:
-            if q is None:
-                self._reject(key, why)
-                return
-            self.counts["commands"] += 1
-            self.target_q = q
-            self.last_command_s = time.monotonic()
+        if q is None:
+            self._reject(key, why)
+            return
+        self.counts["commands"] += 1
+        self.target_q = q
+        self.last_command_s = time.monotonic()
 
     def on_gripper(self, msg):
-        with self.lock:
-            if not np.isfinite(msg.data) or not 0.0 <= msg.data <= 0.08:
-                self.counts["gripper_rejected"] += 1
-                return
-            self.target_width = msg.data
+        if not np.isfinite(msg.data) or not 0.0 <= msg.data <= 0.08:
+            self.counts["gripper_rejected"] += 1
+            return
+        self.target_width = msg.data
 
     def on_trajectory(self, msg):
         """Takes the first point of a trajectory whose joints are the arm's (in any order), unless a
         control-rate command stream is running (it is the finer of the two)."""
-        with self.lock:
-            if time.monotonic() - self.last_command_s < 0.5:
-                return
-            if not msg.points or sorted(msg.joint_names) != sorted(ARM_JOINTS):
-                self.counts["rejected_trajectories"] += 1
-                return
-            order = [list(msg.joint_names).index(j) for j in ARM_JOINTS]
-            q, key, why = self.check_arm([msg.points[0].positions[i] for i in order] if len(msg.points[0].positions) == 7 else msg.points[0].positions)
-            if q is None:
-                self.counts["rejected_trajectories"] += 1
-                return
-            self.counts["trajectories"] += 1
-            self.target_q = q
+        if time.monotonic() - self.last_command_s < STREAM_GAP_S:
+            return
+        if not msg.points or sorted(msg.joint_names) != sorted(ARM_JOINTS):
+            self.counts["rejected_trajectories"] += 1
+            return
+        order = [list(msg.joint_names).index(j) for j in ARM_JOINTS]
+        q, key, why = self.check_arm([msg.points[0].positions[i] for i in order] if len(msg.points[0].positions) == 7 else msg.points[0].positions)
+        if q is None:
+            self.counts["rejected_trajectories"] += 1
+            return
+        self.counts["trajectories"] += 1
+        self.target_q = q
 
     def publish_state(self):
         t = _time(self.sim_time_s())
@@ -131,45 +137,70 @@ class KitchenSim(Node):
         img.header.stamp, img.header.frame_id = _time(self.sim_time_s()), "camera"
         self.img_pub.publish(img)
 
-    def loop(self):
-        start, ticks = time.monotonic(), 0
-        self.publish_state()
-        self.publish_image()
+    def wait_for_command(self, executor, seen, pace_until):
+        """Runs rclpy callbacks in this thread until the tick may proceed: in lockstep, while a command
+        stream runs, until a command newer than `seen` arrived (at most `lockstep_timeout_s`); and never
+        before the pacing deadline `pace_until` (monotonic s) of the real-time factor cap."""
+        for _ in range(3):  # what arrived since the last tick (one callback per spin_once)
+            executor.spin_once(timeout_sec=0.0)
+        streaming = time.monotonic() - self.last_command_s < STREAM_GAP_S
+        give_up = time.monotonic() + self.lockstep_timeout_s
         while self.running:
-            with self.lock:
-                self.world.command(self.target_q, self.target_width)
-                done = self.world.tick()
+            now = time.monotonic()
+            fresh = not (self.lockstep and streaming) or self.counts["commands"] > seen
+            if fresh and now >= pace_until:
+                return
+            if not fresh and now >= give_up:
+                self.counts["lockstep_timeouts"] += 1
+                return
+            executor.spin_once(timeout_sec=max(0.0, (pace_until if fresh else give_up) - now))
+
+    def loop(self, executor):
+        """The sim in one thread: publish the tick's state, take that tick's command, step physics."""
+        start = time.monotonic()
+        ticks = 0
+        while self.running:
+            self.publish_state()
+            if ticks % CAMERA_EVERY == 0:
+                self.publish_image()
+            if self.video is not None and ticks % VIDEO_EVERY == 0:
+                self.video.append((self.sim_time_s(), self.world.video_frame()))
+            if ticks % 50 == 0:
+                self.status_pub.publish(String(data=json.dumps(self.status())))
+            seen = self.counts["commands"]
+            if self.expert is not None:
+                self.expert.step()
+            pace = start + (ticks + 1) * TICK_S / self.rtf if self.rtf > 0 else 0.0
+            self.wait_for_command(executor, seen, pace)
+            self.world.command(self.target_q, self.target_width)
+            if self.counts["commands"]:
+                self.targets.append(self.target_q.copy())
+            done = self.world.tick()
             ticks += 1
-            with self.ticked:
-                self.ticks = ticks
-                self.ticked.notify_all()
+            self.ticks = ticks
+            self.wall_s = time.monotonic() - start
             for task in done:
                 self.completions.append({"task": task, "sim_time_s": round(self.sim_time_s(), 3)})
                 self.get_logger().info(f"task completed: {task} at {self.sim_time_s():.2f} s")
                 self.done_pub.publish(String(data=task))
-            self.publish_state()
-            if ticks % CAMERA_EVERY == 0:
-                self.publish_image()
-            if ticks % 50 == 0:
-                self.status_pub.publish(String(data=json.dumps(self.status())))
-            delay = start + ticks * TICK_S / self.rtf - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
 
     def status(self):
-        return {"sim_time_s": round(self.sim_time_s(), 3), "counts": dict(self.counts), "completions": list(self.completions)}
+        sim_s = self.ticks * TICK_S
+        return {"sim_time_s": round(self.sim_time_s(), 3), "wall_s": round(self.wall_s, 3), "ticks": self.ticks,
+                "real_time_factor": round(sim_s / self.wall_s, 3) if self.wall_s > 0 else None, "lockstep": self.lockstep,
+                "command_mean_abs_jerk": self.mean_abs_jerk(), "counts": dict(self.counts), "completions": list(self.completions)}
 
-    def start(self):
-        self.thread.start()
-
-    def stop(self):
-        self.running = False
-        self.thread.join(timeout=5)
-        self.world.close()
+    def mean_abs_jerk(self):
+        """Mean absolute jerk (rad/s^3) of the commanded arm targets, per joint and tick, in sim time."""
+        if len(self.targets) < 4:
+            return None
+        q = np.asarray(self.targets)
+        return float(np.abs(np.diff(q, n=3, axis=0)).mean() / TICK_S**3)
 
 
 class ExpertDriver:
-    """Answers `/playfusion/instruction` with the scripted expert of the task a known phrase names."""
+    """Answers `/playfusion/instruction` with the scripted expert of the task a known phrase names: one
+    target per sim tick, published on the command topic (so it reaches the sim the way a policy's does)."""
 
     def __init__(self, sim):
         self.sim = sim
@@ -177,7 +208,7 @@ class ExpertDriver:
         self.pub = sim.create_publisher(Float64MultiArray, "/playfusion/joint_command", 10)
         self.grip = sim.create_publisher(Float64, "/playfusion/gripper_command", 10)
         sim.create_subscription(String, "/playfusion/instruction", self.on_instruction, 10)
-        self.busy = False
+        self.tasks, self.motion = [], None
 
     def tasks_of(self, text):
         """The tasks an instruction names, in order (a known phrase, or two joined by a compound template)."""
@@ -191,54 +222,68 @@ class ExpertDriver:
 
     def on_instruction(self, msg):
         tasks = self.tasks_of(msg.data.strip())
-        if self.busy or not tasks:
+        if self.tasks or self.motion is not None or not tasks:
             return
-        self.busy = True
-        threading.Thread(target=self.run, args=(tasks,), daemon=True).start()
+        self.tasks, self.rng = tasks, np.random.default_rng(0)
 
-    def run(self, tasks):
-        rng = np.random.default_rng(0)
-        for task in tasks:
-            with self.sim.lock:
+    def step(self):
+        """Publishes this tick's expert target, starting the next task's motion when one ends."""
+        while True:
+            if self.motion is None:
+                if not self.tasks:
+                    return
                 hand = Hand(self.sim.world, self.sim.target_q, self.sim.target_width)
-                motion = EXPERTS[task](self.sim.world, hand, Style(rng, variation=0.0))
-            while True:
-                with self.sim.lock:
-                    step = next(motion, None)
-                    tick = self.sim.ticks
-                if step is None:
-                    break
-                q, width = step
-                self.pub.publish(Float64MultiArray(data=[float(x) for x in q]))
-                self.grip.publish(Float64(data=float(np.clip(width, 0.0, 0.08))))
-                with self.sim.ticked:  # one target per sim tick, however fast the sim runs
-                    self.sim.ticked.wait_for(lambda: self.sim.ticks != tick or not self.sim.running, timeout=0.5)
-        self.busy = False
+                self.motion = EXPERTS[self.tasks.pop(0)](self.sim.world, hand, Style(self.rng, variation=0.0))
+            step = next(self.motion, None)
+            if step is not None:
+                break
+            self.motion = None
+        q, width = step
+        self.pub.publish(Float64MultiArray(data=[float(x) for x in q]))
+        self.grip.publish(Float64(data=float(np.clip(width, 0.0, 0.08))))
 
 
 def run(args):
-    # Four threads share the GIL here (sim loop, two executor threads, expert driver); at the default
-    # 5 ms switch interval a 20 ms tick waits for several hand-overs and the sim falls far behind.
-    # Measured with an expert-driven microwave episode: 0.26x real time at 5 ms, 0.5x at 0.5 ms.
-    sys.setswitchinterval(0.0005)
+    """One thread does everything (physics, rendering, publishing, rclpy callbacks): with no GIL
+    hand-overs between threads the sim runs several times faster than real time on 2 cores."""
     rclpy.init()
-    sim = KitchenSim(seed=args.seed, image_size=args.image_size, real_time_factor=args.real_time_factor, clock_start_s=args.clock_start_s, drive_expert=args.drive_expert)
-    executor = MultiThreadedExecutor(num_threads=2)
+    sim = KitchenSim(seed=args.seed, image_size=args.image_size, real_time_factor=args.real_time_factor, clock_start_s=args.clock_start_s,
+                     drive_expert=args.drive_expert, lockstep=args.lockstep, video_size=args.video_size if args.video else None, msaa=args.msaa)
+    executor = SingleThreadedExecutor()
     executor.add_node(sim)
-    sim.start()
-    stop = threading.Event()
-    import signal
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
-    deadline = time.monotonic() + args.run_for_s if args.run_for_s else None
-    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-        stop.wait(0.1)
-    sim.stop()
-    if args.status_json:
-        with open(args.status_json, "w") as f:
-            json.dump(sim.status(), f, indent=1)
-    executor.shutdown()
-    sim.destroy_node()
-    rclpy.shutdown()
+
+    def stop(*_):
+        sim.running = False
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    if args.run_for_s:
+        signal.signal(signal.SIGALRM, stop)
+        signal.setitimer(signal.ITIMER_REAL, args.run_for_s)
+    try:
+        sim.loop(executor)
+    finally:
+        if args.status_json:
+            with open(args.status_json, "w") as f:
+                json.dump(sim.status(), f, indent=1)
+        if args.video and sim.video:
+            write_gif(args.video, sim.video, sim.completions)
+        sim.world.close()
+        executor.shutdown()
+        sim.destroy_node()
+        rclpy.shutdown()
+
+
+def write_gif(path, frames, completions, fps=10):
+    """The video camera's frames as an animated GIF (Pillow), each stamped with its sim time and the
+    tasks completed so far."""
+    from PIL import Image as PILImage, ImageDraw
+
+    images = []
+    for t, px in frames:
+        im = PILImage.fromarray(px)
+        done = [c["task"] for c in completions if c["sim_time_s"] <= t]
+        draw = ImageDraw.Draw(im)
+        draw.rectangle([0, 0, im.width, 14], fill=(0, 0, 0))
+        draw.text((3, 2), f"t {t - frames[0][0]:5.1f} s  done: {', '.join(done) or '-'}", fill=(255, 255, 255))
+        images.append(im.convert("P", palette=PILImage.ADAPTIVE, colors=128))
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0, optimize=True)

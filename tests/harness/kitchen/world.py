@@ -24,11 +24,27 @@ TICK_S = 0.02  # control tick: joint states and commands at 50 Hz
 # Panda joint position limits (rad, FACTS table): the policy node's preset and the sim enforce them,
 # so the experts stay within them too (the kitchen model's own ranges are wider on some joints).
 PANDA_POS = np.array([(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)])
+# Multisample anti-aliasing of the policy's camera. The environment asks for 8 samples; with OSMesa that
+# costs ~3x the frame (87 ms against 29 ms for 32x32 here, measured while 2 generator workers ran), and
+# rendering bounds both play generation and the simulator's speed. Play and the sim that evaluates a
+# policy must render alike: generated play records its value in `world.json`; the bundled play
+# (tests/data/kitchen_play) is 8, everything newer 0.
+DEFAULT_MSAA = 0
 CAMERA = {"distance": 2.2, "azimuth": 70.0, "elevation": -35.0, "lookat": np.array([-0.2, 0.5, 2.0])}
+# The video camera (demos, README): wider than the policy's camera, never the policy's input.
+VIDEO_CAMERA = {"distance": 2.6, "azimuth": 60.0, "elevation": -30.0, "lookat": np.array([-0.2, 0.45, 2.0])}
+
+
+def _free_camera(spec):
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance, cam.azimuth, cam.elevation = spec["distance"], spec["azimuth"], spec["elevation"]
+    cam.lookat[:] = spec["lookat"]
+    return cam
 
 
 class KitchenWorld:
-    def __init__(self, image_size=96, render=True):
+    def __init__(self, image_size=96, render=True, video_size=None, msaa=DEFAULT_MSAA):
         self.env = gym.make("FrankaKitchen-v1", tasks_to_complete=TASKS)
         self.u = self.env.unwrapped
         self.model, self.data = self.u.model, self.u.data
@@ -36,12 +52,13 @@ class KitchenWorld:
         r = self.model.jnt_range[:7]
         self.arm_q_limits = np.stack([np.maximum(r[:, 0], PANDA_POS[:, 0]), np.minimum(r[:, 1], PANDA_POS[:, 1])], 1)
         # An offscreen buffer of the image's size (the model asks for 2560x1920): the same pixels, ~20 % faster.
-        self.model.vis.global_.offwidth, self.model.vis.global_.offheight = image_size, image_size
+        self.model.vis.quality.offsamples = msaa
+        side = max(image_size, video_size or 0)
+        self.model.vis.global_.offwidth, self.model.vis.global_.offheight = side, side
         self.renderer = mujoco.Renderer(self.model, image_size, image_size) if render else None
-        self.camera = mujoco.MjvCamera()
-        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        self.camera.distance, self.camera.azimuth, self.camera.elevation = CAMERA["distance"], CAMERA["azimuth"], CAMERA["elevation"]
-        self.camera.lookat[:] = CAMERA["lookat"]
+        self.camera = _free_camera(CAMERA)
+        self.video_renderer = mujoco.Renderer(self.model, video_size, video_size) if video_size else None
+        self.video_camera = _free_camera(VIDEO_CAMERA)
         self.time_s = 0.0
         self.done = set()
 
@@ -88,15 +105,23 @@ class KitchenWorld:
         return [t for t in TASKS if np.linalg.norm(q[OBS_ELEMENT_INDICES[t]] - OBS_ELEMENT_GOALS[t]) < BONUS_THRESH]
 
     def image(self):
-        self.renderer.update_scene(self.data, self.camera)
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        return self.renderer.render()
+        return self._render(self.renderer, self.camera)
+
+    def video_frame(self):
+        """A frame of the video camera (world built with video_size)."""
+        return self._render(self.video_renderer, self.video_camera)
+
+    def _render(self, renderer, camera):
+        renderer.update_scene(self.data, camera)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        return renderer.render()
 
     def site(self, name):
         return self.data.site(name).xpos.copy()
 
     def close(self):
-        if self.renderer is not None:
-            self.renderer.close()
+        for r in (self.renderer, self.video_renderer):
+            if r is not None:
+                r.close()
         self.env.close()

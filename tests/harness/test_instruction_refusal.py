@@ -1,0 +1,50 @@
+"""Instructions the policy cannot do (min_instruction_similarity): the node, in its own process over DDS,
+refuses an instruction far from every training instruction, holds the arm, and says why in
+PolicyStatus; known instructions still run, and their chunks name their nearest training instruction."""
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+
+from observer import wait_for
+from robot import HOME, RobotRunner
+from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+
+
+def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    """min_instruction_similarity: "make me a sandwich" is refused with the nearest known instruction and
+    its similarity in status, the arm holds where it is; a known instruction then runs, and its chunks
+    carry the nearest training instruction (itself, cosine 1)."""
+    import yaml
+    cfg = yaml.safe_load((root / "config" / "node" / "franka_fr3.yaml").read_text())
+    cfg["min_instruction_similarity"] = 0.5
+    (tmp_path / "node.yaml").write_text(yaml.safe_dump(cfg))
+    domain = 10 + os.getpid() % 30
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    env = dict(os.environ, RUST_LOG="info,rustdds=warn,ros2_client=warn")
+    env.pop("LD_LIBRARY_PATH", None)
+    node = subprocess.Popen([str(playfusion_bin), "serve", "--config", str(tmp_path / "node.yaml"), "--checkpoint", str(checkpoint)], cwd=root, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    runner = RobotRunner()
+    robot = runner.robot
+    try:
+        wait_for(lambda: (robot.last_status() or None) and robot.last_status().state_name == "WAITING_FOR_INSTRUCTION", 30, "fresh observations")
+        robot.say("make me a sandwich")
+        s = wait_for(lambda: (lambda s: s if s.state_name == "REFUSED_INSTRUCTION" else None)(robot.last_status()), 15, "REFUSED_INSTRUCTION")
+        assert s.instruction == "make me a sandwich" and s.nearest_instruction in {"open the microwave", "turn on the light switch", "slide the cabinet open", "move the kettle"}
+        assert s.instruction_similarity < 0.5 and "refused" in s.last_error and s.nearest_instruction in s.last_error
+        time.sleep(1.0)
+        q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
+        assert len(q) == 20 and np.abs(q - np.array(HOME)).max() < 0.03, "the arm holds at the measured pose"
+        assert not robot.snapshot(robot.chunks), "nothing was planned for the refused instruction"
+        robot.say("open the microwave")
+        wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 15, "RUNNING on a known instruction")
+        chunk = wait_for(lambda: robot.snapshot(robot.chunks), 15, "a chunk")[-1][1]
+        assert chunk.nearest_instruction == "open the microwave" and abs(chunk.instruction_similarity - 1.0) < 1e-4
+        assert abs(robot.last_status().instruction_similarity - 1.0) < 1e-4
+    finally:
+        runner.close()
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=10)
