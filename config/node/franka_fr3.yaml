@@ -23,6 +23,7 @@ sampler: ddim
 inference_steps: 10
 replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
 max_instruction_bytes: 1024
+min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
 warn_interval_s: 5
 use_sim_time: false
 language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv

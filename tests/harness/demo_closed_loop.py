@@ -9,6 +9,7 @@ node is doing. Writes, under --out:
   commanded_vs_measured.png      the node's command stream against the measured joint positions, per joint,
                                  with the instruction segments
   summary.json                   per instruction: task, completed or not, time; latency, command rate
+  streams.npz                    the command stream and the measured joint positions, with their sim times
   node.log, sim.log              the two processes' output
 
     python tests/harness/demo_closed_loop.py --checkpoint config/policies/kitchen.safetensors [--out runs/demo/closed_loop]
@@ -89,6 +90,14 @@ def plot(path, obs, segments, t0_sim, title):
     plt.close(fig)
 
 
+def save_streams(path, obs):
+    """The command stream (sim time at arrival) and the measured joint states (stamps), as arrays."""
+    cmds = [(s, m.data) for s, (_, m) in zip(obs.snapshot(obs.command_sim_s), obs.snapshot(obs.commands)) if s is not None]
+    meas = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[:7]) for _, m in obs.snapshot(obs.measured)]
+    np.savez(path, command_t=np.array([t for t, _ in cmds]), command_q=np.array([q for _, q in cmds]),
+             measured_t=np.array([t for t, _ in meas]), measured_q=np.array([q for _, q in meas]))
+
+
 def start(args, out, env):
     sim = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--lockstep", "--real-time-factor", str(args.real_time_factor), "--seed", str(args.seed),
                             "--image-size", str(args.image_size), "--video", str(out / "rollout.gif"), "--video-size", str(args.video_size),
@@ -161,7 +170,8 @@ def main():
     obs = DemoObserver()
     executor = SingleThreadedExecutor()
     executor.add_node(obs)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
     print(f"demo: the kitchen simulator is the robot; serving {args.checkpoint} on ROS domain {args.domain}; logs in {out}", flush=True)
     sim, node = start(args, out, env)
     wall0 = time.monotonic()
@@ -189,6 +199,7 @@ def main():
         title = (f"kitchen closed loop ({pathlib.Path(args.checkpoint).name}): {summary['completed']}/{summary['asked']} instructions completed, "
                  f"{len(chunks)} chunks, inference median {summary['inference_ms_median'] or 0:.0f} ms")
         plot(out / "commanded_vs_measured.png", obs, segments, t0_sim, title)
+        save_streams(out / "streams.npz", obs)
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         print(json.dumps({k: v for k, v in summary.items() if k != "instructions"}, indent=1))
         print(f"demo: {summary['completed']}/{summary['asked']} unseen instructions completed; wrote {out / 'rollout.gif'}, "
@@ -200,6 +211,7 @@ def main():
             if p.poll() is None:
                 p.kill()
         executor.shutdown()
+        spin.join(timeout=5)
         obs.destroy_node()
         rclpy.shutdown()
 

@@ -14,18 +14,18 @@ from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained 
 
 
 def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    """min_instruction_similarity: "make me a sandwich" is refused with the nearest known instruction and
+    """The FR3 preset's min_instruction_similarity: "make me a sandwich" is refused with the nearest known instruction and
     its similarity in status, the arm holds where it is; a known instruction then runs, and its chunks
     carry the nearest training instruction (itself, cosine 1)."""
     import yaml
-    cfg = yaml.safe_load((root / "config" / "node" / "franka_fr3.yaml").read_text())
-    cfg["min_instruction_similarity"] = 0.5
-    (tmp_path / "node.yaml").write_text(yaml.safe_dump(cfg))
+    preset = root / "config" / "node" / "franka_fr3.yaml"
+    threshold = yaml.safe_load(preset.read_text())["min_instruction_similarity"]
+    assert threshold > 0.3, "the preset refuses unrelated requests"
     domain = 10 + os.getpid() % 30
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     env = dict(os.environ, RUST_LOG="info,rustdds=warn,ros2_client=warn")
     env.pop("LD_LIBRARY_PATH", None)
-    node = subprocess.Popen([str(playfusion_bin), "serve", "--config", str(tmp_path / "node.yaml"), "--checkpoint", str(checkpoint)], cwd=root, env=env,
+    node = subprocess.Popen([str(playfusion_bin), "serve", "--config", str(preset), "--checkpoint", str(checkpoint)], cwd=root, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     runner = RobotRunner()
     robot = runner.robot
@@ -34,7 +34,7 @@ def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusio
         robot.say("make me a sandwich")
         s = wait_for(lambda: (lambda s: s if s.state_name == "REFUSED_INSTRUCTION" else None)(robot.last_status()), 15, "REFUSED_INSTRUCTION")
         assert s.instruction == "make me a sandwich" and s.nearest_instruction in {"open the microwave", "turn on the light switch", "slide the cabinet open", "move the kettle"}
-        assert s.instruction_similarity < 0.5 and "refused" in s.last_error and s.nearest_instruction in s.last_error
+        assert s.instruction_similarity < threshold and "refused" in s.last_error and s.nearest_instruction in s.last_error
         time.sleep(1.0)
         q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
         assert len(q) == 20 and np.abs(q - np.array(HOME)).max() < 0.03, "the arm holds at the measured pose"

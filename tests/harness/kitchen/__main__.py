@@ -4,6 +4,7 @@
   generate  --episodes N --out DIR   language-annotated play as MCAP bags + annotations [--image-size 96]
   sim                                the simulator as an rclpy robot node (see sim_node.py)
   eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
+  similarity --checkpoint FILE       where min_instruction_similarity separates paraphrases from other requests
 """
 import argparse
 import json
@@ -104,6 +105,11 @@ def main():
     v.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples: as the policy's play was rendered")
     v.add_argument("--seed", type=int, default=1000, help="resets are seeded seed + episode")
     v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
+    m = sub.add_parser("similarity", help="nearest-training-instruction similarity of held-out and unrelated instructions")
+    m.add_argument("--checkpoint", required=True)
+    m.add_argument("--instructions", required=True, help="eval_instructions.yaml (its held-out compounds)")
+    m.add_argument("--threshold", type=float, default=0.7)
+    m.add_argument("--out", default="similarity")
     args, rest = ap.parse_known_args()
     if args.command == "experts":
         cmd_experts(args)
@@ -111,6 +117,9 @@ def main():
         cmd_generate(args)
     elif args.command == "eval":
         from .evaluate import run
+        run(args)
+    elif args.command == "similarity":
+        from .similarity import run
         run(args)
     elif args.command == "sim":
         from .sim_node import run

@@ -42,8 +42,11 @@ STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stre
 
 
 def _time(t_s):
+    """A ROS Time from seconds, rounded to the nanosecond. (Rounding the fraction alone once turned
+    1004.99999999 into 1004 s + 0 ns: every whole second, /clock and the stamps went back by 1 s.)"""
     from builtin_interfaces.msg import Time
-    return Time(sec=int(t_s), nanosec=int(round((t_s % 1.0) * 1e9)) % 1_000_000_000)
+    sec, nanosec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 class KitchenSim(Node):
@@ -76,7 +79,7 @@ class KitchenSim(Node):
         self.running = True
 
     def sim_time_s(self):
-        return self.clock_start + self.world.time_s
+        return self.clock_start + self.ticks * TICK_S  # from the tick count: no drift from summing 0.02
 
     def _reject(self, key, why):
         self.counts[key] += 1
