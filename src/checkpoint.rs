@@ -5,6 +5,7 @@
 //! leaves half a checkpoint under the real name.
 
 use crate::config::{ConfigError, ModelConfig};
+use crate::model::baselines::GcbcPolicy;
 use crate::model::normalizer::LimitsNormalizer;
 use crate::model::policy::PlayFusionPolicy;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -67,11 +68,15 @@ pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointErro
     write_tensors(&variables, metadata, path)
 }
 
-/// Writes the GCBC baseline (format `playfusion-gcbc`: its weights, model config and normalisers).
-/// Only the trainer reads it back (through its training state); the node serves PlayFusion.
+/// Format of the GCBC baseline's checkpoints.
+pub const GCBC_FORMAT: &str = "playfusion-gcbc";
+
+/// Writes the GCBC baseline (format `playfusion-gcbc`: its weights, model config, normalisers and head
+/// width). The node serves it like a PlayFusion checkpoint (`load_served`), for the comparison.
 pub fn save_gcbc(policy: &crate::model::baselines::GcbcPolicy, path: &Path) -> Result<(), CheckpointError> {
     let mut metadata = HashMap::new();
-    metadata.insert("format".to_string(), "playfusion-gcbc".to_string());
+    metadata.insert("format".to_string(), GCBC_FORMAT.to_string());
+    metadata.insert("gcbc_hidden_dim".to_string(), policy.hidden_dim.to_string());
     metadata.insert("format_version".to_string(), FORMAT_VERSION.to_string());
     metadata.insert("model_config".to_string(), meta_json(&policy.config));
     metadata.insert("action_normalizer".to_string(), meta_json(&policy.action_normalizer));
@@ -144,9 +149,13 @@ pub fn read_config(path: &Path) -> Result<ModelConfig, CheckpointError> {
 }
 
 fn read_metadata(bytes: &[u8], path: &Path) -> Result<HashMap<String, String>, CheckpointError> {
+    read_metadata_of(bytes, path, FORMAT)
+}
+
+fn read_metadata_of(bytes: &[u8], path: &Path, format: &str) -> Result<HashMap<String, String>, CheckpointError> {
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     let meta = header.metadata().clone().unwrap_or_default();
-    if meta.get("format").map(String::as_str) != Some(FORMAT) {
+    if meta.get("format").map(String::as_str) != Some(format) {
         return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned() });
     }
     let version = metadata_field(&meta, path, "format_version")?;
@@ -171,7 +180,67 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
     }
     check_normalizer(&policy.action_normalizer, config.action_dim, path, "action_normalizer")?;
     check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
-    let variables = policy.vs.variables();
+    fill_variables(&policy.vs.variables(), &tensors, path, device)?;
+    for vq in [policy.unet.vq.as_mut(), policy.conditioning.language.vq.as_mut()].into_iter().flatten() {
+        vq.mark_initialised();
+    }
+    Ok(policy)
+}
+
+/// A checkpoint the node can serve: PlayFusion, or the GCBC baseline (for the comparison).
+pub enum Served {
+    PlayFusion(PlayFusionPolicy),
+    Gcbc(GcbcPolicy),
+}
+
+impl Served {
+    pub fn config(&self) -> &ModelConfig {
+        match self {
+            Self::PlayFusion(p) => &p.config,
+            Self::Gcbc(p) => &p.config,
+        }
+    }
+
+    /// The training instructions the checkpoint lists (none for GCBC).
+    pub fn training_instructions(&self) -> &[String] {
+        match self {
+            Self::PlayFusion(p) => &p.training_instructions,
+            Self::Gcbc(_) => &[],
+        }
+    }
+}
+
+/// Loads a PlayFusion or GCBC checkpoint, whichever `path` holds, with all of `load`'s checks.
+pub fn load_served(path: &Path, device: Device) -> Result<Served, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
+    if header.metadata().as_ref().and_then(|m| m.get("format")).map(String::as_str) == Some(GCBC_FORMAT) {
+        return load_gcbc(&bytes, path, device).map(Served::Gcbc);
+    }
+    load(path, device).map(Served::PlayFusion)
+}
+
+fn load_gcbc(bytes: &[u8], path: &Path, device: Device) -> Result<GcbcPolicy, CheckpointError> {
+    let meta = read_metadata_of(bytes, path, GCBC_FORMAT)?;
+    let config: ModelConfig = parse_json(&meta, path, "model_config")?;
+    config.validate(&path.display().to_string()).map_err(|source| CheckpointError::Config { path: path.into(), source })?;
+    let tensors = SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
+    // The head width: from the metadata, or (older files) from the first head layer's shape.
+    let hidden_dim = match meta.get("gcbc_hidden_dim") {
+        Some(v) => v.parse().map_err(|_| CheckpointError::Metadata { path: path.into(), key: "gcbc_hidden_dim".into(), reason: format!("{v:?}, not an integer") })?,
+        None => tensors.tensor("head.0.weight").map_err(|_| CheckpointError::MissingTensor { path: path.into(), name: "head.0.weight".into() })?.shape()[0] as i64,
+    };
+    let mut policy = GcbcPolicy::new(&config, hidden_dim, device);
+    policy.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
+    policy.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
+    check_normalizer(&policy.action_normalizer, config.action_dim, path, "action_normalizer")?;
+    check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
+    fill_variables(&policy.vs.variables(), &tensors, path, device)?;
+    Ok(policy)
+}
+
+/// Copies every model variable from the file, checking names, shapes and dtypes both ways.
+fn fill_variables(variables: &HashMap<String, Tensor>, tensors: &SafeTensors, path: &Path, device: Device) -> Result<(), CheckpointError> {
     let mut file_names: Vec<String> = tensors.names().into_iter().cloned().collect();
     file_names.sort();
     if let Some(extra) = file_names.iter().find(|n| !variables.contains_key(*n)) {
@@ -199,10 +268,7 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
             var.copy_(&value);
         });
     }
-    for vq in [policy.unet.vq.as_mut(), policy.conditioning.language.vq.as_mut()].into_iter().flatten() {
-        vq.mark_initialised();
-    }
-    Ok(policy)
+    Ok(())
 }
 
 fn check_normalizer(n: &LimitsNormalizer, dim: i64, path: &Path, key: &str) -> Result<(), CheckpointError> {

@@ -139,3 +139,24 @@ fn corrupt_foreign_and_mismatched_files_are_refused_with_reasons() {
     let msg = e.to_string();
     assert!(msg.contains("horizon: checkpoint has 16, expected 32") && msg.contains("unet.vq.codebook_size"), "{msg}");
 }
+
+#[test]
+fn a_gcbc_checkpoint_is_served_with_identical_predictions_and_a_playfusion_one_as_playfusion() {
+    use playfusion::checkpoint::Served;
+    use playfusion::model::baselines::GcbcPolicy;
+    let (policy, play) = trained();
+    let dir = tempfile::tempdir().unwrap();
+    let mut gcbc = GcbcPolicy::new(&policy.config, 24, Device::Cpu);
+    let obs = play.batch(4).0;
+    let before = Vec::<f32>::try_from(&gcbc.predict(&obs).flatten(0, -1)).unwrap();
+    checkpoint::save_gcbc(&gcbc, &dir.path().join("gcbc.safetensors")).unwrap();
+    match checkpoint::load_served(&dir.path().join("gcbc.safetensors"), Device::Cpu).unwrap() {
+        Served::Gcbc(mut p) => {
+            assert_eq!(p.hidden_dim, 24);
+            assert_eq!(Vec::<f32>::try_from(&p.predict(&obs).flatten(0, -1)).unwrap(), before);
+        }
+        Served::PlayFusion(_) => panic!("a GCBC checkpoint loaded as PlayFusion"),
+    }
+    checkpoint::save(&policy, &dir.path().join("pf.safetensors")).unwrap();
+    assert!(matches!(checkpoint::load_served(&dir.path().join("pf.safetensors"), Device::Cpu).unwrap(), Served::PlayFusion(_)));
+}

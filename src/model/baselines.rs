@@ -15,6 +15,8 @@ pub struct GcbcPolicy {
     pub conditioning: Conditioning,
     head: nn::Sequential,
     pub action_normalizer: LimitsNormalizer,
+    /// Width of the head's hidden layers.
+    pub hidden_dim: i64,
 }
 
 impl GcbcPolicy {
@@ -31,7 +33,7 @@ impl GcbcPolicy {
             .add(nn::linear(&root / "head" / 1, hidden_dim, hidden_dim, Default::default()))
             .add_fn(|x| x.mish())
             .add(nn::linear(&root / "head" / 2, hidden_dim, out, Default::default()));
-        Self { action_normalizer: LimitsNormalizer::identity(config.action_dim as usize), config, vs, conditioning, head }
+        Self { action_normalizer: LimitsNormalizer::identity(config.action_dim as usize), config, vs, conditioning, head, hidden_dim }
     }
 
     pub fn fit_normalizers(&mut self, actions: &Tensor, states: &Tensor) {

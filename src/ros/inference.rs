@@ -10,7 +10,7 @@ use crate::control::trajectory::TimedChunk;
 use crate::model::conditioning::Observation;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::{InstructionIndex, Nearest};
-use crate::model::policy::PlayFusionPolicy;
+use crate::checkpoint::Served;
 use crate::model::sentence_encoder::SentenceEncoder;
 use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::Instant;
@@ -95,7 +95,8 @@ impl RequestSlot {
 }
 
 pub struct Planner {
-    pub policy: PlayFusionPolicy,
+    /// PlayFusion, or the GCBC baseline (served the same way, for the comparison).
+    pub policy: Served,
     pub encoder: SentenceEncoder,
     pub sampler: SamplerKind,
     pub inference_steps: usize,
@@ -109,7 +110,7 @@ impl Planner {
     /// Plans one chunk from plain observation data.
     pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Outcome> {
         let t0 = Instant::now();
-        let c = self.policy.config.clone();
+        let c = self.policy.config().clone();
         let embedding = cache.get_or_embed(&self.encoder, &r.instruction)?;
         let nearest = self.index.nearest(&embedding);
         if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
@@ -131,14 +132,20 @@ impl Planner {
             state: Tensor::from_slice(&state).view([1, to, c.state_dim]),
             instruction: Tensor::from_slice(&embedding).unsqueeze(0),
         };
-        let sample = self.policy.sample(&obs, self.sampler, self.inference_steps, None)?;
-        let actions = sample.actions.get(0).to_kind(Kind::Double);
+        let (actions, language_code, unet_codes) = match &mut self.policy {
+            Served::PlayFusion(p) => {
+                let s = p.sample(&obs, self.sampler, self.inference_steps, None)?;
+                (s.actions, s.language_codes.map_or(-1, |v| v[0] as i32), s.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()))
+            }
+            Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()),
+        };
+        let actions = actions.get(0).to_kind(Kind::Double);
         let rows: Vec<Vec<f64>> = (0..c.horizon).map(|k| Vec::<f64>::try_from(&actions.get(k)).unwrap_or_default()).collect();
         Ok(Outcome::Planned(Plan {
             chunk: TimedChunk { t_obs_s: r.window.t_obs_s, dt_s: c.dt_s, actions: rows },
             instruction: r.instruction.clone(),
-            language_code: sample.language_codes.map_or(-1, |v| v[0] as i32),
-            unet_codes: sample.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()),
+            language_code,
+            unet_codes,
             inference_ms: t0.elapsed().as_secs_f64() * 1e3,
             nearest,
         }))

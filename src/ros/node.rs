@@ -162,8 +162,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         cfg.use_sim_time = b;
     }
     // Everything that can fail before ROS: the checkpoint, its fit to this config, the language model.
-    let policy = checkpoint::load(&opts.checkpoint, tch::Device::Cpu)?;
-    let model = policy.config.clone();
+    let policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
+    let model = policy.config().clone();
     for cam in &model.cameras {
         if !cfg.topics.cameras.contains_key(&cam.name) {
             anyhow::bail!("{}: topics.cameras has no topic for the checkpoint's camera '{}' (it has {:?})", opts.config_path.display(), cam.name, cfg.topics.cameras.keys().collect::<Vec<_>>());
@@ -178,7 +178,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // kitchen sim on 2 cores).
     tch::set_num_threads(cfg.inference_threads);
     let t_index = Instant::now();
-    let index = InstructionIndex::build(&encoder, &mut EmbeddingCache::new(policy.training_instructions.len().max(1)), &policy.training_instructions)?;
+    let index = InstructionIndex::build(&encoder, &mut EmbeddingCache::new(policy.training_instructions().len().max(1)), policy.training_instructions())?;
     tracing::info!("{} training instructions embedded in {:.0} ms (min_instruction_similarity {})", index.len(), t_index.elapsed().as_secs_f64() * 1e3, cfg.min_instruction_similarity);
     if index.is_empty() && cfg.min_instruction_similarity > -1.0 {
         tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");

@@ -4,6 +4,9 @@
   generate  --episodes N --out DIR   language-annotated play as MCAP bags + annotations [--image-size 96]
   sim                                the simulator as an rclpy robot node (see sim_node.py)
   eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
+  bundle    --checkpoint FILE ...    a checkpoint as config/policies/kitchen.safetensors with its provenance
+  curve     --point METHOD STEP DIR  closed-loop success against training steps (PNG)
+  table     --row METHOD SINGLE SEQ  the comparison as a Markdown table
   similarity --checkpoint FILE       where min_instruction_similarity separates paraphrases from other requests
 """
 import argparse
@@ -110,6 +113,21 @@ def main():
     m.add_argument("--instructions", required=True, help="eval_instructions.yaml (its held-out compounds)")
     m.add_argument("--threshold", type=float, default=0.7)
     m.add_argument("--out", default="similarity")
+    b = sub.add_parser("bundle", help="a checkpoint as the product's policy, with provenance and results")
+    b.add_argument("--checkpoint", required=True)
+    b.add_argument("--train-config", required=True)
+    b.add_argument("--play", required=True, help="the generated play folder (its world.json)")
+    b.add_argument("--eval-single", required=True, help="kitchen eval --mode single output folder")
+    b.add_argument("--eval-sequence", help="kitchen eval --mode sequence output folder")
+    b.add_argument("--name", default="kitchen")
+    b.add_argument("--guard-timeout-s", type=float, default=30.0)
+    c = sub.add_parser("curve", help="closed-loop success against training steps (PNG + JSON)")
+    c.add_argument("--point", nargs=3, action="append", required=True, metavar=("METHOD", "STEP", "EVAL_DIR"))
+    c.add_argument("--title", default="Franka Kitchen, single tasks from held-out instructions")
+    c.add_argument("--out", default="curve.png")
+    t = sub.add_parser("table", help="the skills comparison as a Markdown table")
+    t.add_argument("--row", nargs=3, action="append", required=True, metavar=("METHOD", "SINGLE_DIR", "SEQUENCE_DIR"), help="'-' for a mode not measured")
+    t.add_argument("--out")
     args, rest = ap.parse_known_args()
     if args.command == "experts":
         cmd_experts(args)
@@ -117,6 +135,15 @@ def main():
         cmd_generate(args)
     elif args.command == "eval":
         from .evaluate import run
+        run(args)
+    elif args.command == "table":
+        from .table import run
+        run(args)
+    elif args.command == "curve":
+        from .curve import run
+        run(args)
+    elif args.command == "bundle":
+        from .bundle import run
         run(args)
     elif args.command == "similarity":
         from .similarity import run

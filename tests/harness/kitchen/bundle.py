@@ -1,0 +1,43 @@
+"""Bundles a kitchen checkpoint as the product's policy: copies it to config/policies/<name>.safetensors
+with provenance in its safetensors metadata (`playfusion_training_config`, `playfusion_data`,
+`playfusion_evaluation`: the training config, the play data's generator command and seed, and the
+closed-loop results), and writes the same as a readable card, config/policies/<name>.json, with the
+guard task (the most reliable task, which tests/harness/test_bundled_policy.py requires to keep working)."""
+import json
+import pathlib
+
+import numpy as np
+import yaml
+from safetensors import safe_open
+from safetensors.numpy import save_file
+
+ROOT = pathlib.Path(__file__).resolve().parents[3]
+
+
+def run(args):
+    ckpt = pathlib.Path(args.checkpoint)
+    train_cfg = yaml.safe_load(pathlib.Path(args.train_config).read_text())
+    world = json.loads((pathlib.Path(args.play) / "world.json").read_text())
+    evaluation = {}
+    for mode, folder in (("single", args.eval_single), ("sequence", args.eval_sequence)):
+        if folder:
+            r = json.loads((pathlib.Path(folder) / "results.json").read_text())["summary"]
+            evaluation[mode] = {"episodes": r["episodes"], "successes": r["successes"], "rate": r["rate"], "ci95": r["ci95"],
+                                "wrong_task_rate": r["wrong_task_rate"], "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in r["per_task"]}}
+    per_task = json.loads((pathlib.Path(args.eval_single) / "results.json").read_text())["summary"]["per_task"]
+    guard = max(per_task, key=lambda t: (t["rate"], t["episodes"]))["task"]
+    data = {"generator": f"python -m kitchen generate --episodes {world['episodes']} --image-size {world['image_size']} --seed {world['seed']} --msaa {world['msaa']}",
+            "seed": world["seed"], "episodes": world["episodes"], "image_size": world["image_size"], "msaa": world["msaa"],
+            "eval_instructions": "tests/data/kitchen_play/eval_instructions.yaml"}
+    card = {"checkpoint": f"config/policies/{args.name}.safetensors", "source": str(ckpt), "train_config": str(args.train_config),
+            "train_config_contents": train_cfg, "data": data, "evaluation": evaluation, "guard_task": guard,
+            "guard_timeout_s": args.guard_timeout_s, "node_config": "config/node/kitchen_sim.yaml"}
+    with safe_open(str(ckpt), framework="numpy") as f:
+        meta = dict(f.metadata())
+        tensors = {k: np.ascontiguousarray(f.get_tensor(k)) for k in f.keys()}
+    meta.update(playfusion_training_config=json.dumps(train_cfg), playfusion_data=json.dumps(data), playfusion_evaluation=json.dumps(evaluation))
+    out = ROOT / "config" / "policies"
+    out.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(out / f"{args.name}.safetensors"), metadata=meta)
+    (out / f"{args.name}.json").write_text(json.dumps(card, indent=1) + "\n")
+    print(f"bundled {ckpt} as {out / (args.name + '.safetensors')} (guard task: {guard})")
