@@ -35,8 +35,8 @@ from observer import Observer
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HARNESS = ROOT / "tests" / "harness"
 # Held-out phrases (tests/harness/kitchen/language.py HELD_OUT): never in any training annotation.
-DEFAULT_INSTRUCTIONS = [("microwave", "could you open the microwave for me"), ("light switch", "flick the switch on"),
-                        ("slide cabinet", "slide that cabinet open")]
+DEFAULT_INSTRUCTIONS = [("kettle", "nudge the kettle toward the back"), ("top burner", "fire up the top burner"),
+                        ("slide cabinet", "slide the cupboard door aside")]
 
 
 class DemoObserver(Observer):

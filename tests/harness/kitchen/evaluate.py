@@ -193,14 +193,14 @@ def confusion(results):
 def code_purity(results):
     """Per asked task: the share of its episodes whose language code is mostly used by that task's
     episodes (1.0: the task owns its codes; lower: its instructions share codes with other tasks)."""
-    by_code = {}
+    by_code = {}  # codes < 0: no language VQ (GCBC, the ablation), no purity to report
     for r in results:
-        if r["language_code"] is not None:
+        if r["language_code"] is not None and r["language_code"] >= 0:
             by_code.setdefault(r["language_code"], []).append(r["tasks"][0])
     owner = {c: max(set(ts), key=ts.count) for c, ts in by_code.items()}
     purity = {}
     for r in results:
-        if r["language_code"] is not None:
+        if r["language_code"] in owner:
             purity.setdefault(r["tasks"][0], []).append(owner[r["language_code"]] == r["tasks"][0])
     return {t: sum(v) / len(v) for t, v in purity.items()}
 
