@@ -30,6 +30,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+import joint_figure
 from observer import Observer
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -60,13 +61,9 @@ def live_line(obs, t0_sim, task, done):
 
 
 def plot(path, obs, segments, t0_sim, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt, fig, axes = joint_figure.joint_axes()
     cmds = [(s, m.data) for s, (_, m) in zip(obs.snapshot(obs.command_sim_s), obs.snapshot(obs.commands)) if s is not None]
     meas = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[:7]) for _, m in obs.snapshot(obs.measured)]
-    fig, axes = plt.subplots(4, 2, figsize=(13, 10), sharex=True)
     colors = plt.cm.tab10.colors
     for j, ax in enumerate(axes.flat[:7]):
         if meas:
@@ -76,18 +73,8 @@ def plot(path, obs, segments, t0_sim, title):
         for k, seg in enumerate(segments):
             ax.axvspan(seg["start_s"], seg["end_s"], color=colors[k % 10], alpha=0.1)
         ax.set_ylabel(f"joint {j + 1} (rad)")
-    legend_ax = axes.flat[7]
-    legend_ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    legend_ax.legend(handles, labels, loc="upper left", fontsize=9)
-    text = "\n".join(f"{s['start_s']:5.1f}-{s['end_s']:5.1f} s  {'done' if s['completed'] else 'NOT done'}  {s['instruction'][:48]}" for s in segments)
-    legend_ax.text(0.0, 0.6, "instructions (shaded):\n" + text, va="top", fontsize=8, family="monospace", transform=legend_ax.transAxes)
-    for ax in axes[-1]:
-        ax.set_xlabel("sim time (s)")
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    lines = [f"{s['start_s']:5.1f}-{s['end_s']:5.1f} s  {'done' if s['completed'] else 'NOT done'}  {s['instruction'][:48]}" for s in segments]
+    joint_figure.finish(plt, fig, axes, lines, "sim time (s)", title, path, text_y=0.6)
 
 
 def save_streams(path, obs):

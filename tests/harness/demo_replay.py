@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+import joint_figure
 from open_loop import chunk_errors, recorded
 from replay_session import ROOT, ReplaySession
 
@@ -38,16 +39,12 @@ def live_line(obs, t_start, wall0):
 
 
 def plot(path, obs, bag, t_rec, q_rec, segments, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt, fig, axes = joint_figure.joint_axes()
     t_start = t_rec[0]
     t_js, q_js = recorded(bag, "/joint_states")
     cmds = obs.snapshot(obs.commands)
     sim = obs.snapshot(obs.command_sim_s)
     pairs = [(s, m.data) for s, (_, m) in zip(sim, cmds) if s is not None]
-    fig, axes = plt.subplots(4, 2, figsize=(13, 10), sharex=True)
     colors = plt.cm.tab10.colors
     for j, ax in enumerate(axes.flat[:7]):
         ax.plot(t_js - t_start, q_js[:, j], color="0.6", lw=1.0, label="recorded joint position")
@@ -58,18 +55,8 @@ def plot(path, obs, bag, t_rec, q_rec, segments, title):
         for k, s in enumerate(segments):
             ax.axvspan(s["start"], s["end"], color=colors[k % 10], alpha=0.08)
         ax.set_ylabel(f"joint {j + 1} (rad)")
-    legend_ax = axes.flat[7]
-    legend_ax.axis("off")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    legend_ax.legend(handles, labels, loc="upper left", fontsize=9)
-    text = "\n".join(f"{s['start']:5.1f}-{s['end']:5.1f} s  {s['instruction'][:60]}" for s in segments)
-    legend_ax.text(0.0, 0.55, "instructions (shaded):\n" + text, va="top", fontsize=8, family="monospace", transform=legend_ax.transAxes)
-    for ax in axes[-1]:
-        ax.set_xlabel("recording time (s)")
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    lines = [f"{s['start']:5.1f}-{s['end']:5.1f} s  {s['instruction'][:60]}" for s in segments]
+    joint_figure.finish(plt, fig, axes, lines, "recording time (s)", title, path)
 
 
 def main():

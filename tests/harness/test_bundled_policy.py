@@ -40,3 +40,23 @@ def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path)
                     f"it did so in {card['evaluation']['single']['per_task'][task]} when it was bundled")
     for e in r["episodes"]:
         assert e["sim_counts"]["rejected_out_of_limits"] == 0 and e["sim_counts"]["rejected_not_finite"] == 0
+
+
+def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
+    """demo.sh's main mode (demo_closed_loop.py), with one instruction of the guard task."""
+    from PIL import Image
+
+    card = json.loads(CARD.read_text())
+    env = dict(os.environ, ROS_DOMAIN_ID=str(80 + os.getpid() % 15))
+    text = {"kettle": "nudge the kettle toward the back", "top burner": "fire up the top burner", "slide cabinet": "slide the cupboard door aside"}
+    task = card["guard_task"]
+    proc = subprocess.run([sys.executable, str(HARNESS / "demo_closed_loop.py"), "--checkpoint", str(POLICY), "--out", str(tmp_path), "--timeout-s", "20",
+                           "--instruction", task, text.get(task, "nudge the kettle toward the back")], cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "[sim " in proc.stdout, "the live line is printed"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["node_exit_code"] == 0 and summary["chunks"] > 0 and summary["asked"] == 1
+    assert summary["sim_counts"]["rejected_out_of_limits"] == 0
+    gif = Image.open(tmp_path / "rollout.gif")
+    assert gif.size == (256, 256) and gif.n_frames >= 20, (gif.size, gif.n_frames)
+    assert (tmp_path / "commanded_vs_measured.png").stat().st_size > 10_000

@@ -133,25 +133,10 @@ def main():
         cmd_experts(args)
     elif args.command == "generate":
         cmd_generate(args)
-    elif args.command == "eval":
-        from .evaluate import run
-        run(args)
-    elif args.command == "table":
-        from .table import run
-        run(args)
-    elif args.command == "curve":
-        from .curve import run
-        run(args)
-    elif args.command == "bundle":
-        from .bundle import run
-        run(args)
-    elif args.command == "similarity":
-        from .similarity import run
-        run(args)
-    elif args.command == "sim":
-        from .sim_node import run
-        run(args)
-
+    else:  # the other commands live in their own modules, imported only when used
+        import importlib
+        module = {"eval": "evaluate", "sim": "sim_node"}.get(args.command, args.command)
+        importlib.import_module(f".{module}", __package__).run(args)
 
 if __name__ == "__main__":
     main()
