@@ -197,11 +197,16 @@ def code_purity(results):
     for r in results:
         if r["language_code"] is not None and r["language_code"] >= 0:
             by_code.setdefault(r["language_code"], []).append(r["tasks"][0])
-    owner = {c: max(set(ts), key=ts.count) for c, ts in by_code.items()}
+    # A code's owner is the task with the most of its episodes; on a tie it has none (impure for all).
+    owner = {}
+    for c, ts in by_code.items():
+        counts = sorted(((ts.count(t), t) for t in set(ts)), reverse=True)
+        if len(counts) == 1 or counts[0][0] > counts[1][0]:
+            owner[c] = counts[0][1]
     purity = {}
     for r in results:
-        if r["language_code"] in owner:
-            purity.setdefault(r["tasks"][0], []).append(owner[r["language_code"]] == r["tasks"][0])
+        if r["language_code"] is not None and r["language_code"] >= 0:
+            purity.setdefault(r["tasks"][0], []).append(owner.get(r["language_code"]) == r["tasks"][0])
     return {t: sum(v) / len(v) for t, v in purity.items()}
 
 
