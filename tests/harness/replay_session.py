@@ -15,17 +15,36 @@ HARNESS = pathlib.Path(__file__).resolve().parent
 ROOT = HARNESS.parents[1]
 
 
+# The small demo policy is trained on 8 recordings (20 instructions): the held-out recording's own
+# phrases are 0.50-0.84 from its nearest training instruction, so the presets' refusal threshold (0.7,
+# measured for the 297-instruction kitchen policy) would refuse some of them. Replays accept everything.
+ACCEPT_ALL = {"min_instruction_similarity": -1.0}
+
+
 class ReplaySession:
-    def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, trajectory_topic="/panda_arm_controller/joint_trajectory"):
-        self.checkpoint, self.node_config, self.bag, self.annotations = checkpoint, node_config, bag, annotations
+    def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, trajectory_topic="/panda_arm_controller/joint_trajectory",
+                 overrides=ACCEPT_ALL):
+        self.checkpoint, self.bag, self.annotations = checkpoint, bag, annotations
         self.domain, self.log_dir = domain, pathlib.Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.node_config = self._with_overrides(pathlib.Path(node_config), overrides)
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
         os.environ["ROS_DOMAIN_ID"] = str(domain)  # the observer's rclpy context
         self.spinner = Spinner(lambda: Observer(trajectory_topic=trajectory_topic))
         self.observer = self.spinner.node
         self.node = self.replay = None
         self.replays = 0
+
+    def _with_overrides(self, node_config, overrides):
+        """The node config with `overrides` applied, written beside the logs (the preset when none)."""
+        if not overrides:
+            return node_config
+        import yaml
+        cfg = yaml.safe_load(node_config.read_text())
+        cfg.update(overrides)
+        path = self.log_dir / f"node_{node_config.stem}.yaml"
+        path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+        return path
 
     def start_node(self, *ros_args):
         self.node_log = open(self.log_dir / "node.log", "w+")
