@@ -164,7 +164,8 @@ def main():
     wall0 = time.monotonic()
     try:
         deadline = time.monotonic() + 90
-        while not (obs.last_status() and obs.last_status().state_name == "WAITING_FOR_INSTRUCTION"):
+        # The node ready, and the sim's /clock seen here too (the instruction budgets count sim time).
+        while not (obs.last_status() and obs.last_status().state_name == "WAITING_FOR_INSTRUCTION" and obs.sim_s is not None):
             if node.poll() is not None or sim.poll() is not None or time.monotonic() > deadline:
                 raise SystemExit(f"demo: the node or the sim did not come up (logs: {out / 'node.log'}, {out / 'sim.log'})")
             time.sleep(0.1)
