@@ -320,7 +320,6 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity };
     let worker = inference::spawn(planner, slot.clone(), plan_tx);
 
-    tch::set_num_threads(cfg.inference_threads);
     if cfg.realtime_priority > 0 {
         raise_priority(cfg.realtime_priority);
     }
