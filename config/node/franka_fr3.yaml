@@ -14,6 +14,7 @@ topics:
   action_chunk: /playfusion/action_chunk
   status: /playfusion/status
   diagnostics: /diagnostics
+output: stream                  # stream: joint_command at control rate | trajectory: joint_trajectory per chunk and on holds | both
 control_rate_hz: 100
 status_rate_hz: 10
 diagnostics_rate_hz: 1
@@ -24,6 +25,14 @@ inference_steps: 10
 replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
 max_instruction_bytes: 1024
 min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
+stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
+max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
+max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding
+window_grace_ms: 1000           # no observation window (camera/joint skew) for this long: STALE_INPUT, the arm holds
+start_pose_tolerance_rad: 0.005 # a stream never starts from a measured pose further outside the joint limits (OUT_OF_LIMITS)
+tracking: {enabled: true, max_error_rad: 0.2, max_duration_ms: 300, lag_ms: 50}   # a Franka tracks its commands to well under 0.2 rad
+exit_brake_timeout_s: 2         # SIGINT/SIGTERM, --run-for-s, a fault: brake to rest for at most this long, then exit
+dds_liveness_timeout_s: 3       # the node's own status not heard back for this long: FAULT, exit non-zero (0: off)
 warn_interval_s: 5
 use_sim_time: false
 language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv

@@ -6,6 +6,15 @@ uint8 HOLDING=3
 uint8 STALE_INPUT=4
 # The instruction is too far from every training instruction (min_instruction_similarity): the arm holds.
 uint8 REFUSED_INSTRUCTION=5
+# use_sim_time and no /clock yet: nothing counts as fresh, nothing is commanded.
+uint8 WAITING_FOR_CLOCK=6
+# |commanded - measured| stayed above the tracking bound: the stream braked to rest and stopped; the
+# next instruction starts again from the measured pose.
+uint8 TRACKING_ERROR=7
+# The measured pose is outside the joint limits: no stream is started from it.
+uint8 OUT_OF_LIMITS=8
+# Unrecoverable (inference thread died, DDS stopped delivering): the stream brakes, the node exits non-zero.
+uint8 FAULT=9
 
 builtin_interfaces/Time stamp
 uint8 state

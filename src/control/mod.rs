@@ -6,4 +6,6 @@
 pub mod limits;
 pub mod observation;
 pub mod scheduler;
+pub mod stop_words;
+pub mod tracking_monitor;
 pub mod trajectory;

@@ -75,6 +75,12 @@ impl ObservationBuffer {
         }
     }
 
+    /// Forgets every sample (the clock went back: a sim reset).
+    pub fn clear(&mut self) {
+        self.frames.iter_mut().for_each(VecDeque::clear);
+        self.joints.clear();
+    }
+
     /// The newest joint state, if any.
     pub fn latest_state(&self) -> Option<&JointSample> {
         self.joints.back()

@@ -2,7 +2,8 @@
 //! at every tick the scheduler builds a reference from the active chunk (blended with the previous one
 //! after a switch, so there is no jump at chunk boundaries), tracks it with a critically damped law, and
 //! hands the desired jerk to the limit filter (limits.rs), which is always last. A hold (stop
-//! instruction, stale inputs) brakes to rest within limits; start-up begins at the measured positions.
+//! instruction, stale inputs) brakes to rest within limits; a stream starts at the measured positions, and
+//! refuses to start from positions outside the limits.
 
 use super::limits::{ArmLimits, AxisState};
 use super::trajectory::{ChunkError, TimedChunk};
@@ -47,6 +48,7 @@ pub struct Command {
     pub gripper_m: f64,
 }
 
+#[derive(Clone)]
 enum Reference {
     /// Hold these positions (brake to rest there).
     Hold(Vec<f64>),
@@ -62,6 +64,27 @@ impl Reference {
     }
 }
 
+/// A stream cannot start from a measured pose outside the joint limits (clamping it would jump).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("measured joint {joint} is at {q:.4} rad, outside its limits [{min}, {max}]: no command stream is started from there (move the arm inside its limits, or check the joint names and the robot preset)")]
+pub struct OutOfLimits {
+    pub joint: usize,
+    pub q: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// One sample of the stream the scheduler will produce: time from now (s) and per joint the position,
+/// velocity and acceleration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Preview {
+    pub t_s: f64,
+    pub q: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+}
+
+#[derive(Clone)]
 pub struct ChunkScheduler {
     limits: ArmLimits,
     config: SchedulerConfig,
@@ -76,11 +99,56 @@ pub struct ChunkScheduler {
 }
 
 impl ChunkScheduler {
-    /// Starts from the measured joint positions and gripper width, at rest (no jump at start-up).
-    pub fn new(limits: ArmLimits, config: SchedulerConfig, control_rate_hz: f64, measured: &[f64], gripper_m: f64) -> Self {
+    /// Starts from the measured joint positions and gripper width, at rest (no jump at start-up), or
+    /// refuses when a joint is further than `tolerance_rad` outside its limits (or not finite); within
+    /// the tolerance (sensor noise, a controller resting on its limit) it starts at the limit. The
+    /// gripper width is clamped: it is a measured sum of finger positions with its own rate limit.
+    pub fn new(limits: ArmLimits, config: SchedulerConfig, control_rate_hz: f64, measured: &[f64], gripper_m: f64, tolerance_rad: f64) -> Result<Self, OutOfLimits> {
+        for (joint, (&q, l)) in measured.iter().zip(&limits.joints).enumerate() {
+            if !(q >= l.position_min - tolerance_rad && q <= l.position_max + tolerance_rad) {
+                return Err(OutOfLimits { joint, q, min: l.position_min, max: l.position_max });
+            }
+        }
         let axes = measured.iter().zip(&limits.joints).map(|(&q, l)| AxisState { q: q.clamp(l.position_min, l.position_max), v: 0.0, a: 0.0 }).collect();
-        let gripper_m = gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m);
-        Self { limits, config, dt_s: 1.0 / control_rate_hz, axes, gripper_m, chunks: VecDeque::new(), previous: None, holding: true }
+        let gripper_m = if gripper_m.is_finite() { gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m) } else { limits.gripper_min_m };
+        Ok(Self { limits, config, dt_s: 1.0 / control_rate_hz, axes, gripper_m, chunks: VecDeque::new(), previous: None, holding: true })
+    }
+
+    /// The commanded arm positions (the last tick's output, or the start pose).
+    pub fn commanded(&self) -> Vec<f64> {
+        self.axes.iter().map(|s| s.q).collect()
+    }
+
+    /// The stream this scheduler will command over the next `horizon_s` if no new chunk or hold arrives,
+    /// sampled every `every_s` from now (the first sample is the current commanded state): the limit
+    /// filter's own output, so it keeps every limit. While holding it ends once at rest.
+    pub fn preview(&self, now: f64, horizon_s: f64, every_s: f64) -> Vec<Preview> {
+        let mut sim = self.clone();
+        let every = ((every_s / self.dt_s).round() as usize).max(1);
+        let ticks = (horizon_s / self.dt_s).ceil() as usize;
+        let sample = |s: &ChunkScheduler, k: usize| Preview {
+            t_s: k as f64 * s.dt_s,
+            q: s.axes.iter().map(|a| a.q).collect(),
+            v: s.axes.iter().map(|a| a.v).collect(),
+            a: s.axes.iter().map(|a| a.a).collect(),
+        };
+        let mut out = vec![sample(&sim, 0)];
+        for k in 1..=ticks {
+            sim.tick(now + (k - 1) as f64 * self.dt_s);
+            let resting = sim.holding && sim.at_rest();
+            if k % every == 0 || k == ticks || resting {
+                out.push(sample(&sim, k));
+            }
+            if resting {
+                break;
+            }
+        }
+        out
+    }
+
+    /// True when every joint's commanded velocity and acceleration are (numerically) zero.
+    pub fn at_rest(&self) -> bool {
+        self.axes.iter().all(|s| s.v.abs() <= 1e-6 && s.a.abs() <= 1e-3)
     }
 
     pub fn joints(&self) -> usize {
@@ -104,9 +172,13 @@ impl ChunkScheduler {
         }
     }
 
-    /// Accepts a new chunk at time `now` and blends into it. Rejects malformed chunks.
+    /// Accepts a new chunk at time `now` and blends into it. Rejects malformed chunks, and chunks whose
+    /// whole plan lies in the past (steering toward an old plan's last waypoint is not a plan).
     pub fn accept(&mut self, chunk: TimedChunk, now: f64) -> Result<(), ChunkError> {
         chunk.validate(self.axes.len() + 1)?;
+        if chunk.end_s() < now {
+            return Err(ChunkError::Expired { t_obs_s: chunk.t_obs_s, end_s: chunk.end_s(), now_s: now });
+        }
         let window = match self.config.blend {
             Blend::Linear { window_s } => window_s.max(0.0),
             _ => 0.0,

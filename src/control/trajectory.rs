@@ -22,6 +22,8 @@ pub enum ChunkError {
     NotFinite { row: usize, col: usize },
     #[error("chunk dt {0} s is not a positive number")]
     Period(f64),
+    #[error("chunk planned from an observation at {t_obs_s:.3} s ended at {end_s:.3} s, before it arrived at {now_s:.3} s: dropped (inference slower than the horizon)")]
+    Expired { t_obs_s: f64, end_s: f64, now_s: f64 },
 }
 
 impl TimedChunk {

@@ -129,7 +129,7 @@ fn decode_image(m: &RawMessage, cam: &CameraStream, origin_ns: i64) -> Result<(f
         "sensor_msgs/msg/Image" => {
             let img: Image = decode(&m.data).map_err(|e| e.to_string())?;
             let size = (img.width, img.height);
-            Ok((stamp_of(img.header.stamp.to_nanos(), m.log_time_ns, origin_ns), image_to_rgb(&img, cam.width, cam.height).map_err(|e| e.to_string())?, size))
+            Ok((stamp_of(img.header.stamp.to_nanos(), m.log_time_ns, origin_ns), image_to_rgb(&img, cam.width, cam.height, crate::ros::convert::DEFAULT_MAX_IMAGE_PIXELS).map_err(|e| e.to_string())?, size))
         }
         "sensor_msgs/msg/CompressedImage" => {
             let c: CompressedImage = decode(&m.data).map_err(|e| e.to_string())?;

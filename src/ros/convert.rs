@@ -12,12 +12,16 @@ pub enum InputError {
     EmptyImage { width: u32, height: u32 },
     #[error("image step {step} is less than width {width} x {channels} channels")]
     Step { step: u32, width: u32, channels: u32 },
+    #[error("image is {width}x{height}: more than the {max_pixels}-pixel cap (max_image_pixels)")]
+    TooLarge { width: u32, height: u32, max_pixels: u64 },
     #[error("image data has {got} bytes, step {step} x height {height} needs {need}")]
     Truncated { got: usize, step: u32, height: u32, need: usize },
     #[error("joint state has {names} names but {positions} positions")]
     Lengths { names: usize, positions: usize },
     #[error("joint state has {names} names but {what} has {got} entries")]
     OptionalLengths { names: usize, what: &'static str, got: usize },
+    #[error("joint state names '{0}' more than once")]
+    DuplicateJoint(String),
     #[error("joint state lacks joint '{0}'")]
     MissingJoint(String),
     #[error("joint state position of '{0}' is not finite")]
@@ -28,8 +32,12 @@ pub enum InputError {
     ControlCharacter(u32),
 }
 
-/// Converts an image message to `width` x `height` RGB bytes.
-pub fn image_to_rgb(msg: &Image, width: u32, height: u32) -> Result<Vec<u8>, InputError> {
+/// The default of `max_image_pixels`: 4096 x 4096, well above any camera a policy is trained on.
+pub const DEFAULT_MAX_IMAGE_PIXELS: u64 = 4096 * 4096;
+
+/// Converts an image message to `width` x `height` RGB bytes. Dimensions, `step` and length are checked
+/// (with overflow-checked arithmetic, against `max_pixels`) before anything is allocated or decoded.
+pub fn image_to_rgb(msg: &Image, width: u32, height: u32, max_pixels: u64) -> Result<Vec<u8>, InputError> {
     let channels = match msg.encoding.as_str() {
         "rgb8" | "bgr8" => 3u32,
         "mono8" => 1,
@@ -38,16 +46,22 @@ pub fn image_to_rgb(msg: &Image, width: u32, height: u32) -> Result<Vec<u8>, Inp
     if msg.width == 0 || msg.height == 0 {
         return Err(InputError::EmptyImage { width: msg.width, height: msg.height });
     }
-    if (msg.step as u64) < msg.width as u64 * channels as u64 {
+    let pixels = u64::from(msg.width) * u64::from(msg.height); // u32 x u32 always fits u64
+    if pixels > max_pixels {
+        return Err(InputError::TooLarge { width: msg.width, height: msg.height, max_pixels });
+    }
+    let row_bytes = u64::from(msg.width) * u64::from(channels);
+    if u64::from(msg.step) < row_bytes {
         return Err(InputError::Step { step: msg.step, width: msg.width, channels });
     }
-    let need = msg.step as usize * msg.height as usize;
-    if msg.data.len() < need {
-        return Err(InputError::Truncated { got: msg.data.len(), step: msg.step, height: msg.height, need });
+    let need = u64::from(msg.step) * u64::from(msg.height);
+    if (msg.data.len() as u64) < need {
+        return Err(InputError::Truncated { got: msg.data.len(), step: msg.step, height: msg.height, need: need as usize });
     }
-    let mut rgb = Vec::with_capacity((msg.width * msg.height * 3) as usize);
+    // Bounded by max_pixels above, so these fit usize.
+    let mut rgb = Vec::with_capacity(pixels as usize * 3);
     for row in msg.data.chunks(msg.step as usize).take(msg.height as usize) {
-        let row = &row[..(msg.width * channels) as usize];
+        let row = &row[..row_bytes as usize];
         match msg.encoding.as_str() {
             "rgb8" => rgb.extend_from_slice(row),
             "bgr8" => row.chunks_exact(3).for_each(|p| rgb.extend_from_slice(&[p[2], p[1], p[0]])),
@@ -70,6 +84,11 @@ pub fn joint_state_to_state(msg: &JointState, arm: &[String], gripper: &[String]
     for (what, v) in [("velocity", &msg.velocity), ("effort", &msg.effort)] {
         if !v.is_empty() && v.len() != n {
             return Err(InputError::OptionalLengths { names: n, what, got: v.len() });
+        }
+    }
+    for (k, name) in msg.name.iter().enumerate() {
+        if msg.name[..k].contains(name) {
+            return Err(InputError::DuplicateJoint(name.clone()));
         }
     }
     let position = |name: &String| -> Result<f64, InputError> {
@@ -100,6 +119,8 @@ mod tests {
     use crate::ros::messages::Header;
     use ros2_client::builtin_interfaces::Time;
 
+    const CAP: u64 = 4096 * 4096;
+
     fn image(encoding: &str, w: u32, h: u32, step: u32, data: Vec<u8>) -> Image {
         Image { header: Header::at(Time::ZERO), height: h, width: w, encoding: encoding.into(), is_bigendian: 0, step, data }
     }
@@ -107,18 +128,22 @@ mod tests {
     #[test]
     fn converts_bgr_and_mono_and_resizes() {
         let bgr = image("bgr8", 1, 1, 3, vec![1, 2, 3]);
-        assert_eq!(image_to_rgb(&bgr, 1, 1).unwrap(), vec![3, 2, 1]);
+        assert_eq!(image_to_rgb(&bgr, 1, 1, CAP).unwrap(), vec![3, 2, 1]);
         let mono = image("mono8", 2, 1, 4, vec![7, 9, 0, 0]);
-        assert_eq!(image_to_rgb(&mono, 2, 1).unwrap(), vec![7, 7, 7, 9, 9, 9]);
+        assert_eq!(image_to_rgb(&mono, 2, 1, CAP).unwrap(), vec![7, 7, 7, 9, 9, 9]);
         let big = image("rgb8", 8, 8, 24, vec![100; 192]);
-        assert_eq!(image_to_rgb(&big, 4, 4).unwrap(), vec![100; 48]);
+        assert_eq!(image_to_rgb(&big, 4, 4, CAP).unwrap(), vec![100; 48]);
     }
 
     #[test]
     fn bad_images_are_named() {
-        assert_eq!(image_to_rgb(&image("rgba16", 1, 1, 8, vec![0; 8]), 1, 1), Err(InputError::Encoding("rgba16".into())));
-        assert!(matches!(image_to_rgb(&image("rgb8", 4, 4, 12, vec![0; 20]), 4, 4), Err(InputError::Truncated { .. })));
-        assert!(matches!(image_to_rgb(&image("rgb8", 4, 4, 5, vec![0; 80]), 4, 4), Err(InputError::Step { .. })));
+        assert_eq!(image_to_rgb(&image("rgba16", 1, 1, 8, vec![0; 8]), 1, 1, CAP), Err(InputError::Encoding("rgba16".into())));
+        assert!(matches!(image_to_rgb(&image("rgb8", 4, 4, 12, vec![0; 20]), 4, 4, CAP), Err(InputError::Truncated { .. })));
+        assert!(matches!(image_to_rgb(&image("rgb8", 4, 4, 5, vec![0; 80]), 4, 4, CAP), Err(InputError::Step { .. })));
+        // A 20000 x 20000 frame is refused from its header, before its (absent) data is looked at; so is
+        // one whose width x channels would overflow 32 bits.
+        assert!(matches!(image_to_rgb(&image("rgb8", 20_000, 20_000, 60_000, vec![]), 4, 4, CAP), Err(InputError::TooLarge { .. })));
+        assert!(matches!(image_to_rgb(&image("rgb8", u32::MAX, 1, u32::MAX, vec![]), 4, 4, u64::MAX), Err(InputError::Step { .. })));
     }
 
     #[test]
@@ -130,6 +155,9 @@ mod tests {
         let mut nan = msg.clone();
         nan.position[2] = f64::NAN;
         assert_eq!(joint_state_to_state(&nan, &names(&["a"]), &[]), Err(InputError::NotFinite("a".into())));
+        let mut twice = msg.clone();
+        twice.name[4] = "a".into();
+        assert_eq!(joint_state_to_state(&twice, &names(&["a"]), &[]), Err(InputError::DuplicateJoint("a".into())));
         let mut short = msg;
         short.position.pop();
         assert!(matches!(joint_state_to_state(&short, &names(&["a"]), &[]), Err(InputError::Lengths { .. })));

@@ -2,11 +2,15 @@
 //! instruction strings. Out: the control-rate command stream, per-chunk trajectories and metadata,
 //! status and diagnostics. Tensors appear only in `inference.rs`, the node's one boundary to the model.
 
+pub mod control_loop;
 pub mod convert;
 pub mod inference;
 pub mod loop_stats;
+pub mod input;
 pub mod messages;
 pub mod node;
 pub mod node_clock;
 pub mod node_config;
+pub mod outputs;
 pub mod reports;
+pub mod shared_state;

@@ -4,6 +4,8 @@
 use crate::config::{ConfigError, SamplerKind};
 use crate::control::limits::ArmLimits;
 use crate::control::scheduler::SchedulerConfig;
+use crate::control::stop_words::default_stop_words;
+use crate::control::tracking_monitor::TrackingConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -13,6 +15,28 @@ use std::path::Path;
 pub enum Robot {
     Fr3,
     Panda,
+}
+
+/// Which output drives the arm: two controllers cannot own the same joints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Output {
+    /// The control-rate position stream (`joint_command`), for a forward position controller.
+    Stream,
+    /// A JointTrajectory per chunk and on every hold (`joint_trajectory`), for a joint trajectory
+    /// controller: the limit-filtered stream the node would command, sampled every action period.
+    Trajectory,
+    Both,
+}
+
+impl Output {
+    pub fn stream(self) -> bool {
+        matches!(self, Output::Stream | Output::Both)
+    }
+
+    pub fn trajectory(self) -> bool {
+        matches!(self, Output::Trajectory | Output::Both)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -57,6 +81,8 @@ pub struct NodeConfig {
     /// Finger joints whose positions sum to the gripper width (m); empty: width 0.
     pub gripper_joint_names: Vec<String>,
     pub topics: Topics,
+    /// `stream`, `trajectory` or `both`.
+    pub output: Output,
     /// Command stream rate (100 Hz default; up to 1000).
     pub control_rate_hz: f64,
     pub status_rate_hz: f64,
@@ -71,6 +97,28 @@ pub struct NodeConfig {
     /// Extra lead added to the measured inference latency when deciding to re-plan.
     pub replan_margin_ms: f64,
     pub max_instruction_bytes: usize,
+    /// Words that make an instruction a stop, wherever they appear in it (after Unicode NFKC and lower
+    /// case: "Stop!", "please stop", "ＳＴＯＰ"). An empty instruction is a stop too.
+    pub stop_words: Vec<String>,
+    /// Messages stamped further ahead of the node's clock than this are rejected and counted.
+    pub max_future_stamp_ms: f64,
+    /// Camera frames with more pixels are rejected from their header, before anything is decoded.
+    pub max_image_pixels: u64,
+    /// An observation window that cannot be assembled (camera/joint skew) for this long sets
+    /// last_error and STALE_INPUT, and the arm holds.
+    pub window_grace_ms: f64,
+    /// A stream starts only from a measured pose within the joint limits, or at most this far outside
+    /// them (it then starts at the limit); further out the node refuses (OUT_OF_LIMITS).
+    pub start_pose_tolerance_rad: f64,
+    /// The tracking monitor: |commanded - measured| above max_error_rad for max_duration_ms holds the
+    /// arm (TRACKING_ERROR).
+    pub tracking: TrackingConfig,
+    /// On SIGINT/SIGTERM, --run-for-s or a fault, the stream brakes to rest for at most this long
+    /// (wall time) before the process exits.
+    pub exit_brake_timeout_s: f64,
+    /// The node exits non-zero (FAULT) when none of its own status messages has come back over DDS for
+    /// this long (a dead middleware event loop); 0 disables the check.
+    pub dds_liveness_timeout_s: f64,
     /// Instructions whose nearest training instruction has a lower cosine similarity (all-MiniLM-L6-v2)
     /// are refused: the arm holds and status names the nearest known instruction. -1 accepts all.
     pub min_instruction_similarity: f64,
@@ -100,6 +148,7 @@ impl Default for NodeConfig {
             arm_joint_names: (1..=7).map(|i| format!("fr3_joint{i}")).collect(),
             gripper_joint_names: vec!["fr3_finger_joint1".into(), "fr3_finger_joint2".into()],
             topics: Topics::default(),
+            output: Output::Stream,
             control_rate_hz: 100.0,
             status_rate_hz: 10.0,
             diagnostics_rate_hz: 1.0,
@@ -109,6 +158,14 @@ impl Default for NodeConfig {
             inference_steps: 10,
             replan_margin_ms: 30.0,
             max_instruction_bytes: 1024,
+            stop_words: default_stop_words(),
+            max_future_stamp_ms: 50.0,
+            max_image_pixels: crate::ros::convert::DEFAULT_MAX_IMAGE_PIXELS,
+            window_grace_ms: 1000.0,
+            start_pose_tolerance_rad: 0.005,
+            tracking: TrackingConfig::default(),
+            exit_brake_timeout_s: 2.0,
+            dds_liveness_timeout_s: 3.0,
             min_instruction_similarity: -1.0,
             warn_interval_s: 5.0,
             use_sim_time: false,
@@ -144,7 +201,19 @@ impl NodeConfig {
         if self.arm_joint_names.len() != self.limits().joints.len() {
             return Err(bad("arm_joint_names", format!("{} names", self.arm_joint_names.len()), "must name the robot's 7 arm joints"));
         }
-        for (field, v) in [("status_rate_hz", self.status_rate_hz), ("diagnostics_rate_hz", self.diagnostics_rate_hz), ("max_obs_age_ms", self.max_obs_age_ms), ("max_camera_joint_skew_ms", self.max_camera_joint_skew_ms), ("warn_interval_s", self.warn_interval_s)] {
+        let t = &self.tracking;
+        for (field, v) in [
+            ("status_rate_hz", self.status_rate_hz),
+            ("diagnostics_rate_hz", self.diagnostics_rate_hz),
+            ("max_obs_age_ms", self.max_obs_age_ms),
+            ("max_camera_joint_skew_ms", self.max_camera_joint_skew_ms),
+            ("warn_interval_s", self.warn_interval_s),
+            ("max_future_stamp_ms", self.max_future_stamp_ms),
+            ("window_grace_ms", self.window_grace_ms),
+            ("tracking.max_error_rad", t.max_error_rad),
+            ("tracking.max_duration_ms", t.max_duration_ms),
+            ("exit_brake_timeout_s", self.exit_brake_timeout_s),
+        ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(bad(field, v.to_string(), "must be a positive number"));
             }
@@ -157,6 +226,21 @@ impl NodeConfig {
         }
         if self.inference_threads < 1 {
             return Err(bad("inference_threads", self.inference_threads.to_string(), "must be >= 1"));
+        }
+        if !(0.0..=0.1).contains(&self.start_pose_tolerance_rad) {
+            return Err(bad("start_pose_tolerance_rad", self.start_pose_tolerance_rad.to_string(), "must be in 0..=0.1 rad"));
+        }
+        if !(t.lag_ms >= 0.0 && t.lag_ms.is_finite()) {
+            return Err(bad("tracking.lag_ms", t.lag_ms.to_string(), "must be a number >= 0"));
+        }
+        if !(self.dds_liveness_timeout_s >= 0.0 && self.dds_liveness_timeout_s.is_finite()) {
+            return Err(bad("dds_liveness_timeout_s", self.dds_liveness_timeout_s.to_string(), "must be >= 0 (0 disables the check)"));
+        }
+        if self.max_image_pixels == 0 {
+            return Err(bad("max_image_pixels", "0".into(), "must be >= 1"));
+        }
+        if self.stop_words.iter().all(|w| w.trim().is_empty()) {
+            return Err(bad("stop_words", format!("{:?}", self.stop_words), "must list at least one word (default: stop, halt, freeze)"));
         }
         if self.inference_steps == 0 {
             return Err(bad("inference_steps", "0".into(), "must be >= 1"));

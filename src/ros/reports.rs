@@ -9,13 +9,44 @@ use ros2_client::builtin_interfaces::Time;
 use ros2_client::Publisher;
 use std::time::{Duration, Instant};
 
-pub const WAITING_FOR_OBSERVATIONS: u8 = 0;
-pub const WAITING_FOR_INSTRUCTION: u8 = 1;
-pub const RUNNING: u8 = 2;
-pub const HOLDING: u8 = 3;
-pub const STALE_INPUT: u8 = 4;
-pub const REFUSED_INSTRUCTION: u8 = 5;
-pub const STATE_NAMES: [&str; 6] = ["WAITING_FOR_OBSERVATIONS", "WAITING_FOR_INSTRUCTION", "RUNNING", "HOLDING", "STALE_INPUT", "REFUSED_INSTRUCTION"];
+/// The node's state, as PolicyStatus.msg numbers and names them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum NodeState {
+    WaitingForObservations = 0,
+    WaitingForInstruction = 1,
+    Running = 2,
+    Holding = 3,
+    StaleInput = 4,
+    RefusedInstruction = 5,
+    /// use_sim_time and no /clock yet: nothing is fresh, nothing is commanded.
+    WaitingForClock = 6,
+    /// |commanded - measured| stayed above the tracking bound: the stream braked and stopped; the next
+    /// instruction starts again from the measured pose.
+    TrackingError = 7,
+    /// The measured pose is outside the joint limits: no stream is started from it.
+    OutOfLimits = 8,
+    /// Unrecoverable (inference thread died, DDS stopped delivering): the stream brakes, the node exits
+    /// non-zero so a supervisor restarts it.
+    Fault = 9,
+}
+
+impl NodeState {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::WaitingForObservations => "WAITING_FOR_OBSERVATIONS",
+            Self::WaitingForInstruction => "WAITING_FOR_INSTRUCTION",
+            Self::Running => "RUNNING",
+            Self::Holding => "HOLDING",
+            Self::StaleInput => "STALE_INPUT",
+            Self::RefusedInstruction => "REFUSED_INSTRUCTION",
+            Self::WaitingForClock => "WAITING_FOR_CLOCK",
+            Self::TrackingError => "TRACKING_ERROR",
+            Self::OutOfLimits => "OUT_OF_LIMITS",
+            Self::Fault => "FAULT",
+        }
+    }
+}
 
 /// Counters reported in PolicyStatus and diagnostics.
 #[derive(Default, Clone)]
@@ -29,6 +60,14 @@ pub struct Counters {
     pub watchdog_holds: u64,
     pub chunks_planned: u64,
     pub plan_errors: u64,
+    /// Messages stamped further ahead of the node's clock than max_future_stamp_ms (also counted as
+    /// rejected images or joint states).
+    pub future_stamps: u64,
+    /// Samples that could not be deserialised (for example an instruction that is not UTF-8).
+    pub undecodable_messages: u64,
+    /// Chunks older than their horizon on arrival, dropped.
+    pub stale_chunks: u64,
+    pub tracking_errors: u64,
     /// Accepted inputs, per camera (model order) and joint states: diagnostics report their rates.
     pub images_accepted: Vec<u64>,
     pub joint_states_accepted: u64,
@@ -37,7 +76,7 @@ pub struct Counters {
 /// What one report tells, at the node's time `now` (s).
 pub struct Snapshot<'a> {
     pub now: f64,
-    pub state: u8,
+    pub state: NodeState,
     pub instruction: Option<&'a str>,
     /// The instruction's nearest training instruction, once the planner has seen it.
     pub nearest: Option<&'a crate::model::instruction_index::Nearest>,
@@ -82,15 +121,24 @@ impl Reporter {
         Instant::now() >= self.next_status.min(self.next_diagnostics)
     }
 
-    pub fn publish_due(&mut self, status: &Publisher<PolicyStatus>, diagnostics: &Publisher<DiagnosticArray>, r: &Snapshot) {
+    /// Makes both reports due now (the last status before exit).
+    pub fn force_due(&mut self) {
+        let now = Instant::now();
+        self.next_status = now;
+        self.next_diagnostics = now;
+    }
+
+    /// Publishes what is due; true if that included a status.
+    pub fn publish_due(&mut self, status: &Publisher<PolicyStatus>, diagnostics: &Publisher<DiagnosticArray>, r: &Snapshot) -> bool {
         let wall = Instant::now();
         let c = r.counters;
-        if wall >= self.next_status {
+        let status_due = wall >= self.next_status;
+        if status_due {
             self.next_status = wall + self.status_period;
             let _ = status.publish(PolicyStatus {
                 stamp: to_time(r.now),
-                state: r.state,
-                state_name: STATE_NAMES[r.state as usize].into(),
+                state: r.state as u8,
+                state_name: r.state.name().into(),
                 instruction: r.instruction.unwrap_or_default().into(),
                 checkpoint: self.checkpoint_name.clone(),
                 chunks_planned: c.chunks_planned,
@@ -106,11 +154,12 @@ impl Reporter {
         }
         if wall >= self.next_diagnostics {
             self.next_diagnostics = wall + self.diagnostics_period;
+            use NodeState as S;
             let level = match r.state {
-                RUNNING | HOLDING | WAITING_FOR_INSTRUCTION => DiagnosticStatus::OK,
-                REFUSED_INSTRUCTION => DiagnosticStatus::WARN,
-                STALE_INPUT => DiagnosticStatus::WARN,
-                _ => DiagnosticStatus::STALE,
+                S::Running | S::Holding | S::WaitingForInstruction => DiagnosticStatus::OK,
+                S::RefusedInstruction | S::StaleInput => DiagnosticStatus::WARN,
+                S::TrackingError | S::OutOfLimits | S::Fault => DiagnosticStatus::ERROR,
+                S::WaitingForObservations | S::WaitingForClock => DiagnosticStatus::STALE,
             };
             let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
             let (since, images0, joints0) = &self.inputs_at_diagnostics;
@@ -125,6 +174,10 @@ impl Reporter {
                 kv("superseded_instructions", c.superseded_instructions.to_string()),
                 kv("watchdog_holds", c.watchdog_holds.to_string()),
                 kv("plan_errors", c.plan_errors.to_string()),
+                kv("future_stamps", c.future_stamps.to_string()),
+                kv("undecodable_messages", c.undecodable_messages.to_string()),
+                kv("stale_chunks", c.stale_chunks.to_string()),
+                kv("tracking_errors", c.tracking_errors.to_string()),
                 kv("last_error", r.last_error.into()),
             ];
             for (name, (n, n0)) in self.camera_names.iter().zip(c.images_accepted.iter().zip(images0)) {
@@ -137,11 +190,12 @@ impl Reporter {
                 status: vec![DiagnosticStatus {
                     level,
                     name: "playfusion: policy".into(),
-                    message: STATE_NAMES[r.state as usize].into(),
+                    message: r.state.name().into(),
                     hardware_id: self.checkpoint_name.clone(),
                     values,
                 }],
             });
         }
+        status_due
     }
 }

@@ -18,12 +18,15 @@ ROOT = HARNESS.parents[1]
 # The small demo policy is trained on 8 recordings (20 instructions): the held-out recording's own
 # phrases are 0.50-0.84 from its nearest training instruction, so the presets' refusal threshold (0.7,
 # measured for the 297-instruction kitchen policy) would refuse some of them. Replays accept everything.
-ACCEPT_ALL = {"min_instruction_similarity": -1.0}
+# A replay is open loop: the recording, not the arm, sends the joint states, so the tracking monitor
+# would stop every stream that leaves the recorded path; every instruction is accepted; both outputs
+# (stream and trajectory) are sent, since no controller executes either.
+REPLAY_OVERRIDES = {"min_instruction_similarity": -1.0, "tracking": {"enabled": False}, "output": "both"}
 
 
 class ReplaySession:
     def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, trajectory_topic="/panda_arm_controller/joint_trajectory",
-                 overrides=ACCEPT_ALL):
+                 overrides=REPLAY_OVERRIDES):
         self.checkpoint, self.bag, self.annotations = checkpoint, bag, annotations
         self.domain, self.log_dir = domain, pathlib.Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,8 @@
 """A stand-in robot for the node tests: an rclpy node that publishes camera images and joint states
 like a Franka does (FR3 names, fingers, an extra joint, shuffled order) and records everything the
-policy node publishes. Used by test_node.py; every message crosses real DDS between processes."""
+policy node publishes. Its arm goes where it is commanded (the joint states report the latest
+command; `follow = False` freezes it, `offset` adds a bias to what it reports, as a blocked arm or a
+spoofed joint state would). Used by the node tests; every message crosses real DDS between processes."""
 import time
 
 import numpy as np
@@ -23,6 +25,9 @@ class FakeRobot(Observer):
             self.create_timer(0.01, lambda: self.clock_pub.publish(Clock(clock=self.stamp())))
         self.publish_joints = True
         self.publish_images = True
+        self.follow = True
+        self.offset = np.zeros(7)
+        self.pose = list(HOME)
         self.image_size, self.encoding = image_size, encoding
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.image_pub = self.create_publisher(Image, "/camera/image_raw", reliable)
@@ -51,7 +56,12 @@ class FakeRobot(Observer):
 
     def joint_state(self, positions=None):
         names = ARM + ["fr3_finger_joint1", "fr3_finger_joint2", "some_other_joint"]
-        pos = list(positions or HOME) + [0.02, 0.02, 1.0]
+        if positions is None:
+            last = self.snapshot(self.commands)[-1:]
+            if self.follow and last:
+                self.pose = list(last[0][1].data)
+            positions = list(np.array(self.pose) + self.offset)
+        pos = list(positions) + [0.02, 0.02, 1.0]
         order = self.rng.permutation(len(names))
         msg = JointState(name=[names[i] for i in order], position=[float(pos[i]) for i in order])
         msg.header.stamp = self.stamp()

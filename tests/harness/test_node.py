@@ -27,10 +27,10 @@ def checkpoint(run, tmp_path_factory):
     return out / "demo_policy.safetensors"
 
 
-def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None):
+def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, config="config/node/franka_fr3.yaml"):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
     env.pop("LD_LIBRARY_PATH", None)
-    return subprocess.Popen([str(playfusion_bin), "serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), *extra],
+    return subprocess.Popen([str(playfusion_bin), "serve", "--config", str(config), "--checkpoint", str(checkpoint), *extra],
                             cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)
 
 
@@ -75,8 +75,7 @@ def test_waits_for_an_instruction_then_streams_within_limits(system):
     assert chunk.instruction == "open the microwave" and list(chunk.joint_names) == ARM
     assert chunk.horizon == 16 and chunk.action_dim == 8 and len(chunk.actions) == 16 * 8
     assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_ms > 0
-    traj = robot.snapshot(robot.trajectories)[-1][1]
-    assert list(traj.joint_names) == ARM and len(traj.points) >= 1 and len(traj.points[0].positions) == 7
+    assert robot.snapshot(robot.trajectories) == [], "output: stream sends no trajectory (test_node_safety covers output: both)"
     status = robot.last_status()
     assert status.state_name == "RUNNING" and status.chunks_planned >= 2 and status.instruction == "open the microwave"
     diag = wait_for(lambda: robot.snapshot(robot.diagnostics), 5, "diagnostics")[-1][1]

@@ -1,0 +1,139 @@
+//! The node's inputs: every subscription, converted to plain data at once and put into the shared
+//! state. Two threads, so that decoding a huge camera frame never delays joint states, instructions or
+//! /clock. Stamps further ahead of the node's clock than `max_future_stamp_ms` are rejected and counted
+//! (a message stamped an hour ahead would otherwise look fresh for an hour and blind the watchdog);
+//! samples the middleware cannot deserialise are counted too. The node's own status, received back,
+//! feeds the DDS liveness check (control_loop.rs).
+
+use super::convert::{clean_instruction, image_to_rgb, joint_state_to_state};
+use super::messages::*;
+use super::node_clock::{stamp_s, NodeClock};
+use super::node_config::NodeConfig;
+use super::shared_state::{Input, Shared};
+use crate::config::ModelConfig;
+use crate::control::observation::{Frame, JointSample};
+use futures::StreamExt;
+use ros2_client::builtin_interfaces::Time;
+use ros2_client::Subscription;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+
+pub struct Subscriptions {
+    pub cameras: Vec<Subscription<Image>>,
+    pub joint_states: Subscription<JointState>,
+    pub instructions: Subscription<StringMsg>,
+    pub clock: Option<Subscription<Clock>>,
+    /// The node's own status topic.
+    pub status_loopback: Subscription<PolicyStatus>,
+}
+
+/// Names of the subscribed topics, for messages.
+pub struct TopicNames {
+    pub cameras: Vec<String>,
+    pub joint_states: String,
+    pub instruction: String,
+}
+
+/// The stamp in seconds, or how far (ms) it lies beyond the tolerated future.
+fn checked_stamp(t: &Time, clock: &NodeClock, max_future_s: f64) -> Result<f64, f64> {
+    let s = stamp_s(t, clock);
+    let now = clock.now_s();
+    if clock.started() && s - now > max_future_s { Err((s - now) * 1e3) } else { Ok(s) }
+}
+
+/// Starts the camera thread and the thread for everything else.
+pub fn spawn(subs: Subscriptions, names: TopicNames, shared: Arc<Mutex<Shared>>, clock: NodeClock, cfg: &NodeConfig, model: &ModelConfig) -> std::io::Result<()> {
+    let Subscriptions { cameras, joint_states, instructions, clock: clock_sub, status_loopback } = subs;
+    let max_future_s = cfg.max_future_stamp_ms / 1e3;
+    {
+        let (shared, clock, model, max_pixels, topics) = (shared.clone(), clock.clone(), model.clone(), cfg.max_image_pixels, names.cameras.clone());
+        std::thread::Builder::new().name("ros-input-images".into()).spawn(move || {
+            let streams = cameras.iter().enumerate().map(|(i, sub)| {
+                let (shared, clock, cam, topic) = (shared.clone(), clock.clone(), model.cameras[i].clone(), topics[i].clone());
+                sub.async_stream().for_each(move |r| {
+                    match r {
+                        Ok((msg, _)) => {
+                            // Decoded outside the lock: a big frame holds up nobody else.
+                            let converted = image_to_rgb(&msg, cam.width as u32, cam.height as u32, max_pixels);
+                            let stamp = checked_stamp(&msg.header.stamp, &clock, max_future_s);
+                            let mut s = shared.lock().expect("state lock");
+                            match (converted, stamp) {
+                                (_, Err(ahead_ms)) => {
+                                    s.counters.future_stamps += 1;
+                                    s.reject(Input::Image, format!("camera '{}' ({topic}): stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {}); image dropped", cam.name, max_future_s * 1e3));
+                                }
+                                (Ok(rgb), Ok(stamp_s)) => {
+                                    s.buffer.push_frame(i, Frame { stamp_s, rgb });
+                                    s.counters.images_accepted[i] += 1;
+                                }
+                                (Err(e), _) => s.reject(Input::Image, format!("camera '{}' ({topic}): {e}; image dropped", cam.name)),
+                            }
+                        }
+                        Err(e) => shared.lock().expect("state lock").undecodable(&topic, &format!("{e:?}")),
+                    }
+                    futures::future::ready(())
+                })
+            });
+            futures::executor::block_on(futures::future::join_all(streams));
+        })?;
+    }
+    let cfg = cfg.clone();
+    std::thread::Builder::new().name("ros-input".into()).spawn(move || {
+        let joints = joint_states.async_stream().for_each(|r| {
+            let mut s = shared.lock().expect("state lock");
+            match r {
+                Ok((msg, _)) => match (joint_state_to_state(&msg, &cfg.arm_joint_names, &cfg.gripper_joint_names), checked_stamp(&msg.header.stamp, &clock, max_future_s)) {
+                    (_, Err(ahead_ms)) => {
+                        s.counters.future_stamps += 1;
+                        s.reject(Input::JointState, format!("{}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {}); joint state dropped", names.joint_states, cfg.max_future_stamp_ms));
+                    }
+                    (Ok(state), Ok(stamp_s)) => {
+                        s.buffer.push_joints(JointSample { stamp_s, state });
+                        s.counters.joint_states_accepted += 1;
+                    }
+                    (Err(e), _) => s.reject(Input::JointState, format!("{}: {e}; joint state dropped", names.joint_states)),
+                },
+                Err(e) => s.undecodable(&names.joint_states, &format!("{e:?}")),
+            }
+            futures::future::ready(())
+        });
+        let instructions = instructions.async_stream().for_each(|r| {
+            let mut s = shared.lock().expect("state lock");
+            match r.map(|(msg, _)| clean_instruction(&msg.data, cfg.max_instruction_bytes)) {
+                Ok(Ok(text)) if s.instruction.as_deref() == Some(text.as_str()) => {}
+                Ok(Ok(text)) => {
+                    tracing::info!("instruction: {text:?}");
+                    s.instruction = Some(text);
+                    s.instruction_version += 1;
+                    s.nearest = None;
+                }
+                Ok(Err(e)) => s.reject(Input::Instruction, format!("{}: {e}; instruction dropped", names.instruction)),
+                Err(e) => {
+                    s.counters.rejected_instructions += 1;
+                    s.undecodable(&names.instruction, &format!("{e:?}"));
+                }
+            }
+            futures::future::ready(())
+        });
+        let sim_clock = async {
+            if let (Some(sub), Some(ns)) = (&clock_sub, &clock.sim_ns) {
+                sub.async_stream()
+                    .for_each(|r| {
+                        if let Ok((c, _)) = r {
+                            ns.store(c.clock.to_nanos(), Ordering::Relaxed);
+                        }
+                        futures::future::ready(())
+                    })
+                    .await;
+            }
+        };
+        let loopback = status_loopback.async_stream().for_each(|r| {
+            if r.is_ok() {
+                shared.lock().expect("state lock").statuses_without_loopback = 0;
+            }
+            futures::future::ready(())
+        });
+        futures::executor::block_on(async { futures::join!(joints, instructions, sim_clock, loopback) });
+    })?;
+    Ok(())
+}

@@ -1,0 +1,73 @@
+//! The node's publishers and how each output message is built: the control-rate command stream and
+//! the gripper command, JointTrajectory (the scheduler's limit-respecting preview), ActionChunk,
+//! status and diagnostics.
+
+use super::inference::Plan;
+use super::messages::*;
+use super::node_config::NodeConfig;
+use super::reports::to_time;
+use crate::config::ModelConfig;
+use crate::control::scheduler::{Command, Preview};
+use ros2_client::builtin_interfaces::Duration as RosDuration;
+use ros2_client::Publisher;
+use std::time::Duration;
+
+pub struct Outputs {
+    pub command: Publisher<Float64MultiArray>,
+    pub gripper: Publisher<Float64>,
+    pub trajectory: Publisher<JointTrajectory>,
+    pub chunk: Publisher<ActionChunk>,
+    pub status: Publisher<PolicyStatus>,
+    pub diagnostics: Publisher<DiagnosticArray>,
+}
+
+impl Outputs {
+    /// One command of the stream (a full send window drops it rather than block the loop).
+    pub fn publish_command(&self, cmd: &Command) {
+        let n = cmd.joints.len() as u32;
+        let _ = self.command.publish(Float64MultiArray {
+            layout: MultiArrayLayout { dim: vec![MultiArrayDimension { label: "joints".into(), size: n, stride: n }], data_offset: 0 },
+            data: cmd.joints.clone(),
+        });
+    }
+
+    pub fn publish_gripper(&self, width_m: f64) {
+        let _ = self.gripper.publish(Float64 { data: width_m });
+    }
+
+    /// A JointTrajectory from the scheduler's preview (positions, velocities, accelerations that keep
+    /// the limits, starting at the current commanded state), stamped `now`.
+    pub fn publish_trajectory(&self, cfg: &NodeConfig, preview: &[Preview], now: f64) {
+        let points = preview
+            .iter()
+            .map(|p| JointTrajectoryPoint {
+                positions: p.q.clone(),
+                velocities: p.v.clone(),
+                accelerations: p.a.clone(),
+                effort: vec![],
+                time_from_start: RosDuration::from(Duration::from_secs_f64(p.t_s)),
+            })
+            .collect();
+        let _ = self.trajectory.publish(JointTrajectory { header: Header::at(to_time(now)), joint_names: cfg.arm_joint_names.clone(), points });
+    }
+
+    /// The chunk's metadata (ActionChunk).
+    pub fn publish_chunk(&self, cfg: &NodeConfig, model: &ModelConfig, plan: &Plan) {
+        let c = &plan.chunk;
+        let _ = self.chunk.publish(ActionChunk {
+            header: Header::at(to_time(c.t_obs_s)),
+            instruction: plan.instruction.clone(),
+            language_code: plan.language_code,
+            unet_codes: plan.unet_codes.clone(),
+            joint_names: cfg.arm_joint_names.clone(),
+            dt_s: c.dt_s,
+            horizon: c.actions.len() as u32,
+            action_horizon: model.action_horizon as u32,
+            action_dim: model.action_dim as u32,
+            actions: c.actions.iter().flatten().copied().collect(),
+            inference_ms: plan.inference_ms,
+            nearest_instruction: plan.nearest.as_ref().map_or_else(String::new, |n| n.instruction.clone()),
+            instruction_similarity: plan.nearest.as_ref().map_or(f64::NAN, |n| n.cosine_similarity),
+        });
+    }
+}

@@ -1,0 +1,101 @@
+//! What the input threads and the control loop share under one lock: the observation buffer, the
+//! current instruction, counters and the last error, plus rate-limited warnings (one line per kind per
+//! interval, with the count of those suppressed, so a flood of bad messages never floods the log).
+
+use super::reports::Counters;
+use crate::control::observation::ObservationBuffer;
+use crate::model::instruction_index::Nearest;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+/// Warnings of one kind at most once per interval, with the count of those suppressed.
+pub struct WarnLimiter {
+    interval_s: f64,
+    last: HashMap<&'static str, (Instant, u64)>,
+}
+
+impl WarnLimiter {
+    pub fn new(interval_s: f64) -> Self {
+        Self { interval_s, last: HashMap::new() }
+    }
+
+    pub fn warn(&mut self, kind: &'static str, msg: &str) {
+        let now = Instant::now();
+        let e = self.last.entry(kind).or_insert((now - Duration::from_secs(3600), 0));
+        if now.duration_since(e.0).as_secs_f64() >= self.interval_s {
+            tracing::warn!("{msg} ({} similar suppressed)", e.1);
+            *e = (now, 0);
+        } else {
+            e.1 += 1;
+        }
+    }
+}
+
+/// Which input a rejected message came in on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Input {
+    Image,
+    JointState,
+    Instruction,
+}
+
+impl Input {
+    fn key(self) -> &'static str {
+        match self {
+            Input::Image => "image",
+            Input::JointState => "joint_state",
+            Input::Instruction => "instruction",
+        }
+    }
+}
+
+pub struct Shared {
+    pub buffer: ObservationBuffer,
+    /// The current instruction and how many instructions were accepted so far.
+    pub instruction: Option<String>,
+    pub instruction_version: u64,
+    /// The instruction version the planner refused (too far from every training instruction).
+    pub refused_version: Option<u64>,
+    /// The current instruction's nearest training instruction, once the planner has seen it.
+    pub nearest: Option<Nearest>,
+    pub counters: Counters,
+    pub last_error: String,
+    pub warn: WarnLimiter,
+    /// Statuses published since the node last received one of its own back (the DDS liveness check).
+    pub statuses_without_loopback: u64,
+}
+
+impl Shared {
+    pub fn new(buffer: ObservationBuffer, counters: Counters, warn_interval_s: f64) -> Self {
+        Self {
+            buffer,
+            instruction: None,
+            instruction_version: 0,
+            refused_version: None,
+            nearest: None,
+            counters,
+            last_error: String::new(),
+            warn: WarnLimiter::new(warn_interval_s),
+            statuses_without_loopback: 0,
+        }
+    }
+
+    /// Counts a rejected message, warns (rate-limited) and makes it the last error.
+    pub fn reject(&mut self, input: Input, msg: String) {
+        match input {
+            Input::Image => self.counters.rejected_images += 1,
+            Input::JointState => self.counters.rejected_joint_states += 1,
+            Input::Instruction => self.counters.rejected_instructions += 1,
+        }
+        self.warn.warn(input.key(), &msg);
+        self.last_error = msg;
+    }
+
+    /// Counts a sample the middleware could not deserialise.
+    pub fn undecodable(&mut self, topic: &str, error: &str) {
+        self.counters.undecodable_messages += 1;
+        let msg = format!("{topic}: a message could not be decoded ({error}); dropped");
+        self.warn.warn("undecodable", &msg);
+        self.last_error = msg;
+    }
+}

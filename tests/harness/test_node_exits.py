@@ -1,0 +1,131 @@
+"""Leaving and output paths of the node, measured at the robot's side (robot.py over DDS), each with a
+node process of its own: every exit (SIGINT, SIGTERM) brakes the stream to rest within the limits; a
+stopped-and-continued process (SIGSTOP/SIGCONT, 10 ms to 2 s) either streams again or exits non-zero
+(FAULT); `output: both` sends trajectories that keep the limits and a braking trajectory on a hold."""
+import os
+import re
+import signal
+import time
+
+import numpy as np
+
+from observer import wait_for
+from robot import RobotRunner
+from test_node import FR3_VEL, start_node
+from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+from test_node_safety import assert_within_velocity_limits, run_task, state_is
+
+
+def test_every_exit_brakes_to_rest(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    domain = 170 + os.getpid() % 20
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    runner = RobotRunner()
+    robot = runner.robot
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            log = open(tmp_path / f"node_{int(sig)}.log", "w+")
+            started = time.monotonic()
+            node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
+            wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+            run_task(robot)
+            time.sleep(1.0)
+            t_sig = time.monotonic()
+            node.send_signal(sig)
+            assert node.wait(timeout=10) == 0
+            exit_s = time.monotonic() - t_sig
+            log.seek(0)
+            text = log.read()
+            assert re.search(r"braked to rest in \d+ ticks", text), text[-2000:]
+            after = [c for c in robot.snapshot(robot.commands) if c[0] >= t_sig]
+            assert after and exit_s < 2.0 + 3.0, f"exit took {exit_s:.1f} s"
+            assert_within_velocity_limits(after, f"braking on {sig.name}")
+            q = np.array([m.data for _, m in after[-3:]])
+            assert np.abs(np.diff(q, axis=0)).max() < 1e-6, "the last commands are at rest"
+            assert wait_for(lambda: [m for t, m in robot.snapshot(robot.statuses) if t >= t_sig], 2, "the last status")[-1].state_name == "HOLDING"
+            with robot.lock:
+                robot.commands.clear()
+                robot.command_sim_s.clear()
+    finally:
+        runner.close()
+
+
+def test_a_stopped_and_continued_node_keeps_working_or_exits_non_zero(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    """SIGSTOP/SIGCONT of 10 ms to 2 s while streaming (Ctrl-Z then fg): afterwards the node either
+    streams again, with its status fresh, or exits non-zero within the liveness timeout (FAULT)."""
+    domain = 190 + os.getpid() % 20
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    runner = RobotRunner()
+    robot = runner.robot
+    outcomes = []
+    node = None
+    try:
+        for i, pause in enumerate([0.01, 0.06, 0.3, 1.0, 2.0]):
+            if node is None or node.poll() is not None:
+                log = open(tmp_path / f"node_{i}.log", "w+")
+                started = time.monotonic()
+                node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
+                wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+            run_task(robot, ["open the microwave", "move the kettle"][i % 2])
+            node.send_signal(signal.SIGSTOP)
+            time.sleep(pause)
+            node.send_signal(signal.SIGCONT)
+            t_cont = time.monotonic()
+
+            def resolved():
+                if node.poll() is not None:
+                    return "exited"
+                fresh = [s for t, s in robot.snapshot(robot.statuses) if t > t_cont + 0.5 and s.state_name == "RUNNING"]
+                return "running" if len(fresh) >= 3 else None
+            outcome = wait_for(resolved, 10, f"the node to stream again or exit after a {pause} s stop")
+            if outcome == "exited":
+                assert node.returncode != 0, "a node that stops working exits non-zero"
+                log.seek(0)
+                assert "DDS stopped delivering" in log.read()
+            outcomes.append((pause, outcome))
+            assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_cont - pause], f"after a {pause} s stop")
+            with robot.lock:
+                robot.commands.clear()
+                robot.command_sim_s.clear()
+        print("SIGSTOP/SIGCONT outcomes:", outcomes)
+    finally:
+        if node is not None and node.poll() is None:
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
+        runner.close()
+
+
+def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    """output: both. Each JointTrajectory is the limit-filtered stream the node would command: it starts
+    at the current command, its points' positions, velocities and time_from_start agree with the
+    velocity limits, and a stop is followed by a braking trajectory that ends at rest."""
+    import yaml
+    cfg = yaml.safe_load((root / "config" / "node" / "franka_fr3.yaml").read_text())
+    cfg["output"] = "both"
+    (tmp_path / "node.yaml").write_text(yaml.safe_dump(cfg))
+    domain = 210 + os.getpid() % 20
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    started = time.monotonic()
+    node = start_node(playfusion_bin, root, checkpoint, domain, config=tmp_path / "node.yaml")
+    runner = RobotRunner()
+    robot = runner.robot
+    try:
+        wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+        run_task(robot)
+        time.sleep(2.0)
+        trajs = [m for _, m in robot.snapshot(robot.trajectories)]
+        assert len(trajs) >= 2
+        for traj in trajs:
+            t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in traj.points])
+            q = np.array([p.positions for p in traj.points])
+            v = np.array([p.velocities for p in traj.points])
+            assert q.shape[1] == 7 and v.shape == q.shape and np.all(np.diff(t) > 0)
+            assert np.all(np.abs(v) <= np.array(FR3_VEL) * (1 + 1e-9)), "point velocities within the limits"
+            assert np.all(np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] <= np.array(FR3_VEL) * (1 + 1e-6)), "point-to-point velocities within the limits"
+        sent = robot.say("stop")
+        wait_for(state_is(robot, "HOLDING", after=sent), 5, "HOLDING")
+        hold = wait_for(lambda: [m for t, m in robot.snapshot(robot.trajectories) if t >= sent], 5, "a hold trajectory")[-1]
+        assert np.abs(np.array(hold.points[-1].velocities)).max() < 1e-6, "the hold trajectory ends at rest"
+    finally:
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=10)
+        runner.close()

@@ -1,0 +1,147 @@
+"""Safety of the command path, measured at the robot's side: `playfusion serve` in its own process,
+the stand-in robot (robot.py) over DDS. Stop words stop the arm however they are typed; a
+future-stamped joint state cannot blind the watchdog; duplicate joint names, oversized image headers
+and undecodable instructions are rejected and counted; a robot that does not follow its commands
+trips the tracking monitor; every exit brakes to rest; a stopped-and-continued process either keeps
+working or exits non-zero (FAULT). Velocities are computed from the commands' arrival times."""
+import os
+import re
+import signal
+import struct
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+from observer import wait_for
+from robot import HOME, RobotRunner
+from test_node import FR3_VEL, start_node
+from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+
+
+def state_is(robot, *names, after=None):
+    """A predicate for wait_for: the latest status (one that arrived after `after`, monotonic s, when
+    given) is in one of the named states."""
+    def latest():
+        got = [m for t, m in robot.snapshot(robot.statuses) if after is None or t > after]
+        return got[-1] if got and got[-1].state_name in names else None
+    return latest
+
+
+def robot_side_velocity(cmds, window=5):
+    """|dq/dt| per joint from arrival times over `window` messages (arrival jitter averages out)."""
+    if len(cmds) <= window:
+        return np.zeros((0, 7))
+    t = np.array([t for t, _ in cmds])
+    q = np.array([m.data for _, m in cmds])
+    return np.abs(q[window:] - q[:-window]) / np.maximum(t[window:] - t[:-window], 1e-3)[:, None]
+
+
+def assert_within_velocity_limits(cmds, what):
+    v = robot_side_velocity(cmds)
+    if len(v):
+        # 1.25: DDS delivers in bursts, so arrival times understate the send interval now and then.
+        assert np.all(v.max(axis=0) <= np.array(FR3_VEL) * 1.25), f"{what}: robot-side velocity {v.max(axis=0)} over {FR3_VEL}"
+
+
+def moved(robot, t0, t1):
+    q = np.array([m.data for t, m in robot.snapshot(robot.commands) if t0 <= t <= t1])
+    return 0.0 if len(q) < 2 else float(np.abs(q - q[0]).max())
+
+
+@pytest.fixture(scope="module")
+def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
+    domain = 150 + os.getpid() % 20
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
+    node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
+    runner = RobotRunner()
+    robot = runner.robot
+    wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION"), 30, "the node ready")
+    yield node, robot
+    runner.close()
+    if node.poll() is None:
+        node.send_signal(signal.SIGINT)
+        node.wait(timeout=10)
+    log.seek(0)
+    print(log.read()[-4000:])
+
+
+def run_task(robot, text="open the microwave"):
+    sent = robot.say(text)
+    wait_for(state_is(robot, "RUNNING", after=sent), 20, f"RUNNING on {text!r}")
+
+
+@pytest.mark.parametrize("stop", ["please stop!", "ＳＴＯＰ", "Halt."])
+def test_stop_words_stop_the_arm_however_typed(system, stop):
+    node, robot = system
+    run_task(robot)
+    sent = robot.say(stop)
+    wait_for(state_is(robot, "HOLDING", after=sent), 5, f"HOLDING after {stop!r}")
+    time.sleep(1.5)
+    assert moved(robot, sent + 1.0, sent + 1.5) < 1e-3, f"the arm still moves 1 s after {stop!r}"
+    assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= sent], "braking")
+
+
+def test_a_future_stamped_joint_state_cannot_blind_the_watchdog(system):
+    node, robot = system
+    run_task(robot)
+    before = robot.last_status().rejected_joint_states
+    robot.publish_joints = False
+    ahead = robot.joint_state()
+    now = time.time() + 3600
+    ahead.header.stamp.sec, ahead.header.stamp.nanosec = int(now), 0
+    robot.joint_pub.publish(ahead)
+    try:
+        s = wait_for(state_is(robot, "STALE_INPUT"), 3, "STALE_INPUT although a joint state stamped 1 h ahead arrived")
+        assert s.rejected_joint_states >= before + 1, "the future-stamped joint state is counted as rejected"
+        assert int(wait_for(lambda: robot.diagnostic_values().get("future_stamps"), 5, "future_stamps in diagnostics")) >= 1
+    finally:
+        robot.publish_joints = True
+    wait_for(state_is(robot, "RUNNING"), 10, "RUNNING again")
+
+
+def test_bad_inputs_are_rejected_before_use_and_counted(system):
+    node, robot = system
+    run_task(robot)
+    s0 = robot.last_status()
+    twice = robot.joint_state()
+    twice.name = list(twice.name)
+    twice.name[twice.name.index("fr3_joint1")] = "fr3_joint2"
+    robot.joint_pub.publish(twice)
+    s = wait_for(lambda: (lambda s: s if s.rejected_joint_states > s0.rejected_joint_states else None)(robot.last_status()), 5, "duplicate names rejected")
+    assert "more than once" in s.last_error, s.last_error
+    # A 20000 x 20000 header with 12 bytes of data: refused from the header, nothing allocated.
+    robot.image_pub.publish(Image(height=20000, width=20000, encoding="rgb8", step=60000, data=bytes(12)))
+    s = wait_for(lambda: (lambda s: s if s.rejected_images > s0.rejected_images else None)(robot.last_status()), 5, "huge image rejected")
+    assert "max_image_pixels" in s.last_error, s.last_error
+    # An instruction that is not UTF-8, as raw CDR: counted, not silently dropped.
+    data = b"\xff\xfeopen\x00"
+    robot.instruction_pub.publish(b"\x00\x01\x00\x00" + struct.pack("<I", len(data)) + data)
+    wait_for(lambda: int(robot.diagnostic_values().get("undecodable_messages", 0)) >= 1, 5, "the undecodable instruction counted")
+    assert node.poll() is None
+    wait_for(state_is(robot, "RUNNING"), 10, "still RUNNING")
+
+
+def test_a_robot_that_does_not_follow_trips_the_tracking_monitor(system):
+    node, robot = system
+    run_task(robot, "turn on the light switch")
+    before = int(robot.diagnostic_values().get("tracking_errors", 0))
+    robot.offset = np.array([0.5, 0, 0, 0, 0, 0, 0])  # a spoofed (or blocked) joint reports 0.5 rad off
+    try:
+        s = wait_for(state_is(robot, "TRACKING_ERROR"), 5, "TRACKING_ERROR")
+        assert "not following" in s.last_error
+        wait_for(lambda: int(robot.diagnostic_values().get("tracking_errors", 0)) > before, 5, "tracking_errors counted")
+        time.sleep(1.0)
+        n = len(robot.snapshot(robot.commands))
+        time.sleep(0.5)
+        assert len(robot.snapshot(robot.commands)) == n, "the stream stopped after braking"
+    finally:
+        robot.offset = np.zeros(7)
+    # A new instruction starts a new stream, from the measured pose.
+    sent = robot.say("open the microwave")
+    wait_for(state_is(robot, "RUNNING"), 20, "RUNNING after a new instruction")
+    first = next(m for t, m in robot.snapshot(robot.commands) if t >= sent)
+    assert np.abs(np.array(first.data) - np.array(robot.pose)).max() < 0.03, "the new stream starts at the measured pose"
