@@ -108,7 +108,7 @@ pub fn write_tensors(tensors: &BTreeMap<String, Tensor>, metadata: HashMap<Strin
         std::fs::create_dir_all(dir).map_err(|e| werr(e.to_string()))?;
     }
     safetensors::tensor::serialize_to_file(views, &Some(metadata), &tmp).map_err(|e| werr(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
+    crate::durable::persist(&tmp, path).map_err(|e| werr(e.to_string()))
 }
 
 /// Reads every F32 tensor and the metadata of a safetensors file written by `write_tensors`.

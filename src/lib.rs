@@ -11,6 +11,7 @@ pub mod control;
 pub mod model;
 pub mod synthetic;
 pub mod data;
+pub mod durable;
 pub mod demo;
 pub mod embed;
 pub mod optimizer;

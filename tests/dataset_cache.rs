@@ -35,6 +35,13 @@ fn cache_round_trip_and_windows() {
     assert_eq!(ep.state(3), vec![3.0, 0.5]);
     assert_eq!(ep.action(9), vec![9.25, 0.5]);
     assert_eq!(ep.image("front", 7, 12), &[7u8; 12][..]);
+    // A truncated file is refused when the episode opens, naming it and what to do.
+    let cut = dir.path().join("b").join("actions.f32");
+    let bytes = std::fs::read(&cut).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() - 4]).unwrap();
+    let err = Episode::open(&index, dir.path(), "b").err().expect("a short actions.f32 is refused").to_string();
+    assert!(err.contains("actions.f32") && err.contains("import the dataset again"), "{err}");
+    std::fs::write(&cut, &bytes).unwrap();
     let windows = enumerate(0, &ep);
     assert_eq!(windows.len(), 5, "3 steps of one segment + 2 of the overlapping one");
     assert_eq!(windows.iter().filter(|w| w.step == 4).count(), 2, "an overlapped step carries both instructions");

@@ -118,11 +118,25 @@ impl Episode {
     pub fn open(dataset: &DatasetIndex, dir: &Path, name: &str) -> std::io::Result<Self> {
         let ep = dir.join(name);
         let index: EpisodeIndex = serde_json::from_str(&std::fs::read_to_string(ep.join("index.json"))?).map_err(std::io::Error::other)?;
+        // Every file's length against index.json, so a truncated cache is refused here, with what to
+        // do, instead of panicking mid-training on a short read.
+        let sized = |file: String, need: usize| -> std::io::Result<Mmap> {
+            let m = map(&ep.join(&file))?;
+            if m.len() != need {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("{}: {} bytes, but index.json's {} steps need {need}; the cache is damaged: import the dataset again", ep.join(&file).display(), m.len(), index.steps),
+                ));
+            }
+            Ok(m)
+        };
         let mut cameras = BTreeMap::new();
-        for cam in dataset.cameras.keys() {
-            cameras.insert(cam.clone(), map(&ep.join(format!("camera_{cam}.u8")))?);
+        for (cam, [h, w]) in &dataset.cameras {
+            cameras.insert(cam.clone(), sized(format!("camera_{cam}.u8"), index.steps * *h as usize * *w as usize * 3)?);
         }
-        Ok(Self { index, states: map(&ep.join("states.f32"))?, actions: map(&ep.join("actions.f32"))?, cameras, state_dim: dataset.state_dim, action_dim: dataset.action_dim })
+        let states = sized("states.f32".into(), index.steps * dataset.state_dim * 4)?;
+        let actions = sized("actions.f32".into(), index.steps * dataset.action_dim * 4)?;
+        Ok(Self { index, states, actions, cameras, state_dim: dataset.state_dim, action_dim: dataset.action_dim })
     }
 
     fn row(bytes: &[u8], k: usize, width: usize) -> Vec<f32> {

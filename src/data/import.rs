@@ -268,15 +268,20 @@ pub fn import_dataset(config_path: &Path, out: &Path) -> Result<Vec<EpisodeSumma
     // Names, spans and instructions now; each segment's end against its bag's length once the bag is read.
     let unbounded: BTreeMap<String, f64> = names.iter().map(|n| (n.clone(), f64::INFINITY)).collect();
     annotations.validate(&annotations_path, &unbounded)?;
-    let mut writer = EpisodeWriter::new(out).map_err(|e| ImportError::Write { path: out.into(), reason: e.to_string() })?;
-    let bar = indicatif::ProgressBar::new(config.bags.len() as u64);
-    let mut summaries = Vec::new();
-    for (bag, name) in config.bags.iter().zip(&names) {
-        bar.set_message(name.clone());
-        summaries.push(import_bag(&config, &base.join(bag), name, &annotations, &annotations_path, &mut writer)?);
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    writer.finish().map_err(|e| ImportError::Write { path: out.into(), reason: e.to_string() })?;
-    Ok(summaries)
+    let write_err = |e: std::io::Error| ImportError::Write { path: out.into(), reason: e.to_string() };
+    // Built beside `out` and swapped in when complete: a failed or interrupted import leaves the
+    // previous cache as it was, never a mix of two.
+    crate::durable::replace_dir(out, |fresh| {
+        let mut writer = EpisodeWriter::new(fresh).map_err(write_err)?;
+        let bar = indicatif::ProgressBar::new(config.bags.len() as u64);
+        let mut summaries = Vec::new();
+        for (bag, name) in config.bags.iter().zip(&names) {
+            bar.set_message(name.clone());
+            summaries.push(import_bag(&config, &base.join(bag), name, &annotations, &annotations_path, &mut writer)?);
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        writer.finish().map_err(write_err)?;
+        Ok(summaries)
+    }, write_err)
 }

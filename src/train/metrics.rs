@@ -47,13 +47,14 @@ impl MetricsLog {
         Ok(log)
     }
 
+    /// Rewrites the whole file atomically (rows are appended afterwards).
     fn rewrite(&self) -> std::io::Result<()> {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(&self.csv)?);
+        let mut f = Vec::new();
         writeln!(f, "{}", COLUMNS.join(","))?;
         for r in &self.rows {
             Self::write_row(&mut f, r)?;
         }
-        f.flush()
+        crate::durable::write(&self.csv, f)
     }
 
     fn write_row(f: &mut impl Write, r: &Row) -> std::io::Result<()> {

@@ -3,7 +3,7 @@
 //! uninterrupted one. Batches are assembled on a loader thread ahead of the update. Every
 //! `checkpoint_every_steps` a servable checkpoint (EMA weights) and the training state are written (and
 //! `step_0000000`, the untrained weights, when a run starts);
-//! `last` and `best` (lowest held-out open-loop error) are kept up to date. SIGINT saves and stops.
+//! `last` and `best` (lowest held-out open-loop error) are kept up to date. SIGINT and SIGTERM save and stop.
 
 use super::config::{PolicyKind, TrainConfig};
 use super::ema::Ema;
@@ -105,7 +105,7 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     }
     std::fs::create_dir_all(checkpoint_dir(&c.out_dir)).with_context(|| format!("creating {}", c.out_dir.display()))?;
     if !o.resume {
-        std::fs::write(c.out_dir.join("train_config.yaml"), serde_yaml::to_string(c)?)?;
+        crate::durable::write(&c.out_dir.join("train_config.yaml"), serde_yaml::to_string(c)?)?;
     }
 
     let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
@@ -158,6 +158,7 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
 
     let interrupted = Arc::new(AtomicBool::new(false));
     let _ = signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted.clone());
+    let _ = signal_hook::flag::register(signal_hook::consts::SIGTERM, interrupted.clone());
     let end = o.stop_after.unwrap_or(c.steps).min(c.steps);
     let bar = ProgressBar::new(c.steps as u64);
     bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {per_sec} {msg}")?);
@@ -258,6 +259,6 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         last_checkpoint: last_ckpt,
         best_checkpoint: best_ckpt.exists().then_some(best_ckpt),
     };
-    std::fs::write(c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    crate::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

@@ -97,6 +97,51 @@ def test_resume_repeats_the_uninterrupted_run(run, tmp_path, play_cache):
     assert max(float(np.abs(wa[k] - wb[k]).max()) for k in wa) < 1e-5
 
 
+def test_sigterm_saves_the_state_and_the_run_resumes(playfusion_bin, run, tmp_path, play_cache):
+    """A scheduler's SIGTERM (SLURM, systemd, docker stop) saves like Ctrl-C: exit 0, the state on disk
+    complete (no partial files), and --resume finishes the run."""
+    import os
+    import signal
+    import subprocess
+    import time
+    cfg = train_config(tmp_path / "t.yaml", play_cache, tmp_path / "t", steps=100000)
+    env = dict(os.environ)
+    env.pop("LD_LIBRARY_PATH", None)
+    proc = subprocess.Popen([str(playfusion_bin), "train", "--config", str(cfg), "--threads", "1"], cwd=ROOT, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    csv = tmp_path / "t" / "metrics.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (csv.exists() and len(csv.read_text().splitlines()) > 4):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err[-2000:]
+    done = json.loads((tmp_path / "t" / "summary.json").read_text())["steps_done"]
+    assert 0 < done < 100000
+    left = [p.name for p in (tmp_path / "t").rglob("*") if p.name.startswith(".")]
+    assert left == [], f"partial files left behind: {left}"
+    resumed = run("train", "--resume", str(tmp_path / "t"), "--stop-after", str(done + 10))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert json.loads((tmp_path / "t" / "summary.json").read_text())["steps_done"] == done + 10
+
+
+def test_a_failed_import_leaves_the_existing_cache_as_it_was(run, tmp_path, play_cache):
+    import shutil
+    cache = tmp_path / "cache"
+    shutil.copytree(play_cache, cache)
+    before = sorted(str(p.relative_to(cache)) for p in cache.rglob("*"))
+    bags = tmp_path / "bags"
+    cfg = synthetic_play.generate(bags, episodes=3, image_size=16, seed=1)
+    victim = sorted(p for p in bags.iterdir() if p.is_dir())[-1]
+    for f in victim.rglob("*"):
+        if f.is_file() and f.suffix in (".mcap", ".db3"):
+            f.write_bytes(f.read_bytes()[:200])  # the last bag is cut short: the import fails on it
+    proc = run("dataset", "import", "--config", str(cfg), "--out", str(cache))
+    assert proc.returncode != 0
+    assert sorted(str(p.relative_to(cache)) for p in cache.rglob("*")) == before, "the old cache is untouched"
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == [], "no partial cache left beside it"
+
+
 def test_gcbc_and_ablations_train_from_the_same_config(run, tmp_path, play_cache):
     gcbc = train_config(tmp_path / "gcbc.yaml", play_cache, tmp_path / "gcbc", policy="gcbc", steps=20)
     proc = run("train", "--config", str(gcbc), "--json")
