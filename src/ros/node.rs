@@ -149,8 +149,20 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let name = opts.ros_args.node_name.clone().unwrap_or(cfg.node_name.clone());
     let namespace = opts.ros_args.namespace.clone().unwrap_or(cfg.namespace.clone());
     let params = serde_json::to_value(&cfg)?;
-    let options = declare_parameters(NodeOptions::new().enable_rosout(true).start_parameter_services(true), "", &params);
+    // Every parameter is read once, here: `ros2 param set` is refused with the reason instead of
+    // reporting a success that changes nothing.
+    // (Declarations pass through the validator too, so it refuses only once the node exists.)
+    let node_exists = Arc::new(AtomicBool::new(false));
+    let exists = node_exists.clone();
+    let read_only = move |name: &str, _: &ParameterValue| -> Result<(), String> {
+        if !exists.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(());
+        }
+        Err(format!("parameter '{name}' is read-only: playfusion reads its configuration at start-up; change it in the node config (or with --ros-args) and restart the node"))
+    };
+    let options = declare_parameters(NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(read_only)), "", &params);
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
+    node_exists.store(true, std::sync::atomic::Ordering::Relaxed);
     let remaps = &opts.ros_args.remaps;
     let sensor_qos = QosProfile::subscription_default();
     // Reliable, but a full send window fails the write at once instead of blocking the control loop.

@@ -40,3 +40,20 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     assert values[1].string_value == "/joint_states"
     assert values[2].bool_value is True
     assert values[3].double_value == 4.0
+    # The node reads its configuration at start-up: `ros2 param set` is refused, with the reason.
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    setter = robot.create_client(SetParameters, "/lab/pf_sim/set_parameters")
+    assert setter.wait_for_service(timeout_sec=10)
+    future = setter.call_async(SetParameters.Request(parameters=[Parameter(name="control_rate_hz", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=500.0))]))
+    deadline = time.monotonic() + 10
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    result = future.result().results[0]
+    assert not result.successful and "read-only" in result.reason, result
+    future = client.call_async(GetParameters.Request(names=["control_rate_hz"]))
+    deadline = time.monotonic() + 10
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert future.result().values[0].double_value == 100.0, "unchanged"
+
