@@ -145,3 +145,87 @@ def test_a_robot_that_does_not_follow_trips_the_tracking_monitor(system):
     wait_for(state_is(robot, "RUNNING"), 20, "RUNNING after a new instruction")
     first = next(m for t, m in robot.snapshot(robot.commands) if t >= sent)
     assert np.abs(np.array(first.data) - np.array(robot.pose)).max() < 0.03, "the new stream starts at the measured pose"
+
+
+def rss_mib(pid):
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def hostile_messages(robot, rng, n):
+    """n malformed or hostile messages over every input topic: random image headers, sizes, encodings
+    and data; joint states with random, duplicate or missing names, wrong lengths, NaN, inf and stamps
+    from the far past to the far future; random Unicode, control characters and oversize instructions;
+    raw CDR garbage. Yields (publisher, message)."""
+    from builtin_interfaces.msg import Time
+    encodings = ["rgb8", "bgr8", "mono8", "rgba8", "16UC1", "", "rgb8\x00", "yuv422"]
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            h, w = int(rng.integers(0, 70000)), int(rng.integers(0, 70000))
+            if rng.random() < 0.5:
+                h, w = int(rng.integers(0, 100)), int(rng.integers(0, 100))
+            step = int(rng.integers(0, 2**32)) if rng.random() < 0.3 else w * 3
+            msg = Image(height=h % 2**32, width=w % 2**32, encoding=str(rng.choice(encodings)), step=step % 2**32,
+                        data=bytes(int(rng.integers(0, 4096))))
+            msg.header.stamp = Time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9)))
+            yield robot.image_pub, msg
+        elif kind == 1:
+            msg = robot.joint_state()
+            names, pos = list(msg.name), list(msg.position)
+            r = rng.random()
+            if r < 0.2:
+                names[int(rng.integers(len(names)))] = names[int(rng.integers(len(names)))]
+            elif r < 0.4:
+                pos = pos[: int(rng.integers(len(pos)))]
+            elif r < 0.6:
+                pos[int(rng.integers(len(pos)))] = float(rng.choice([np.nan, np.inf, -np.inf, 1e308]))
+            elif r < 0.8:
+                names = [f"j{int(x)}" for x in rng.integers(0, 50, int(rng.integers(0, 12)))]
+                pos = list(rng.normal(size=len(names)))
+            msg.name, msg.position = names, pos
+            msg.velocity = list(rng.normal(size=int(rng.integers(0, 3)) * 5))
+            msg.header.stamp = Time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9)))
+            yield robot.joint_pub, msg
+        elif kind == 2:
+            length = int(rng.choice([0, 1, 10, 200, 5000]))
+            text = "".join(chr(int(c)) for c in rng.integers(1, 0x2FFF, length) if not 0xD800 <= int(c) <= 0xDFFF)
+            yield robot.instruction_pub, String(data=text)
+        else:
+            garbage = bytes(rng.integers(0, 256, int(rng.integers(0, 64)), dtype=np.uint8))
+            pub = [robot.image_pub, robot.joint_pub, robot.instruction_pub][int(rng.integers(3))]
+            yield pub, (b"\x00\x01\x00\x00" + garbage)
+
+
+def test_ten_thousand_hostile_messages_while_streaming(system):
+    """The fuzzer: 10^4 hostile messages while the node streams. It stays alive, keeps streaming within
+    the velocity limits measured at the robot's side, counts what it rejected, and its memory stays
+    bounded (RSS before and after printed)."""
+    node, robot = system
+    run_task(robot, "move the kettle")
+    rss_before = rss_mib(node.pid)
+    s0 = robot.last_status()
+    rng = np.random.default_rng(7)
+    t0 = time.monotonic()
+    sent = 0
+    for pub, msg in hostile_messages(robot, rng, 10_000):
+        pub.publish(msg)
+        sent += 1
+        if sent % 200 == 0:
+            time.sleep(0.01)  # about 10^4 messages in a few seconds, and the robot's own messages still flow
+    spent = time.monotonic() - t0
+    time.sleep(1.0)
+    assert node.poll() is None, "the node survived"
+    rss_after = rss_mib(node.pid)
+    s = robot.last_status()
+    rejected = (s.rejected_images - s0.rejected_images) + (s.rejected_joint_states - s0.rejected_joint_states) + (s.rejected_instructions - s0.rejected_instructions)
+    diag = robot.diagnostic_values(after=time.monotonic() - 0.5) or wait_for(lambda: robot.diagnostic_values(after=time.monotonic() - 1.5), 5, "diagnostics")
+    print(f"fuzzer: {sent} messages in {spent:.1f} s; rejected {rejected}, undecodable {diag.get('undecodable_messages')}, "
+          f"future stamps {diag.get('future_stamps')}; node RSS {rss_before:.0f} -> {rss_after:.0f} MiB")
+    assert rejected > 2000, f"only {rejected} of {sent} hostile messages counted as rejected"
+    assert rss_after < rss_before + 200, f"RSS grew from {rss_before:.0f} to {rss_after:.0f} MiB"
+    assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t0], "under the fuzzer")
+    robot.say("open the microwave")
+    wait_for(state_is(robot, "RUNNING"), 20, "RUNNING after the fuzzer")
