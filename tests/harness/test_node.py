@@ -185,4 +185,7 @@ def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):
     bad.write_text("control_rate_hz: 5000\n")
     p = run("serve", "--config", str(bad), "--checkpoint", str(checkpoint), "--run-for-s", "5")
     assert p.returncode != 0 and "control_rate_hz" in p.stderr and "1..=1000" in p.stderr
+    # An FR3-trained checkpoint on the Panda preset: refused at start-up with both joint lists.
+    p = run("serve", "--config", "config/node/panda.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5")
+    assert p.returncode != 0 and "fr3_joint1" in p.stderr and "panda_joint1" in p.stderr and "same order" in p.stderr, p.stderr[-2000:]
 

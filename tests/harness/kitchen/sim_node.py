@@ -39,6 +39,25 @@ from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 CAMERA_EVERY = 5
 VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
 STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
+# The Panda's velocity, acceleration and jerk limits (FACTS; the node's `robot: panda` preset).
+PANDA_VEL = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+PANDA_ACC = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
+
+def limit_audit(targets, dt=TICK_S):
+    """The robot's own audit of the arm targets it applied, one per sim tick: velocity, acceleration and
+    jerk from their differences in sim time. Returns the number of ticks that break a Panda limit and
+    the largest ratio to a limit (1.0 = at the limit)."""
+    if len(targets) < 2:
+        return {"limit_violations": 0, "limit_ratio_max": 0.0}
+    q = np.asarray(targets, float)
+    ratios = []
+    for n, lim in ((1, PANDA_VEL), (2, PANDA_ACC), (3, PANDA_JERK)):
+        if len(q) > n:
+            ratios.append((np.abs(np.diff(q, n=n, axis=0)) / dt**n / lim).max(axis=1))
+    worst = np.concatenate(ratios)
+    return {"limit_violations": int((worst > 1.0 + 1e-6).sum()), "limit_ratio_max": round(float(worst.max()), 4)}
 
 
 def _time(t_s):
@@ -191,7 +210,8 @@ class KitchenSim(Node):
         sim_s = self.ticks * TICK_S
         return {"sim_time_s": round(self.sim_time_s(), 3), "wall_s": round(self.wall_s, 3), "ticks": self.ticks,
                 "real_time_factor": round(sim_s / self.wall_s, 3) if self.wall_s > 0 else None, "lockstep": self.lockstep,
-                "command_mean_abs_jerk": self.mean_abs_jerk(), "counts": dict(self.counts), "completions": list(self.completions)}
+                "command_mean_abs_jerk": self.mean_abs_jerk(), "counts": dict(self.counts) | limit_audit(self.targets),
+                "completions": list(self.completions)}
 
     def mean_abs_jerk(self):
         """Mean absolute jerk (rad/s^3) of the commanded arm targets, per joint and tick, in sim time."""
