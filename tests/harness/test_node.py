@@ -43,6 +43,11 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):
     runner = RobotRunner()
     yield node, runner.robot
     runner.close()
+    stop_node(node, log)
+
+
+def stop_node(node, log):
+    """SIGINT (if still running), then the tail of its log for a failing test's report."""
     if node.poll() is None:
         node.send_signal(signal.SIGINT)
         node.wait(timeout=10)

@@ -17,7 +17,7 @@ from std_msgs.msg import String
 
 from observer import wait_for
 from robot import HOME, RobotRunner
-from test_node import FR3_VEL, start_node
+from test_node import FR3_VEL, start_node, stop_node
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 
 
@@ -62,11 +62,7 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
     wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION"), 30, "the node ready")
     yield node, robot
     runner.close()
-    if node.poll() is None:
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=10)
-    log.seek(0)
-    print(log.read()[-4000:])
+    stop_node(node, log)
 
 
 def run_task(robot, text="open the microwave"):

@@ -39,7 +39,7 @@ from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 CAMERA_EVERY = 5
 VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
 STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
-# The Panda's velocity, acceleration and jerk limits (FACTS; the node's `robot: panda` preset).
+# The Panda's velocity, acceleration and jerk limits, as in src/control/limits.rs (ArmLimits::panda).
 PANDA_VEL = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
 PANDA_ACC = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
