@@ -40,6 +40,8 @@ def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path)
                     f"it did so in {card['evaluation']['single']['per_task'][task]} when it was bundled")
     for e in r["episodes"]:
         assert e["sim_counts"]["rejected_out_of_limits"] == 0 and e["sim_counts"]["rejected_not_finite"] == 0
+        # The robot's own audit: velocity, acceleration and jerk of the targets it applied, per sim tick.
+        assert e["sim_counts"]["limit_violations"] == 0, e["sim_counts"]
 
 
 def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
@@ -56,7 +58,7 @@ def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
     assert "[sim " in proc.stdout, "the live line is printed"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["node_exit_code"] == 0 and summary["chunks"] > 0 and summary["asked"] == 1
-    assert summary["sim_counts"]["rejected_out_of_limits"] == 0
+    assert summary["sim_counts"]["rejected_out_of_limits"] == 0 and summary["sim_counts"]["limit_violations"] == 0, summary["sim_counts"]
     gif = Image.open(tmp_path / "rollout.gif")
     assert gif.size == (256, 256) and gif.n_frames >= 20, (gif.size, gif.n_frames)
     assert (tmp_path / "commanded_vs_measured.png").stat().st_size > 10_000
