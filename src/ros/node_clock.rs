@@ -61,8 +61,8 @@ impl Pacer {
         Self { period, wall_deadline: Instant::now(), sim_deadline_s: None }
     }
 
-    /// Waits for the next tick. Far behind (suspended, or the clock jumped ahead) it re-anchors
-    /// instead of bursting through the missed ticks.
+    /// Waits for the next tick. A period or more behind (suspended, descheduled, or the clock jumped
+    /// ahead) it re-anchors instead of bursting through the missed ticks.
     pub fn wait(&mut self, clock: &NodeClock, stop: &AtomicBool, stats: &mut LoopStats) -> Tick {
         if clock.sim_ns.is_none() {
             self.wait_wall(stats);
@@ -75,8 +75,11 @@ impl Pacer {
             if clock.started() {
                 let deadline = *self.sim_deadline_s.get_or_insert(now);
                 if now + 1e-6 >= deadline {
-                    let next = deadline + period_s;
-                    self.sim_deadline_s = Some(if now - deadline > 4.0 * period_s || now < deadline - 4.0 * period_s { now + period_s } else { next });
+                    // A period or more behind (the clock stepped ahead, or this loop woke late): one tick
+                    // now and the next a period later. Catching up tick by tick would send a burst of
+                    // commands that the robot receives within one of its own ticks, which is a jump.
+                    let behind = now - deadline >= period_s - 1e-6;
+                    self.sim_deadline_s = Some(if behind { now + period_s } else { deadline + period_s });
                     return Tick::Control;
                 }
                 if deadline - now > 4.0 * period_s {
@@ -106,8 +109,8 @@ impl Pacer {
             while Instant::now() < self.wall_deadline {
                 std::hint::spin_loop();
             }
-        } else if now - self.wall_deadline > self.period * 4 {
-            self.wall_deadline = now; // fell far behind (suspended): re-anchor instead of bursting
+        } else if now - self.wall_deadline >= self.period {
+            self.wall_deadline = now; // a period or more behind (descheduled, suspended): re-anchor, never burst
         }
         let woke = Instant::now();
         if woke > self.wall_deadline {
@@ -137,7 +140,13 @@ mod tests {
         assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::Control);
         ns.store(1_040_000_000, Ordering::Relaxed);
         assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::Control);
+        ns.store(1_080_000_000, Ordering::Relaxed); // two periods at once: one tick, no catch-up burst
+        assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::Control);
         assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::ReportOnly, "one tick per period, not a burst");
+        ns.store(1_090_000_000, Ordering::Relaxed);
+        assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::ReportOnly, "re-anchored at 1.08: next at 1.10");
+        ns.store(1_100_000_000, Ordering::Relaxed);
+        assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::Control);
         ns.store(5_000_000_000, Ordering::Relaxed);
         assert_eq!(pacer.wait(&clock, &stop, &mut stats), Tick::Control, "a jump re-anchors");
         ns.store(5_010_000_000, Ordering::Relaxed);

@@ -82,7 +82,9 @@ class KitchenSim(Node):
         self.targets = []  # the arm target in force at each tick while a command stream runs (for jerk)
         self.target_q, self.target_width = self.world.arm_q(), self.world.gripper_width()
         self.counts = {"commands": 0, "rejected_wrong_length": 0, "rejected_not_finite": 0, "rejected_out_of_limits": 0,
-                       "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0, "lockstep_timeouts": 0}
+                       "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0, "lockstep_timeouts": 0,
+                       "superseded_commands": 0}
+        self.unapplied = 0  # commands received since the last tick (more than one: the earlier ones were never applied)
         self.completions = []
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -120,6 +122,7 @@ class KitchenSim(Node):
             self._reject(key, why)
             return
         self.counts["commands"] += 1
+        self.unapplied += 1
         self.target_q = q
         self.last_command_s = time.monotonic()
 
@@ -195,6 +198,8 @@ class KitchenSim(Node):
             pace = start + (ticks + 1) * TICK_S / self.rtf if self.rtf > 0 else 0.0
             self.wait_for_command(executor, seen, pace)
             self.world.command(self.target_q, self.target_width)
+            self.counts["superseded_commands"] += max(0, self.unapplied - 1)
+            self.unapplied = 0
             if self.counts["commands"]:
                 self.targets.append(self.target_q.copy())
             done = self.world.tick()
