@@ -414,10 +414,10 @@ impl<'a> ControlLoop<'a> {
             self.state = NodeState::Holding;
         }
         let s = self.io.shared.lock().expect("state lock");
-        let (counters, last_error, instruction) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone());
+        let (counters, last_error, instruction, nearest) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone());
         drop(s);
         self.reporter.force_due();
-        let snap = Snapshot { now: self.io.clock.now_s(), state: self.state, instruction: instruction.as_deref(), nearest: None, counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
+        let snap = Snapshot { now: self.io.clock.now_s(), state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
         self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap);
     }
 }

@@ -52,23 +52,22 @@ pub fn spawn(subs: Subscriptions, names: TopicNames, shared: Arc<Mutex<Shared>>,
                 let (shared, clock, cam, topic) = (shared.clone(), clock.clone(), model.cameras[i].clone(), topics[i].clone());
                 sub.async_stream().for_each(move |r| {
                     match r {
-                        Ok((msg, _)) => {
-                            // Decoded outside the lock: a big frame holds up nobody else.
-                            let converted = image_to_rgb(&msg, cam.width as u32, cam.height as u32, max_pixels);
-                            let stamp = checked_stamp(&msg.header.stamp, &clock, max_future_s);
-                            let mut s = shared.lock().expect("state lock");
-                            match (converted, stamp) {
-                                (_, Err(ahead_ms)) => {
-                                    s.counters.future_stamps += 1;
-                                    s.reject(Input::Image, format!("camera '{}' ({topic}): stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {}); image dropped", cam.name, max_future_s * 1e3));
+                        Ok((msg, _)) => match checked_stamp(&msg.header.stamp, &clock, max_future_s) {
+                            // A future stamp is refused before the frame is decoded.
+                            Err(ahead_ms) => shared.lock().expect("state lock").reject_future_stamp(Input::Image, &format!("camera '{}' ({topic})", cam.name), ahead_ms, max_future_s * 1e3),
+                            Ok(stamp_s) => {
+                                // Decoded outside the lock: a big frame holds up nobody else.
+                                let converted = image_to_rgb(&msg, cam.width as u32, cam.height as u32, max_pixels);
+                                let mut s = shared.lock().expect("state lock");
+                                match converted {
+                                    Ok(rgb) => {
+                                        s.buffer.push_frame(i, Frame { stamp_s, rgb });
+                                        s.counters.images_accepted[i] += 1;
+                                    }
+                                    Err(e) => s.reject(Input::Image, format!("camera '{}' ({topic}): {e}; image dropped", cam.name)),
                                 }
-                                (Ok(rgb), Ok(stamp_s)) => {
-                                    s.buffer.push_frame(i, Frame { stamp_s, rgb });
-                                    s.counters.images_accepted[i] += 1;
-                                }
-                                (Err(e), _) => s.reject(Input::Image, format!("camera '{}' ({topic}): {e}; image dropped", cam.name)),
                             }
-                        }
+                        },
                         Err(e) => shared.lock().expect("state lock").undecodable(&topic, &format!("{e:?}")),
                     }
                     futures::future::ready(())
@@ -83,10 +82,7 @@ pub fn spawn(subs: Subscriptions, names: TopicNames, shared: Arc<Mutex<Shared>>,
             let mut s = shared.lock().expect("state lock");
             match r {
                 Ok((msg, _)) => match (joint_state_to_state(&msg, &cfg.arm_joint_names, &cfg.gripper_joint_names), checked_stamp(&msg.header.stamp, &clock, max_future_s)) {
-                    (_, Err(ahead_ms)) => {
-                        s.counters.future_stamps += 1;
-                        s.reject(Input::JointState, format!("{}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {}); joint state dropped", names.joint_states, cfg.max_future_stamp_ms));
-                    }
+                    (_, Err(ahead_ms)) => s.reject_future_stamp(Input::JointState, &names.joint_states, ahead_ms, cfg.max_future_stamp_ms),
                     (Ok(state), Ok(stamp_s)) => {
                         s.buffer.push_joints(JointSample { stamp_s, state });
                         s.counters.joint_states_accepted += 1;

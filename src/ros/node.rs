@@ -21,7 +21,7 @@ use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicI64};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::Instant;
 
@@ -155,14 +155,14 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let node_exists = Arc::new(AtomicBool::new(false));
     let exists = node_exists.clone();
     let read_only = move |name: &str, _: &ParameterValue| -> Result<(), String> {
-        if !exists.load(std::sync::atomic::Ordering::Relaxed) {
+        if !exists.load(Ordering::Relaxed) {
             return Ok(());
         }
         Err(format!("parameter '{name}' is read-only: playfusion reads its configuration at start-up; change it in the node config (or with --ros-args) and restart the node"))
     };
     let options = declare_parameters(NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(read_only)), "", &params);
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
-    node_exists.store(true, std::sync::atomic::Ordering::Relaxed);
+    node_exists.store(true, Ordering::Relaxed);
     let remaps = &opts.ros_args.remaps;
     let sensor_qos = QosProfile::subscription_default();
     // Reliable, but a full send window fails the write at once instead of blocking the control loop.

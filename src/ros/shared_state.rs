@@ -91,6 +91,12 @@ impl Shared {
         self.last_error = msg;
     }
 
+    /// Counts a message stamped `ahead_ms` ahead of the node's clock, beyond `max_ms`, as rejected.
+    pub fn reject_future_stamp(&mut self, input: Input, source: &str, ahead_ms: f64, max_ms: f64) {
+        self.counters.future_stamps += 1;
+        self.reject(input, format!("{source}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {max_ms}); {} dropped", input.key().replace('_', " ")));
+    }
+
     /// Counts a sample the middleware could not deserialise.
     pub fn undecodable(&mut self, topic: &str, error: &str) {
         self.counters.undecodable_messages += 1;

@@ -93,7 +93,7 @@ def test_a_future_stamped_joint_state_cannot_blind_the_watchdog(system):
     try:
         s = wait_for(state_is(robot, "STALE_INPUT"), 3, "STALE_INPUT although a joint state stamped 1 h ahead arrived")
         assert s.rejected_joint_states >= before + 1, "the future-stamped joint state is counted as rejected"
-        assert int(wait_for(lambda: robot.diagnostic_values().get("future_stamps"), 5, "future_stamps in diagnostics")) >= 1
+        wait_for(lambda: int(robot.diagnostic_values().get("future_stamps", 0)) >= 1, 5, "future_stamps >= 1 in diagnostics")
     finally:
         robot.publish_joints = True
     wait_for(state_is(robot, "RUNNING"), 10, "RUNNING again")
@@ -137,10 +137,12 @@ def test_a_robot_that_does_not_follow_trips_the_tracking_monitor(system):
     finally:
         robot.offset = np.zeros(7)
     # A new instruction starts a new stream, from the measured pose.
+    time.sleep(0.3)  # unbiased joint states (50 Hz) reach the node before the next instruction
+    measured = np.array(robot.pose)  # the stream is stopped: the arm stays where the last command left it
     sent = robot.say("open the microwave")
-    wait_for(state_is(robot, "RUNNING"), 20, "RUNNING after a new instruction")
+    wait_for(state_is(robot, "RUNNING", after=sent), 20, "RUNNING after a new instruction")
     first = next(m for t, m in robot.snapshot(robot.commands) if t >= sent)
-    assert np.abs(np.array(first.data) - np.array(robot.pose)).max() < 0.03, "the new stream starts at the measured pose"
+    assert np.abs(np.array(first.data) - measured).max() < 0.03, "the new stream starts at the measured pose"
 
 
 def rss_mib(pid):
