@@ -139,6 +139,11 @@ enum Command {
         /// Stop after this many updates in total, saving the state (as an interruption would).
         #[arg(long)]
         stop_after: Option<i64>,
+        /// Total updates of the run, replacing the config's `steps`. With --resume it extends (or
+        /// shortens) a run: the cosine decay is re-spread over the new total from the step reached
+        /// (a warm restart), and the run's train_config.yaml records the new total.
+        #[arg(long)]
+        steps: Option<i64>,
         /// all-MiniLM-L6-v2 folder (default: $PLAYFUSION_MINILM_DIR, then the bootstrap's copy).
         #[arg(long)]
         model_dir: Option<PathBuf>,
@@ -301,12 +306,16 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Train { config, resume, stop_after, model_dir, json } => {
-            let (config, resume) = match (config, resume) {
+        Command::Train { config, resume, stop_after, steps, model_dir, json } => {
+            let (mut config, resume) = match (config, resume) {
                 (Some(path), None) => (TrainConfig::from_yaml_file(&path)?, false),
                 (None, Some(dir)) => (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true),
                 _ => unreachable!("clap requires exactly one of --config and --resume"),
             };
+            if let Some(n) = steps {
+                anyhow::ensure!(n >= 1, "--steps {n}: a run needs at least 1 step");
+                config.steps = n;
+            }
             let device = tch::Device::cuda_if_available();
             let s = playfusion::train::run::train(&TrainOptions { config, resume, stop_after, language_model_dir: model_dir, device })?;
             if json {

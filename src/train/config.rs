@@ -138,7 +138,42 @@ fn invalid(origin: &Path, field: &str, value: impl std::fmt::Display, allowed: &
     ConfigError::Invalid { origin: origin.display().to_string(), field: field.into(), value: value.to_string(), allowed: allowed.into() }
 }
 
+/// `path` written relative to the folder `base` (both made absolute, then lexically normalised).
+fn relative_to(path: &Path, base: &Path) -> std::io::Result<PathBuf> {
+    use std::path::Component;
+    let normal = |p: &Path| -> std::io::Result<Vec<std::ffi::OsString>> {
+        let mut parts = Vec::new();
+        for c in std::path::absolute(p)?.components() {
+            match c {
+                Component::ParentDir => {
+                    parts.pop();
+                }
+                Component::CurDir => {}
+                other => parts.push(other.as_os_str().to_os_string()),
+            }
+        }
+        Ok(parts)
+    };
+    let (p, b) = (normal(path)?, normal(base)?);
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out: PathBuf = b[common..].iter().map(|_| "..").collect();
+    out.extend(&p[common..]);
+    Ok(if out.as_os_str().is_empty() { PathBuf::from(".") } else { out })
+}
+
 impl TrainConfig {
+    /// Writes this config into its run folder as `train_config.yaml`, the model, dataset and out_dir
+    /// relative to that folder, so `playfusion train --resume RUN_DIR` reads it back from any working
+    /// directory (`from_yaml_file` resolves paths against the file's folder).
+    pub fn save_in_run(&self) -> Result<(), anyhow::Error> {
+        let mut saved = self.clone();
+        for p in [&mut saved.model, &mut saved.dataset, &mut saved.out_dir] {
+            *p = relative_to(p, &self.out_dir)?;
+        }
+        crate::durable::write(&self.out_dir.join("train_config.yaml"), serde_yaml::to_string(&saved)?)?;
+        Ok(())
+    }
+
     /// Reads, resolves the paths against the file's folder, and validates.
     pub fn from_yaml_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;

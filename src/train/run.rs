@@ -104,9 +104,7 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         anyhow::bail!("{} already holds a training state: continue it with `playfusion train --resume {}`, or set another out_dir", c.out_dir.display(), c.out_dir.display());
     }
     std::fs::create_dir_all(checkpoint_dir(&c.out_dir)).with_context(|| format!("creating {}", c.out_dir.display()))?;
-    if !o.resume {
-        crate::durable::write(&c.out_dir.join("train_config.yaml"), serde_yaml::to_string(c)?)?;
-    }
+    c.save_in_run()?;
 
     let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
     let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
@@ -125,6 +123,9 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     let mut progress = Progress { step: 0, best_val_action_rmse_rad: None, best_step: None, quantisers: Vec::new() };
     if o.resume {
         progress = state::load(&state_path, &mut live, &mut shadow, &mut opt)?;
+        if progress.step > c.steps {
+            anyhow::bail!("{} is at step {}, past the {} steps asked: pass `--steps` of at least {}", c.out_dir.display(), progress.step, c.steps, progress.step);
+        }
         println!("resumed {} at step {} of {}", c.out_dir.display(), progress.step, c.steps);
     }
     let parameters: i64 = live.vs().trainable_variables().iter().map(|t| t.numel() as i64).sum();

@@ -63,7 +63,7 @@ def kitchen_policy(run, tmp_path_factory):
     if reuse:
         run_dir = pathlib.Path(reuse)
         cfg = yaml.safe_load((run_dir / "train_config.yaml").read_text())
-        return types.SimpleNamespace(cache=pathlib.Path(cfg["dataset"]), run_dir=run_dir, summary=json.loads((run_dir / "summary.json").read_text()), config=cfg,
+        return types.SimpleNamespace(cache=run_dir / cfg["dataset"], run_dir=run_dir, summary=json.loads((run_dir / "summary.json").read_text()), config=cfg,
                                      trained=run_dir / "checkpoints" / "last.safetensors", untrained=run_dir / "checkpoints" / "step_0000000.safetensors")
     out = tmp_path_factory.mktemp("kitchen_policy")
     proc = run("dataset", "import", "--config", str(BUNDLE / "dataset.yaml"), "--out", str(out / "cache"))

@@ -125,6 +125,34 @@ def test_sigterm_saves_the_state_and_the_run_resumes(playfusion_bin, run, tmp_pa
     assert json.loads((tmp_path / "t" / "summary.json").read_text())["steps_done"] == done + 10
 
 
+def test_a_run_with_relative_paths_resumes_from_anywhere_and_extends(playfusion_bin, run, tmp_path, play_cache):
+    """A config with paths relative to itself (as the presets are) trains; --resume then works from
+    another working directory, `--steps` extends the finished run (the cosine re-spread over the new
+    total, so the learning rate rises again), and shortening it below the step reached is refused."""
+    import os
+    import subprocess
+    cfg_dir = tmp_path / "cfg"
+    cfg_dir.mkdir()
+    rel = lambda p: os.path.relpath(p, cfg_dir)
+    cfg = train_config(cfg_dir / "t.yaml", play_cache, "../run", steps=20, model=rel(TINY), dataset=rel(play_cache))
+    assert run("train", "--config", str(cfg)).returncode == 0
+    saved = yaml.safe_load((tmp_path / "run" / "train_config.yaml").read_text())
+    assert saved["out_dir"] == "." and not os.path.isabs(saved["dataset"]), saved
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
+    resume = lambda *a: subprocess.run([str(playfusion_bin), "train", "--resume", "../run", *a], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600)
+    extended = resume("--steps", "30")
+    assert extended.returncode == 0, extended.stderr[-2000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["steps_done"] == 30 and summary["finished"], summary
+    assert yaml.safe_load((tmp_path / "run" / "train_config.yaml").read_text())["steps"] == 30
+    rates = {r["step"]: r["learning_rate"] for r in metrics(tmp_path / "run") if r["learning_rate"] is not None}
+    assert rates[25] > 5 * rates[20], rates  # near 0 at the old end, then the restarted cosine
+    shortened = resume("--steps", "10")
+    assert shortened.returncode != 0 and "--steps" in shortened.stderr, shortened.stderr[-2000:]
+
+
 def test_a_failed_import_leaves_the_existing_cache_as_it_was(run, tmp_path, play_cache):
     import shutil
     cache = tmp_path / "cache"
