@@ -152,16 +152,34 @@ impl Planner {
     }
 }
 
+/// Fault injection for the node's exit tests (tests/harness/test_node_exits.py):
+/// `PLAYFUSION_FAILPOINT=inference_panic_after=N` makes the inference thread panic after serving N
+/// requests, as a libtorch error escaping the sampler would. Unset in normal use.
+fn failpoint_panic_after() -> Option<usize> {
+    let spec = std::env::var("PLAYFUSION_FAILPOINT").ok()?;
+    let n = spec.strip_prefix("inference_panic_after=").and_then(|n| n.parse().ok());
+    if n.is_none() {
+        tracing::warn!("PLAYFUSION_FAILPOINT={spec:?} is not inference_panic_after=N: ignored");
+    }
+    n
+}
+
 /// Runs the planner on its own thread until the slot closes; plans (or errors) go to `out`.
 pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<anyhow::Result<Outcome>>) -> std::thread::JoinHandle<()> {
+    let panic_after = failpoint_panic_after();
     std::thread::Builder::new()
         .name("playfusion-inference".into())
         .spawn(move || {
             let mut cache = EmbeddingCache::new(4096);
+            let mut served = 0;
             while let Some(r) = slot.take() {
+                if panic_after == Some(served) {
+                    panic!("PLAYFUSION_FAILPOINT: the inference thread panics after {served} requests");
+                }
                 if out.send(planner.plan(&r, &mut cache)).is_err() {
                     break;
                 }
+                served += 1;
             }
         })
         .expect("spawn inference thread")

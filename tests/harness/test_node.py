@@ -27,8 +27,8 @@ def checkpoint(run, tmp_path_factory):
     return out / "demo_policy.safetensors"
 
 
-def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, config="config/node/franka_fr3.yaml"):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
+def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, config="config/node/franka_fr3.yaml", env_extra=None):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn", **(env_extra or {}))
     env.pop("LD_LIBRARY_PATH", None)
     return subprocess.Popen([str(playfusion_bin), "serve", "--config", str(config), "--checkpoint", str(checkpoint), *extra],
                             cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)
