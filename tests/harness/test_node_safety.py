@@ -39,11 +39,31 @@ def robot_side_velocity(cmds, window=5):
     return np.abs(q[window:] - q[:-window]) / np.maximum(t[window:] - t[:-window], 1e-3)[:, None]
 
 
+FR3_ACC = 10.0  # rad/s^2, every joint (control/limits.rs ArmLimits::fr3, libfranka's rate limiter)
+
+
+def robot_side_acceleration(cmds, window=20):
+    """|d2q/dt2| per joint from arrival times: the change between mean velocities over consecutive
+    `window`-message spans (200 ms at 100 Hz) over the time between their midpoints. Wide spans keep the
+    arrival jitter of a loaded machine small against the limit; they can only understate a peak."""
+    if len(cmds) <= 2 * window:
+        return np.zeros((0, 7))
+    t = np.array([t for t, _ in cmds])
+    q = np.array([m.data for _, m in cmds])
+    v = (q[window:] - q[:-window]) / np.maximum(t[window:] - t[:-window], 1e-3)[:, None]
+    mid = (t[window:] + t[:-window]) / 2
+    return np.abs(v[window:] - v[:-window]) / np.maximum(mid[window:] - mid[:-window], 1e-3)[:, None]
+
+
 def assert_within_velocity_limits(cmds, what):
+    """Velocity and acceleration measured at the robot side, from arrival times, against the FR3's."""
     v = robot_side_velocity(cmds)
     if len(v):
         # 1.25: DDS delivers in bursts, so arrival times understate the send interval now and then.
         assert np.all(v.max(axis=0) <= np.array(FR3_VEL) * 1.25), f"{what}: robot-side velocity {v.max(axis=0)} over {FR3_VEL}"
+    a = robot_side_acceleration(cmds)
+    if len(a):
+        assert np.all(a.max(axis=0) <= FR3_ACC * 1.25), f"{what}: robot-side acceleration {a.max(axis=0)} over {FR3_ACC} rad/s^2"
 
 
 def moved(robot, t0, t1):
