@@ -1,10 +1,13 @@
 //! Multimodal play: one instruction whose data holds two distinct ways to do the task. PlayFusion's
 //! samples land near one way or the other and cover both; a deterministic MSE regressor (the GCBC
-//! baseline, same inputs) predicts their average, which is near neither.
+//! baseline, same inputs) predicts their average, which is near neither. With the first steps of a chunk
+//! inpainted from one mode (real-time chunking), PlayFusion's samples continue that mode.
 
 mod common;
 
 use playfusion::config::SamplerKind;
+use playfusion::control::prefix::weights;
+use playfusion::model::inpainting::Inpainting;
 use playfusion::demo::fit;
 use playfusion::model::baselines::GcbcPolicy;
 use playfusion::model::policy::PlayFusionPolicy;
@@ -45,6 +48,19 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
     // At most 2 of 32 samples may be outliers; the average of the modes would put all 32 on neither.
     assert!(on_neither <= 2, "{on_neither} of 32 samples lie on neither mode (threshold {threshold:.4})");
     assert!(near_a >= 5 && near_b >= 5, "both modes covered: {near_a} near A, {near_b} near B of 32");
+
+    // Real-time chunking: with a quarter of the chunk frozen to one mode (and a short guided overlap),
+    // every sample continues that mode instead of jumping to the other one.
+    let h = config.horizon as usize;
+    for (mode, name) in [(a, "A"), (b, "B")] {
+        let known = mode.to_kind(tch::Kind::Double);
+        let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&known.get(k)).unwrap()).collect();
+        let prefix = Inpainting::from_rows(&rows, &weights(h, h / 4, 2), Device::Cpu);
+        let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
+        let kept = (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count();
+        eprintln!("inpainted with mode {name}'s first {} steps: {kept} of 32 samples continue mode {name}", h / 4);
+        assert!(kept >= 30, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
+    }
 
     let mut gcbc = GcbcPolicy::new(&config, 256, Device::Cpu);
     gcbc.fit_normalizers(&play.all_actions(), &play.all_states());

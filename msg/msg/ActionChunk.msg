@@ -19,3 +19,12 @@ float64 inference_ms
 # empty when the checkpoint lists no training instructions).
 string nearest_instruction
 float64 instruction_similarity
+# Real-time chunking (scheduler blend mode inpaint): the first frozen_steps actions were sampled equal to
+# the chunk executing when this one was planned, the next overlap_steps guided toward it; 0 and 0 in the
+# other modes and for a first chunk.
+uint32 frozen_steps
+uint32 overlap_steps
+# Where this chunk met the stream when accepted: the jump (rad, largest joint) a plain switch would have
+# made at the next tick, and the largest step between ticks within this chunk's own reference.
+float64 seam_discontinuity_rad
+float64 within_chunk_step_rad

@@ -5,6 +5,7 @@
 
 pub mod limits;
 pub mod observation;
+pub mod prefix;
 pub mod scheduler;
 pub mod stop_words;
 pub mod tracking_monitor;

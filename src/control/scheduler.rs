@@ -6,6 +6,7 @@
 //! refuses to start from positions outside the limits.
 
 use super::limits::{ArmLimits, AxisState};
+use super::prefix::Prefix;
 use super::trajectory::{ChunkError, TimedChunk};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -21,6 +22,17 @@ pub enum Blend {
     /// ACT temporal ensembling: average every recent chunk's plan for time t with weights
     /// exp(-decay * i), i = 0 the oldest.
     Ensemble { decay: f64 },
+    /// Real-time chunking: each plan is sampled to continue the executing chunk (prefix.rs: frozen
+    /// until it can take over, guided over `overlap_s`), so the switch is immediate, with no cross-fade.
+    Inpaint { overlap_s: f64 },
+}
+
+/// How a newly accepted chunk meets the stream: the jump a plain switch would make at the next tick,
+/// against the largest step between ticks of the new chunk's own reference (rad, largest joint).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Seam {
+    pub discontinuity_rad: f64,
+    pub within_chunk_step_rad: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -194,6 +206,30 @@ impl ChunkScheduler {
         }
         self.holding = false;
         Ok(())
+    }
+
+    /// The prefix a chunk planned from `t_obs_s` must continue under `blend: inpaint`: None in other
+    /// modes, while holding, or before any chunk. `takes_over_s` is when the new chunk is expected.
+    pub fn prefix_for(&self, t_obs_s: f64, horizon: usize, dt_s: f64, takes_over_s: f64) -> Option<Prefix> {
+        let Blend::Inpaint { overlap_s } = self.config.blend else { return None };
+        let executing = self.chunks.back().filter(|_| !self.holding)?;
+        Some(Prefix::continuing(executing, t_obs_s, horizon, dt_s, takes_over_s, overlap_s))
+    }
+
+    /// The seam `chunk` would make if it were accepted at `now` (call before `accept`).
+    pub fn seam(&self, chunk: &TimedChunk, now: f64) -> Seam {
+        let t = now + self.dt_s;
+        let old = self.current_reference();
+        let joints = 0..self.axes.len();
+        let discontinuity_rad = joints.clone().map(|j| (chunk.sample(t, j).0 - old.sample(t, j).0).abs()).fold(0.0, f64::max);
+        let ticks = ((chunk.end_s() - t) / self.dt_s).ceil().max(0.0) as usize;
+        let within_chunk_step_rad = (0..ticks)
+            .flat_map(|k| {
+                let tk = t + k as f64 * self.dt_s;
+                joints.clone().map(move |j| (chunk.sample(tk + self.dt_s, j).0 - chunk.sample(tk, j).0).abs())
+            })
+            .fold(0.0, f64::max);
+        Seam { discontinuity_rad, within_chunk_step_rad }
     }
 
     /// Brakes to rest and holds (stop instruction, stale inputs). New chunks resume motion.

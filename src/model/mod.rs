@@ -6,6 +6,7 @@ pub mod baselines;
 pub mod conditioning;
 pub mod diffusion;
 pub mod embedding_cache;
+pub mod inpainting;
 pub mod instruction_index;
 pub mod language_goal;
 pub mod normalizer;

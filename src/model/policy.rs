@@ -5,6 +5,7 @@
 
 use super::conditioning::{Conditioning, Observation};
 use super::diffusion::NoiseScheduler;
+use super::inpainting::Inpainting;
 use super::normalizer::LimitsNormalizer;
 use super::unet::ConditionalUnet1d;
 use super::vq::{Quantised, VectorQuantiser};
@@ -187,16 +188,36 @@ impl PlayFusionPolicy {
     /// Samples one chunk per batch element with the given sampler. With `seed`, the noise comes from a
     /// private generator, so the result is reproducible whatever else uses libtorch's global RNG.
     pub fn sample(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
+        self.sample_inpainted(obs, sampler, inference_steps, seed, None)
+    }
+
+    /// `sample`, with the known prefix of `inpainting` blended in after every denoising step
+    /// (inpainting.rs): real-time chunking. The blend's noise has a generator of its own, so with all
+    /// weights 0 the chunk equals `sample`'s for the same seed.
+    pub fn sample_inpainted(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>, inpainting: Option<&Inpainting>) -> Result<Chunk, ShapeError> {
         self.check_observation(obs)?;
+        let shape = [obs.batch_size(), self.config.horizon, self.config.action_dim];
+        if let Some(p) = inpainting {
+            let (a, w) = (p.actions.size(), p.weights.size());
+            let batch_ok = |n: i64| n == 1 || n == shape[0];
+            if a.len() != 3 || w.len() != 2 || a[1..] != shape[1..] || w[1] != shape[1] || !batch_ok(a[0]) || !batch_ok(w[0]) {
+                let got = a.into_iter().chain(w).collect();
+                return Err(ShapeError { what: "inpainting prefix (actions then weights; batch 1 is shared)".into(), got, expected: format!("{shape:?} then {:?}", &shape[..2]) });
+            }
+        }
         let mut noise = NoiseSource::new(seed, self.device());
+        let mut blend_noise = NoiseSource::new(seed.map(|s| s ^ 0x5eed_1a9e), self.device());
         tch::no_grad(|| {
             let b = obs.batch_size();
             let cond = self.conditioning.forward(obs, false);
-            let shape = [b, self.config.horizon, self.config.action_dim];
-            let mut x = noise.randn(&shape);
             let steps = self.scheduler.timesteps(sampler, inference_steps);
+            let known = inpainting.map(|p| self.action_normalizer.normalize(&p.actions.to_kind(Kind::Float)));
+            let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {
+                if let (Some(p), Some(k), 0) = (inpainting, &known, i) {
+                    x = p.blend(&x, k, Some(t), &self.scheduler, &blend_noise.randn(&shape));
+                }
                 let k = Tensor::full([b], t as i64, (Kind::Int64, self.device()));
                 let out = self.unet.forward(&x, &k, &cond.g, false);
                 if i + 1 == steps.len() {
@@ -205,13 +226,18 @@ impl PlayFusionPolicy {
                         (0..b).map(|j| Vec::<i64>::try_from(&idx.get(j)).unwrap_or_default()).collect()
                     });
                 }
+                let next = steps.get(i + 1).copied();
                 x = match sampler {
                     SamplerKind::Ddpm => {
                         let z = if t > 0 { noise.randn(&shape) } else { x.zeros_like() };
                         self.scheduler.ddpm_step(&out.eps, t, &x, &z)
                     }
-                    SamplerKind::Ddim => self.scheduler.ddim_step(&out.eps, t, steps.get(i + 1).copied(), &x),
+                    SamplerKind::Ddim => self.scheduler.ddim_step(&out.eps, t, next, &x),
                 };
+                if let (Some(p), Some(k)) = (inpainting, &known) {
+                    let z = if next.is_some() { blend_noise.randn(&shape) } else { x.zeros_like() };
+                    x = p.blend(&x, k, next, &self.scheduler, &z);
+                }
             }
             let language_codes = cond.language.as_ref().map(|q| Vec::<i64>::try_from(&q.indices).unwrap_or_default());
             Ok(Chunk { actions: self.action_normalizer.unnormalize(&x), language_codes, unet_codes })

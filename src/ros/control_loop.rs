@@ -63,6 +63,8 @@ pub struct ControlLoop<'a> {
     /// The instruction version during which the tracking monitor stopped the arm.
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
+    /// Plans received and not yet released (inference_delay_ms), with their release time.
+    delayed: std::collections::VecDeque<(f64, anyhow::Result<Outcome>)>,
 }
 
 impl<'a> ControlLoop<'a> {
@@ -90,6 +92,7 @@ impl<'a> ControlLoop<'a> {
             hold_trajectory_sent: false,
             tracking_fault_version: None,
             fault: None,
+            delayed: std::collections::VecDeque::new(),
         }
     }
 
@@ -158,10 +161,7 @@ impl<'a> ControlLoop<'a> {
     fn receive_plans(&mut self, s: &mut Shared, now: f64) {
         loop {
             match self.io.plans.try_recv() {
-                Ok(result) => {
-                    self.in_flight = false;
-                    self.take_plan(s, now, result);
-                }
+                Ok(result) => self.delayed.push_back((now + self.cfg.inference_delay_ms / 1e3, result)),
                 Err(mpsc::TryRecvError::Empty) => break,
                 Err(mpsc::TryRecvError::Disconnected) => {
                     let msg = "the inference thread stopped (see its error above): the stream brakes to rest and the node exits non-zero; restart it".to_string();
@@ -170,6 +170,11 @@ impl<'a> ControlLoop<'a> {
                     break;
                 }
             }
+        }
+        while self.delayed.front().is_some_and(|(release, _)| *release <= now) {
+            let (_, result) = self.delayed.pop_front().expect("checked");
+            self.in_flight = false;
+            self.take_plan(s, now, result);
         }
     }
 
@@ -204,13 +209,15 @@ impl<'a> ControlLoop<'a> {
         let Some(sch) = self.scheduler.as_mut() else { return };
         // A chunk observed after "now" was planned before a clock reset.
         let from_the_future = plan.chunk.t_obs_s > now + self.cfg.max_future_stamp_ms / 1e3;
+        let seam = sch.seam(&plan.chunk, now);
         let accepted = if from_the_future { Err(ChunkError::Expired { t_obs_s: plan.chunk.t_obs_s, end_s: plan.chunk.end_s(), now_s: now }) } else { sch.accept(plan.chunk.clone(), now) };
         match accepted {
             Ok(()) => {
                 s.counters.chunks_planned += 1;
                 self.stats.chunk((now - plan.chunk.t_obs_s) * 1e3, plan.inference_ms);
+                self.stats.seam(seam, plan.frozen_steps);
                 let t_pub = Instant::now();
-                self.io.out.publish_chunk(self.cfg, self.model, plan);
+                self.io.out.publish_chunk(self.cfg, self.model, plan, seam);
                 if self.cfg.output.trajectory() {
                     let preview = sch.preview(now, plan.chunk.end_s() - now, plan.chunk.dt_s);
                     self.io.out.publish_trajectory(self.cfg, &preview, now);
@@ -340,7 +347,9 @@ impl<'a> ControlLoop<'a> {
             match s.buffer.window(self.model.obs_horizon as usize, self.model.dt_s, now, max_age, self.cfg.max_camera_joint_skew_ms / 1e3) {
                 Ok(window) => {
                     self.window_failing_since = None;
-                    if self.io.slot.submit(Request { window, instruction: text }) {
+                    let takes_over = now + self.latency_s + self.cfg.replan_margin_ms / 1e3;
+                    let prefix = sch.prefix_for(window.t_obs_s, self.model.horizon as usize, self.model.dt_s, takes_over);
+                    if self.io.slot.submit(Request { window, instruction: text, prefix }) {
                         s.counters.superseded_instructions += 1;
                     }
                     self.planned_version = s.instruction_version;

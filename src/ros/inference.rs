@@ -6,6 +6,8 @@
 
 use crate::config::SamplerKind;
 use crate::control::observation::ObservationWindow;
+use crate::control::prefix::Prefix;
+use crate::model::inpainting::Inpainting;
 use crate::control::trajectory::TimedChunk;
 use crate::model::conditioning::Observation;
 use crate::model::embedding_cache::EmbeddingCache;
@@ -19,6 +21,8 @@ use tch::{Kind, Tensor};
 pub struct Request {
     pub window: ObservationWindow,
     pub instruction: String,
+    /// The executing chunk's actions the new one must continue (blend: inpaint), if any.
+    pub prefix: Option<Prefix>,
 }
 
 /// A planned chunk and what produced it.
@@ -30,6 +34,9 @@ pub struct Plan {
     pub inference_ms: f64,
     /// The nearest training instruction (None: the checkpoint lists none).
     pub nearest: Option<Nearest>,
+    /// Steps sampled equal to the executing chunk, and guided toward it after those (inpainting).
+    pub frozen_steps: usize,
+    pub overlap_steps: usize,
 }
 
 /// An instruction the planner will not execute: too far from everything the policy was trained on.
@@ -134,11 +141,13 @@ impl Planner {
         };
         let (actions, language_code, unet_codes) = match &mut self.policy {
             Served::PlayFusion(p) => {
-                let s = p.sample(&obs, self.sampler, self.inference_steps, None)?;
+                let inpainting = r.prefix.as_ref().map(|x| Inpainting::from_rows(&x.actions, &x.weights, p.device()));
+                let s = p.sample_inpainted(&obs, self.sampler, self.inference_steps, None, inpainting.as_ref())?;
                 (s.actions, s.language_codes.map_or(-1, |v| v[0] as i32), s.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()))
             }
-            Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()),
+            Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()), // one regression: nothing to inpaint
         };
+        let inpainted = matches!(self.policy, Served::PlayFusion(_));
         let actions = actions.get(0).to_kind(Kind::Double);
         let rows: Vec<Vec<f64>> = (0..c.horizon).map(|k| Vec::<f64>::try_from(&actions.get(k)).unwrap_or_default()).collect();
         Ok(Outcome::Planned(Plan {
@@ -148,6 +157,8 @@ impl Planner {
             unet_codes,
             inference_ms: t0.elapsed().as_secs_f64() * 1e3,
             nearest,
+            frozen_steps: inpainted.then(|| r.prefix.as_ref().map_or(0, |p| p.frozen_steps)).unwrap_or(0),
+            overlap_steps: inpainted.then(|| r.prefix.as_ref().map_or(0, |p| p.overlap_steps)).unwrap_or(0),
         }))
     }
 }

@@ -3,6 +3,7 @@
 //! chunk, inference times, CPU time and peak memory.
 
 use crate::bench::{median, peak_rss_mib};
+use crate::control::scheduler::Seam;
 use std::time::Instant;
 
 const KEEP: usize = 200_000;
@@ -22,6 +23,8 @@ pub struct LoopStats {
     pub sleep_overshoot_ms_max: f64,
     pub chunk_publish_ms_max: f64,
     started: Option<Instant>,
+    /// Per accepted chunk after the first: its seam (scheduler::Seam) and frozen steps.
+    seams: Vec<(Seam, usize)>,
 }
 
 fn percentile(v: &[f64], p: f64) -> f64 {
@@ -66,7 +69,17 @@ impl LoopStats {
         }
     }
 
+    /// A chunk's seam with the stream, from the second chunk of a stream on (the first meets a hold).
+    pub fn seam(&mut self, seam: Seam, frozen_steps: usize) {
+        if self.seams.len() < KEEP {
+            self.seams.push((seam, frozen_steps));
+        }
+    }
+
     pub fn summary(&self, control_rate_hz: f64) -> serde_json::Value {
+        let seam: Vec<f64> = self.seams.iter().map(|(s, _)| s.discontinuity_rad).collect();
+        let within: Vec<f64> = self.seams.iter().map(|(s, _)| s.within_chunk_step_rad).collect();
+        let frozen: Vec<f64> = self.seams.iter().map(|&(_, d)| d as f64).collect();
         let i = &self.intervals_ms;
         let wall = self.started.map_or(0.0, |s| s.elapsed().as_secs_f64());
         serde_json::json!({
@@ -87,6 +100,10 @@ impl LoopStats {
             "chunks": self.inference_ms.len(),
             "inference_ms_median": median(&self.inference_ms),
             "obs_to_command_ms_median": median(&self.obs_to_command_ms),
+            "seam_discontinuity_rad_median": median(&seam),
+            "seam_discontinuity_rad_max": seam.iter().copied().fold(f64::NAN, f64::max),
+            "within_chunk_step_rad_max": within.iter().copied().fold(f64::NAN, f64::max),
+            "frozen_steps_median": median(&frozen),
             "cpu_seconds": cpu_seconds(),
             "streaming_seconds": wall,
             "peak_rss_mib": peak_rss_mib(),

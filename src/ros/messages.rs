@@ -141,6 +141,10 @@ pub struct ActionChunk {
     pub inference_ms: f64,
     pub nearest_instruction: String,
     pub instruction_similarity: f64,
+    pub frozen_steps: u32,
+    pub overlap_steps: u32,
+    pub seam_discontinuity_rad: f64,
+    pub within_chunk_step_rad: f64,
 }
 impl Message for ActionChunk {}
 

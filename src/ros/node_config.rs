@@ -96,6 +96,9 @@ pub struct NodeConfig {
     pub inference_steps: usize,
     /// Extra lead added to the measured inference latency when deciding to re-plan.
     pub replan_margin_ms: f64,
+    /// Holds every planned chunk this long (node clock) before using it: stands in for a slower robot
+    /// computer when measuring the blend modes (README "Real-time chunking"). 0 in normal use.
+    pub inference_delay_ms: f64,
     pub max_instruction_bytes: usize,
     /// Words that make an instruction a stop, wherever they appear in it (after Unicode NFKC and lower
     /// case: "Stop!", "please stop", "ＳＴＯＰ"). An empty instruction is a stop too.
@@ -157,6 +160,7 @@ impl Default for NodeConfig {
             sampler: SamplerKind::Ddim,
             inference_steps: 10,
             replan_margin_ms: 30.0,
+            inference_delay_ms: 0.0,
             max_instruction_bytes: 1024,
             stop_words: default_stop_words(),
             max_future_stamp_ms: 50.0,
@@ -216,6 +220,14 @@ impl NodeConfig {
         ] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(bad(field, v.to_string(), "must be a positive number"));
+            }
+        }
+        if !(self.inference_delay_ms >= 0.0 && self.inference_delay_ms <= 10_000.0) {
+            return Err(bad("inference_delay_ms", self.inference_delay_ms.to_string(), "must be in 0..=10000 (0 in normal use)"));
+        }
+        if let crate::control::scheduler::Blend::Inpaint { overlap_s } = self.scheduler.blend {
+            if !(overlap_s >= 0.0 && overlap_s.is_finite()) {
+                return Err(bad("scheduler.blend.overlap_s", overlap_s.to_string(), "must be a non-negative number of seconds"));
             }
         }
         if !(-1.0..=1.0).contains(&self.min_instruction_similarity) {

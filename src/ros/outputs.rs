@@ -7,7 +7,7 @@ use super::messages::*;
 use super::node_config::NodeConfig;
 use super::reports::to_time;
 use crate::config::ModelConfig;
-use crate::control::scheduler::{Command, Preview};
+use crate::control::scheduler::{Command, Preview, Seam};
 use ros2_client::builtin_interfaces::Duration as RosDuration;
 use ros2_client::Publisher;
 use std::time::Duration;
@@ -52,7 +52,7 @@ impl Outputs {
     }
 
     /// The chunk's metadata (ActionChunk).
-    pub fn publish_chunk(&self, cfg: &NodeConfig, model: &ModelConfig, plan: &Plan) {
+    pub fn publish_chunk(&self, cfg: &NodeConfig, model: &ModelConfig, plan: &Plan, seam: Seam) {
         let c = &plan.chunk;
         let _ = self.chunk.publish(ActionChunk {
             header: Header::at(to_time(c.t_obs_s)),
@@ -68,6 +68,10 @@ impl Outputs {
             inference_ms: plan.inference_ms,
             nearest_instruction: plan.nearest.as_ref().map_or_else(String::new, |n| n.instruction.clone()),
             instruction_similarity: plan.nearest.as_ref().map_or(f64::NAN, |n| n.cosine_similarity),
+            frozen_steps: plan.frozen_steps as u32,
+            overlap_steps: plan.overlap_steps as u32,
+            seam_discontinuity_rad: seam.discontinuity_rad,
+            within_chunk_step_rad: seam.within_chunk_step_rad,
         });
     }
 }

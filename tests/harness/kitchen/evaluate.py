@@ -80,7 +80,8 @@ class Listener:
     def _chunk(self, m):
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
         stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": m.inference_ms, "language_code": m.language_code})
+        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": m.inference_ms, "language_code": m.language_code,
+                            "frozen_steps": m.frozen_steps, "seam_rad": m.seam_discontinuity_rad, "within_rad": m.within_chunk_step_rad})
 
     def reset(self):
         self.completed.clear()
@@ -171,12 +172,16 @@ def run_episode(ep, index, args, listener, out):
     sim_status = json.loads((out / f"sim_{index:03d}.json").read_text()) if (out / f"sim_{index:03d}.json").exists() else {}
     chunks = listener.chunks
     codes = [c["language_code"] for c in chunks]
+    later = chunks[1:]  # the first chunk of an episode meets a hold, not another chunk
     return {"index": index, "instruction": ep["instruction"], "tasks": ep["tasks"], "completed": names, "success": success,
             "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success,
             "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
             "real_time_factor": round(sim_s / wall_s, 3) if wall_s > 0 else None,
             "latency_sim_ms_median": _median([c["latency_sim_ms"] for c in chunks]), "inference_ms_median": _median([c["inference_ms"] for c in chunks]),
             "chunks": len(chunks), "language_code": max(set(codes), key=codes.count) if codes else None,
+            "seam_rad_max": max((c["seam_rad"] for c in later), default=None), "seam_rad_median": _median([c["seam_rad"] for c in later]),
+            "within_chunk_step_rad_max": max((c["within_rad"] for c in later), default=None),
+            "frozen_steps_median": _median([c["frozen_steps"] for c in later]),
             "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"), "sim_counts": sim_status.get("counts")}
 
 
@@ -228,6 +233,8 @@ def summarise(results, mode):
             "wrong_task_rate": wrong / n if n else 0.0, "confusion": confusion(results), "language_code_purity": code_purity(results),
             "real_time_factor_median": _median(pick("real_time_factor")), "latency_sim_ms_median": _median(pick("latency_sim_ms_median")),
             "inference_ms_median": _median(pick("inference_ms_median")), "command_mean_abs_jerk_median": _median(pick("command_mean_abs_jerk")),
+            "seam_rad_max": max(pick("seam_rad_max"), default=None), "seam_rad_median": _median(pick("seam_rad_median")),
+            "within_chunk_step_rad_max": max(pick("within_chunk_step_rad_max"), default=None), "frozen_steps_median": _median(pick("frozen_steps_median")),
             "wall_s": sum(pick("total_wall_s"))}
 
 
@@ -242,13 +249,34 @@ def markdown(summary, label):
     lines += ["", f"Wrong task (another task done, the asked one not): {100 * summary['wrong_task_rate']:.0f} %. "
               f"Real-time factor (median): {fmt(summary['real_time_factor_median'], '.2f')}x; observation-to-chunk latency in sim time "
               f"{fmt(summary['latency_sim_ms_median'], '.0f')} ms (inference {fmt(summary['inference_ms_median'], '.1f')} ms wall); "
-              f"mean |jerk| of the commands {fmt(summary['command_mean_abs_jerk_median'], '.1f')} rad/s^3; wall time {summary['wall_s']:.0f} s.", ""]
+              f"mean |jerk| of the commands {fmt(summary['command_mean_abs_jerk_median'], '.1f')} rad/s^3; wall time {summary['wall_s']:.0f} s.", "",
+              f"Seams (chunk switches after the first): discontinuity median {fmt(summary.get('seam_rad_median'), '.4f')} rad, max "
+              f"{fmt(summary.get('seam_rad_max'), '.4f')} rad; largest step within a chunk {fmt(summary.get('within_chunk_step_rad_max'), '.4f')} rad per tick; "
+              f"frozen steps (median) {fmt(summary.get('frozen_steps_median'), '.0f')}.", ""]
     done = sorted({c for row in summary["confusion"].values() for c in row} - {"none"}) + ["none"]
     lines += ["Confusion (rows: asked; columns: first task completed):", "", "| asked | " + " | ".join(done) + " |", "|---" * (len(done) + 1) + "|"]
     lines += [f"| {asked} | " + " | ".join(str(row.get(c, 0)) for c in done) + " |" for asked, row in sorted(summary["confusion"].items())]
     if summary["language_code_purity"]:
         lines += ["", "Language-code purity per task: " + ", ".join(f"{t} {100 * v:.0f} %" for t, v in sorted(summary["language_code_purity"].items()))]
     return "\n".join(lines) + "\n"
+
+
+# Each blend mode's parameters when chosen with --blend (config/node/kitchen_sim.yaml documents them).
+BLENDS = {"none": {"mode": "none"}, "linear": {"mode": "linear", "window_s": 0.2}, "ensemble": {"mode": "ensemble", "decay": 0.5},
+          "inpaint": {"mode": "inpaint", "overlap_s": 0.4}}
+
+
+def derived_node_config(args, out):
+    """--node-config with --blend and --inference-delay-ms applied, written into the output folder."""
+    import yaml
+    cfg = yaml.safe_load(pathlib.Path(args.node_config).read_text())
+    if args.blend is not None:
+        cfg.setdefault("scheduler", {})["blend"] = BLENDS[args.blend]
+    if args.inference_delay_ms is not None:
+        cfg["inference_delay_ms"] = args.inference_delay_ms
+    path = out / "node_config.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path.resolve()
 
 
 def run(args):
@@ -261,6 +289,8 @@ def run(args):
         if not args.checkpoint.is_file():
             sys.exit(f"kitchen eval: no checkpoint at {args.checkpoint}")
     episodes = episodes_from(args.instructions, args.mode, args.episodes, args.tasks)
+    if args.blend is not None or args.inference_delay_ms is not None:
+        args.node_config = derived_node_config(args, out)
     rclpy.init()
     listener = Listener()
     results = []
