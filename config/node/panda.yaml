@@ -23,6 +23,7 @@ max_camera_joint_skew_ms: 100
 sampler: ddim
 inference_steps: 10
 replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
+inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
 max_instruction_bytes: 1024
 min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
 stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
@@ -40,6 +41,6 @@ continuous_replanning: false   # true: re-plan as soon as each plan arrives
 inference_threads: 1           # libtorch threads; leaves a core to the control loop
 realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
 scheduler:
-  blend: {mode: linear, window_s: 0.2}   # none | linear {window_s} | ensemble {decay}
+  blend: {mode: linear, window_s: 0.2}   # none | linear {window_s} | ensemble {decay} | inpaint {overlap_s} (real-time chunking, README "Real-time chunking")
   tracking_bandwidth_hz: 4.0
   max_chunks: 8
