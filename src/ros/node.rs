@@ -23,7 +23,7 @@ use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Command-line remapping, as `--ros-args -r __node:=x -r __ns:=/y -r /from:=/to -p use_sim_time:=true`.
 #[derive(Debug, Default, Clone)]
@@ -200,7 +200,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // The node's own status, received back: proof that its DDS participant still delivers.
     let status_loopback = node.create_subscription::<PolicyStatus>(&status_topic, Some(reliable.clone()))?;
     let spinner = node.spinner()?;
-    std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
+    let spinner_thread = std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
     tracing::info!("node {} up on ROS domain {domain_id}, checkpoint {checkpoint_name}", node.fully_qualified_name());
 
     let clock = NodeClock { sim_ns: clock_sub.as_ref().map(|_| Arc::new(AtomicI64::new(0))) };
@@ -235,6 +235,19 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&control.stats.summary(cfg.control_rate_hz))?)?;
     }
     let worker_result = worker.join();
+    // Tear down in dependency order: dropping the node stops its spinner, whose parameter services
+    // must be gone before the context (the DDS participant) is, or RustDDS logs an error per entity.
+    drop(control);
+    drop(out);
+    drop(node);
+    let deadline = Instant::now() + Duration::from_secs(1);
+    while !spinner_thread.is_finished() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if !spinner_thread.is_finished() {
+        tracing::warn!("the ROS spinner did not stop within 1 s of the node's end; exiting without waiting for it");
+    }
+    drop(context);
     tracing::info!("node stopped");
     result?;
     worker_result.map_err(|_| anyhow::anyhow!("the inference thread panicked (see its message above)"))

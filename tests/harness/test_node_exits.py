@@ -36,6 +36,8 @@ def test_every_exit_brakes_to_rest(playfusion_bin, root, checkpoint, tmp_path): 
             log.seek(0)
             text = log.read()
             assert re.search(r"braked to rest in \d+ ticks", text), text[-2000:]
+            # A normal exit tears DDS down in order: no "Cannot remove Reader/Writer" errors from RustDDS.
+            assert "Cannot remove" not in text, text[-2000:]
             after = [c for c in robot.snapshot(robot.commands) if c[0] >= t_sig]
             assert after and exit_s < 2.0 + 3.0, f"exit took {exit_s:.1f} s"
             assert_within_velocity_limits(after, f"braking on {sig.name}")
