@@ -9,7 +9,8 @@ node is doing. Writes, under --out:
   commanded_vs_measured.png      the node's command stream against the measured joint positions, per joint,
                                  with the instruction segments
   summary.json                   per instruction: task, completed or not, time; latency, command rate
-  streams.npz                    the command stream and the measured joint positions, with their sim times
+  streams.npz                    the command stream and the measured joint positions, with their sim times,
+                                 and the chunk arrivals (where the seams are)
   node.log, sim.log              the two processes' output
 
     python tests/harness/demo_closed_loop.py --checkpoint config/policies/kitchen.safetensors [--out runs/demo/closed_loop]
@@ -26,6 +27,7 @@ import time
 
 import numpy as np
 import rclpy
+from playfusion_msgs.msg import ActionChunk
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -48,6 +50,12 @@ class DemoObserver(Observer):
         self.measured, self.completions = [], []
         self.create_subscription(JointState, "/joint_states", lambda m: self._record(self.measured, m), 100)
         self.create_subscription(String, "/kitchen/task_completed", lambda m: self._record(self.completions, m), 10)
+        self.chunk_arrivals = []  # (sim time at arrival, observation stamp, frozen steps): where the seams are
+        self.create_subscription(ActionChunk, "/playfusion/action_chunk", self._chunk_arrival, 10)
+
+    def _chunk_arrival(self, m):
+        with self.lock:
+            self.chunk_arrivals.append((self.sim_s, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.frozen_steps))
 
 
 def live_line(obs, t0_sim, task, done):
@@ -81,8 +89,10 @@ def save_streams(path, obs):
     """The command stream (sim time at arrival) and the measured joint states (stamps), as arrays."""
     cmds = [(s, m.data) for s, (_, m) in zip(obs.snapshot(obs.command_sim_s), obs.snapshot(obs.commands)) if s is not None]
     meas = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[:7]) for _, m in obs.snapshot(obs.measured)]
+    seams = [c for c in obs.snapshot(obs.chunk_arrivals) if c[0] is not None]
     np.savez(path, command_t=np.array([t for t, _ in cmds]), command_q=np.array([q for _, q in cmds]),
-             measured_t=np.array([t for t, _ in meas]), measured_q=np.array([q for _, q in meas]))
+             measured_t=np.array([t for t, _ in meas]), measured_q=np.array([q for _, q in meas]),
+             chunk_arrival_t=np.array([c[0] for c in seams]), chunk_t_obs=np.array([c[1] for c in seams]), chunk_frozen_steps=np.array([c[2] for c in seams]))
 
 
 def start(args, out, env):

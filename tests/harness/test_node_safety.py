@@ -30,7 +30,7 @@ def state_is(robot, *names, after=None):
     return latest
 
 
-def robot_side_velocity(cmds, window=5):
+def robot_side_velocity(cmds, window=10):
     """|dq/dt| per joint from arrival times over `window` messages (arrival jitter averages out)."""
     if len(cmds) <= window:
         return np.zeros((0, 7))
