@@ -163,6 +163,11 @@ pub struct DiffusionConfig {
     pub sampler: SamplerKind,
     /// K, DDIM steps (ignored by DDPM, which always runs all N).
     pub inference_steps: usize,
+    /// Training-time prefix conditioning (real-time chunking without inference cost): the fraction of
+    /// training chunks whose first d steps (d uniform in 1..=H/2) are given to the U-Net clean, with the
+    /// loss on the other steps only. A policy trained so is served with a committed prefix it reads
+    /// clean (model/policy.rs `sample_inpainted`). 0: off.
+    pub prefix_conditioning: f64,
 }
 
 impl Default for DiffusionConfig {
@@ -176,6 +181,7 @@ impl Default for DiffusionConfig {
             clip_sample_range: 1.0,
             sampler: SamplerKind::Ddim,
             inference_steps: 10,
+            prefix_conditioning: 0.0,
         }
     }
 }

@@ -1,7 +1,8 @@
 //! Multimodal play: one instruction whose data holds two distinct ways to do the task. PlayFusion's
 //! samples land near one way or the other and cover both; a deterministic MSE regressor (the GCBC
 //! baseline, same inputs) predicts their average, which is near neither. With the first steps of a chunk
-//! inpainted from one mode (real-time chunking), PlayFusion's samples continue that mode.
+//! inpainted from one mode (real-time chunking), PlayFusion's samples continue that mode; so do those of a
+//! policy trained with training-time prefix conditioning.
 
 mod common;
 
@@ -78,4 +79,30 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
     eprintln!("GCBC (final loss {last:.4}): {da:.4} from A, {db:.4} from B, {dm:.4} from their average");
     assert!(dm < threshold, "the regressor converged to the average of the modes");
     assert!(da.min(db) > threshold, "and therefore lies on neither mode: {da:.4} / {db:.4}");
+}
+
+#[test]
+fn training_time_prefix_conditioning_continues_the_committed_mode() {
+    // The same two-mode task, trained with half the chunks given a clean committed prefix
+    // (diffusion.prefix_conditioning): served with a quarter of the chunk committed to one mode, the
+    // samples continue that mode (the U-Net reads the prefix clean; no overlap guidance).
+    tch::set_num_threads(2);
+    let mut config = common::tiny_config();
+    config.diffusion.prefix_conditioning = 0.5;
+    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
+    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
+    let threshold = 0.25 * chunk_rms(a, b);
+    let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
+    let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
+    fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
+    let h = config.horizon as usize;
+    for (mode, name) in [(a, "A"), (b, "B")] {
+        let known = mode.to_kind(tch::Kind::Double);
+        let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&known.get(k)).unwrap()).collect();
+        let prefix = Inpainting::from_rows(&rows, &weights(h, h / 4, 0), Device::Cpu);
+        let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
+        let kept = (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count();
+        eprintln!("trained with prefix conditioning, committed to mode {name}: {kept} of 32 samples continue it");
+        assert!(kept >= 30, "prefix conditioning keeps mode {name}: only {kept} of 32 samples continue it");
+    }
 }

@@ -166,9 +166,20 @@ impl PlayFusionPolicy {
         let x0 = self.action_normalizer.normalize(actions);
         let noise = x0.randn_like();
         let k = Tensor::randint(self.scheduler.train_steps as i64, [b], (Kind::Int64, x0.device()));
-        let noisy = self.scheduler.add_noise(&x0, &noise, &k);
+        let mut noisy = self.scheduler.add_noise(&x0, &noise, &k);
+        let committed = (train && c.diffusion.prefix_conditioning > 0.0).then(|| self.committed_prefix_mask(b));
+        if let Some(m) = &committed {
+            noisy = &x0 * m + &noisy * (m.ones_like() - m);
+        }
         let out = self.unet.forward(&noisy, &k, &cond.g, train);
-        let diffusion = out.eps.mse_loss(&noise, tch::Reduction::Mean);
+        let diffusion = match &committed {
+            None => out.eps.mse_loss(&noise, tch::Reduction::Mean),
+            Some(m) => {
+                let free = m.ones_like() - m;
+                let err = (&out.eps - &noise).square() * &free;
+                err.sum(Kind::Float) / (free.sum(Kind::Float) * c.action_dim as f64).clamp_min(1.0)
+            }
+        };
         let mut total = diffusion.shallow_clone();
         if let Some(q) = &out.quantised {
             total = total + (&q.codebook_loss + &q.commitment_loss) * beta_u;
@@ -183,6 +194,16 @@ impl PlayFusionPolicy {
             total,
             diffusion_loss: diffusion,
         })
+    }
+
+    /// [B, H, 1] mask of committed (clean) steps for training-time prefix conditioning: for a fraction
+    /// `diffusion.prefix_conditioning` of the chunks, the first d steps, d uniform in 1..=H/2.
+    fn committed_prefix_mask(&self, b: i64) -> Tensor {
+        let (h, dev) = (self.config.horizon, self.device());
+        let d = Tensor::randint_low(1, (h / 2).max(1) + 1, [b, 1], (Kind::Int64, dev));
+        let on = Tensor::rand([b, 1], (Kind::Float, dev)).lt(self.config.diffusion.prefix_conditioning);
+        let d = d * on.to_kind(Kind::Int64);
+        Tensor::arange(h, (Kind::Int64, dev)).unsqueeze(0).lt_tensor(&d).to_kind(Kind::Float).unsqueeze(-1)
     }
 
     /// Samples one chunk per batch element with the given sampler. With `seed`, the noise comes from a
@@ -212,11 +233,16 @@ impl PlayFusionPolicy {
             let cond = self.conditioning.forward(obs, false);
             let steps = self.scheduler.timesteps(sampler, inference_steps);
             let known = inpainting.map(|p| self.action_normalizer.normalize(&p.actions.to_kind(Kind::Float)));
+            // A policy trained with prefix conditioning reads its frozen steps clean at every step.
+            let clean = (self.config.diffusion.prefix_conditioning > 0.0).then_some(()).and(inpainting).map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {
                 if let (Some(p), Some(k), 0) = (inpainting, &known, i) {
                     x = p.blend(&x, k, Some(t), &self.scheduler, &blend_noise.randn(&shape));
+                }
+                if let (Some(m), Some(k)) = (&clean, &known) {
+                    x = k * m + &x * (m.ones_like() - m);
                 }
                 let k = Tensor::full([b], t as i64, (Kind::Int64, self.device()));
                 let out = self.unet.forward(&x, &k, &cond.g, false);
