@@ -127,6 +127,12 @@ def main():
     c.add_argument("--point", nargs=3, action="append", required=True, metavar=("METHOD", "STEP", "EVAL_DIR"))
     c.add_argument("--title", default="Franka Kitchen, single tasks from held-out instructions")
     c.add_argument("--out", default="curve.png")
+    g2 = sub.add_parser("merge", help="several eval folders of one policy and mode as one result")
+    g2.add_argument("inputs", nargs="+", help="kitchen eval output folders")
+    g2.add_argument("--out", required=True)
+    r2 = sub.add_parser("rtc-table", help="the real-time chunking matrix (launch_scripts/rtc_matrix.sh) as a Markdown table")
+    r2.add_argument("--dir", required=True)
+    r2.add_argument("--out")
     w = sub.add_parser("seams", help="the commanded stream around chunk seams, one panel per blend mode (PNG)")
     w.add_argument("--run", nargs=2, action="append", required=True, metavar=("MODE", "DEMO_DIR"), help="a demo_closed_loop.py output folder (its streams.npz)")
     w.add_argument("--start-s", type=float, default=3.0, help="window start, sim seconds after the first command")
@@ -143,8 +149,9 @@ def main():
         cmd_generate(args)
     else:  # the other commands live in their own modules, imported only when used
         import importlib
-        module = {"eval": "evaluate", "sim": "sim_node"}.get(args.command, args.command)
-        importlib.import_module(f".{module}", __package__).run(args)
+        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table"}.get(args.command, args.command)
+        mod = importlib.import_module(f".{module}", __package__)
+        (mod.merge if args.command == "merge" else mod.run)(args)
 
 if __name__ == "__main__":
     main()

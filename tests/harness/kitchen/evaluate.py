@@ -261,6 +261,23 @@ def markdown(summary, label):
     return "\n".join(lines) + "\n"
 
 
+def merge(args):
+    """`kitchen merge`: several eval folders of one policy and mode as one result (more episodes, tighter
+    intervals); episodes are renumbered in order."""
+    runs = [json.loads((pathlib.Path(d) / "results.json").read_text()) for d in args.inputs]
+    modes, policies = {r["summary"]["mode"] for r in runs}, {r["policy"] for r in runs}
+    if len(modes) != 1 or len(policies) != 1:
+        sys.exit(f"kitchen merge: the folders mix modes {sorted(modes)} or policies {sorted(policies)}")
+    results = [dict(e, index=i) for i, e in enumerate(e for r in runs for e in r["episodes"])]
+    summary = summarise(results, modes.pop())
+    label = policies.pop() + f" (merged: {', '.join(str(d) for d in args.inputs)})"
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps({"summary": summary, "episodes": results, "policy": label}, indent=1))
+    (out / "results.md").write_text(markdown(summary, label))
+    print(markdown(summary, label))
+
+
 # Each blend mode's parameters when chosen with --blend (config/node/kitchen_sim.yaml documents them).
 BLENDS = {"none": {"mode": "none"}, "linear": {"mode": "linear", "window_s": 0.2}, "ensemble": {"mode": "ensemble", "decay": 0.5},
           "inpaint": {"mode": "inpaint", "overlap_s": 0.4}}
