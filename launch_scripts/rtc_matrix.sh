@@ -11,7 +11,7 @@ cd "$ROOT/tests/harness"
 cell() {  # mode delay_ms episodes
   local dir="$OUT/${1}_${2}ms"
   [ -f "$dir/results.json" ] && return 0
-  python -m kitchen eval --checkpoint "$CKPT" --instructions "$ROOT/.cache/play/kitchen_200/eval_instructions.yaml" --mode single \
+  python -m kitchen eval --checkpoint "$CKPT" --instructions "$ROOT/tests/data/kitchen_play/eval_instructions.yaml" --mode single \
     --episodes "$3" --timeout-s 30 --image-size 32 --blend "$1" --inference-delay-ms "$2" --out "$dir" > "$dir.log" 2>&1
 }
 mkdir -p "$OUT"

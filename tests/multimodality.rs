@@ -16,6 +16,15 @@ use playfusion::optimizer::{Optimizer, OptimizerSettings};
 use playfusion::synthetic::{chunk_rms, SyntheticPlay};
 use tch::Device;
 
+/// Of 32 samples with `mode` as the committed prefix (per-step `weights`), how many stay on `mode`.
+fn samples_continuing(policy: &mut PlayFusionPolicy, play: &SyntheticPlay, mode: &tch::Tensor, weights: &[f64], threshold: f64) -> usize {
+    let known = mode.to_kind(tch::Kind::Double);
+    let rows: Vec<Vec<f64>> = (0..weights.len() as i64).map(|k| Vec::<f64>::try_from(&known.get(k)).unwrap()).collect();
+    let prefix = Inpainting::from_rows(&rows, weights, Device::Cpu);
+    let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
+    (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count()
+}
+
 fn steps() -> i64 {
     std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1200)
 }
@@ -52,14 +61,9 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
 
     // Real-time chunking: with a quarter of the chunk frozen to one mode (and a short guided overlap),
     // every sample continues that mode instead of jumping to the other one.
-    let h = config.horizon as usize;
     for (mode, name) in [(a, "A"), (b, "B")] {
-        let known = mode.to_kind(tch::Kind::Double);
-        let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&known.get(k)).unwrap()).collect();
-        let prefix = Inpainting::from_rows(&rows, &weights(h, h / 4, 2), Device::Cpu);
-        let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
-        let kept = (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count();
-        eprintln!("inpainted with mode {name}'s first {} steps: {kept} of 32 samples continue mode {name}", h / 4);
+        let kept = samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 4, 2), threshold);
+        eprintln!("inpainted with mode {name}'s first quarter: {kept} of 32 samples continue mode {name}");
         assert!(kept >= 30, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
     }
 
@@ -95,13 +99,8 @@ fn training_time_prefix_conditioning_continues_the_committed_mode() {
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
-    let h = config.horizon as usize;
     for (mode, name) in [(a, "A"), (b, "B")] {
-        let known = mode.to_kind(tch::Kind::Double);
-        let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&known.get(k)).unwrap()).collect();
-        let prefix = Inpainting::from_rows(&rows, &weights(h, h / 4, 0), Device::Cpu);
-        let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
-        let kept = (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count();
+        let kept = samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 4, 0), threshold);
         eprintln!("trained with prefix conditioning, committed to mode {name}: {kept} of 32 samples continue it");
         assert!(kept >= 30, "prefix conditioning keeps mode {name}: only {kept} of 32 samples continue it");
     }

@@ -42,6 +42,6 @@ continuous_replanning: false   # true: re-plan as soon as each plan arrives
 inference_threads: 1           # libtorch threads; leaves a core to the control loop
 realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
 scheduler:
-  blend: {mode: linear, window_s: 0.2}   # none | linear {window_s} | ensemble {decay} | inpaint {overlap_s} (real-time chunking, README "Real-time chunking")
+  blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (README "Real-time chunking") | linear {window_s} | ensemble {decay} | none
   tracking_bandwidth_hz: 4.0
   max_chunks: 8

@@ -210,12 +210,15 @@ impl<'a> ControlLoop<'a> {
         // A chunk observed after "now" was planned before a clock reset.
         let from_the_future = plan.chunk.t_obs_s > now + self.cfg.max_future_stamp_ms / 1e3;
         let seam = sch.seam(&plan.chunk, now);
+        let streaming = !sch.is_holding(); // a first chunk meets a hold, not another chunk
         let accepted = if from_the_future { Err(ChunkError::Expired { t_obs_s: plan.chunk.t_obs_s, end_s: plan.chunk.end_s(), now_s: now }) } else { sch.accept(plan.chunk.clone(), now) };
         match accepted {
             Ok(()) => {
                 s.counters.chunks_planned += 1;
                 self.stats.chunk((now - plan.chunk.t_obs_s) * 1e3, plan.inference_ms);
-                self.stats.seam(seam, plan.frozen_steps);
+                if streaming {
+                    self.stats.seam(seam, plan.frozen_steps);
+                }
                 let t_pub = Instant::now();
                 self.io.out.publish_chunk(self.cfg, self.model, plan, seam);
                 if self.cfg.output.trajectory() {

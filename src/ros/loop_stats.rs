@@ -69,7 +69,7 @@ impl LoopStats {
         }
     }
 
-    /// A chunk's seam with the stream, from the second chunk of a stream on (the first meets a hold).
+    /// A chunk's seam with the stream it joined (the control loop skips a stream's first chunk).
     pub fn seam(&mut self, seam: Seam, frozen_steps: usize) {
         if self.seams.len() < KEEP {
             self.seams.push((seam, frozen_steps));

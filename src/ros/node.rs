@@ -14,7 +14,8 @@ use super::node_config::NodeConfig;
 use super::outputs::Outputs;
 use super::reports::Counters;
 use super::shared_state::Shared;
-use crate::checkpoint;
+use crate::checkpoint::{self, Served};
+use crate::control::scheduler::Blend;
 use crate::control::observation::ObservationBuffer;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::InstructionIndex;
@@ -139,6 +140,11 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");
     }
     let checkpoint_name = opts.checkpoint.display().to_string();
+    if matches!(cfg.scheduler.blend, Blend::Inpaint { .. }) && matches!(policy, Served::Gcbc(_)) {
+        // A regressor has no sampler to inpaint: without a cross-fade its chunks would meet with jumps.
+        cfg.scheduler.blend = Blend::Linear { window_s: 0.2 };
+        tracing::warn!("scheduler.blend inpaint needs a diffusion policy; {checkpoint_name} is GCBC: blending linearly over 0.2 s instead");
+    }
 
     // ROS entities.
     let domain_id: u16 = match std::env::var("ROS_DOMAIN_ID") {

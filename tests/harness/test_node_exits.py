@@ -11,9 +11,9 @@ import numpy as np
 
 from observer import wait_for
 from robot import RobotRunner
-from test_node import FR3_VEL, start_node, stop_node
+from test_node import FR3_VEL, start_node
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
-from test_node_safety import assert_within_velocity_limits, run_task, state_is
+from test_node_safety import assert_within_velocity_limits, node_and_robot, run_task, state_is
 
 
 def test_every_exit_brakes_to_rest(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
@@ -55,16 +55,8 @@ def test_a_dead_inference_thread_is_a_fault_that_brakes_and_exits_non_zero(playf
     """The inference thread panics mid-task (PLAYFUSION_FAILPOINT, as a libtorch error escaping the
     sampler would): the node reports FAULT with the reason, brakes the stream to rest within the limits
     (measured at the robot) and exits non-zero for a supervisor to restart it."""
-    domain = 150 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    runner = RobotRunner()
-    robot = runner.robot
-    log = open(tmp_path / "node.log", "w+")
-    node = None
-    try:
-        started = time.monotonic()
-        node = start_node(playfusion_bin, root, checkpoint, domain, log=log, env_extra={"PLAYFUSION_FAILPOINT": "inference_panic_after=3"})
-        wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+    failpoint = {"PLAYFUSION_FAILPOINT": "inference_panic_after=3"}
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 150 + os.getpid() % 20, env_extra=failpoint) as (node, robot, log):
         t_task = time.monotonic()
         robot.say("open the microwave")
         assert node.wait(timeout=20) != 0, "a dead inference thread must end the node with a non-zero status"
@@ -79,10 +71,6 @@ def test_a_dead_inference_thread_is_a_fault_that_brakes_and_exits_non_zero(playf
         assert_within_velocity_limits(after, "streaming, then braking after the inference thread died")
         q = np.array([m.data for _, m in after[-3:]])
         assert np.abs(np.diff(q, axis=0)).max() < 1e-6, "the last commands are at rest"
-    finally:
-        runner.close()
-        if node is not None:
-            stop_node(node, log)
 
 
 def test_a_stopped_and_continued_node_keeps_working_or_exits_non_zero(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811

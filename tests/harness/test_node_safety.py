@@ -4,6 +4,7 @@ future-stamped joint state cannot blind the watchdog; duplicate joint names, ove
 and undecodable instructions are rejected and counted; a robot that does not follow its commands
 trips the tracking monitor; every exit brakes to rest; a stopped-and-continued process either keeps
 working or exits non-zero (FAULT). Velocities are computed from the commands' arrival times."""
+import contextlib
 import os
 import re
 import signal
@@ -83,6 +84,25 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
     yield node, robot
     runner.close()
     stop_node(node, log)
+
+
+@contextlib.contextmanager
+def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, **start_kw):
+    """A node process of its own (start_node's options) and the stand-in robot on `domain`, the node
+    ready for an instruction; yields (node, robot, log) and closes both afterwards."""
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    runner = RobotRunner()
+    log = open(tmp_path / "node.log", "w+")
+    node = None
+    try:
+        started = time.monotonic()
+        node = start_node(playfusion_bin, root, checkpoint, domain, log=log, **start_kw)
+        wait_for(state_is(runner.robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+        yield node, runner.robot, log
+    finally:
+        runner.close()
+        if node is not None:
+            stop_node(node, log)
 
 
 def run_task(robot, text="open the microwave"):

@@ -8,10 +8,8 @@ import time
 import yaml
 
 from observer import wait_for
-from robot import RobotRunner
-from test_node import start_node, stop_node
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
-from test_node_safety import assert_within_velocity_limits, run_task, state_is
+from test_node_safety import assert_within_velocity_limits, node_and_robot, run_task
 
 
 def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
@@ -20,16 +18,7 @@ def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, check
     cfg["inference_delay_ms"] = 200
     path = tmp_path / "inpaint.yaml"
     path.write_text(yaml.safe_dump(cfg))
-    domain = 130 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    runner = RobotRunner()
-    robot = runner.robot
-    log = open(tmp_path / "node.log", "w+")
-    node = None
-    try:
-        started = time.monotonic()
-        node = start_node(playfusion_bin, root, checkpoint, domain, log=log, config=path)
-        wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20, config=path) as (_, robot, _):
         t_task = time.monotonic()
         run_task(robot)
         chunks = wait_for(lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= t_task]) and len(c) >= 6 and c, 30, "six chunks")
@@ -42,7 +31,3 @@ def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, check
         assert worst <= within, f"seam {worst:.4f} rad larger than the largest step within a chunk ({within:.4f} rad)"
         after = [c for c in robot.snapshot(robot.commands) if c[0] >= t_task]
         assert_within_velocity_limits(after, "inpainted chunks with a 200 ms delay")
-    finally:
-        runner.close()
-        if node is not None:
-            stop_node(node, log)
