@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 /// Errors from reading or validating a configuration file.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config file {path}: {source}. Check the path (presets live in config/model/).")]
+    #[error("cannot read config file {path}: {source}. Check the path (presets live in config/model/, config/train/ and config/node/).")]
     Read { path: PathBuf, source: std::io::Error },
     #[error("config file {path} is not valid YAML for this section: {source}")]
     Parse { path: PathBuf, source: serde_yaml::Error },
