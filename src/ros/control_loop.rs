@@ -150,6 +150,7 @@ impl<'a> ControlLoop<'a> {
                 s.last_error = msg;
                 self.scheduler = None;
                 self.in_flight = false;
+                self.delayed.clear();
                 self.planned_version = 0;
                 self.tracking_fault_version = None;
                 self.window_failing_since = None;
