@@ -335,6 +335,9 @@ impl ModelConfig {
         if d.clip_sample_range <= 0.0 {
             return Err(invalid(origin, "diffusion.clip_sample_range", d.clip_sample_range, "must be > 0"));
         }
+        if !(0.0..=1.0).contains(&d.prefix_conditioning) {
+            return Err(invalid(origin, "diffusion.prefix_conditioning", d.prefix_conditioning, "must be a fraction in 0..=1 (0: off)"));
+        }
         Ok(())
     }
 }
@@ -353,6 +356,14 @@ mod tests {
         let c = ModelConfig { horizon: 18, action_horizon: 4, ..Default::default() };
         let msg = c.validate("x.yaml").unwrap_err().to_string();
         assert!(msg.contains("x.yaml") && msg.contains("`horizon` = 18") && msg.contains("divisible by"), "{msg}");
+    }
+
+    #[test]
+    fn prefix_conditioning_is_a_fraction() {
+        let mut c = ModelConfig::default();
+        c.diffusion.prefix_conditioning = 1.5;
+        let msg = c.validate("x.yaml").unwrap_err().to_string();
+        assert!(msg.contains("diffusion.prefix_conditioning") && msg.contains("0..=1"), "{msg}");
     }
 
     #[test]
