@@ -73,7 +73,8 @@ mod tests {
         assert_eq!(p.frozen_steps, 2);
         assert_eq!(p.overlap_steps, 2);
         assert!((p.actions[0][0] - 3.0).abs() < 1e-9 && (p.actions[4][0] - 7.0).abs() < 1e-9);
-        assert_eq!(&p.weights[..6], &[1.0, 1.0, 2.0 / 3.0, 1.0 / 3.0, 0.0, 0.0]);
+        let want = [1.0, 1.0, 2.0 / 3.0, 1.0 / 3.0, 0.0, 0.0];
+        assert!(p.weights[..6].iter().zip(want).all(|(w, x)| (w - x).abs() < 1e-12), "{:?}", p.weights);
         assert!(p.weights[5..].iter().all(|&w| w == 0.0), "past the executing chunk's end nothing is known");
     }
 }
