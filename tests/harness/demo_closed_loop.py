@@ -158,7 +158,7 @@ def main():
     ap.add_argument("--instruction", action="append", nargs=2, metavar=("TASK", "TEXT"), help="replaces the default three (repeatable)")
     args = ap.parse_args()
     args.checkpoint = pathlib.Path(args.checkpoint).resolve()  # the node runs from the repository root
-    out = pathlib.Path(args.out)
+    out = pathlib.Path(args.out).resolve()  # the sim runs in tests/harness: give it absolute paths
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain))
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
