@@ -234,7 +234,7 @@ impl PlayFusionPolicy {
             let steps = self.scheduler.timesteps(sampler, inference_steps);
             let known = inpainting.map(|p| self.action_normalizer.normalize(&p.actions.to_kind(Kind::Float)));
             // A policy trained with prefix conditioning reads its frozen steps clean at every step.
-            let clean = (self.config.diffusion.prefix_conditioning > 0.0).then_some(()).and(inpainting).map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
+            let clean = inpainting.filter(|_| self.config.diffusion.prefix_conditioning > 0.0).map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {

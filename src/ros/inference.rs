@@ -147,7 +147,10 @@ impl Planner {
             }
             Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()), // one regression: nothing to inpaint
         };
-        let inpainted = matches!(self.policy, Served::PlayFusion(_));
+        let (frozen_steps, overlap_steps) = match (&self.policy, &r.prefix) {
+            (Served::PlayFusion(_), Some(p)) => (p.frozen_steps, p.overlap_steps),
+            _ => (0, 0),
+        };
         let actions = actions.get(0).to_kind(Kind::Double);
         let rows: Vec<Vec<f64>> = (0..c.horizon).map(|k| Vec::<f64>::try_from(&actions.get(k)).unwrap_or_default()).collect();
         Ok(Outcome::Planned(Plan {
@@ -157,8 +160,8 @@ impl Planner {
             unet_codes,
             inference_ms: t0.elapsed().as_secs_f64() * 1e3,
             nearest,
-            frozen_steps: inpainted.then(|| r.prefix.as_ref().map_or(0, |p| p.frozen_steps)).unwrap_or(0),
-            overlap_steps: inpainted.then(|| r.prefix.as_ref().map_or(0, |p| p.overlap_steps)).unwrap_or(0),
+            frozen_steps,
+            overlap_steps,
         }))
     }
 }
