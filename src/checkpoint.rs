@@ -6,6 +6,7 @@
 
 use crate::config::{ConfigError, ModelConfig};
 use crate::model::baselines::GcbcPolicy;
+use crate::model::completion::CompletionDetector;
 use crate::model::normalizer::LimitsNormalizer;
 use crate::model::policy::PlayFusionPolicy;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -26,8 +27,8 @@ pub enum CheckpointError {
     Write { path: PathBuf, reason: String },
     #[error("checkpoint {path} is not a valid safetensors file ({reason}); it may be truncated or corrupt: re-copy or re-train it")]
     Corrupt { path: PathBuf, reason: String },
-    #[error("{path} is a safetensors file but not a playfusion policy (metadata `format` is {found:?}, expected {FORMAT:?})")]
-    NotAPolicy { path: PathBuf, found: Option<String> },
+    #[error("{path} is a safetensors file but not a {expected} file (metadata `format` is {found:?}); check which file you passed")]
+    NotAPolicy { path: PathBuf, found: Option<String>, expected: &'static str },
     #[error("checkpoint {path} has format version {found}; this build reads version {FORMAT_VERSION}. Re-export it with a matching playfusion")]
     Version { path: PathBuf, found: String },
     #[error("checkpoint {path}: metadata `{key}` is {reason}")]
@@ -152,11 +153,11 @@ fn read_metadata(bytes: &[u8], path: &Path) -> Result<HashMap<String, String>, C
     read_metadata_of(bytes, path, FORMAT)
 }
 
-fn read_metadata_of(bytes: &[u8], path: &Path, format: &str) -> Result<HashMap<String, String>, CheckpointError> {
+fn read_metadata_of(bytes: &[u8], path: &Path, format: &'static str) -> Result<HashMap<String, String>, CheckpointError> {
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     let meta = header.metadata().clone().unwrap_or_default();
     if meta.get("format").map(String::as_str) != Some(format) {
-        return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned() });
+        return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned(), expected: format });
     }
     let version = metadata_field(&meta, path, "format_version")?;
     if version != FORMAT_VERSION.to_string() {
@@ -237,6 +238,40 @@ fn load_gcbc(bytes: &[u8], path: &Path, device: Device) -> Result<GcbcPolicy, Ch
     check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
     fill_variables(&policy.vs.variables(), &tensors, path, device)?;
     Ok(policy)
+}
+
+/// Format of completion detectors (model/completion.rs).
+pub const COMPLETION_FORMAT: &str = "playfusion-completion";
+
+/// Writes a completion detector: its weights, model config, state normaliser, head width, and
+/// `report` (what training measured, JSON) for `playfusion inspect-checkpoint` and the node's log.
+pub fn save_completion(d: &CompletionDetector, report: &serde_json::Value, path: &Path) -> Result<(), CheckpointError> {
+    let mut metadata = HashMap::new();
+    metadata.insert("format".to_string(), COMPLETION_FORMAT.to_string());
+    metadata.insert("format_version".to_string(), FORMAT_VERSION.to_string());
+    metadata.insert("model_config".to_string(), meta_json(&d.config));
+    metadata.insert("state_normalizer".to_string(), meta_json(&d.conditioning.state_normalizer));
+    metadata.insert("hidden_dim".to_string(), d.hidden_dim.to_string());
+    metadata.insert("language_model".to_string(), LANGUAGE_MODEL.to_string());
+    metadata.insert("report".to_string(), report.to_string());
+    let variables: BTreeMap<String, Tensor> = d.vs.variables().into_iter().collect();
+    write_tensors(&variables, metadata, path)
+}
+
+/// Loads a completion detector with the same checks as a policy; also returns its training report.
+pub fn load_completion(path: &Path, device: Device) -> Result<(CompletionDetector, serde_json::Value), CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
+    let meta = read_metadata_of(&bytes, path, COMPLETION_FORMAT)?;
+    let config: ModelConfig = parse_json(&meta, path, "model_config")?;
+    config.validate(&path.display().to_string()).map_err(|source| CheckpointError::Config { path: path.into(), source })?;
+    let hidden_dim: i64 = parse_json(&meta, path, "hidden_dim")?;
+    let tensors = SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
+    let mut d = CompletionDetector::new(&config, hidden_dim, device);
+    d.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
+    check_normalizer(&d.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
+    fill_variables(&d.vs.variables(), &tensors, path, device)?;
+    let report = meta.get("report").and_then(|r| serde_json::from_str(r).ok()).unwrap_or(serde_json::Value::Null);
+    Ok((d, report))
 }
 
 /// Copies every model variable from the file, checking names, shapes and dtypes both ways.

@@ -111,6 +111,10 @@ enum Command {
         /// Policy checkpoint (.safetensors).
         #[arg(long)]
         checkpoint: PathBuf,
+        /// Completion detector (`playfusion train-completion`): compound instructions ("A, then B")
+        /// run one step at a time, moving on when the detector sees the step done.
+        #[arg(long)]
+        completion_detector: Option<PathBuf>,
         /// Stop after this many seconds (for tests and benchmarks).
         #[arg(long)]
         run_for_s: Option<f64>,
@@ -148,6 +152,57 @@ enum Command {
         #[arg(long)]
         model_dir: Option<PathBuf>,
         /// Print the run summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Train the completion detector beside a policy: p(done | images, joint state, instruction), from
+    /// the dataset's hindsight annotations. The node (`completion_detector` parameter) uses it to run
+    /// compound instructions ("A, then B") one step at a time and to report when a task looks done.
+    TrainCompletion {
+        /// The policy checkpoint it serves beside (its inputs, warm start and validation split).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Imported dataset folder (the policy's training data).
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Detector file to write (default: <checkpoint stem>.completion.safetensors beside it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, default_value_t = 3000)]
+        steps: i64,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        #[arg(long, default_value_t = 3e-4)]
+        learning_rate: f64,
+        #[arg(long, default_value_t = 256)]
+        hidden_dim: i64,
+        /// Seconds before a segment's end left unlabelled (the completion moment is fuzzy).
+        #[arg(long, default_value_t = 0.5)]
+        margin_s: f64,
+        /// Label every N-th step of each recording.
+        #[arg(long, default_value_t = 2)]
+        stride: usize,
+        /// Share of the not-done half of each batch drawn from hard pairs (nearly done, or just after
+        /// another task finished).
+        #[arg(long, default_value_t = 0.5)]
+        hard_fraction: f64,
+        /// Fraction of recordings held out; with the policy's seed this is the policy's split.
+        #[arg(long, default_value_t = 0.05)]
+        validation_fraction: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// The node's rule, used to score held-out segments: p >= threshold ...
+        #[arg(long, default_value_t = 0.5)]
+        threshold: f64,
+        /// ... this many decisions in a row.
+        #[arg(long, default_value_t = 3)]
+        confirmations: usize,
+        /// Continue from this detector instead of a fresh one (with --steps 0: only score it).
+        #[arg(long)]
+        init: Option<PathBuf>,
+        #[arg(long)]
+        model_dir: Option<PathBuf>,
+        /// Print the report as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -261,10 +316,10 @@ fn main() -> anyhow::Result<()> {
             }
         }
         Command::Embed { text, model_dir, checkpoint, json } => embed::run(&text, model_dir.as_deref(), checkpoint.as_deref(), json)?,
-        Command::Serve { config, checkpoint, run_for_s, stats_json, ros_args } => {
+        Command::Serve { config, checkpoint, completion_detector, run_for_s, stats_json, ros_args } => {
             let node_config = playfusion::ros::node_config::NodeConfig::from_yaml_file(&config)?;
             let ros_args = playfusion::ros::node::RosArgs::parse(&ros_args)?;
-            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, ros_args, run_for_s, stats_json })?;
+            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, completion_detector, ros_args, run_for_s, stats_json })?;
         }
         Command::Dataset { command: DatasetCommand::Inspect { bags, annotations, json } } => {
             let reports = bags.iter().map(|b| playfusion::data::inspect::inspect(b)).collect::<Result<Vec<_>, _>>()?;
@@ -324,6 +379,26 @@ fn main() -> anyhow::Result<()> {
                 println!("{} of {} steps in {:.0} s ({:.0} samples/s median); last checkpoint {}", s.steps_done, s.steps_total, s.wall_s, s.samples_per_s_median.unwrap_or(0.0), s.last_checkpoint.display());
                 if let (Some(u), Some(l)) = (s.untrained, s.last) {
                     println!("held-out open-loop RMS: {:.4} rad untrained -> {:.4} rad now (best {:.4} at step {})", u.action_rmse_rad, l.action_rmse_rad, s.best_val_action_rmse_rad.unwrap_or(f64::NAN), s.best_step.unwrap_or(0));
+                }
+            }
+        }
+        Command::TrainCompletion { checkpoint, dataset, out, steps, batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, seed, threshold, confirmations, init, model_dir, json } => {
+            anyhow::ensure!((0.0..=1.0).contains(&hard_fraction), "--hard-fraction {hard_fraction}: a share in [0, 1]");
+            anyhow::ensure!(steps >= 0 && batch >= 2, "--steps must be at least 0 and --batch at least 2");
+            anyhow::ensure!((0.0..1.0).contains(&threshold), "--threshold {threshold}: a probability in [0, 1)");
+            let out = out.unwrap_or_else(|| playfusion::train::completion::default_out(&checkpoint));
+            let o = playfusion::train::completion::CompletionOptions {
+                checkpoint, dataset, out: out.clone(), steps, batch_size: batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, seed, threshold, confirmations, init, language_model_dir: model_dir, device: tch::Device::cuda_if_available(),
+            };
+            let r = playfusion::train::completion::train_completion(&o)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                let (p, s) = (&r.held_out_pairs, &r.held_out_segments);
+                println!("{}: {} steps in {:.0} s", out.display(), r.steps, r.wall_s);
+                println!("  held-out pairs ({}): accuracy {:.3}, precision {:.3}, recall {:.3}", p.pairs, p.accuracy, p.precision, p.recall);
+                for s in std::iter::once(s).chain(&r.held_out_sweep) {
+                    println!("  held-out segments ({}), p >= {} for {} decisions: on time {}, early {}, missed {}; median delay {}", s.segments, s.threshold, s.confirmations, s.on_time, s.early, s.missed, s.median_delay_s.map_or("-".into(), |d| format!("{d:.2} s")));
                 }
             }
         }

@@ -28,3 +28,11 @@ uint32 overlap_steps
 # made at the next tick, and the largest step between ticks within this chunk's own reference.
 float64 seam_discontinuity_rad
 float64 within_chunk_step_rad
+# Which step of the instruction this chunk executes. With a completion detector (serve
+# --completion-detector) a compound instruction ("A, then B") runs one step at a time: step is 0-based of
+# steps, step_instruction the step's own text, done_probability the detector's p(done) of that step on
+# this chunk's observation. Without a detector: step 0 of 1, the whole instruction, NaN.
+uint32 step
+uint32 steps
+string step_instruction
+float64 done_probability

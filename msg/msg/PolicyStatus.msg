@@ -32,3 +32,11 @@ string last_error
 # until the planner has seen the instruction).
 string nearest_instruction
 float64 instruction_similarity
+# Which step of the instruction the latest chunk executes. With a completion detector (serve
+# --completion-detector) a compound instruction ("A, then B") runs one step at a time: step is 0-based of
+# steps, step_instruction the step's own text, done_probability the detector's p(done) of that step on
+# the latest chunk's observation. Without a detector: step 0 of 1, the whole instruction, NaN (and 0 of 0 before any plan).
+uint32 step
+uint32 steps
+string step_instruction
+float64 done_probability

@@ -3,11 +3,13 @@
 //! Out: losses for training and chunks of H actions in robot units for serving. Knows nothing of ROS.
 
 pub mod baselines;
+pub mod completion;
 pub mod conditioning;
 pub mod diffusion;
 pub mod embedding_cache;
 pub mod inpainting;
 pub mod instruction_index;
+pub mod instruction_plan;
 pub mod language_goal;
 pub mod normalizer;
 pub mod policy;

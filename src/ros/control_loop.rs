@@ -125,13 +125,13 @@ impl<'a> ControlLoop<'a> {
         } else {
             self.state = NodeState::WaitingForClock;
         }
-        let report = self.reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone()));
+        let report = self.reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone()));
         drop(guard);
         if control_tick && self.io.clock.started() {
             self.command(now);
         }
-        if let Some((counters, last_error, instruction, nearest)) = report {
-            let snap = Snapshot { now, state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
+        if let Some((counters, last_error, instruction, nearest, progress)) = report {
+            let snap = Snapshot { now, state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), progress: progress.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
             if self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap) {
                 shared.lock().expect("state lock").statuses_without_loopback += 1;
             }
@@ -191,6 +191,7 @@ impl<'a> ControlLoop<'a> {
             }
             Ok(Outcome::Planned(plan)) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
                 s.nearest = plan.nearest.clone();
+                s.progress = Some(plan.progress.clone());
                 // On the node's clock (sim time under use_sim_time), which is what re-planning is timed on.
                 self.latency_s = 0.8 * self.latency_s + 0.2 * (now - self.submitted_at).max(plan.inference_ms / 1e3);
                 self.last_inference_ms = plan.inference_ms;
@@ -427,10 +428,10 @@ impl<'a> ControlLoop<'a> {
             self.state = NodeState::Holding;
         }
         let s = self.io.shared.lock().expect("state lock");
-        let (counters, last_error, instruction, nearest) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone());
+        let (counters, last_error, instruction, nearest, progress) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone());
         drop(s);
         self.reporter.force_due();
-        let snap = Snapshot { now: self.io.clock.now_s(), state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
+        let snap = Snapshot { now: self.io.clock.now_s(), state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), progress: progress.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
         self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap);
     }
 }

@@ -2,7 +2,9 @@
 //! and the sentence encoder (tch tensors are not Sync), takes planning requests from a latest-wins slot
 //! (a newer request replaces one not yet served, so the planner never falls behind), and returns timed
 //! chunks with their codes and inference time. An instruction farther from every training instruction
-//! than `min_similarity` (cosine, all-MiniLM-L6-v2) is refused instead of planned.
+//! than `min_similarity` (cosine, all-MiniLM-L6-v2) is refused instead of planned. With a completion
+//! detector, a compound instruction ("A, then B") is planned one step at a time: each request first
+//! asks the detector whether the current step is done, and moves the plan on when its rule fires.
 
 use crate::config::SamplerKind;
 use crate::control::observation::ObservationWindow;
@@ -14,6 +16,8 @@ use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::{InstructionIndex, Nearest};
 use crate::checkpoint::Served;
 use crate::model::sentence_encoder::SentenceEncoder;
+use crate::model::completion::{CompletionDetector, CompletionRule};
+use crate::model::instruction_plan::StepPlan;
 use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::Instant;
 use tch::{Kind, Tensor};
@@ -37,6 +41,24 @@ pub struct Plan {
     /// Steps sampled equal to the executing chunk, and guided toward it after those (inpainting).
     pub frozen_steps: usize,
     pub overlap_steps: usize,
+    pub progress: StepProgress,
+}
+
+/// Which step of the instruction this chunk executes, and the detector's view of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepProgress {
+    /// 0-based; the instruction has `steps` steps (1 without a completion detector).
+    pub step: usize,
+    pub steps: usize,
+    pub step_instruction: String,
+    /// p(done) of this step from the completion detector; NaN without one.
+    pub done_probability: f64,
+}
+
+/// The completion detector and the rule the node applies to it (`completion` block of the node config).
+pub struct Completion {
+    pub detector: CompletionDetector,
+    pub rule: CompletionRule,
 }
 
 /// An instruction the planner will not execute: too far from everything the policy was trained on.
@@ -111,6 +133,10 @@ pub struct Planner {
     pub index: InstructionIndex,
     /// Instructions whose nearest training instruction is less similar than this are refused.
     pub min_similarity: f64,
+    /// With a detector, compound instructions run one step at a time (model/instruction_plan.rs).
+    pub completion: Option<Completion>,
+    /// The steps of the instruction being executed (with a detector).
+    pub step_plan: Option<StepPlan>,
 }
 
 impl Planner {
@@ -118,27 +144,14 @@ impl Planner {
     pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Outcome> {
         let t0 = Instant::now();
         let c = self.policy.config().clone();
-        let embedding = cache.get_or_embed(&self.encoder, &r.instruction)?;
+        let mut obs = observation(&c, &r.window, &[]);
+        let progress = self.step_progress(r, &mut obs, cache)?;
+        let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
         let nearest = self.index.nearest(&embedding);
         if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
             return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), nearest: n.clone(), min_similarity: self.min_similarity }));
         }
-        let to = r.window.states.len() as i64;
-        let images = c
-            .cameras
-            .iter()
-            .zip(&r.window.images)
-            .map(|(cam, frames)| {
-                let flat: Vec<u8> = frames.concat();
-                Tensor::from_slice(&flat).view([1, to, cam.height, cam.width, 3]).permute([0, 1, 4, 2, 3]).to_kind(Kind::Float) / 255.0
-            })
-            .collect();
-        let state: Vec<f32> = r.window.states.iter().flatten().map(|&x| x as f32).collect();
-        let obs = Observation {
-            images,
-            state: Tensor::from_slice(&state).view([1, to, c.state_dim]),
-            instruction: Tensor::from_slice(&embedding).unsqueeze(0),
-        };
+        obs.instruction = Tensor::from_slice(&embedding).unsqueeze(0);
         let (actions, language_code, unet_codes) = match &mut self.policy {
             Served::PlayFusion(p) => {
                 let inpainting = r.prefix.as_ref().map(|x| Inpainting::from_rows(&x.actions, &x.weights, p.device()));
@@ -162,8 +175,45 @@ impl Planner {
             nearest,
             frozen_steps,
             overlap_steps,
+            progress,
         }))
     }
+
+    /// The step of `r.instruction` to execute now. With a detector: the current step's p(done) on this
+    /// observation decides whether the plan moves on (and the new step is what gets planned).
+    fn step_progress(&mut self, r: &Request, obs: &mut Observation, cache: &mut EmbeddingCache) -> anyhow::Result<StepProgress> {
+        let Some(completion) = self.completion.as_mut() else {
+            return Ok(StepProgress { step: 0, steps: 1, step_instruction: r.instruction.clone(), done_probability: f64::NAN });
+        };
+        let plan = match self.step_plan.as_mut() {
+            Some(p) if p.instruction == r.instruction => p,
+            _ => self.step_plan.insert(StepPlan::new(&r.instruction, completion.rule)),
+        };
+        obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
+        let mut p = completion.detector.probability(obs)[0];
+        if plan.observe(p) {
+            tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}", plan.current, plan.steps.len(), plan.step());
+            obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
+            p = completion.detector.probability(obs)[0];
+        }
+        Ok(StepProgress { step: plan.current, steps: plan.steps.len(), step_instruction: plan.step().to_string(), done_probability: p })
+    }
+}
+
+/// The observation tensors of a window, with `embedding` as the instruction (filled in later if empty).
+fn observation(c: &crate::config::ModelConfig, window: &ObservationWindow, embedding: &[f32]) -> Observation {
+    let to = window.states.len() as i64;
+    let images = c
+        .cameras
+        .iter()
+        .zip(&window.images)
+        .map(|(cam, frames)| {
+            let flat: Vec<u8> = frames.concat();
+            Tensor::from_slice(&flat).view([1, to, cam.height, cam.width, 3]).permute([0, 1, 4, 2, 3]).to_kind(Kind::Float) / 255.0
+        })
+        .collect();
+    let state: Vec<f32> = window.states.iter().flatten().map(|&x| x as f32).collect();
+    Observation { images, state: Tensor::from_slice(&state).view([1, to, c.state_dim]), instruction: Tensor::from_slice(embedding).unsqueeze(0) }
 }
 
 /// Fault injection for the node's exit tests (tests/harness/test_node_exits.py):

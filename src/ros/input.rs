@@ -102,6 +102,7 @@ pub fn spawn(subs: Subscriptions, names: TopicNames, shared: Arc<Mutex<Shared>>,
                     s.instruction = Some(text);
                     s.instruction_version += 1;
                     s.nearest = None;
+                    s.progress = None;
                 }
                 Ok(Err(e)) => s.reject(Input::Instruction, format!("{}: {e}; instruction dropped", names.instruction)),
                 Err(e) => {

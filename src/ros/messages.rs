@@ -145,6 +145,10 @@ pub struct ActionChunk {
     pub overlap_steps: u32,
     pub seam_discontinuity_rad: f64,
     pub within_chunk_step_rad: f64,
+    pub step: u32,
+    pub steps: u32,
+    pub step_instruction: String,
+    pub done_probability: f64,
 }
 impl Message for ActionChunk {}
 
@@ -165,6 +169,10 @@ pub struct PolicyStatus {
     pub last_error: String,
     pub nearest_instruction: String,
     pub instruction_similarity: f64,
+    pub step: u32,
+    pub steps: u32,
+    pub step_instruction: String,
+    pub done_probability: f64,
 }
 impl Message for PolicyStatus {}
 

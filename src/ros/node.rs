@@ -21,7 +21,7 @@ use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -58,6 +58,8 @@ pub struct ServeOptions {
     pub config: NodeConfig,
     pub config_path: PathBuf,
     pub checkpoint: PathBuf,
+    /// A completion detector (`playfusion train-completion`) to run compound instructions step by step.
+    pub completion_detector: Option<PathBuf>,
     pub ros_args: RosArgs,
     /// Stop after this long (tests and benchmarks); None runs until SIGINT / SIGTERM.
     pub run_for_s: Option<f64>,
@@ -101,6 +103,18 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
     }
 }
 
+/// Loads a completion detector and checks that it reads the policy's observations.
+fn load_completion(path: &Path, model: &crate::config::ModelConfig, rule: crate::model::completion::CompletionRule) -> anyhow::Result<inference::Completion> {
+    let (detector, report) = checkpoint::load_completion(path, tch::Device::Cpu)?;
+    let d = &detector.config;
+    if d.cameras != model.cameras || d.obs_horizon != model.obs_horizon || d.state_dim != model.state_dim || d.language.embedding_dim != model.language.embedding_dim {
+        anyhow::bail!("completion detector {} reads other observations than the policy (cameras, T_o, state or embedding size differ): train it beside this checkpoint with `playfusion train-completion --checkpoint ...`", path.display());
+    }
+    let segments = &report["held_out_segments"];
+    tracing::info!("completion detector {} (threshold {}, {} confirmations); held-out segments at training: {} on time, {} early, {} missed", path.display(), rule.threshold, rule.confirmations, segments["on_time"], segments["early"], segments["missed"]);
+    Ok(inference::Completion { detector, rule })
+}
+
 pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let mut cfg = opts.config.clone();
     if let Some(b) = opts.ros_args.use_sim_time {
@@ -128,6 +142,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
             cfg.arm_joint_names
         );
     }
+    let completion = opts.completion_detector.as_deref().map(|path| load_completion(path, &model, cfg.completion)).transpose()?;
     let encoder = SentenceEncoder::load(cfg.language_model_dir.as_deref(), tch::Device::Cpu)?;
     // Before any tensor work: more libtorch threads than free cores makes OpenMP spin against the
     // other processes (the start-up embedding below took 6.2 s with 2 threads beside a trainer and the
@@ -224,7 +239,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
 
     let slot = Arc::new(RequestSlot::default());
     let (plan_tx, plan_rx) = mpsc::channel();
-    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity };
+    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity, completion, step_plan: None };
     let worker = inference::spawn(planner, slot.clone(), plan_tx);
 
     if cfg.realtime_priority > 0 {

@@ -6,6 +6,7 @@ use crate::control::limits::ArmLimits;
 use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
 use crate::control::tracking_monitor::TrackingConfig;
+use crate::model::completion::CompletionRule;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -140,6 +141,9 @@ pub struct NodeConfig {
     /// or an rtprio limit; without it the node warns once and runs at normal priority.
     pub realtime_priority: i32,
     pub scheduler: SchedulerConfig,
+    /// How the completion detector (`serve --completion-detector`) decides that a step of a compound
+    /// instruction is done; unused without a detector.
+    pub completion: CompletionRule,
 }
 
 impl Default for NodeConfig {
@@ -178,6 +182,7 @@ impl Default for NodeConfig {
             inference_threads: 1,
             realtime_priority: 80,
             scheduler: SchedulerConfig::default(),
+            completion: CompletionRule::default(),
         }
     }
 }
@@ -253,6 +258,12 @@ impl NodeConfig {
         }
         if self.stop_words.iter().all(|w| w.trim().is_empty()) {
             return Err(bad("stop_words", format!("{:?}", self.stop_words), "must list at least one word (default: stop, halt, freeze)"));
+        }
+        if !(self.completion.threshold > 0.0 && self.completion.threshold < 1.0) {
+            return Err(bad("completion.threshold", self.completion.threshold.to_string(), "must be a probability strictly between 0 and 1"));
+        }
+        if !(1..=100).contains(&self.completion.confirmations) {
+            return Err(bad("completion.confirmations", self.completion.confirmations.to_string(), "must be in 1..=100 planning decisions"));
         }
         if self.inference_steps == 0 {
             return Err(bad("inference_steps", "0".into(), "must be >= 1"));

@@ -72,6 +72,10 @@ impl Outputs {
             overlap_steps: plan.overlap_steps as u32,
             seam_discontinuity_rad: seam.discontinuity_rad,
             within_chunk_step_rad: seam.within_chunk_step_rad,
+            step: plan.progress.step as u32,
+            steps: plan.progress.steps as u32,
+            step_instruction: plan.progress.step_instruction.clone(),
+            done_probability: plan.progress.done_probability,
         });
     }
 }

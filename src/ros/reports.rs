@@ -80,6 +80,8 @@ pub struct Snapshot<'a> {
     pub instruction: Option<&'a str>,
     /// The instruction's nearest training instruction, once the planner has seen it.
     pub nearest: Option<&'a crate::model::instruction_index::Nearest>,
+    /// The step the latest chunk executes (None before any plan of this instruction).
+    pub progress: Option<&'a super::inference::StepProgress>,
     pub counters: &'a Counters,
     pub last_error: &'a str,
     pub last_inference_ms: f64,
@@ -150,6 +152,10 @@ impl Reporter {
                 last_error: r.last_error.into(),
                 nearest_instruction: r.nearest.map_or_else(String::new, |n| n.instruction.clone()),
                 instruction_similarity: r.nearest.map_or(f64::NAN, |n| n.cosine_similarity),
+                step: r.progress.map_or(0, |p| p.step as u32),
+                steps: r.progress.map_or(0, |p| p.steps as u32),
+                step_instruction: r.progress.map_or_else(String::new, |p| p.step_instruction.clone()),
+                done_probability: r.progress.map_or(f64::NAN, |p| p.done_probability),
             });
         }
         if wall >= self.next_diagnostics {

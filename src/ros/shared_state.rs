@@ -4,6 +4,7 @@
 
 use super::reports::Counters;
 use crate::control::observation::ObservationBuffer;
+use super::inference::StepProgress;
 use crate::model::instruction_index::Nearest;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -58,6 +59,8 @@ pub struct Shared {
     pub refused_version: Option<u64>,
     /// The current instruction's nearest training instruction, once the planner has seen it.
     pub nearest: Option<Nearest>,
+    /// The step of the instruction the latest chunk executes (inference.rs).
+    pub progress: Option<StepProgress>,
     pub counters: Counters,
     pub last_error: String,
     pub warn: WarnLimiter,
@@ -73,6 +76,7 @@ impl Shared {
             instruction_version: 0,
             refused_version: None,
             nearest: None,
+            progress: None,
             counters,
             last_error: String::new(),
             warn: WarnLimiter::new(warn_interval_s),

@@ -4,6 +4,7 @@
 //! metrics.rs (CSV and PNG) and run.rs (the loop) do the rest. The model never sees ROS or bags here:
 //! batches come from data/batch.rs.
 
+pub mod completion;
 pub mod config;
 pub mod ema;
 pub mod learner;

@@ -50,7 +50,7 @@ pub fn load(path: &Path, live: &mut Learner, shadow: &mut Learner, opt: &mut Opt
     let (meta, tensors) = checkpoint::read_tensors(path)?;
     let bad = |key: &str, reason: String| CheckpointError::Metadata { path: path.into(), key: key.into(), reason };
     if meta.get("format").map(String::as_str) != Some(FORMAT) {
-        return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned() });
+        return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned(), expected: FORMAT });
     }
     let progress: Progress = serde_json::from_str(meta.get("progress").ok_or_else(|| bad("progress", "missing".into()))?).map_err(|e| bad("progress", e.to_string()))?;
     for (prefix, model) in [("model", &*live), ("ema", &*shadow)] {

@@ -108,6 +108,7 @@ def main():
     v.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples: as the policy's play was rendered")
     v.add_argument("--seed", type=int, default=1000, help="resets are seeded seed + episode")
     v.add_argument("--blend", choices=["none", "linear", "ensemble", "inpaint"], help="the scheduler's blend mode (default: the node config's)")
+    v.add_argument("--completion-detector", help="serve with this completion detector: compound instructions run step by step")
     v.add_argument("--inference-delay-ms", type=float, help="hold each chunk this long before use (node clock): a slower robot computer")
     v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
     m = sub.add_parser("similarity", help="nearest-training-instruction similarity of held-out and unrelated instructions")

@@ -81,7 +81,8 @@ class Listener:
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
         stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
         self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": m.inference_ms, "language_code": m.language_code,
-                            "frozen_steps": m.frozen_steps, "seam_rad": m.seam_discontinuity_rad, "within_rad": m.within_chunk_step_rad})
+                            "frozen_steps": m.frozen_steps, "seam_rad": m.seam_discontinuity_rad, "within_rad": m.within_chunk_step_rad,
+                            "t_obs_s": stamp, "step": m.step, "steps": m.steps, "done_probability": m.done_probability})
 
     def reset(self):
         self.completed.clear()
@@ -132,7 +133,9 @@ def start_processes(index, args, out):
     if args.policy == "node":
         node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
         node_env.pop("LD_LIBRARY_PATH", None)
-        node = subprocess.Popen(["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)], cwd=ROOT, env=node_env,
+        serve = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)]
+        serve += ["--completion-detector", str(args.completion_detector)] if args.completion_detector else []
+        node = subprocess.Popen(serve, cwd=ROOT, env=node_env,
                                 stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
     return sim, node
 
@@ -173,6 +176,8 @@ def run_episode(ep, index, args, listener, out):
     chunks = listener.chunks
     codes = [c["language_code"] for c in chunks]
     later = chunks[1:]  # the first chunk of an episode meets a hold, not another chunk
+    # With a completion detector: when the node moved to each later step (the first chunk planned for it).
+    switches = [{"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)} for a, c in zip(chunks, chunks[1:]) if c["step"] != a["step"]]
     return {"index": index, "instruction": ep["instruction"], "tasks": ep["tasks"], "completed": names, "success": success,
             "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success,
             "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
@@ -182,7 +187,9 @@ def run_episode(ep, index, args, listener, out):
             "seam_rad_max": max((c["seam_rad"] for c in later), default=None), "seam_rad_median": _median([c["seam_rad"] for c in later]),
             "within_chunk_step_rad_max": max((c["within_rad"] for c in later), default=None),
             "frozen_steps_median": _median([c["frozen_steps"] for c in later]),
-            "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"), "sim_counts": sim_status.get("counts")}
+            "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"), "sim_counts": sim_status.get("counts"),
+            "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done], "step_switches": switches,
+            "steps": max((c["steps"] for c in chunks), default=None)}
 
 
 def confusion(results):
@@ -305,6 +312,10 @@ def run(args):
         args.checkpoint = pathlib.Path(args.checkpoint).resolve()  # the node runs from the repository root
         if not args.checkpoint.is_file():
             sys.exit(f"kitchen eval: no checkpoint at {args.checkpoint}")
+        if args.completion_detector:
+            args.completion_detector = pathlib.Path(args.completion_detector).resolve()
+            if not args.completion_detector.is_file():
+                sys.exit(f"kitchen eval: no completion detector at {args.completion_detector}")
     episodes = episodes_from(args.instructions, args.mode, args.episodes, args.tasks)
     if args.blend is not None or args.inference_delay_ms is not None:
         args.node_config = derived_node_config(args, out)
@@ -321,6 +332,8 @@ def run(args):
         rclpy.shutdown()
     summary = summarise(results, args.mode)
     label = "scripted experts" if args.policy == "expert" else str(args.checkpoint)
+    if args.policy == "node" and args.completion_detector:
+        label += f" + completion detector {args.completion_detector.name}"
     (out / "results.json").write_text(json.dumps({"summary": summary, "episodes": results, "policy": label}, indent=1))
     (out / "results.md").write_text(markdown(summary, label))
     print(markdown(summary, label))
