@@ -8,4 +8,4 @@ bash launch_scripts/bootstrap.sh
 source launch_scripts/env.sh
 cargo build --release --locked
 cargo test --release --locked
-python -m pytest -q tests/harness
+python -m pytest -q --durations=12 tests/harness

@@ -2,6 +2,8 @@
 //! reported as medians over repeated runs (the machine is shared and noisy), with peak resident memory.
 
 use crate::config::{ModelConfig, SamplerKind};
+use crate::model::conditioning::Observation;
+use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::optimizer::{Optimizer, OptimizerSettings};
 use crate::synthetic::SyntheticPlay;
@@ -20,6 +22,12 @@ pub struct BenchReport {
     pub ddpm_chunk_ms_median: f64,
     pub ddim_steps: usize,
     pub ddim_chunk_ms_median: f64,
+    /// DDIM with real-time chunking's inpainting (a quarter of the chunk frozen, a quarter guided),
+    /// timed alternately with plain DDIM so both see the same machine load.
+    pub ddim_inpainted_chunk_ms_median: f64,
+    pub ddim_plain_interleaved_ms_median: f64,
+    /// inpainted / plain, medians of the interleaved runs.
+    pub inpainting_overhead_ratio: f64,
     pub peak_rss_mib: f64,
 }
 
@@ -52,6 +60,29 @@ fn time_ms(f: impl FnOnce()) -> f64 {
 
 /// Measures `train_iters` AdamW steps at `batch` and `sample_iters` single-chunk samples per sampler
 /// (after one warm-up each).
+/// Medians of plain and inpainted DDIM chunks, alternating one of each per iteration.
+fn interleaved_inpainting(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize, device: Device) -> (f64, f64) {
+    let (h, d) = (policy.config.horizon as usize, &policy.config.diffusion);
+    let (sampler, steps) = (SamplerKind::Ddim, d.inference_steps);
+    let previous = policy.sample(obs, sampler, steps, Some(0)).expect("observation matches").actions.get(0).to_kind(tch::Kind::Double);
+    let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&previous.get(k)).unwrap_or_default()).collect();
+    let prefix = Inpainting::from_rows(&rows, &crate::control::prefix::weights(h, h / 4, h / 4), device);
+    let (mut plain, mut inpainted) = (Vec::new(), Vec::new());
+    for i in 0..=iters {
+        let a = time_ms(|| {
+            policy.sample(obs, sampler, steps, Some(i as i64)).expect("observation matches");
+        });
+        let b = time_ms(|| {
+            policy.sample_inpainted(obs, sampler, steps, Some(i as i64), Some(&prefix)).expect("prefix matches");
+        });
+        if i > 0 {
+            plain.push(a);
+            inpainted.push(b);
+        }
+    }
+    (median(&plain), median(&inpainted))
+}
+
 pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
     let play = SyntheticPlay::new(config, &["open the microwave", "turn on the light"], &[1, 1], 0, device);
     let mut policy = PlayFusionPolicy::new(config, device);
@@ -84,6 +115,7 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
     };
     let ddim = sample(SamplerKind::Ddim);
     let ddpm = sample(SamplerKind::Ddpm);
+    let (plain, inpainted) = interleaved_inpainting(&mut policy, &obs, sample_iters, device);
     BenchReport {
         preset: preset.to_string(),
         parameters: policy.parameter_count(),
@@ -95,6 +127,9 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
         ddpm_chunk_ms_median: ddpm,
         ddim_steps: d.inference_steps,
         ddim_chunk_ms_median: ddim,
+        ddim_inpainted_chunk_ms_median: inpainted,
+        ddim_plain_interleaved_ms_median: plain,
+        inpainting_overhead_ratio: inpainted / plain,
         peak_rss_mib: peak_rss_mib(),
     }
 }

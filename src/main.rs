@@ -189,10 +189,13 @@ enum Command {
         /// Fraction of recordings held out; with the policy's seed this is the policy's split.
         #[arg(long, default_value_t = 0.05)]
         validation_fraction: f64,
+        /// Hold out these recordings by name instead (e.g. the policy's validation.recordings).
+        #[arg(long, num_args = 1..)]
+        held_out: Vec<String>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// The node's rule, used to score held-out segments: p >= threshold ...
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(long, default_value_t = 0.9)]
         threshold: f64,
         /// ... this many decisions in a row.
         #[arg(long, default_value_t = 3)]
@@ -300,6 +303,7 @@ fn main() -> anyhow::Result<()> {
                 println!("  train step, batch {}: median {:.1} ms over {} steps", r.train_batch, r.train_step_ms_median, r.train_step_ms.len());
                 println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
                 println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
+                println!("  one chunk, DDIM {} with inpainting: median {:.1} ms against {:.1} ms plain, interleaved ({:.2}x)", r.ddim_steps, r.ddim_inpainted_chunk_ms_median, r.ddim_plain_interleaved_ms_median, r.inpainting_overhead_ratio);
                 println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
             }
         }
@@ -382,13 +386,13 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        Command::TrainCompletion { checkpoint, dataset, out, steps, batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, seed, threshold, confirmations, init, model_dir, json } => {
+        Command::TrainCompletion { checkpoint, dataset, out, steps, batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, held_out, seed, threshold, confirmations, init, model_dir, json } => {
             anyhow::ensure!((0.0..=1.0).contains(&hard_fraction), "--hard-fraction {hard_fraction}: a share in [0, 1]");
             anyhow::ensure!(steps >= 0 && batch >= 2, "--steps must be at least 0 and --batch at least 2");
             anyhow::ensure!((0.0..1.0).contains(&threshold), "--threshold {threshold}: a probability in [0, 1)");
             let out = out.unwrap_or_else(|| playfusion::train::completion::default_out(&checkpoint));
             let o = playfusion::train::completion::CompletionOptions {
-                checkpoint, dataset, out: out.clone(), steps, batch_size: batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, seed, threshold, confirmations, init, language_model_dir: model_dir, device: tch::Device::cuda_if_available(),
+                checkpoint, dataset, out: out.clone(), steps, batch_size: batch, learning_rate, hidden_dim, margin_s, stride, hard_fraction, validation_fraction, held_out, seed, threshold, confirmations, init, language_model_dir: model_dir, device: tch::Device::cuda_if_available(),
             };
             let r = playfusion::train::completion::train_completion(&o)?;
             if json {

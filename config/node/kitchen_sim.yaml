@@ -27,6 +27,9 @@ replan_margin_ms: 30            # added to the measured inference latency when s
 inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
 max_instruction_bytes: 1024
 min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
+completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (README "Sequences")
+  threshold: 0.9                   # the detector's p(done) at or above this ...
+  confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
 stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
 max_future_stamp_ms: 200        # sim time runs up to 3x wall time, so a state can arrive 60 ms (sim) ahead of the last /clock
 max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -89,7 +89,7 @@ impl CompletionDetector {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CompletionRule {
-    /// p(done) at or above this counts as done (0.7: README "Sequences" gives the held-out sweep).
+    /// p(done) at or above this counts as done (README "Sequences" gives the held-out sweep behind 0.9).
     pub threshold: f64,
     /// Decisions in a row at or above the threshold before the step counts as done.
     pub confirmations: usize,
@@ -97,7 +97,7 @@ pub struct CompletionRule {
 
 impl Default for CompletionRule {
     fn default() -> Self {
-        Self { threshold: 0.7, confirmations: 3 }
+        Self { threshold: 0.9, confirmations: 3 }
     }
 }
 

@@ -43,6 +43,8 @@ pub struct CompletionOptions {
     /// Share of the not-done half of a batch drawn from the hard pairs (see `Pairs`).
     pub hard_fraction: f64,
     pub validation_fraction: f64,
+    /// Recordings to hold out by name (instead of `validation_fraction` of them).
+    pub held_out: Vec<String>,
     pub seed: u64,
     /// The node's rule, used to score held-out segments.
     pub threshold: f64,
@@ -63,6 +65,9 @@ pub struct PairScores {
     pub precision: f64,
     /// Of the done pairs, the fraction called done.
     pub recall: f64,
+    /// Mean p(done) over the done and over the not-done pairs (threshold-free separation).
+    pub mean_p_done: f64,
+    pub mean_p_not_done: f64,
 }
 
 /// Held-out per-segment scores under one rule, from 2 s before the attempt to 3 s after its end.
@@ -162,6 +167,8 @@ fn score_pairs(detector: &mut CompletionDetector, builder: &BatchBuilder, done: 
         accuracy: (tp + pn.len() - fp) as f64 / total.max(1) as f64,
         precision: tp as f64 / (tp + fp).max(1) as f64,
         recall: tp as f64 / pd.len().max(1) as f64,
+        mean_p_done: pd.iter().sum::<f64>() / pd.len().max(1) as f64,
+        mean_p_not_done: pn.iter().sum::<f64>() / pn.len().max(1) as f64,
     }
 }
 
@@ -246,7 +253,7 @@ fn traces(spans: &[Span], threshold: f64, confirmations: usize, margin_steps: us
 pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionReport> {
     let started = Instant::now();
     let model = checkpoint::read_config(&o.checkpoint).or_else(|_| checkpoint::load_served(&o.checkpoint, Device::Cpu).map(|s| s.config().clone())).with_context(|| format!("reading the policy {}", o.checkpoint.display()))?;
-    let set = PlaySet::open(&o.dataset, &model, &[], o.validation_fraction, o.seed)?;
+    let set = PlaySet::open(&o.dataset, &model, &o.held_out, o.validation_fraction, o.seed)?;
     let held: Vec<usize> = (0..set.episodes.len()).filter(|&i| set.held_out_recordings.contains(&set.index.episodes[i])).collect();
     let train: Vec<usize> = (0..set.episodes.len()).filter(|i| !held.contains(i)).collect();
     let margin = (o.margin_s / model.dt_s).round() as usize;

@@ -5,6 +5,7 @@
   sim                                the simulator as an rclpy robot node (see sim_node.py)
   eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
   bundle    --checkpoint FILE ...    a checkpoint as config/policies/kitchen.safetensors with its provenance
+  bundle-detector --detector FILE ... a completion detector as config/policies/kitchen.completion.safetensors
   curve     --point METHOD STEP DIR  closed-loop success against training steps (PNG)
   table     --row METHOD SINGLE SEQ  the comparison as a Markdown table
   similarity --checkpoint FILE       where min_instruction_similarity separates paraphrases from other requests
@@ -124,6 +125,11 @@ def main():
     b.add_argument("--eval-sequence", help="kitchen eval --mode sequence output folder")
     b.add_argument("--name", default="kitchen")
     b.add_argument("--guard-timeout-s", type=float, default=30.0)
+    bd = sub.add_parser("bundle-detector", help="a completion detector beside the bundled policy, with its training report and sequence results")
+    bd.add_argument("--detector", required=True, help="playfusion train-completion output")
+    bd.add_argument("--eval-sequence", required=True, help="kitchen eval --mode sequence --completion-detector output folder")
+    bd.add_argument("--train-command", required=True, help="the train-completion command that made it (recorded in the card)")
+    bd.add_argument("--name", default="kitchen")
     c = sub.add_parser("curve", help="closed-loop success against training steps (PNG + JSON)")
     c.add_argument("--point", nargs=3, action="append", required=True, metavar=("METHOD", "STEP", "EVAL_DIR"))
     c.add_argument("--title", default="Franka Kitchen, single tasks from held-out instructions")
@@ -150,9 +156,10 @@ def main():
         cmd_generate(args)
     else:  # the other commands live in their own modules, imported only when used
         import importlib
-        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table"}.get(args.command, args.command)
+        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table", "bundle-detector": "bundle"}.get(args.command, args.command)
         mod = importlib.import_module(f".{module}", __package__)
-        (mod.merge if args.command == "merge" else mod.run)(args)
+        entry = {"merge": "merge", "bundle-detector": "run_detector"}.get(args.command, "run")
+        getattr(mod, entry)(args)
 
 if __name__ == "__main__":
     main()

@@ -41,3 +41,32 @@ def run(args):
     save_file(tensors, str(out / f"{args.name}.safetensors"), metadata=meta)
     (out / f"{args.name}.json").write_text(json.dumps(card, indent=1) + "\n")
     print(f"bundled {ckpt} as {out / (args.name + '.safetensors')} (guard task: {guard})")
+
+
+def run_detector(args):
+    """Copies a completion detector beside the bundled policy and records in the policy's card how it was
+    trained, what it scored on held-out recordings, and the sequence evaluation served with it; the guard
+    sequence (test_bundled_policy.py) starts with the first task whose sequences succeeded most."""
+    import shutil
+
+    out = ROOT / "config" / "policies"
+    card_path = out / f"{args.name}.json"
+    card = json.loads(card_path.read_text())
+    with safe_open(str(args.detector), framework="numpy") as f:
+        report = json.loads(f.metadata()["report"])
+    r = json.loads((pathlib.Path(args.eval_sequence) / "results.json").read_text())
+    by_first = {}
+    for e in r["episodes"]:
+        by_first.setdefault(e["tasks"][0], []).append(e["success"])
+    guard = max(sorted(by_first), key=lambda t: sum(by_first[t]) / len(by_first[t]))
+    s = r["summary"]
+    card["completion_detector"] = {
+        "file": f"config/policies/{args.name}.completion.safetensors", "command": args.train_command,
+        "held_out_pairs": report["held_out_pairs"], "held_out_segments": report["held_out_segments"], "steps": report["steps"], "wall_s": report["wall_s"],
+        "evaluation": {"sequence": {"episodes": s["episodes"], "successes": s["successes"], "rate": s["rate"], "ci95": s["ci95"],
+                                    "wrong_task_rate": s["wrong_task_rate"], "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in s["per_task"]}}},
+        "guard_first_task": guard,
+    }
+    shutil.copyfile(args.detector, out / f"{args.name}.completion.safetensors")
+    card_path.write_text(json.dumps(card, indent=1) + "\n")
+    print(f"bundled {args.detector} as {out / (args.name + '.completion.safetensors')} (guard sequences start with: {guard})")
