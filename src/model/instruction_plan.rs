@@ -51,6 +51,8 @@ fn clean(step: &str) -> String {
 #[derive(Debug, Clone)]
 pub struct StepPlan {
     pub instruction: String,
+    /// Which receipt of the instruction this plan is for (the node counts instructions received).
+    pub version: u64,
     pub steps: Vec<String>,
     pub current: usize,
     watch: CompletionWatch,
@@ -58,8 +60,8 @@ pub struct StepPlan {
 }
 
 impl StepPlan {
-    pub fn new(instruction: &str, rule: CompletionRule) -> Self {
-        Self { instruction: instruction.to_string(), steps: steps(instruction), current: 0, watch: CompletionWatch::new(rule), rule }
+    pub fn new(instruction: &str, version: u64, rule: CompletionRule) -> Self {
+        Self { instruction: instruction.to_string(), version, steps: steps(instruction), current: 0, watch: CompletionWatch::new(rule), rule }
     }
 
     pub fn step(&self) -> &str {
@@ -89,7 +91,7 @@ mod tests {
 
     #[test]
     fn a_plan_advances_when_its_step_is_seen_done_and_stays_on_the_last() {
-        let mut plan = StepPlan::new("open the microwave, then move the kettle", CompletionRule { threshold: 0.5, confirmations: 2 });
+        let mut plan = StepPlan::new("open the microwave, then move the kettle", 1, CompletionRule { threshold: 0.5, confirmations: 2 });
         assert_eq!(plan.step(), "open the microwave");
         let changed: Vec<bool> = [0.9, 0.1, 0.9, 0.9, 0.1, 0.9, 0.9, 0.9].iter().map(|&p| plan.observe(p)).collect();
         assert_eq!(changed, vec![false, false, false, true, false, false, false, false]);

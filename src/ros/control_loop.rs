@@ -354,7 +354,7 @@ impl<'a> ControlLoop<'a> {
                     self.window_failing_since = None;
                     let takes_over = now + self.latency_s + self.cfg.replan_margin_ms / 1e3;
                     let prefix = sch.prefix_for(window.t_obs_s, self.model.horizon as usize, self.model.dt_s, takes_over);
-                    if self.io.slot.submit(Request { window, instruction: text, prefix }) {
+                    if self.io.slot.submit(Request { window, instruction: text, instruction_version: s.instruction_version, prefix }) {
                         s.counters.superseded_instructions += 1;
                     }
                     self.planned_version = s.instruction_version;

@@ -25,6 +25,8 @@ use tch::{Kind, Tensor};
 pub struct Request {
     pub window: ObservationWindow,
     pub instruction: String,
+    /// Counts instructions received; the same text sent again is a new version and restarts its steps.
+    pub instruction_version: u64,
     /// The executing chunk's actions the new one must continue (blend: inpaint), if any.
     pub prefix: Option<Prefix>,
 }
@@ -144,7 +146,7 @@ impl Planner {
     pub fn plan(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Outcome> {
         let t0 = Instant::now();
         let c = self.policy.config().clone();
-        let mut obs = observation(&c, &r.window, &[]);
+        let mut obs = observation(&c, &r.window);
         let progress = self.step_progress(r, &mut obs, cache)?;
         let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
         let nearest = self.index.nearest(&embedding);
@@ -186,8 +188,8 @@ impl Planner {
             return Ok(StepProgress { step: 0, steps: 1, step_instruction: r.instruction.clone(), done_probability: f64::NAN });
         };
         let plan = match self.step_plan.as_mut() {
-            Some(p) if p.instruction == r.instruction => p,
-            _ => self.step_plan.insert(StepPlan::new(&r.instruction, completion.rule)),
+            Some(p) if p.version == r.instruction_version && p.instruction == r.instruction => p,
+            _ => self.step_plan.insert(StepPlan::new(&r.instruction, r.instruction_version, completion.rule)),
         };
         obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
         let mut p = completion.detector.probability(obs)[0];
@@ -200,8 +202,8 @@ impl Planner {
     }
 }
 
-/// The observation tensors of a window, with `embedding` as the instruction (filled in later if empty).
-fn observation(c: &crate::config::ModelConfig, window: &ObservationWindow, embedding: &[f32]) -> Observation {
+/// The observation tensors of a window; the instruction embedding is zero until the step is known.
+fn observation(c: &crate::config::ModelConfig, window: &ObservationWindow) -> Observation {
     let to = window.states.len() as i64;
     let images = c
         .cameras
@@ -213,7 +215,8 @@ fn observation(c: &crate::config::ModelConfig, window: &ObservationWindow, embed
         })
         .collect();
     let state: Vec<f32> = window.states.iter().flatten().map(|&x| x as f32).collect();
-    Observation { images, state: Tensor::from_slice(&state).view([1, to, c.state_dim]), instruction: Tensor::from_slice(embedding).unsqueeze(0) }
+    let instruction = Tensor::zeros([1, c.language.embedding_dim], (Kind::Float, tch::Device::Cpu));
+    Observation { images, state: Tensor::from_slice(&state).view([1, to, c.state_dim]), instruction }
 }
 
 /// Fault injection for the node's exit tests (tests/harness/test_node_exits.py):
