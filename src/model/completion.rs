@@ -116,7 +116,8 @@ impl CompletionWatch {
 
     /// Feeds one decision's p(done); true once the step counts as done (and from then on).
     pub fn update(&mut self, p: f64) -> bool {
-        if p < self.rule.threshold {
+        if !(p >= self.rule.threshold) {
+            // Below the threshold, or NaN (a failed forward pass): never counts as done.
             self.armed = true;
             self.run = 0;
         } else if self.armed {
@@ -136,5 +137,7 @@ mod tests {
         let fired: Vec<bool> = [0.9, 0.9, 0.9, 0.9, 0.2, 0.8, 0.8, 0.3, 0.7, 0.7, 0.7, 0.1].iter().map(|&p| w.update(p)).collect();
         assert_eq!(fired.iter().position(|&f| f), Some(10), "{fired:?}");
         assert!(!fired[11], "a later low reading re-arms the watch: {fired:?}");
+        let mut w = CompletionWatch::new(CompletionRule { threshold: 0.5, confirmations: 1 });
+        assert!(!w.update(0.1) && !w.update(f64::NAN), "NaN is not done");
     }
 }

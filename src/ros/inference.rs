@@ -192,14 +192,19 @@ impl Planner {
             _ => self.step_plan.insert(StepPlan::new(&r.instruction, r.instruction_version, completion.rule)),
         };
         obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
-        let mut p = completion.detector.probability(obs)[0];
+        let mut p = first_or_nan(&completion.detector.probability(obs));
         if plan.observe(p) {
             tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}", plan.current, plan.steps.len(), plan.step());
             obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
-            p = completion.detector.probability(obs)[0];
+            p = first_or_nan(&completion.detector.probability(obs));
         }
         Ok(StepProgress { step: plan.current, steps: plan.steps.len(), step_instruction: plan.step().to_string(), done_probability: p })
     }
+}
+
+/// The single element's p(done), NaN (never done) if the detector returned none.
+fn first_or_nan(p: &[f64]) -> f64 {
+    p.first().copied().unwrap_or(f64::NAN)
 }
 
 /// The observation tensors of a window; the instruction embedding is zero until the step is known.
