@@ -21,6 +21,12 @@ struct Report {
     code_distance: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     nearest_training_instruction: Option<Nearest>,
+    /// What `instruction_grounding: nearest_training_instruction` conditions the policy on: the
+    /// nearest training instruction with as many steps, and the language code that one gets.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grounded_instruction: Option<Nearest>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grounded_language_code: Option<i64>,
 }
 
 pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&Path>, json: bool) -> anyhow::Result<()> {
@@ -33,17 +39,28 @@ pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&
         let t0 = std::time::Instant::now();
         let embedding = encoder.embed(text)?;
         let embedding_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let (mut language_code, mut code_distance, mut nearest) = (None, None, None);
+        let (mut language_code, mut code_distance, mut nearest, mut grounded, mut grounded_code) = (None, None, None, None, None);
         if let Some(p) = &policy {
-            let z = Tensor::from_slice(&embedding).unsqueeze(0);
-            if let Some(codes) = p.conditioning.language.code_of(&z) {
-                language_code = Some(codes[0].0);
-                code_distance = Some(codes[0].1);
-            }
+            let code = |e: &[f32]| p.conditioning.language.code_of(&Tensor::from_slice(e).unsqueeze(0)).map(|c| c[0]);
+            (language_code, code_distance) = code(&embedding).map_or((None, None), |(c, d)| (Some(c), Some(d)));
             nearest = index.as_ref().and_then(|i| i.nearest(&embedding));
+            if let Some(g) = index.as_ref().and_then(|i| i.ground(text, &embedding)) {
+                grounded_code = code(&g.embedding).map(|(c, _)| c);
+                grounded = Some(g.nearest);
+            }
         }
         let tokens = encoder.token_ids(text)?.len();
-        reports.push(Report { text: text.clone(), tokens, embedding_ms, embedding, language_code, code_distance, nearest_training_instruction: nearest });
+        reports.push(Report {
+            text: text.clone(),
+            tokens,
+            embedding_ms,
+            embedding,
+            language_code,
+            code_distance,
+            nearest_training_instruction: nearest,
+            grounded_instruction: grounded,
+            grounded_language_code: grounded_code,
+        });
     }
     if json {
         println!("{}", serde_json::to_string(&reports)?);
@@ -58,6 +75,10 @@ pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&
         }
         if let Some(n) = &r.nearest_training_instruction {
             println!("  nearest training instruction: \"{}\" (cosine {:.3})", n.instruction, n.cosine_similarity);
+        }
+        if let Some(g) = &r.grounded_instruction {
+            let code = r.grounded_language_code.map_or_else(String::new, |c| format!(", language code {c}"));
+            println!("  grounded to (instruction_grounding: nearest_training_instruction): \"{}\"{code}", g.instruction);
         }
     }
     Ok(())

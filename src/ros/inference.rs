@@ -13,7 +13,7 @@ use crate::model::inpainting::Inpainting;
 use crate::control::trajectory::TimedChunk;
 use crate::model::conditioning::Observation;
 use crate::model::embedding_cache::EmbeddingCache;
-use crate::model::instruction_index::{InstructionIndex, Nearest};
+use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
 use crate::checkpoint::Served;
 use crate::model::sentence_encoder::SentenceEncoder;
 use crate::model::completion::{CompletionDetector, CompletionRule};
@@ -135,6 +135,9 @@ pub struct Planner {
     pub index: InstructionIndex,
     /// Instructions whose nearest training instruction is less similar than this are refused.
     pub min_similarity: f64,
+    /// The instruction's own embedding, or its nearest training instruction's, conditions the policy
+    /// and the detector.
+    pub grounding: InstructionGrounding,
     /// With a detector, compound instructions run one step at a time (model/instruction_plan.rs).
     pub completion: Option<Completion>,
     /// The steps of the instruction being executed (with a detector).
@@ -153,7 +156,7 @@ impl Planner {
         if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
             return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), nearest: n.clone(), min_similarity: self.min_similarity }));
         }
-        obs.instruction = Tensor::from_slice(&embedding).unsqueeze(0);
+        obs.instruction = condition(&self.index, self.grounding, &progress.step_instruction, embedding);
         let (actions, language_code, unet_codes) = match &mut self.policy {
             Served::PlayFusion(p) => {
                 let inpainting = r.prefix.as_ref().map(|x| Inpainting::from_rows(&x.actions, &x.weights, p.device()));
@@ -191,15 +194,26 @@ impl Planner {
             Some(p) if p.version == r.instruction_version && p.instruction == r.instruction => p,
             _ => self.step_plan.insert(StepPlan::new(&r.instruction, r.instruction_version, completion.rule)),
         };
-        obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
+        obs.instruction = condition(&self.index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
         let mut p = first_or_nan(&completion.detector.probability(obs));
         if plan.observe(p) {
             tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}", plan.current, plan.steps.len(), plan.step());
-            obs.instruction = Tensor::from_slice(&cache.get_or_embed(&self.encoder, plan.step())?).unsqueeze(0);
+            obs.instruction = condition(&self.index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
         Ok(StepProgress { step: plan.current, steps: plan.steps.len(), step_instruction: plan.step().to_string(), done_probability: p })
     }
+}
+
+/// The instruction tensor [1, 384] that conditions the policy and the detector: `embedding` itself, or
+/// with nearest-instruction grounding the embedding of `text`'s nearest training instruction (itself
+/// when the checkpoint lists none).
+fn condition(index: &InstructionIndex, grounding: InstructionGrounding, text: &str, embedding: Vec<f32>) -> Tensor {
+    let grounded = match grounding {
+        InstructionGrounding::Embedding => None,
+        InstructionGrounding::NearestTrainingInstruction => index.ground(text, &embedding),
+    };
+    Tensor::from_slice(&grounded.map_or(embedding, |g| g.embedding)).unsqueeze(0)
 }
 
 /// The single element's p(done), NaN (never done) if the detector returned none.

@@ -239,7 +239,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
 
     let slot = Arc::new(RequestSlot::default());
     let (plan_tx, plan_rx) = mpsc::channel();
-    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity, completion, step_plan: None };
+    let planner = Planner { policy, encoder, sampler: cfg.sampler, inference_steps: cfg.inference_steps, index, min_similarity: cfg.min_instruction_similarity, grounding: cfg.instruction_grounding, completion, step_plan: None };
     let worker = inference::spawn(planner, slot.clone(), plan_tx);
 
     if cfg.realtime_priority > 0 {

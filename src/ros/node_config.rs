@@ -7,6 +7,7 @@ use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
 use crate::control::tracking_monitor::TrackingConfig;
 use crate::model::completion::CompletionRule;
+use crate::model::instruction_index::InstructionGrounding;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -126,6 +127,10 @@ pub struct NodeConfig {
     /// Instructions whose nearest training instruction has a lower cosine similarity (all-MiniLM-L6-v2)
     /// are refused: the arm holds and status names the nearest known instruction. -1 accepts all.
     pub min_instruction_similarity: f64,
+    /// What the policy is conditioned on: `embedding`, the instruction's own all-MiniLM-L6-v2
+    /// embedding (the paper), or `nearest_training_instruction`, the embedding of the nearest training
+    /// instruction with as many steps (model/instruction_index.rs; README "Instruction grounding").
+    pub instruction_grounding: InstructionGrounding,
     /// Minimum interval between two rate-limited warnings of one kind.
     pub warn_interval_s: f64,
     /// Follow /clock instead of the wall clock.
@@ -175,6 +180,7 @@ impl Default for NodeConfig {
             exit_brake_timeout_s: 2.0,
             dds_liveness_timeout_s: 3.0,
             min_instruction_similarity: -1.0,
+            instruction_grounding: InstructionGrounding::Embedding,
             warn_interval_s: 5.0,
             use_sim_time: false,
             language_model_dir: None,

@@ -42,6 +42,11 @@ def test_each_expert_succeeds_on_randomised_resets(task):
 def test_held_out_phrases_are_never_training_phrases():
     assert language.check_disjoint() == []
     assert all(len(v) >= 10 for v in language.TRAIN.values()) and set(language.TRAIN) == set(TASKS)
+    validation = yaml.safe_load((HARNESS / "kitchen" / "validation_instructions.yaml").read_text())["single"]
+    train = {p for v in language.TRAIN.values() for p in v}
+    held_out = {p for v in language.HELD_OUT.values() for p in v}
+    assert {it["task"] for it in validation} == set(TASKS)
+    assert not [it["instruction"] for it in validation if it["instruction"] in train | held_out]
 
 
 BUNDLE = HARNESS.parents[1] / "tests" / "data" / "kitchen_play"

@@ -111,6 +111,8 @@ def main():
     v.add_argument("--blend", choices=["none", "linear", "ensemble", "inpaint"], help="the scheduler's blend mode (default: the node config's)")
     v.add_argument("--completion-detector", help="serve with this completion detector: compound instructions run step by step")
     v.add_argument("--inference-delay-ms", type=float, help="hold each chunk this long before use (node clock): a slower robot computer")
+    v.add_argument("--instruction-grounding", choices=["embedding", "nearest_training_instruction"],
+                   help="condition on the instruction's own embedding or its nearest training instruction's (default: the node config's)")
     v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
     m = sub.add_parser("similarity", help="nearest-training-instruction similarity of held-out and unrelated instructions")
     m.add_argument("--checkpoint", required=True)

@@ -291,13 +291,15 @@ BLENDS = {"none": {"mode": "none"}, "linear": {"mode": "linear", "window_s": 0.2
 
 
 def derived_node_config(args, out):
-    """--node-config with --blend and --inference-delay-ms applied, written into the output folder."""
+    """--node-config with --blend, --inference-delay-ms and --instruction-grounding applied, written into the output folder."""
     import yaml
     cfg = yaml.safe_load(pathlib.Path(args.node_config).read_text())
     if args.blend is not None:
         cfg.setdefault("scheduler", {})["blend"] = BLENDS[args.blend]
     if args.inference_delay_ms is not None:
         cfg["inference_delay_ms"] = args.inference_delay_ms
+    if args.instruction_grounding is not None:
+        cfg["instruction_grounding"] = args.instruction_grounding
     path = out / "node_config.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     return path.resolve()
@@ -317,7 +319,7 @@ def run(args):
             if not args.completion_detector.is_file():
                 sys.exit(f"kitchen eval: no completion detector at {args.completion_detector}")
     episodes = episodes_from(args.instructions, args.mode, args.episodes, args.tasks)
-    if args.blend is not None or args.inference_delay_ms is not None:
+    if any(x is not None for x in (args.blend, args.inference_delay_ms, args.instruction_grounding)):
         args.node_config = derived_node_config(args, out)
     rclpy.init()
     listener = Listener()
