@@ -13,6 +13,8 @@ pub enum ConfigError {
     Parse { path: PathBuf, source: serde_yaml::Error },
     #[error("config {origin}: field `{field}` = {value} is invalid: {allowed}")]
     Invalid { origin: String, field: String, value: String, allowed: String },
+    #[error("node parameter `{name}` from {origin}: {problem}")]
+    Parameter { origin: String, name: String, problem: String },
 }
 
 /// Which visual encoder phi_v to build (paper section 3.1: a ResNet trained from scratch).

@@ -19,8 +19,11 @@ struct Cli {
     command: Command,
 }
 
+/// Beta schedules, spelled as diffusers and the model config spell them (`squaredcos_cap_v2`); the
+/// kebab-case `squaredcos-cap-v2` is accepted too.
 #[derive(Clone, Copy, ValueEnum)]
 enum ScheduleArg {
+    #[value(name = "squaredcos_cap_v2", alias = "squaredcos-cap-v2")]
     SquaredcosCapV2,
     Linear,
 }
@@ -102,12 +105,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Run the ROS 2 policy node (stop with Ctrl-C / SIGTERM). Accepts `--ros-args -r __node:=NAME
-    /// -r __ns:=/NS -r FROM:=TO -p use_sim_time:=true` after the options.
+    /// Run the ROS 2 policy node (stop with Ctrl-C / SIGTERM). Takes the standard ROS arguments after
+    /// the options: `--ros-args -r __node:=NAME -r __ns:=/NS -r FROM:=TO -p NAME:=VALUE --params-file FILE`.
+    /// Topics are relative (`joint_states`, `camera/image_raw`, `~/instruction`, ...; README "Topics").
     Serve {
-        /// Node preset (YAML), e.g. config/node/franka_fr3.yaml.
+        /// Node preset, a ROS 2 params file applied before any --params-file, e.g.
+        /// config/node/franka_fr3.yaml. Without one the node starts from the built-in defaults.
         #[arg(long)]
-        config: PathBuf,
+        config: Option<PathBuf>,
         /// Policy checkpoint (.safetensors).
         #[arg(long)]
         checkpoint: PathBuf,
@@ -321,9 +326,12 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Embed { text, model_dir, checkpoint, json } => embed::run(&text, model_dir.as_deref(), checkpoint.as_deref(), json)?,
         Command::Serve { config, checkpoint, completion_detector, run_for_s, stats_json, ros_args } => {
-            let node_config = playfusion::ros::node_config::NodeConfig::from_yaml_file(&config)?;
-            let ros_args = playfusion::ros::node::RosArgs::parse(&ros_args)?;
-            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_path: config, checkpoint, completion_detector, ros_args, run_for_s, stats_json })?;
+            let ros_args = playfusion::ros::ros_args::RosArgs::parse(&ros_args)?;
+            let files: Vec<PathBuf> = config.into_iter().collect();
+            let node_config = playfusion::ros::parameters::node_config(&files, &ros_args)?;
+            let config_origin = files.iter().chain(&ros_args.params_files).map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+            let config_origin = if config_origin.is_empty() { "the default parameters".to_string() } else { config_origin };
+            playfusion::ros::node::serve(playfusion::ros::node::ServeOptions { config: node_config, config_origin, checkpoint, completion_detector, ros_args, run_for_s, stats_json })?;
         }
         Command::Dataset { command: DatasetCommand::Inspect { bags, annotations, json } } => {
             let reports = bags.iter().map(|b| playfusion::data::inspect::inspect(b)).collect::<Result<Vec<_>, _>>()?;

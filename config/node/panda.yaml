@@ -1,49 +1,43 @@
 # playfusion serve preset: Franka Emika Panda (fields: README "Node configuration").
-node_name: playfusion
-namespace: /
-robot: panda
-arm_joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
-gripper_joint_names: [panda_finger_joint1, panda_finger_joint2]   # width = sum of finger positions
-topics:
-  cameras: {front: /camera/image_raw}    # model camera name -> sensor_msgs/Image topic
-  joint_states: /joint_states
-  instruction: /playfusion/instruction
-  joint_command: /playfusion/joint_command            # std_msgs/Float64MultiArray, control rate
-  gripper_command: /playfusion/gripper_command        # std_msgs/Float64, on change
-  joint_trajectory: /panda_arm_controller/joint_trajectory
-  action_chunk: /playfusion/action_chunk
-  status: /playfusion/status
-  diagnostics: /diagnostics
-output: stream                  # stream: joint_command at control rate | trajectory: joint_trajectory per chunk and on holds | both
-control_rate_hz: 100
-status_rate_hz: 10
-diagnostics_rate_hz: 1
-max_obs_age_ms: 500             # older inputs: no new plans, the arm holds (watchdog)
-max_camera_joint_skew_ms: 100
-sampler: ddim
-inference_steps: 10
-replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
-inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
-max_instruction_bytes: 1024
-min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
-completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (README "Sequences")
-  threshold: 0.9                   # the detector's p(done) at or above this ...
-  confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
-stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
-max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
-max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding
-window_grace_ms: 1000           # no observation window (camera/joint skew) for this long: STALE_INPUT, the arm holds
-start_pose_tolerance_rad: 0.005 # a stream never starts from a measured pose further outside the joint limits (OUT_OF_LIMITS)
-tracking: {enabled: true, max_error_rad: 0.2, max_duration_ms: 300, lag_ms: 50}   # a Franka tracks its commands to well under 0.2 rad
-exit_brake_timeout_s: 2         # SIGINT/SIGTERM, --run-for-s, a fault: brake to rest for at most this long, then exit
-dds_liveness_timeout_s: 3       # the node's own status not heard back for this long: FAULT, exit non-zero (0: off)
-warn_interval_s: 5
-use_sim_time: false
-language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv
-continuous_replanning: false   # true: re-plan as soon as each plan arrives
-inference_threads: 1           # libtorch threads; leaves a core to the control loop
-realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
-scheduler:
-  blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (README "Real-time chunking") | linear {window_s} | ensemble {decay} | none
-  tracking_bandwidth_hz: 4.0
-  max_chunks: 8
+# A ROS 2 params file: `--config FILE` or `--ros-args --params-file FILE`; `/**` applies to the node
+# whatever its name and namespace (`-r __node:=`, `-r __ns:=`). Topics are relative and renamed
+# with remaps, not here (README "Topics"). Any parameter can be overridden with `-p NAME:=VALUE`.
+/**:
+  ros__parameters:
+    robot: panda
+    arm_joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+    gripper_joint_names: [panda_finger_joint1, panda_finger_joint2]   # width = sum of finger positions
+    output: stream                  # stream: joint_command at control rate | trajectory: joint_trajectory per chunk and on holds | both
+    control_rate_hz: 100
+    status_rate_hz: 10
+    diagnostics_rate_hz: 1
+    max_obs_age_ms: 500             # older inputs: no new plans, the arm holds (watchdog)
+    max_camera_joint_skew_ms: 100
+    sampler: ddim
+    inference_steps: 10
+    replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
+    inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
+    max_instruction_bytes: 1024
+    min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
+    instruction_grounding: nearest_training_instruction   # condition on the nearest training instruction (same number of steps) | embedding: the instruction's own, as the paper (README "Instruction grounding")
+    completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (README "Sequences")
+      threshold: 0.9                   # the detector's p(done) at or above this ...
+      confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
+    stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
+    max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
+    max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding
+    window_grace_ms: 1000           # no observation window (camera/joint skew) for this long: STALE_INPUT, the arm holds
+    start_pose_tolerance_rad: 0.005 # a stream never starts from a measured pose further outside the joint limits (OUT_OF_LIMITS)
+    tracking: {enabled: true, max_error_rad: 0.2, max_duration_ms: 300, lag_ms: 50}   # a Franka tracks its commands to well under 0.2 rad
+    exit_brake_timeout_s: 2         # SIGINT/SIGTERM, --run-for-s, a fault: brake to rest for at most this long, then exit
+    dds_liveness_timeout_s: 3       # the node's own status not heard back for this long: FAULT, exit non-zero (0: off)
+    warn_interval_s: 5
+    use_sim_time: false
+    language_model_dir: null       # all-MiniLM-L6-v2 folder; null: $PLAYFUSION_MINILM_DIR, then .venv
+    continuous_replanning: false   # true: re-plan as soon as each plan arrives
+    inference_threads: 1           # libtorch threads; leaves a core to the control loop
+    realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
+    scheduler:
+      blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (README "Real-time chunking") | linear {window_s} | ensemble {decay} | none
+      tracking_bandwidth_hz: 4.0
+      max_chunks: 8

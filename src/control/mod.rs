@@ -6,6 +6,7 @@
 pub mod limits;
 pub mod observation;
 pub mod prefix;
+pub mod robot_description;
 pub mod scheduler;
 pub mod stop_words;
 pub mod tracking_monitor;

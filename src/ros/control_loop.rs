@@ -68,12 +68,12 @@ pub struct ControlLoop<'a> {
 }
 
 impl<'a> ControlLoop<'a> {
-    pub fn new(cfg: &'a NodeConfig, model: &'a ModelConfig, io: LoopIo<'a>, checkpoint_name: &str) -> Self {
+    pub fn new(cfg: &'a NodeConfig, model: &'a ModelConfig, io: LoopIo<'a>, limits: ArmLimits, checkpoint_name: &str) -> Self {
         Self {
             cfg,
             model,
             io,
-            lim: cfg.limits(),
+            lim: limits,
             stop_words: StopWords::new(&cfg.stop_words),
             reporter: Reporter::new(cfg, model, checkpoint_name),
             stats: LoopStats::default(),

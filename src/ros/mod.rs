@@ -12,5 +12,8 @@ pub mod node;
 pub mod node_clock;
 pub mod node_config;
 pub mod outputs;
+pub mod parameters;
 pub mod reports;
+pub mod ros_args;
 pub mod shared_state;
+pub mod topics;

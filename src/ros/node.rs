@@ -13,6 +13,8 @@ use super::node_clock::NodeClock;
 use super::node_config::NodeConfig;
 use super::outputs::Outputs;
 use super::reports::Counters;
+use super::ros_args::RosArgs;
+use super::topics;
 use super::shared_state::Shared;
 use crate::checkpoint::{self, Served};
 use crate::control::scheduler::Blend;
@@ -26,37 +28,10 @@ use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// Command-line remapping, as `--ros-args -r __node:=x -r __ns:=/y -r /from:=/to -p use_sim_time:=true`.
-#[derive(Debug, Default, Clone)]
-pub struct RosArgs {
-    pub node_name: Option<String>,
-    pub namespace: Option<String>,
-    pub remaps: Vec<(String, String)>,
-    pub use_sim_time: Option<bool>,
-}
-
-impl RosArgs {
-    pub fn parse(args: &[String]) -> anyhow::Result<Self> {
-        let mut out = Self::default();
-        let mut it = args.iter().skip_while(|a| a.as_str() != "--ros-args").skip(1);
-        while let Some(flag) = it.next() {
-            let value = it.next().ok_or_else(|| anyhow::anyhow!("--ros-args: {flag} needs a value"))?;
-            let (k, v) = value.split_once(":=").ok_or_else(|| anyhow::anyhow!("--ros-args {flag} {value}: expected NAME:=VALUE"))?;
-            match (flag.as_str(), k) {
-                ("-r" | "--remap", "__node" | "__name") => out.node_name = Some(v.into()),
-                ("-r" | "--remap", "__ns") => out.namespace = Some(v.into()),
-                ("-r" | "--remap", _) => out.remaps.push((k.into(), v.into())),
-                ("-p" | "--param", "use_sim_time") => out.use_sim_time = Some(matches!(v, "true" | "True" | "1")),
-                _ => anyhow::bail!("--ros-args {flag} {value}: supported are -r __node:=, -r __ns:=, -r FROM:=TO and -p use_sim_time:="),
-            }
-        }
-        Ok(out)
-    }
-}
-
 pub struct ServeOptions {
     pub config: NodeConfig,
-    pub config_path: PathBuf,
+    /// Where the config came from (params files, `-p`), for messages.
+    pub config_origin: String,
     pub checkpoint: PathBuf,
     /// A completion detector (`playfusion train-completion`) to run compound instructions step by step.
     pub completion_detector: Option<PathBuf>,
@@ -67,13 +42,11 @@ pub struct ServeOptions {
     pub stats_json: Option<PathBuf>,
 }
 
-/// Resolves a topic against the namespace and remaps, then splits it for ros2-client.
-fn topic_name(topic: &str, namespace: &str, remaps: &[(String, String)]) -> anyhow::Result<Name> {
-    let topic = remaps.iter().find(|(from, _)| from == topic).map_or(topic, |(_, to)| to.as_str());
-    let full = if topic.starts_with('/') { topic.to_string() } else { format!("{}/{}", namespace.trim_end_matches('/'), topic) };
-    let (ns, base) = full.rsplit_once('/').unwrap_or(("", &full));
+/// A fully qualified topic name (ros_args.rs resolves it) split for ros2-client.
+fn topic_name(full: &str) -> anyhow::Result<Name> {
+    let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
     let ns = if ns.is_empty() { "/" } else { ns };
-    Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {full}: {e:?}"))
+    Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {full}: {e:?} (check the remaps and the namespace)"))
 }
 
 /// Declares every config field as a ROS 2 parameter (nested fields joined with '.').
@@ -117,27 +90,23 @@ fn load_completion(path: &Path, model: &crate::config::ModelConfig, rule: crate:
 
 pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let mut cfg = opts.config.clone();
-    if let Some(b) = opts.ros_args.use_sim_time {
-        cfg.use_sim_time = b;
+    let (limits, disagreements) = cfg.limits()?;
+    for d in &disagreements {
+        tracing::info!("joint limits: {d}");
     }
     // Everything that can fail before ROS: the checkpoint, its fit to this config, the language model.
     let policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
     let model = policy.config().clone();
-    for cam in &model.cameras {
-        if !cfg.topics.cameras.contains_key(&cam.name) {
-            anyhow::bail!("{}: topics.cameras has no topic for the checkpoint's camera '{}' (it has {:?})", opts.config_path.display(), cam.name, cfg.topics.cameras.keys().collect::<Vec<_>>());
-        }
-    }
     if model.action_dim as usize != cfg.arm_joint_names.len() + 1 {
-        anyhow::bail!("{}: the checkpoint drives {} arm joints, arm_joint_names lists {}", opts.config_path.display(), model.action_dim - 1, cfg.arm_joint_names.len());
+        anyhow::bail!("{}: the checkpoint drives {} arm joints, arm_joint_names lists {}", opts.config_origin, model.action_dim - 1, cfg.arm_joint_names.len());
     }
     if model.state_dim as usize != cfg.arm_joint_names.len() + 1 {
-        anyhow::bail!("{}: the checkpoint expects a state of {} values, the node builds {} (arm_joint_names plus the gripper width)", opts.config_path.display(), model.state_dim, cfg.arm_joint_names.len() + 1);
+        anyhow::bail!("{}: the checkpoint expects a state of {} values, the node builds {} (arm_joint_names plus the gripper width)", opts.config_origin, model.state_dim, cfg.arm_joint_names.len() + 1);
     }
     if !model.joint_names.is_empty() && model.joint_names != cfg.arm_joint_names {
         anyhow::bail!(
             "{}: the checkpoint was trained on joints {:?}, arm_joint_names lists {:?}: they must name the same joints in the same order (edit arm_joint_names)",
-            opts.config_path.display(),
+            opts.config_origin,
             model.joint_names,
             cfg.arm_joint_names
         );
@@ -167,8 +136,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         _ => 0,
     };
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id))?;
-    let name = opts.ros_args.node_name.clone().unwrap_or(cfg.node_name.clone());
-    let namespace = opts.ros_args.namespace.clone().unwrap_or(cfg.namespace.clone());
+    let (name, namespace) = (opts.ros_args.node_name().to_string(), opts.ros_args.namespace());
     let params = serde_json::to_value(&cfg)?;
     // Every parameter is read once, here: `ros2 param set` is refused with the reason instead of
     // reporting a success that changes nothing.
@@ -184,39 +152,40 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let options = declare_parameters(NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(read_only)), "", &params);
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
     node_exists.store(true, Ordering::Relaxed);
-    let remaps = &opts.ros_args.remaps;
+    let ros_args = &opts.ros_args;
     let sensor_qos = QosProfile::subscription_default();
     // Reliable, but a full send window fails the write at once instead of blocking the control loop.
     let reliable = QosProfile::publisher_default().reliability(ros2_client::qos::Reliability::Reliable { when_full: ros2_client::qos::WhenFull::Fail });
     let command_qos = reliable.clone().history(ros2_client::qos::History::KeepLast { depth: 1 });
     macro_rules! topic {
         ($t:expr, $pkg:expr, $ty:expr, $qos:expr) => {
-            node.create_topic(&topic_name($t, &namespace, remaps)?, MessageTypeName::new($pkg, $ty), &$qos)?
+            node.create_topic(&topic_name(&ros_args.resolve($t))?, MessageTypeName::new($pkg, $ty), &$qos)?
         };
     }
     let mut camera_subs = Vec::new();
-    for cam in &model.cameras {
-        let t = topic!(&cfg.topics.cameras[&cam.name], "sensor_msgs", "Image", sensor_qos);
+    let camera_topics: Vec<String> = model.cameras.iter().map(|c| ros_args.resolve(&topics::camera(&c.name, model.cameras.len()))).collect();
+    for full in &camera_topics {
+        let t = topic!(full, "sensor_msgs", "Image", sensor_qos);
         camera_subs.push(node.create_subscription::<Image>(&t, Some(sensor_qos.clone()))?);
     }
-    let t = topic!(&cfg.topics.joint_states, "sensor_msgs", "JointState", sensor_qos);
+    let t = topic!(topics::JOINT_STATES, "sensor_msgs", "JointState", sensor_qos);
     let joint_sub = node.create_subscription::<JointState>(&t, Some(sensor_qos.clone()))?;
-    let t = topic!(&cfg.topics.instruction, "std_msgs", "String", reliable);
+    let t = topic!(topics::INSTRUCTION, "std_msgs", "String", reliable);
     let instruction_sub = node.create_subscription::<StringMsg>(&t, Some(reliable.clone()))?;
     let clock_sub = if cfg.use_sim_time {
-        let t = topic!("/clock", "rosgraph_msgs", "Clock", sensor_qos);
+        let t = topic!(topics::CLOCK, "rosgraph_msgs", "Clock", sensor_qos);
         Some(node.create_subscription::<Clock>(&t, Some(sensor_qos.clone()))?)
     } else {
         None
     };
-    let status_topic = topic!(&cfg.topics.status, "playfusion_msgs", "PolicyStatus", reliable);
+    let status_topic = topic!(topics::STATUS, "playfusion_msgs", "PolicyStatus", reliable);
     let out = Outputs {
-        command: node.create_publisher(&topic!(&cfg.topics.joint_command, "std_msgs", "Float64MultiArray", command_qos), Some(command_qos.clone()))?,
-        gripper: node.create_publisher(&topic!(&cfg.topics.gripper_command, "std_msgs", "Float64", reliable), Some(reliable.clone()))?,
-        trajectory: node.create_publisher(&topic!(&cfg.topics.joint_trajectory, "trajectory_msgs", "JointTrajectory", reliable), Some(reliable.clone()))?,
-        chunk: node.create_publisher(&topic!(&cfg.topics.action_chunk, "playfusion_msgs", "ActionChunk", reliable), Some(reliable.clone()))?,
+        command: node.create_publisher(&topic!(topics::JOINT_COMMAND, "std_msgs", "Float64MultiArray", command_qos), Some(command_qos.clone()))?,
+        gripper: node.create_publisher(&topic!(topics::GRIPPER_COMMAND, "std_msgs", "Float64", reliable), Some(reliable.clone()))?,
+        trajectory: node.create_publisher(&topic!(topics::joint_trajectory(cfg.robot), "trajectory_msgs", "JointTrajectory", reliable), Some(reliable.clone()))?,
+        chunk: node.create_publisher(&topic!(topics::ACTION_CHUNK, "playfusion_msgs", "ActionChunk", reliable), Some(reliable.clone()))?,
         status: node.create_publisher(&status_topic, Some(reliable.clone()))?,
-        diagnostics: node.create_publisher(&topic!(&cfg.topics.diagnostics, "diagnostic_msgs", "DiagnosticArray", reliable), Some(reliable.clone()))?,
+        diagnostics: node.create_publisher(&topic!(topics::DIAGNOSTICS, "diagnostic_msgs", "DiagnosticArray", reliable), Some(reliable.clone()))?,
     };
     // The node's own status, received back: proof that its DDS participant still delivers.
     let status_loopback = node.create_subscription::<PolicyStatus>(&status_topic, Some(reliable.clone()))?;
@@ -230,11 +199,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let counters = Counters { images_accepted: vec![0; model.cameras.len()], ..Counters::default() };
     let shared = Arc::new(Mutex::new(Shared::new(buffer, counters, cfg.warn_interval_s)));
     let subs = Subscriptions { cameras: camera_subs, joint_states: joint_sub, instructions: instruction_sub, clock: clock_sub, status_loopback };
-    let names = TopicNames {
-        cameras: model.cameras.iter().map(|c| cfg.topics.cameras[&c.name].clone()).collect(),
-        joint_states: cfg.topics.joint_states.clone(),
-        instruction: cfg.topics.instruction.clone(),
-    };
+    let names = TopicNames { cameras: camera_topics, joint_states: ros_args.resolve(topics::JOINT_STATES), instruction: ros_args.resolve(topics::INSTRUCTION) };
     input::spawn(subs, names, shared.clone(), clock.clone(), &cfg, &model)?;
 
     let slot = Arc::new(RequestSlot::default());
@@ -249,7 +214,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop };
-    let mut control = ControlLoop::new(&cfg, &model, io, &checkpoint_name);
+    let mut control = ControlLoop::new(&cfg, &model, io, limits, &checkpoint_name);
     let result = control.run(opts.run_for_s);
     slot.close();
     if let Some(path) = &opts.stats_json {

@@ -1,16 +1,16 @@
-//! The node's configuration (`config/node/*.yaml`): topics, rates, the robot's limits and joint names,
-//! freshness bounds and the scheduler. Every field is also declared as a ROS 2 parameter of the node.
+//! The node's configuration: rates, the robot's limits and joint names, freshness bounds and the
+//! scheduler. Every field is a ROS 2 parameter of the node, set from params files (`config/node/*.yaml`)
+//! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
 use crate::config::{ConfigError, SamplerKind};
 use crate::control::limits::ArmLimits;
+use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
 use crate::control::tracking_monitor::TrackingConfig;
 use crate::model::completion::CompletionRule;
 use crate::model::instruction_index::InstructionGrounding;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
-use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -43,46 +43,18 @@ impl Output {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct Topics {
-    /// Camera name (as in the model config) -> sensor_msgs/Image topic.
-    pub cameras: BTreeMap<String, String>,
-    pub joint_states: String,
-    pub instruction: String,
-    pub joint_command: String,
-    pub gripper_command: String,
-    pub joint_trajectory: String,
-    pub action_chunk: String,
-    pub status: String,
-    pub diagnostics: String,
-}
-
-impl Default for Topics {
-    fn default() -> Self {
-        Self {
-            cameras: BTreeMap::from([("front".to_string(), "/camera/image_raw".to_string())]),
-            joint_states: "/joint_states".into(),
-            instruction: "/playfusion/instruction".into(),
-            joint_command: "/playfusion/joint_command".into(),
-            gripper_command: "/playfusion/gripper_command".into(),
-            joint_trajectory: "/fr3_arm_controller/joint_trajectory".into(),
-            action_chunk: "/playfusion/action_chunk".into(),
-            status: "/playfusion/status".into(),
-            diagnostics: "/diagnostics".into(),
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
 pub struct NodeConfig {
-    pub node_name: String,
-    pub namespace: String,
     pub robot: Robot,
+    /// The robot's URDF (XML, as robot_state_publisher's `robot_description` parameter holds it); its
+    /// joint limits narrow the built-in table of `robot` (control/robot_description.rs). Empty: none.
+    pub robot_description: String,
+    /// A ros2_control joint_limits.yaml whose velocity, acceleration, jerk and position limits narrow
+    /// the built-in table too. Null: none.
+    pub joint_limits_file: Option<std::path::PathBuf>,
     /// Names in /joint_states of the arm joints, in the policy's action order.
     pub arm_joint_names: Vec<String>,
     /// Finger joints whose positions sum to the gripper width (m); empty: width 0.
     pub gripper_joint_names: Vec<String>,
-    pub topics: Topics,
     /// `stream`, `trajectory` or `both`.
     pub output: Output,
     /// Command stream rate (100 Hz default; up to 1000).
@@ -154,12 +126,11 @@ pub struct NodeConfig {
 impl Default for NodeConfig {
     fn default() -> Self {
         Self {
-            node_name: "playfusion".into(),
-            namespace: "/".into(),
             robot: Robot::Fr3,
+            robot_description: String::new(),
+            joint_limits_file: None,
             arm_joint_names: (1..=7).map(|i| format!("fr3_joint{i}")).collect(),
             gripper_joint_names: vec!["fr3_finger_joint1".into(), "fr3_finger_joint2".into()],
-            topics: Topics::default(),
             output: Output::Stream,
             control_rate_hz: 100.0,
             status_rate_hz: 10.0,
@@ -194,18 +165,31 @@ impl Default for NodeConfig {
 }
 
 impl NodeConfig {
-    pub fn from_yaml_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let c: Self = serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
-        c.validate(&path.display().to_string())?;
-        Ok(c)
-    }
-
-    pub fn limits(&self) -> ArmLimits {
+    /// The built-in limits table of `robot` (control/limits.rs).
+    pub fn built_in_limits(&self) -> ArmLimits {
         match self.robot {
             Robot::Fr3 => ArmLimits::fr3(),
             Robot::Panda => ArmLimits::panda(),
         }
+    }
+
+    /// The limits the node enforces: the built-in table narrowed by `robot_description` and
+    /// `joint_limits_file` where given, and one line per bound where a description disagrees with it.
+    pub fn limits(&self) -> Result<(ArmLimits, Vec<String>), DescriptionError> {
+        let mut limits = self.built_in_limits();
+        let mut notes = Vec::new();
+        if !self.robot_description.trim().is_empty() {
+            let (l, n) = narrowed(&limits, &self.arm_joint_names, "robot_description", &from_urdf(&self.robot_description)?)?;
+            (limits, notes) = (l, n);
+        }
+        if let Some(path) = &self.joint_limits_file {
+            let shown = path.display().to_string();
+            let text = std::fs::read_to_string(path).map_err(|e| DescriptionError::LimitsFile { path: shown.clone(), problem: e.to_string() })?;
+            let (l, n) = narrowed(&limits, &self.arm_joint_names, &shown, &from_joint_limits_yaml(&text, &shown)?)?;
+            limits = l;
+            notes.extend(n);
+        }
+        Ok((limits, notes))
     }
 
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
@@ -213,7 +197,7 @@ impl NodeConfig {
         if !(1.0..=1000.0).contains(&self.control_rate_hz) {
             return Err(bad("control_rate_hz", self.control_rate_hz.to_string(), "must be in 1..=1000"));
         }
-        if self.arm_joint_names.len() != self.limits().joints.len() {
+        if self.arm_joint_names.len() != self.built_in_limits().joints.len() {
             return Err(bad("arm_joint_names", format!("{} names", self.arm_joint_names.len()), "must name the robot's 7 arm joints"));
         }
         let t = &self.tracking;

@@ -10,9 +10,9 @@ import subprocess
 import sys
 import time
 
-import yaml
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from node_params import ros_params  # noqa: E402
 from robot import RobotRunner  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -39,7 +39,6 @@ def main():
     ckpt = OUT / "node_policy" / "demo_policy.safetensors"
     if not ckpt.exists():
         subprocess.run([str(EXE), "demo", "--steps", "20", "--out", str(ckpt.parent)], cwd=ROOT, check=True, capture_output=True)
-    base = yaml.safe_load((ROOT / "config/node/franka_fr3.yaml").read_text())
     os.environ["ROS_DOMAIN_ID"] = "77"
     runner = RobotRunner(image_size=(96, 96))
     rows = []
@@ -48,13 +47,11 @@ def main():
         if len(sys.argv) > 1:
             plan = plan[: int(sys.argv[1])]
         for rate, sampler, steps in plan:
-            cfg = dict(base, control_rate_hz=rate, sampler=sampler, inference_steps=steps, continuous_replanning=True)
-            cfg_path = OUT / f"node_{rate}_{sampler}.yaml"
-            cfg_path.write_text(yaml.safe_dump(cfg))
+            params = ros_params(dict(control_rate_hz=rate, sampler=sampler, inference_steps=steps, continuous_replanning=True))
             stats = OUT / f"node_{rate}_{sampler}.json"
             env = dict(os.environ, RUST_LOG="warn")
-            node = subprocess.Popen([str(EXE), "serve", "--config", str(cfg_path), "--checkpoint", str(ckpt), "--run-for-s", "25",
-                                     "--stats-json", str(stats)], cwd=ROOT, env=env)
+            node = subprocess.Popen([str(EXE), "serve", "--config", str(ROOT / "config/node/franka_fr3.yaml"), "--checkpoint", str(ckpt), "--run-for-s", "25",
+                                     "--stats-json", str(stats), "--ros-args", *params], cwd=ROOT, env=env)
             time.sleep(4)
             runner.robot.say("open the microwave")
             node.wait(timeout=60)

@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 import joint_figure
+from node_topics import NodeTopics
 from observer import Observer
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -46,12 +47,12 @@ class DemoObserver(Observer):
     """The observer plus what the sim reports: joint states (measured) and task completions."""
 
     def __init__(self):
-        super().__init__("playfusion_demo")
+        super().__init__("playfusion_demo", topics=NodeTopics(robot="panda"))
         self.measured, self.completions = [], []
-        self.create_subscription(JointState, "/joint_states", lambda m: self._record(self.measured, m), 100)
+        self.create_subscription(JointState, self.topics.joint_states, lambda m: self._record(self.measured, m), 100)
         self.create_subscription(String, "/kitchen/task_completed", lambda m: self._record(self.completions, m), 10)
         self.chunk_arrivals = []  # (sim time at arrival, observation stamp, frozen steps): where the seams are
-        self.create_subscription(ActionChunk, "/playfusion/action_chunk", self._chunk_arrival, 10)
+        self.create_subscription(ActionChunk, self.topics.action_chunk, self._chunk_arrival, 10)
 
     def _chunk_arrival(self, m):
         with self.lock:

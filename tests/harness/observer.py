@@ -15,6 +15,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
+from node_topics import NodeTopics
+
 
 def stamp_s(t):
     return t.sec + t.nanosec * 1e-9
@@ -35,21 +37,22 @@ def wait_for(pred, timeout, what):
 
 
 class Observer(Node):
-    def __init__(self, name="playfusion_observer", trajectory_topic="/fr3_arm_controller/joint_trajectory"):
+    def __init__(self, name="playfusion_observer", topics=None):
         super().__init__(name)
+        self.topics = t = topics or NodeTopics()
         self.lock = threading.Lock()
         self.commands, self.chunks, self.statuses, self.diagnostics, self.trajectories, self.gripper = [], [], [], [], [], []
         self.command_sim_s = []  # the sim time at each command's arrival, parallel to `commands`
         self.sim_s = None
         rec = lambda store: (lambda m: self._record(store, m))
-        self.create_subscription(Clock, "/clock", self._on_clock, 100)
-        self.create_subscription(Float64MultiArray, "/playfusion/joint_command", self._command, 100)
-        self.create_subscription(ActionChunk, "/playfusion/action_chunk", rec(self.chunks), 10)
-        self.create_subscription(PolicyStatus, "/playfusion/status", rec(self.statuses), 10)
-        self.create_subscription(DiagnosticArray, "/diagnostics", rec(self.diagnostics), 10)
-        self.create_subscription(JointTrajectory, trajectory_topic, rec(self.trajectories), 10)
-        self.create_subscription(Float64, "/playfusion/gripper_command", rec(self.gripper), 10)
-        self.instruction_pub = self.create_publisher(String, "/playfusion/instruction", 10)
+        self.create_subscription(Clock, t.clock, self._on_clock, 100)
+        self.create_subscription(Float64MultiArray, t.joint_command, self._command, 100)
+        self.create_subscription(ActionChunk, t.action_chunk, rec(self.chunks), 10)
+        self.create_subscription(PolicyStatus, t.status, rec(self.statuses), 10)
+        self.create_subscription(DiagnosticArray, t.diagnostics, rec(self.diagnostics), 10)
+        self.create_subscription(JointTrajectory, t.joint_trajectory, rec(self.trajectories), 10)
+        self.create_subscription(Float64, t.gripper_command, rec(self.gripper), 10)
+        self.instruction_pub = self.create_publisher(String, t.instruction, 10)
 
     def _on_clock(self, msg):
         self.sim_s = stamp_s(msg.clock)
@@ -89,18 +92,22 @@ class Observer(Node):
 
 
 class Spinner:
-    """Spins one rclpy node on a background thread: `Spinner(Observer())`, then `.close()`."""
+    """Spins rclpy nodes on a background thread: `Spinner(Observer)`, then `.close()`. Factories after
+    the first make more nodes in the same process (`.others`), e.g. one stand-in robot per arm."""
 
-    def __init__(self, factory):
+    def __init__(self, factory, *more):
         rclpy.init()
         self.node = factory()
+        self.others = [f() for f in more]
         self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
+        for node in [self.node, *self.others]:
+            self.executor.add_node(node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
     def close(self):
         self.executor.shutdown()
-        self.node.destroy_node()
+        for node in [self.node, *self.others]:
+            node.destroy_node()
         rclpy.shutdown()
         self.thread.join(timeout=5)

@@ -31,6 +31,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CompressedImage, Image, JointState
 from std_msgs.msg import String
 
+from node_topics import NodeTopics
+
 TYPES = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage, "sensor_msgs/msg/JointState": JointState}
 
 
@@ -79,7 +81,7 @@ class Publishers:
         self.node = rclpy.create_node("playfusion_replay")
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pubs = {topic: self.node.create_publisher(type(m), topic, reliable) for _, topic, m in messages}
-        self.instruction = self.node.create_publisher(String, "/playfusion/instruction", 10)
+        self.instruction = self.node.create_publisher(String, NodeTopics().instruction, 10)
         self.clock = self.node.create_publisher(Clock, "/clock", 10) if with_clock else None
 
     def close(self):

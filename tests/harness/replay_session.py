@@ -9,6 +9,8 @@ import subprocess
 import sys
 import time
 
+from node_params import ros_params
+from node_topics import NodeTopics
 from observer import Observer, Spinner
 
 HARNESS = pathlib.Path(__file__).resolve().parent
@@ -25,35 +27,23 @@ REPLAY_OVERRIDES = {"min_instruction_similarity": -1.0, "tracking": {"enabled": 
 
 
 class ReplaySession:
-    def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, trajectory_topic="/panda_arm_controller/joint_trajectory",
-                 overrides=REPLAY_OVERRIDES):
+    def __init__(self, checkpoint, node_config, bag, domain, log_dir, annotations=None, robot="panda", overrides=REPLAY_OVERRIDES):
         self.checkpoint, self.bag, self.annotations = checkpoint, bag, annotations
         self.domain, self.log_dir = domain, pathlib.Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.node_config = self._with_overrides(pathlib.Path(node_config), overrides)
+        self.node_config, self.node_params = pathlib.Path(node_config), ros_params(overrides)
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn")
         os.environ["ROS_DOMAIN_ID"] = str(domain)  # the observer's rclpy context
-        self.spinner = Spinner(lambda: Observer(trajectory_topic=trajectory_topic))
+        self.spinner = Spinner(lambda: Observer(topics=NodeTopics(robot=robot)))
         self.observer = self.spinner.node
         self.node = self.replay = None
         self.replays = 0
 
-    def _with_overrides(self, node_config, overrides):
-        """The node config with `overrides` applied, written beside the logs (the preset when none)."""
-        if not overrides:
-            return node_config
-        import yaml
-        cfg = yaml.safe_load(node_config.read_text())
-        cfg.update(overrides)
-        path = self.log_dir / f"node_{node_config.stem}.yaml"
-        path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-        return path
-
     def start_node(self, *ros_args):
         self.node_log = open(self.log_dir / "node.log", "w+")
         cmd = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(self.checkpoint), str(self.node_config)]
-        if ros_args:
-            cmd += ["--ros-args", *ros_args]
+        if ros_args or self.node_params:
+            cmd += ["--ros-args", *self.node_params, *ros_args]
         self.node = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=self.node_log, stderr=subprocess.STDOUT)
         return self.node
 

@@ -16,12 +16,12 @@ ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 
 
 class FakeRobot(Observer):
-    def __init__(self, name="fake_franka", image_size=(48, 64), encoding="rgb8", sim_time_start=None):
-        super().__init__(name)
+    def __init__(self, name="fake_franka", image_size=(48, 64), encoding="rgb8", sim_time_start=None, topics=None):
+        super().__init__(name, topics=topics)
         self.sim_start, self.wall_start = sim_time_start, time.monotonic()
         if sim_time_start is not None:
             from rosgraph_msgs.msg import Clock
-            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self.clock_pub = self.create_publisher(Clock, self.topics.clock, 10)
             self.create_timer(0.01, lambda: self.clock_pub.publish(Clock(clock=self.stamp())))
         self.publish_joints = True
         self.publish_images = True
@@ -30,8 +30,8 @@ class FakeRobot(Observer):
         self.pose = list(HOME)
         self.image_size, self.encoding = image_size, encoding
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.image_pub = self.create_publisher(Image, "/camera/image_raw", reliable)
-        self.joint_pub = self.create_publisher(JointState, "/joint_states", reliable)
+        self.image_pub = self.create_publisher(Image, self.topics.camera, reliable)
+        self.joint_pub = self.create_publisher(JointState, self.topics.joint_states, reliable)
         self.create_timer(0.1, self._image)
         self.create_timer(0.02, self._joints)
         self.rng = np.random.default_rng(0)

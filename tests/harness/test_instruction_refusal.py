@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+import node_params
 from observer import wait_for
 from robot import HOME, RobotRunner
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
@@ -17,9 +18,8 @@ def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusio
     """The FR3 preset's min_instruction_similarity: "make me a sandwich" is refused with the nearest known instruction and
     its similarity in status, the arm holds where it is; a known instruction then runs, and its chunks
     carry the nearest training instruction (itself, cosine 1)."""
-    import yaml
     preset = root / "config" / "node" / "franka_fr3.yaml"
-    threshold = yaml.safe_load(preset.read_text())["min_instruction_similarity"]
+    threshold = node_params.preset(preset)["min_instruction_similarity"]
     assert threshold > 0.3, "the preset refuses unrelated requests"
     domain = 10 + os.getpid() % 30
     os.environ["ROS_DOMAIN_ID"] = str(domain)

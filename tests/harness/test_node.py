@@ -12,6 +12,7 @@ import pytest
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
+from node_topics import NodeTopics
 from observer import wait_for
 from robot import ARM, HOME, RobotRunner
 
@@ -40,7 +41,7 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
     node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_under_test", log=log)
-    runner = RobotRunner()
+    runner = RobotRunner(topics=NodeTopics(node="pf_under_test"))
     yield node, runner.robot
     runner.close()
     stop_node(node, log)
@@ -187,7 +188,7 @@ def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):
     p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(cut), "--run-for-s", "5")
     assert p.returncode != 0 and "cut.safetensors" in p.stderr
     bad = tmp_path / "node.yaml"
-    bad.write_text("control_rate_hz: 5000\n")
+    bad.write_text("/**:\n  ros__parameters:\n    control_rate_hz: 5000\n")
     p = run("serve", "--config", str(bad), "--checkpoint", str(checkpoint), "--run-for-s", "5")
     assert p.returncode != 0 and "control_rate_hz" in p.stderr and "1..=1000" in p.stderr
     # An FR3-trained checkpoint on the Panda preset: refused at start-up with both joint lists.

@@ -122,14 +122,10 @@ def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, r
     """output: both. Each JointTrajectory is the limit-filtered stream the node would command: it starts
     at the current command, its points' positions, velocities and time_from_start agree with the
     velocity limits, and a stop is followed by a braking trajectory that ends at rest."""
-    import yaml
-    cfg = yaml.safe_load((root / "config" / "node" / "franka_fr3.yaml").read_text())
-    cfg["output"] = "both"
-    (tmp_path / "node.yaml").write_text(yaml.safe_dump(cfg))
     domain = 210 + os.getpid() % 20
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     started = time.monotonic()
-    node = start_node(playfusion_bin, root, checkpoint, domain, config=tmp_path / "node.yaml")
+    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-p", "output:=both")
     runner = RobotRunner()
     robot = runner.robot
     try:

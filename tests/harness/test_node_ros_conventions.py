@@ -7,6 +7,7 @@ import time
 import pytest
 from rcl_interfaces.srv import GetParameters
 
+from node_topics import NodeTopics
 from robot import RobotRunner
 from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture re-use)
 
@@ -16,7 +17,7 @@ def sim_system(playfusion_bin, root, checkpoint):  # noqa: F811
     domain = 140 + os.getpid() % 50
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_sim", "-r", "__ns:=/lab", "-p", "use_sim_time:=true")
-    runner = RobotRunner(sim_time_start=1000.0)
+    runner = RobotRunner(sim_time_start=1000.0, topics=NodeTopics(namespace="/lab", node="pf_sim"))
     yield node, runner.robot
     runner.close()
     node.send_signal(signal.SIGINT)
@@ -31,13 +32,13 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     assert 1000 <= status.stamp.sec < 1100, f"status stamped in simulated time, got {status.stamp.sec}"
     client = robot.create_client(GetParameters, "/lab/pf_sim/get_parameters")
     assert client.wait_for_service(timeout_sec=10), "parameter services of the remapped node /lab/pf_sim"
-    future = client.call_async(GetParameters.Request(names=["control_rate_hz", "topics.joint_states", "use_sim_time", "scheduler.tracking_bandwidth_hz"]))
+    future = client.call_async(GetParameters.Request(names=["control_rate_hz", "sampler", "use_sim_time", "scheduler.tracking_bandwidth_hz"]))
     deadline = time.monotonic() + 10
     while not future.done() and time.monotonic() < deadline:
         time.sleep(0.05)
     values = future.result().values
     assert values[0].double_value == 100.0
-    assert values[1].string_value == "/joint_states"
+    assert values[1].string_value == "ddim"
     assert values[2].bool_value is True
     assert values[3].double_value == 4.0
     # The node reads its configuration at start-up: `ros2 param set` is refused, with the reason.

@@ -87,7 +87,7 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
 
 
 @contextlib.contextmanager
-def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, **start_kw):
+def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, extra=(), **start_kw):
     """A node process of its own (start_node's options) and the stand-in robot on `domain`, the node
     ready for an instruction; yields (node, robot, log) and closes both afterwards."""
     os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -96,7 +96,7 @@ def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, **start_k
     node = None
     try:
         started = time.monotonic()
-        node = start_node(playfusion_bin, root, checkpoint, domain, log=log, **start_kw)
+        node = start_node(playfusion_bin, root, checkpoint, domain, *extra, log=log, **start_kw)
         wait_for(state_is(runner.robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
         yield node, runner.robot, log
     finally:

@@ -5,20 +5,15 @@ largest step within a chunk, and the command stream keeps the limits."""
 import os
 import time
 
-import yaml
-
+from node_params import ros_params
 from observer import wait_for
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 from test_node_safety import assert_within_velocity_limits, node_and_robot, run_task
 
 
 def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    cfg = yaml.safe_load((root / "config" / "node" / "franka_fr3.yaml").read_text())
-    cfg["scheduler"]["blend"] = {"mode": "inpaint", "overlap_s": 0.4}
-    cfg["inference_delay_ms"] = 200
-    path = tmp_path / "inpaint.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20, config=path) as (_, robot, _):
+    params = ros_params({"scheduler": {"blend": {"mode": "inpaint", "overlap_s": 0.4}}, "inference_delay_ms": 200})
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20, extra=["--ros-args", *params]) as (_, robot, _):
         t_task = time.monotonic()
         run_task(robot)
         chunks = wait_for(lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= t_task]) and len(c) >= 6 and c, 30, "six chunks")

@@ -20,6 +20,9 @@ import rclpy
 import yaml
 from std_msgs.msg import String
 
+from node_params import ros_params
+from node_topics import NodeTopics
+
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 
 
@@ -31,6 +34,10 @@ def wilson(k, n, z=1.96):
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
     return (max(0.0, c - h), min(1.0, c + h))
+
+
+# The node at its default name and namespace, driving the sim's Panda.
+TOPICS = NodeTopics(robot="panda")
 
 
 def episodes_from(path, mode, n, tasks=None):
@@ -61,12 +68,12 @@ class Listener:
         self.node = rclpy.create_node("kitchen_eval")
         self.completed, self.chunks = [], []
         self.sim_time_s, self.joint_states, self.node_state = 0.0, 0, None
-        self.node.create_subscription(Clock, "/clock", self._clock, 10)
+        self.node.create_subscription(Clock, TOPICS.clock, self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
-        self.node.create_subscription(JointState, "/joint_states", self._js, 10)
-        self.node.create_subscription(PolicyStatus, "/playfusion/status", self._status, 10)
-        self.node.create_subscription(ActionChunk, "/playfusion/action_chunk", self._chunk, 10)
-        self.pub = self.node.create_publisher(String, "/playfusion/instruction", 10)
+        self.node.create_subscription(JointState, TOPICS.joint_states, self._js, 10)
+        self.node.create_subscription(PolicyStatus, TOPICS.status, self._status, 10)
+        self.node.create_subscription(ActionChunk, TOPICS.action_chunk, self._chunk, 10)
+        self.pub = self.node.create_publisher(String, TOPICS.instruction, 10)
 
     def _clock(self, m):
         self.sim_time_s = m.clock.sec + m.clock.nanosec * 1e-9
@@ -135,6 +142,8 @@ def start_processes(index, args, out):
         node_env.pop("LD_LIBRARY_PATH", None)
         serve = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)]
         serve += ["--completion-detector", str(args.completion_detector)] if args.completion_detector else []
+        params = ros_params(node_overrides(args))
+        serve += ["--ros-args", *params] if params else []
         node = subprocess.Popen(serve, cwd=ROOT, env=node_env,
                                 stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
     return sim, node
@@ -290,19 +299,16 @@ BLENDS = {"none": {"mode": "none"}, "linear": {"mode": "linear", "window_s": 0.2
           "inpaint": {"mode": "inpaint", "overlap_s": 0.4}}
 
 
-def derived_node_config(args, out):
-    """--node-config with --blend, --inference-delay-ms and --instruction-grounding applied, written into the output folder."""
-    import yaml
-    cfg = yaml.safe_load(pathlib.Path(args.node_config).read_text())
+def node_overrides(args):
+    """The node parameters that --blend, --inference-delay-ms and --instruction-grounding set (`-p` arguments)."""
+    o = {}
     if args.blend is not None:
-        cfg.setdefault("scheduler", {})["blend"] = BLENDS[args.blend]
+        o["scheduler"] = {"blend": BLENDS[args.blend]}
     if args.inference_delay_ms is not None:
-        cfg["inference_delay_ms"] = args.inference_delay_ms
+        o["inference_delay_ms"] = args.inference_delay_ms
     if args.instruction_grounding is not None:
-        cfg["instruction_grounding"] = args.instruction_grounding
-    path = out / "node_config.yaml"
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    return path.resolve()
+        o["instruction_grounding"] = args.instruction_grounding
+    return o
 
 
 def run(args):
@@ -319,8 +325,6 @@ def run(args):
             if not args.completion_detector.is_file():
                 sys.exit(f"kitchen eval: no completion detector at {args.completion_detector}")
     episodes = episodes_from(args.instructions, args.mode, args.episodes, args.tasks)
-    if any(x is not None for x in (args.blend, args.inference_delay_ms, args.instruction_grounding)):
-        args.node_config = derived_node_config(args, out)
     rclpy.init()
     listener = Listener()
     results = []

@@ -32,11 +32,14 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
+from node_topics import NodeTopics
+
 from . import language
 from .experts import EXPERTS, Hand, Style
 from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 
 CAMERA_EVERY = 5
+TOPICS = NodeTopics(robot="panda")  # the policy node at its default name and namespace
 VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
 STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
 # The Panda's velocity, acceleration and jerk limits, as in src/control/limits.rs (ArmLimits::panda).
@@ -88,14 +91,14 @@ class KitchenSim(Node):
         self.completions = []
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.js_pub = self.create_publisher(JointState, "/joint_states", reliable)
-        self.img_pub = self.create_publisher(Image, "/camera/image_raw", reliable)
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.js_pub = self.create_publisher(JointState, TOPICS.joint_states, reliable)
+        self.img_pub = self.create_publisher(Image, TOPICS.camera, reliable)
+        self.clock_pub = self.create_publisher(Clock, TOPICS.clock, 10)
         self.done_pub = self.create_publisher(String, "/kitchen/task_completed", reliable)
         self.status_pub = self.create_publisher(String, "/kitchen/status", 10)
-        self.create_subscription(Float64MultiArray, "/playfusion/joint_command", self.on_command, 10)
-        self.create_subscription(Float64, "/playfusion/gripper_command", self.on_gripper, 10)
-        self.create_subscription(JointTrajectory, "/panda_arm_controller/joint_trajectory", self.on_trajectory, 10)
+        self.create_subscription(Float64MultiArray, TOPICS.joint_command, self.on_command, 10)
+        self.create_subscription(Float64, TOPICS.gripper_command, self.on_gripper, 10)
+        self.create_subscription(JointTrajectory, TOPICS.joint_trajectory, self.on_trajectory, 10)
         self.expert = ExpertDriver(self) if drive_expert else None
         self.running = True
 
@@ -233,9 +236,9 @@ class ExpertDriver:
     def __init__(self, sim):
         self.sim = sim
         self.phrases = {p: t for t, ps in language.TRAIN.items() for p in ps} | {p: t for t, ps in language.HELD_OUT.items() for p in ps}
-        self.pub = sim.create_publisher(Float64MultiArray, "/playfusion/joint_command", 10)
-        self.grip = sim.create_publisher(Float64, "/playfusion/gripper_command", 10)
-        sim.create_subscription(String, "/playfusion/instruction", self.on_instruction, 10)
+        self.pub = sim.create_publisher(Float64MultiArray, TOPICS.joint_command, 10)
+        self.grip = sim.create_publisher(Float64, TOPICS.gripper_command, 10)
+        sim.create_subscription(String, TOPICS.instruction, self.on_instruction, 10)
         self.tasks, self.motion = [], None
 
     def tasks_of(self, text):

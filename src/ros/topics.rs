@@ -1,0 +1,36 @@
+//! The node's topic names. They are relative, as ROS 2 nodes name theirs, so `-r __ns:=/robot2` moves
+//! them all and two arms run side by side; rename one with the standard remap
+//! (`-r joint_states:=/franka/joint_states`, ros_args.rs). Under the root namespace they resolve to
+//! `/joint_states`, `/camera/image_raw`, `/playfusion/instruction`, and so on.
+
+use super::node_config::Robot;
+
+pub const JOINT_STATES: &str = "joint_states";
+pub const INSTRUCTION: &str = "~/instruction";
+/// std_msgs/Float64MultiArray at control rate (`output: stream`).
+pub const JOINT_COMMAND: &str = "~/joint_command";
+pub const GRIPPER_COMMAND: &str = "~/gripper_command";
+pub const ACTION_CHUNK: &str = "~/action_chunk";
+pub const STATUS: &str = "~/status";
+/// Absolute, as diagnostic aggregators expect.
+pub const DIAGNOSTICS: &str = "/diagnostics";
+pub const CLOCK: &str = "/clock";
+
+/// sensor_msgs/Image of a model camera: `camera/image_raw` for a one-camera model, else
+/// `camera/NAME/image_raw`.
+pub fn camera(name: &str, cameras: usize) -> String {
+    if cameras == 1 {
+        "camera/image_raw".into()
+    } else {
+        format!("camera/{name}/image_raw")
+    }
+}
+
+/// The JointTrajectory input of the robot's arm controller (`output: trajectory`), as its
+/// ros2_control bringup names it.
+pub fn joint_trajectory(robot: Robot) -> &'static str {
+    match robot {
+        Robot::Fr3 => "fr3_arm_controller/joint_trajectory",
+        Robot::Panda => "panda_arm_controller/joint_trajectory",
+    }
+}
