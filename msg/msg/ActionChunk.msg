@@ -12,8 +12,10 @@ float64 dt_s
 uint32 horizon
 uint32 action_horizon
 uint32 action_dim
-# horizon x action_dim targets, row-major.
+# horizon x action_dim targets, row-major; actions_layout says so for generic tools (dims "step" of
+# size horizon and "action" of size action_dim, as std_msgs multi-arrays describe row-major data).
 float64[] actions
+std_msgs/MultiArrayLayout actions_layout
 float64 inference_ms
 # The training instruction nearest to `instruction` (all-MiniLM-L6-v2 cosine similarity; NaN and
 # empty when the checkpoint lists no training instructions).

@@ -1,4 +1,6 @@
-# State of the playfusion policy node.
+# State of the playfusion policy node. The states are defined here only: the node's Rust enum is
+# generated from these constants (build.rs).
+
 uint8 WAITING_FOR_OBSERVATIONS=0
 uint8 WAITING_FOR_INSTRUCTION=1
 uint8 RUNNING=2
@@ -16,7 +18,8 @@ uint8 OUT_OF_LIMITS=8
 # Unrecoverable (inference thread died, DDS stopped delivering): the stream brakes, the node exits non-zero.
 uint8 FAULT=9
 
-builtin_interfaces/Time stamp
+# header.stamp: the node's clock (sim time with use_sim_time) when the status was taken.
+std_msgs/Header header
 uint8 state
 string state_name
 string instruction

@@ -68,14 +68,15 @@ pub struct ControlLoop<'a> {
 }
 
 impl<'a> ControlLoop<'a> {
-    pub fn new(cfg: &'a NodeConfig, model: &'a ModelConfig, io: LoopIo<'a>, limits: ArmLimits, checkpoint_name: &str) -> Self {
+    /// `names`: the checkpoint's path and the node's fully qualified name, for status and diagnostics.
+    pub fn new(cfg: &'a NodeConfig, model: &'a ModelConfig, io: LoopIo<'a>, limits: ArmLimits, names: (&str, &str)) -> Self {
         Self {
             cfg,
             model,
             io,
             lim: limits,
             stop_words: StopWords::new(&cfg.stop_words),
-            reporter: Reporter::new(cfg, model, checkpoint_name),
+            reporter: Reporter::new(cfg, model, names.0, names.1),
             stats: LoopStats::default(),
             pacer: Pacer::new(Duration::from_secs_f64(1.0 / cfg.control_rate_hz)),
             scheduler: None,

@@ -138,6 +138,7 @@ pub struct ActionChunk {
     pub action_horizon: u32,
     pub action_dim: u32,
     pub actions: Vec<f64>,
+    pub actions_layout: MultiArrayLayout,
     pub inference_ms: f64,
     pub nearest_instruction: String,
     pub instruction_similarity: f64,
@@ -155,7 +156,7 @@ impl Message for ActionChunk {}
 /// playfusion_msgs/PolicyStatus (msg/msg/PolicyStatus.msg).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PolicyStatus {
-    pub stamp: Time,
+    pub header: Header,
     pub state: u8,
     pub state_name: String,
     pub instruction: String,

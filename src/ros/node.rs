@@ -214,7 +214,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop };
-    let mut control = ControlLoop::new(&cfg, &model, io, limits, &checkpoint_name);
+    let node_fqn = node.fully_qualified_name();
+    let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
     let result = control.run(opts.run_for_s);
     slot.close();
     if let Some(path) = &opts.stats_json {

@@ -65,6 +65,7 @@ impl Outputs {
             action_horizon: model.action_horizon as u32,
             action_dim: model.action_dim as u32,
             actions: c.actions.iter().flatten().copied().collect(),
+            actions_layout: row_major(c.actions.len() as u32, model.action_dim as u32),
             inference_ms: plan.inference_ms,
             nearest_instruction: plan.nearest.as_ref().map_or_else(String::new, |n| n.instruction.clone()),
             instruction_similarity: plan.nearest.as_ref().map_or(f64::NAN, |n| n.cosine_similarity),
@@ -78,4 +79,10 @@ impl Outputs {
             done_probability: plan.progress.done_probability,
         });
     }
+}
+
+/// The std_msgs layout of `rows` x `cols` row-major data: dims "step" then "action".
+fn row_major(rows: u32, cols: u32) -> MultiArrayLayout {
+    let dim = |label: &str, size: u32, stride: u32| MultiArrayDimension { label: label.into(), size, stride };
+    MultiArrayLayout { dim: vec![dim("step", rows, rows * cols), dim("action", cols, cols)], data_offset: 0 }
 }

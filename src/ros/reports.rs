@@ -9,44 +9,7 @@ use ros2_client::builtin_interfaces::Time;
 use ros2_client::Publisher;
 use std::time::{Duration, Instant};
 
-/// The node's state, as PolicyStatus.msg numbers and names them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum NodeState {
-    WaitingForObservations = 0,
-    WaitingForInstruction = 1,
-    Running = 2,
-    Holding = 3,
-    StaleInput = 4,
-    RefusedInstruction = 5,
-    /// use_sim_time and no /clock yet: nothing is fresh, nothing is commanded.
-    WaitingForClock = 6,
-    /// |commanded - measured| stayed above the tracking bound: the stream braked and stopped; the next
-    /// instruction starts again from the measured pose.
-    TrackingError = 7,
-    /// The measured pose is outside the joint limits: no stream is started from it.
-    OutOfLimits = 8,
-    /// Unrecoverable (inference thread died, DDS stopped delivering): the stream brakes, the node exits
-    /// non-zero so a supervisor restarts it.
-    Fault = 9,
-}
-
-impl NodeState {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::WaitingForObservations => "WAITING_FOR_OBSERVATIONS",
-            Self::WaitingForInstruction => "WAITING_FOR_INSTRUCTION",
-            Self::Running => "RUNNING",
-            Self::Holding => "HOLDING",
-            Self::StaleInput => "STALE_INPUT",
-            Self::RefusedInstruction => "REFUSED_INSTRUCTION",
-            Self::WaitingForClock => "WAITING_FOR_CLOCK",
-            Self::TrackingError => "TRACKING_ERROR",
-            Self::OutOfLimits => "OUT_OF_LIMITS",
-            Self::Fault => "FAULT",
-        }
-    }
-}
+include!(concat!(env!("OUT_DIR"), "/node_state.rs"));
 
 /// Counters reported in PolicyStatus and diagnostics.
 #[derive(Default, Clone)]
@@ -95,6 +58,8 @@ pub struct Reporter {
     next_diagnostics: Instant,
     camera_names: Vec<String>,
     checkpoint_name: String,
+    /// diagnostic_msgs' hardware_id: the robot and the node driving it, e.g. "fr3 arm via /robot2/playfusion".
+    hardware_id: String,
     /// Accepted-input counts at the last diagnostics message: the rates the next one reports.
     inputs_at_diagnostics: (Instant, Vec<u64>, u64),
 }
@@ -105,7 +70,7 @@ pub fn to_time(s: f64) -> Time {
 }
 
 impl Reporter {
-    pub fn new(cfg: &NodeConfig, model: &ModelConfig, checkpoint_name: &str) -> Self {
+    pub fn new(cfg: &NodeConfig, model: &ModelConfig, checkpoint_name: &str, node_name: &str) -> Self {
         let now = Instant::now();
         Self {
             status_period: Duration::from_secs_f64(1.0 / cfg.status_rate_hz),
@@ -114,6 +79,7 @@ impl Reporter {
             next_diagnostics: now,
             camera_names: model.cameras.iter().map(|c| c.name.clone()).collect(),
             checkpoint_name: checkpoint_name.into(),
+            hardware_id: format!("{} arm via {node_name}", serde_json::to_value(cfg.robot).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()),
             inputs_at_diagnostics: (now, vec![0; model.cameras.len()], 0),
         }
     }
@@ -138,7 +104,7 @@ impl Reporter {
         if status_due {
             self.next_status = wall + self.status_period;
             let _ = status.publish(PolicyStatus {
-                stamp: to_time(r.now),
+                header: Header::at(to_time(r.now)),
                 state: r.state as u8,
                 state_name: r.state.name().into(),
                 instruction: r.instruction.unwrap_or_default().into(),
@@ -185,6 +151,7 @@ impl Reporter {
                 kv("stale_chunks", c.stale_chunks.to_string()),
                 kv("tracking_errors", c.tracking_errors.to_string()),
                 kv("last_error", r.last_error.into()),
+                kv("checkpoint", self.checkpoint_name.clone()),
             ];
             for (name, (n, n0)) in self.camera_names.iter().zip(c.images_accepted.iter().zip(images0)) {
                 values.push(kv(&format!("image_rate_hz/{name}"), format!("{:.1}", (n - n0) as f64 / span_s)));
@@ -197,7 +164,7 @@ impl Reporter {
                     level,
                     name: "playfusion: policy".into(),
                     message: r.state.name().into(),
-                    hardware_id: self.checkpoint_name.clone(),
+                    hardware_id: self.hardware_id.clone(),
                     values,
                 }],
             });

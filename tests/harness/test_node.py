@@ -80,13 +80,17 @@ def test_waits_for_an_instruction_then_streams_within_limits(system):
     chunk = robot.snapshot(robot.chunks)[-1][1]
     assert chunk.instruction == "open the microwave" and list(chunk.joint_names) == ARM
     assert chunk.horizon == 16 and chunk.action_dim == 8 and len(chunk.actions) == 16 * 8
+    dims = [(d.label, d.size, d.stride) for d in chunk.actions_layout.dim]
+    assert dims == [("step", 16, 128), ("action", 8, 8)], "actions carry their row-major layout"
+    assert robot.last_status().header.stamp.sec > 0, "PolicyStatus has a std_msgs/Header"
     assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_ms > 0
     assert robot.snapshot(robot.trajectories) == [], "output: stream sends no trajectory (test_node_safety covers output: both)"
     status = robot.last_status()
     assert status.state_name == "RUNNING" and status.chunks_planned >= 2 and status.instruction == "open the microwave"
     diag = wait_for(lambda: robot.snapshot(robot.diagnostics), 5, "diagnostics")[-1][1]
     assert diag.status[0].name == "playfusion: policy"
-    assert {kv.key for kv in diag.status[0].values} >= {"chunks_planned", "rejected_images", "watchdog_holds"}
+    assert {kv.key for kv in diag.status[0].values} >= {"chunks_planned", "rejected_images", "watchdog_holds", "checkpoint"}
+    assert diag.status[0].hardware_id == "fr3 arm via /pf_under_test", "the robot and the node, not a file path"
     assert robot.snapshot(robot.gripper), "gripper command published"
 
 

@@ -29,7 +29,7 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     wait_for(lambda: robot.last_status(), 30, "PolicyStatus")
     robot.say("open the microwave")
     status = wait_for(lambda: (lambda s: s if s and s.state_name == "RUNNING" else None)(robot.last_status()), 30, "RUNNING on sim time")
-    assert 1000 <= status.stamp.sec < 1100, f"status stamped in simulated time, got {status.stamp.sec}"
+    assert 1000 <= status.header.stamp.sec < 1100, f"status stamped in simulated time, got {status.header.stamp.sec}"
     client = robot.create_client(GetParameters, "/lab/pf_sim/get_parameters")
     assert client.wait_for_service(timeout_sec=10), "parameter services of the remapped node /lab/pf_sim"
     future = client.call_async(GetParameters.Request(names=["control_rate_hz", "sampler", "use_sim_time", "scheduler.tracking_bandwidth_hz"]))
