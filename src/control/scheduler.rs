@@ -184,6 +184,11 @@ impl ChunkScheduler {
         }
     }
 
+    /// Changes how the next chunks are blended in (a parameter set while running).
+    pub fn set_blend(&mut self, blend: Blend) {
+        self.config.blend = blend;
+    }
+
     /// Accepts a new chunk at time `now` and blends into it. Rejects malformed chunks, and chunks whose
     /// whole plan lies in the past (steering toward an old plan's last waypoint is not a plan).
     pub fn accept(&mut self, chunk: TimedChunk, now: f64) -> Result<(), ChunkError> {

@@ -15,7 +15,8 @@ use super::reports::{NodeState, Reporter, Snapshot};
 use super::shared_state::Shared;
 use crate::config::ModelConfig;
 use crate::control::limits::ArmLimits;
-use crate::control::scheduler::ChunkScheduler;
+use super::live_parameters::LiveParameters;
+use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
 use crate::control::stop_words::StopWords;
 use crate::control::trajectory::ChunkError;
 use crate::control::tracking_monitor::TrackingMonitor;
@@ -34,6 +35,8 @@ pub struct LoopIo<'a> {
     pub slot: &'a RequestSlot,
     pub plans: &'a mpsc::Receiver<anyhow::Result<Outcome>>,
     pub stop: &'a AtomicBool,
+    /// The parameters `ros2 param set` may change while running.
+    pub live: &'a Mutex<LiveParameters>,
 }
 
 pub struct ControlLoop<'a> {
@@ -41,6 +44,8 @@ pub struct ControlLoop<'a> {
     model: &'a ModelConfig,
     io: LoopIo<'a>,
     lim: ArmLimits,
+    /// This loop's copy of the live parameters (synced when their version changes).
+    live: LiveParameters,
     stop_words: StopWords,
     reporter: Reporter,
     pub stats: LoopStats,
@@ -70,7 +75,9 @@ pub struct ControlLoop<'a> {
 impl<'a> ControlLoop<'a> {
     /// `names`: the checkpoint's path and the node's fully qualified name, for status and diagnostics.
     pub fn new(cfg: &'a NodeConfig, model: &'a ModelConfig, io: LoopIo<'a>, limits: ArmLimits, names: (&str, &str)) -> Self {
+        let live = io.live.lock().expect("parameter lock").clone();
         Self {
+            live,
             cfg,
             model,
             io,
@@ -113,6 +120,7 @@ impl<'a> ControlLoop<'a> {
 
     fn iterate(&mut self, control_tick: bool) {
         let woke = Instant::now();
+        self.sync_live();
         let now = self.io.clock.now_s();
         let shared = self.io.shared;
         let mut guard = shared.lock().expect("state lock");
@@ -263,12 +271,26 @@ impl<'a> ControlLoop<'a> {
         }
     }
 
+    /// Takes up parameters set while running: the watchdog age at once, a new blend from the next chunk.
+    fn sync_live(&mut self) {
+        let live = self.io.live.lock().expect("parameter lock");
+        if live.version == self.live.version {
+            return;
+        }
+        if live.blend() != self.live.blend() {
+            if let Some(sch) = self.scheduler.as_mut() {
+                sch.set_blend(live.blend());
+            }
+        }
+        self.live = live.clone();
+    }
+
     fn decide(&mut self, s: &mut Shared, now: f64) -> NodeState {
         if self.fault.is_some() {
             self.hold();
             return NodeState::Fault;
         }
-        if let Err(e) = s.buffer.check(now, self.cfg.max_obs_age_ms / 1e3) {
+        if let Err(e) = s.buffer.check(now, self.live.max_obs_age_ms / 1e3) {
             if let Some(sch) = self.scheduler.as_mut() {
                 if !sch.is_holding() {
                     s.counters.watchdog_holds += 1;
@@ -326,7 +348,7 @@ impl<'a> ControlLoop<'a> {
     fn start_stream(&mut self, s: &mut Shared) -> Result<(), NodeState> {
         let j = s.buffer.latest_state().expect("fresh inputs include a joint state");
         let (arm, grip) = j.state.split_at(j.state.len() - 1);
-        match ChunkScheduler::new(self.lim.clone(), self.cfg.scheduler.clone(), self.cfg.control_rate_hz, arm, grip[0], self.cfg.start_pose_tolerance_rad) {
+        match ChunkScheduler::new(self.lim.clone(), SchedulerConfig { blend: self.live.blend(), ..self.cfg.scheduler.clone() }, self.cfg.control_rate_hz, arm, grip[0], self.cfg.start_pose_tolerance_rad) {
             Ok(sch) => {
                 tracing::info!("command stream starts from the measured pose {arm:.3?}");
                 self.scheduler = Some(sch);
@@ -349,7 +371,7 @@ impl<'a> ControlLoop<'a> {
         let lead = self.latency_s + self.cfg.replan_margin_ms / 1e3;
         let due = self.cfg.continuous_replanning || sch.is_holding() || sch.replan_due(now, self.model.action_horizon as usize, lead);
         if new_instruction || (!self.in_flight && due) {
-            let max_age = self.cfg.max_obs_age_ms / 1e3;
+            let max_age = self.live.max_obs_age_ms / 1e3;
             match s.buffer.window(self.model.obs_horizon as usize, self.model.dt_s, now, max_age, self.cfg.max_camera_joint_skew_ms / 1e3) {
                 Ok(window) => {
                     self.window_failing_since = None;

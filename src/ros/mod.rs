@@ -7,6 +7,7 @@ pub mod convert;
 pub mod inference;
 pub mod loop_stats;
 pub mod input;
+pub mod live_parameters;
 pub mod messages;
 pub mod node;
 pub mod node_clock;

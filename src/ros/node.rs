@@ -8,6 +8,7 @@
 use super::control_loop::{ControlLoop, LoopIo};
 use super::inference::{self, Planner, RequestSlot};
 use super::input::{self, Subscriptions, TopicNames};
+use super::live_parameters::LiveParameters;
 use super::messages::*;
 use super::node_clock::NodeClock;
 use super::node_config::NodeConfig;
@@ -49,14 +50,18 @@ fn topic_name(full: &str) -> anyhow::Result<Name> {
     Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {full}: {e:?} (check the remaps and the namespace)"))
 }
 
-/// Declares every config field as a ROS 2 parameter (nested fields joined with '.').
+/// Declares every config field as a ROS 2 parameter (nested fields joined with '.'), except the
+/// dynamic ones, which live_parameters.rs declares.
 fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json::Value) -> NodeOptions {
     use serde_json::Value as V;
     let name = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
     match value {
         V::Object(map) => {
             for (k, v) in map {
-                options = declare_parameters(options, &name(k), v);
+                let n = name(k);
+                if !(LiveParameters::is_dynamic(&n) || n == "scheduler.blend") {
+                    options = declare_parameters(options, &n, v);
+                }
             }
             options
         }
@@ -138,18 +143,33 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id))?;
     let (name, namespace) = (opts.ros_args.node_name().to_string(), opts.ros_args.namespace());
     let params = serde_json::to_value(&cfg)?;
-    // Every parameter is read once, here: `ros2 param set` is refused with the reason instead of
-    // reporting a success that changes nothing.
-    // (Declarations pass through the validator too, so it refuses only once the node exists.)
+    // max_obs_age_ms and the blend change while running (live_parameters.rs); every other parameter is
+    // read once, here, and `ros2 param set` is refused with the reason instead of reporting a success
+    // that changes nothing. (Declarations pass through the validator too: it checks only once the node
+    // exists.)
+    let live = Arc::new(Mutex::new(LiveParameters::new(cfg.max_obs_age_ms, cfg.scheduler.blend, !matches!(policy, Served::Gcbc(_)))));
     let node_exists = Arc::new(AtomicBool::new(false));
-    let exists = node_exists.clone();
-    let read_only = move |name: &str, _: &ParameterValue| -> Result<(), String> {
+    let (exists, check_live, apply_live) = (node_exists.clone(), live.clone(), live.clone());
+    let validator = move |name: &str, value: &ParameterValue| -> Result<(), String> {
         if !exists.load(Ordering::Relaxed) {
             return Ok(());
         }
-        Err(format!("parameter '{name}' is read-only: playfusion reads its configuration at start-up; change it in the node config (or with --ros-args) and restart the node"))
+        check_live.lock().expect("parameter lock").check(name, value)
     };
-    let options = declare_parameters(NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(read_only)), "", &params);
+    let apply = move |name: &str, value: &ParameterValue| -> Result<(), String> {
+        let mut p = apply_live.lock().expect("parameter lock");
+        let before = p.clone();
+        p.apply(name, value);
+        if *p != before {
+            tracing::info!("parameter {name} set: max_obs_age_ms {}, blend {:?}", p.max_obs_age_ms, p.blend());
+        }
+        Ok(())
+    };
+    let mut options = NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(validator)).parameter_set_action(Box::new(apply));
+    options = declare_parameters(options, "", &params);
+    for (name, value) in live.lock().expect("parameter lock").declared() {
+        options = options.declare_parameter(name, value);
+    }
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
     node_exists.store(true, Ordering::Relaxed);
     let ros_args = &opts.ros_args;
@@ -213,7 +233,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
-    let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop };
+    let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop, live: &live };
     let node_fqn = node.fully_qualified_name();
     let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
     let result = control.run(opts.run_for_s);

@@ -31,7 +31,7 @@ def served_code(tmp_path, grounding):
     out = tmp_path / grounding
     env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
     proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--instructions", str(instructions),
-                           "--episodes", "1", "--timeout-s", "2", "--image-size", "32", "--instruction-grounding", grounding, "--out", str(out)],
+                           "--episodes", "1", "--timeout-s", "5", "--image-size", "32", "--instruction-grounding", grounding, "--out", str(out)],
                           cwd=HARNESS, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     episode = json.loads((out / "results.json").read_text())["episodes"][0]

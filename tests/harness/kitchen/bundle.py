@@ -11,6 +11,8 @@ import yaml
 from safetensors import safe_open
 from safetensors.numpy import save_file
 
+import node_params
+
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 
 
@@ -29,9 +31,11 @@ def run(args):
     data = {"generator": f"python -m kitchen generate --episodes {world['episodes']} --image-size {world['image_size']} --seed {world['seed']} --msaa {world['msaa']}",
             "seed": world["seed"], "episodes": world["episodes"], "image_size": world["image_size"], "msaa": world["msaa"],
             "eval_instructions": "tests/data/kitchen_play/eval_instructions.yaml"}
+    preset = node_params.preset(ROOT / "config" / "node" / "kitchen_sim.yaml")
+    serving = {"node_config": "config/node/kitchen_sim.yaml", "blend": preset["scheduler"]["blend"], "instruction_grounding": preset.get("instruction_grounding", "embedding")}
     card = {"checkpoint": f"config/policies/{args.name}.safetensors", "source": str(ckpt), "train_config": str(args.train_config),
             "train_config_contents": train_cfg, "data": data, "evaluation": evaluation, "guard_task": guard,
-            "guard_timeout_s": args.guard_timeout_s, "node_config": "config/node/kitchen_sim.yaml"}
+            "guard_timeout_s": args.guard_timeout_s, "node_config": "config/node/kitchen_sim.yaml", "serving": serving}
     with safe_open(str(ckpt), framework="numpy") as f:
         meta = dict(f.metadata())
         tensors = {k: np.ascontiguousarray(f.get_tensor(k)) for k in f.keys()}
