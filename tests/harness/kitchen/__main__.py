@@ -132,6 +132,8 @@ def main():
     bd.add_argument("--eval-sequence", required=True, help="kitchen eval --mode sequence --completion-detector output folder")
     bd.add_argument("--train-command", required=True, help="the train-completion command that made it (recorded in the card)")
     bd.add_argument("--name", default="kitchen")
+    bd.add_argument("--guard-evals", nargs="*", default=[],
+                    help="more sequence eval folders of the same policy and detector whose episodes also count when choosing the guard's first task")
     c = sub.add_parser("curve", help="closed-loop success against training steps (PNG + JSON)")
     c.add_argument("--point", nargs=3, action="append", required=True, metavar=("METHOD", "STEP", "EVAL_DIR"))
     c.add_argument("--title", default="Franka Kitchen, single tasks from held-out instructions")

@@ -60,8 +60,9 @@ def run_detector(args):
         report = json.loads(f.metadata()["report"])
     r = json.loads((pathlib.Path(args.eval_sequence) / "results.json").read_text())
     by_first = {}
-    for e in r["episodes"]:
-        by_first.setdefault(e["tasks"][0], []).append(e["success"])
+    for folder in [args.eval_sequence, *args.guard_evals]:
+        for e in json.loads((pathlib.Path(folder) / "results.json").read_text())["episodes"]:
+            by_first.setdefault(e["tasks"][0], []).append(e["success"])
     guard = max(sorted(by_first), key=lambda t: sum(by_first[t]) / len(by_first[t]))
     s = r["summary"]
     card["completion_detector"] = {
@@ -70,7 +71,10 @@ def run_detector(args):
         "evaluation": {"sequence": {"episodes": s["episodes"], "successes": s["successes"], "rate": s["rate"], "ci95": s["ci95"],
                                     "wrong_task_rate": s["wrong_task_rate"], "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in s["per_task"]}}},
         "guard_first_task": guard,
+        "guard_first_task_record": {t: f"{sum(v)}/{len(v)}" for t, v in sorted(by_first.items())},
     }
-    shutil.copyfile(args.detector, out / f"{args.name}.completion.safetensors")
+    target = out / f"{args.name}.completion.safetensors"
+    if pathlib.Path(args.detector).resolve() != target.resolve():
+        shutil.copyfile(args.detector, target)
     card_path.write_text(json.dumps(card, indent=1) + "\n")
     print(f"bundled {args.detector} as {out / (args.name + '.completion.safetensors')} (guard sequences start with: {guard})")
