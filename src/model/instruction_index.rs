@@ -76,7 +76,7 @@ impl InstructionIndex {
     }
 
     fn best(&self, embedding: &[f32], keep: impl Fn(usize) -> bool) -> Option<usize> {
-        (0..self.texts.len()).filter(|&i| keep(i)).max_by(|&a, &b| cosine(&self.embeddings[a], embedding).total_cmp(&cosine(&self.embeddings[b], embedding)))
+        (0..self.texts.len()).filter(|&i| keep(i)).map(|i| (i, cosine(&self.embeddings[i], embedding))).max_by(|a, b| a.1.total_cmp(&b.1)).map(|(i, _)| i)
     }
 
     fn entry(&self, i: usize, embedding: &[f32]) -> Nearest {

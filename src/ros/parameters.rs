@@ -75,8 +75,10 @@ fn flatten(prefix: &str, map: &serde_yaml::Mapping, out: &mut Vec<(String, Value
 /// A `-p` value: YAML, except that a text parameter (a URDF, a path; the optional ones default to
 /// null) takes the text as it is when it does not read as a YAML scalar.
 fn parse_value(text: &str, current: Option<&Value>) -> Result<Value, String> {
-    let is_text = matches!(current, Some(Value::String(_))) || (matches!(current, Some(Value::Null)) && !matches!(serde_yaml::from_str::<serde_yaml::Value>(text), Ok(v) if !v.is_mapping() && !v.is_sequence()));
-    match serde_yaml::from_str::<serde_yaml::Value>(text) {
+    let parsed = serde_yaml::from_str::<serde_yaml::Value>(text);
+    let scalar = matches!(&parsed, Ok(v) if !v.is_mapping() && !v.is_sequence());
+    let is_text = matches!(current, Some(Value::String(_))) || (matches!(current, Some(Value::Null)) && !scalar);
+    match parsed {
         Ok(serde_yaml::Value::String(s)) => Ok(Value::String(s)),
         Ok(_) | Err(_) if is_text => Ok(Value::String(text.to_string())),
         Ok(v) => Ok(to_json(&v)),
