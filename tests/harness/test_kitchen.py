@@ -5,6 +5,7 @@ node answers a command stream and rejects bad commands; and the closed-loop eval
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 import time
@@ -106,13 +107,13 @@ def test_generated_play_reads_back_with_matching_annotations(run, play, tmp_path
     assert sum(e["segments"] for e in json.loads(proc.stdout)) == len(segments)
 
 
-@pytest.fixture
-def sim(tmp_path):
+@pytest.fixture(params=[[]], ids=["free-running"])
+def sim(request, tmp_path):
     domain = 60 + os.getpid() % 30
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     status = tmp_path / "status.json"
-    proc = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--image-size", "24", "--seed", "3", "--status-json", str(status)], cwd=HARNESS, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--image-size", "24", "--seed", "3", "--status-json", str(status), *request.param],
+                            cwd=HARNESS, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     rclpy.init()
     node = rclpy.create_node("sim_test")
@@ -155,6 +156,44 @@ def test_sim_node_tracks_commands_and_rejects_bad_ones(sim):
     held = np.array(states[-1].position[:7])
     assert np.abs(held - moved).max() < 0.02, "the arm held its last good target"
     assert proc.poll() is None
+
+
+@pytest.mark.parametrize("sim", [["--lockstep"]], ids=["lockstep"], indirect=True)
+def test_lockstep_applies_a_late_command_in_its_place_instead_of_skipping_it(sim):
+    """A smooth 2 s move of joint 1 (0.4 rad, at most 0.63 rad/s), one command per /clock tick, except
+    that once, mid-move, two commands arrive in one tick and none in the next, as when a stream starts a
+    tick late. Skipping one would jump the arm by two steps (an acceleration of about 30 rad/s^2 against
+    the Panda's 15); applied in order, the robot-side audit finds no limit broken."""
+    from rosgraph_msgs.msg import Clock
+    node, proc, status_file = sim
+    states, clocks = [], []
+    node.create_subscription(JointState, "/joint_states", lambda m: states.append(m), 10)
+    node.create_subscription(Clock, "/clock", lambda m: clocks.append(m), 10)
+    pub = node.create_publisher(Float64MultiArray, "/playfusion/joint_command", 10)
+    deadline = time.monotonic() + 60
+    while not states and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    assert states, "the sim publishes joint states"
+    q0 = np.array(states[-1].position[:7])
+    n = 100
+    move = [q0 + np.eye(7)[0] * 0.2 * (1 - np.cos(np.pi * k / n)) for k in range(n + 1)]
+    per_tick = iter([1] * (n // 2) + [2, 0] + [1] * (n // 2 - 1))  # commands to send on each new /clock
+    sent, seen = 0, len(clocks)
+    while sent <= n and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if len(clocks) > seen:
+            seen = len(clocks)
+            for _ in range(next(per_tick)):
+                pub.publish(Float64MultiArray(data=list(move[sent])))
+                sent += 1
+    assert sent == n + 1, "every command was sent"
+    while len(clocks) < seen + 5 and time.monotonic() < deadline:  # the sim takes the last ones
+        rclpy.spin_once(node, timeout_sec=0.05)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    counts = json.loads(status_file.read_text())["counts"]
+    assert counts["commands"] == n + 1 and counts["superseded_commands"] == 0, counts
+    assert counts["limit_violations"] == 0 and counts["limit_ratio_max"] < 1.0, counts
 
 
 def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):

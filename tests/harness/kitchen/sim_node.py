@@ -10,9 +10,12 @@ holds its last good target.
 
 One thread does everything: each tick publishes its state, runs the rclpy callbacks, and steps the
 physics. `--real-time-factor` caps its speed (0: none). With `--lockstep`, while a command stream runs,
-each tick waits (at most 0.2 s) for a command newer than its state, so the node, which ticks on
-`/clock` under use_sim_time, commands every tick however fast or slow the machine is, and the policy's
-inference takes sim time in proportion to the real-time factor reached (reported by the evaluation).
+each tick waits (at most 0.2 s) for a command not yet applied, and applies the commands in the order
+they came, one a tick. So the node, which ticks on `/clock` under use_sim_time, commands every tick
+however fast or slow the machine is; a command that arrives a tick late (the first of a stream can)
+still runs in its place instead of being skipped, which would jump the arm by two steps; and the
+policy's inference takes sim time in proportion to the real-time factor reached (reported by the
+evaluation).
 
 With `drive_expert`, an expert driver inside the process answers instructions itself: it maps a known
 phrase to its task, runs the scripted expert and publishes one target per tick on the command topic, so
@@ -21,6 +24,7 @@ they travel the same ROS path as a policy's (the evaluation's stand-in policy, a
 import json
 import signal
 import time
+from collections import deque
 
 import numpy as np
 import rclpy
@@ -41,6 +45,7 @@ from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 CAMERA_EVERY = 5
 TOPICS = NodeTopics(robot="panda")  # the policy node at its default name and namespace
 VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
+PENDING_MAX = 4  # lockstep: arm commands waiting to be applied, one a tick (at most 80 ms of sim time late)
 STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
 # The Panda's velocity, acceleration and jerk limits, as in src/control/limits.rs (ArmLimits::panda).
 PANDA_VEL = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
@@ -87,7 +92,11 @@ class KitchenSim(Node):
         self.counts = {"commands": 0, "rejected_wrong_length": 0, "rejected_not_finite": 0, "rejected_out_of_limits": 0,
                        "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0, "lockstep_timeouts": 0,
                        "superseded_commands": 0}
-        self.unapplied = 0  # commands received since the last tick (more than one: the earlier ones were never applied)
+        # Arm commands received and not yet applied. In lockstep they are applied in order, one a tick, so
+        # a command that arrives a tick late (the node and the sim start a tick apart) still runs in
+        # its place instead of being overwritten; beyond PENDING_MAX waiting, the oldest is dropped (superseded).
+        # Without lockstep, as on a real controller, the newest command wins.
+        self.pending = deque()
         self.completions = []
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -125,8 +134,10 @@ class KitchenSim(Node):
             self._reject(key, why)
             return
         self.counts["commands"] += 1
-        self.unapplied += 1
-        self.target_q = q
+        self.pending.append(q)
+        while len(self.pending) > (PENDING_MAX if self.lockstep else 1):
+            self.pending.popleft()
+            self.counts["superseded_commands"] += 1
         self.last_command_s = time.monotonic()
 
     def on_gripper(self, msg):
@@ -165,9 +176,9 @@ class KitchenSim(Node):
         img.header.stamp, img.header.frame_id = _time(self.sim_time_s()), "camera"
         self.img_pub.publish(img)
 
-    def wait_for_command(self, executor, seen, pace_until):
+    def wait_for_command(self, executor, pace_until):
         """Runs rclpy callbacks in this thread until the tick may proceed: in lockstep, while a command
-        stream runs, until a command newer than `seen` arrived (at most `lockstep_timeout_s`); and never
+        stream runs, until an arm command is waiting to be applied (at most `lockstep_timeout_s`); and never
         before the pacing deadline `pace_until` (monotonic s) of the real-time factor cap."""
         for _ in range(3):  # what arrived since the last tick (one callback per spin_once)
             executor.spin_once(timeout_sec=0.0)
@@ -175,7 +186,7 @@ class KitchenSim(Node):
         give_up = time.monotonic() + self.lockstep_timeout_s
         while self.running:
             now = time.monotonic()
-            fresh = not (self.lockstep and streaming) or self.counts["commands"] > seen
+            fresh = not (self.lockstep and streaming) or bool(self.pending)
             if fresh and now >= pace_until:
                 return
             if not fresh and now >= give_up:
@@ -195,14 +206,13 @@ class KitchenSim(Node):
                 self.video.append((self.sim_time_s(), self.world.video_frame()))
             if ticks % 50 == 0:
                 self.status_pub.publish(String(data=json.dumps(self.status())))
-            seen = self.counts["commands"]
             if self.expert is not None:
                 self.expert.step()
             pace = start + (ticks + 1) * TICK_S / self.rtf if self.rtf > 0 else 0.0
-            self.wait_for_command(executor, seen, pace)
+            self.wait_for_command(executor, pace)
+            if self.pending:
+                self.target_q = self.pending.popleft()
             self.world.command(self.target_q, self.target_width)
-            self.counts["superseded_commands"] += max(0, self.unapplied - 1)
-            self.unapplied = 0
             if self.counts["commands"]:
                 self.targets.append(self.target_q.copy())
             done = self.world.tick()
