@@ -4,6 +4,7 @@
 //! the next chunk on. Every other parameter is read once at start-up, and setting one is refused with
 //! the reason.
 
+use super::parameter_descriptors::bound;
 use crate::control::scheduler::Blend;
 use ros2_client::ParameterValue;
 
@@ -57,21 +58,30 @@ impl LiveParameters {
         ]
     }
 
+    /// The blend parameters' descriptions (`ros2 param describe`); max_obs_age_ms is described by its
+    /// config field (node_config.rs).
+    pub const DOCS: &'static [(&'static str, &'static str)] = &[
+        ("scheduler.blend.mode", "How the stream passes from one chunk to the next: none (switch at once), linear (cross-fade over window_s), ensemble (ACT temporal ensembling with decay) or inpaint (real-time chunking: each chunk is sampled to continue the executing one, guided over overlap_s). A change applies from the next chunk on."),
+        ("scheduler.blend.window_s", "linear: the cross-fade's length, s."),
+        ("scheduler.blend.overlap_s", "inpaint: how long after its frozen steps a new chunk is guided toward the executing one, s."),
+        ("scheduler.blend.decay", "ensemble: each recent chunk's plan is weighted exp(-decay * i), i = 0 the oldest."),
+    ];
+
     pub fn is_dynamic(name: &str) -> bool {
         matches!(name, "max_obs_age_ms" | "scheduler.blend.mode" | "scheduler.blend.window_s" | "scheduler.blend.overlap_s" | "scheduler.blend.decay")
     }
 
     /// Why `name := value` cannot be applied, or Ok.
     pub fn check(&self, name: &str, value: &ParameterValue) -> Result<(), String> {
-        let number = |lo: f64, hi: f64, what: &str| match value {
-            ParameterValue::Double(_) | ParameterValue::Integer(_) if in_range(value, lo, hi) => Ok(()),
-            ParameterValue::Double(_) | ParameterValue::Integer(_) => Err(format!("{name} must be {what}")),
-            _ => Err(format!("{name} takes a number ({what})")),
-        };
         match name {
-            "max_obs_age_ms" => number(1.0, 60_000.0, "in 1..=60000 ms"),
-            "scheduler.blend.window_s" | "scheduler.blend.overlap_s" => number(0.0, 10.0, "in 0..=10 s"),
-            "scheduler.blend.decay" => number(0.0, 100.0, "in 0..=100"),
+            "max_obs_age_ms" | "scheduler.blend.window_s" | "scheduler.blend.overlap_s" | "scheduler.blend.decay" => {
+                let b = bound(name).expect("every live number has a range in parameter_descriptors.rs");
+                match number(value) {
+                    Some(v) if b.admits(v) => Ok(()),
+                    Some(_) => Err(format!("{name} {}", b.allowed)),
+                    None => Err(format!("{name} takes a number ({})", b.allowed)),
+                }
+            }
             "scheduler.blend.mode" => match value {
                 ParameterValue::String(m) if m == "inpaint" && !self.inpaint_allowed => Err("scheduler.blend.mode inpaint needs a diffusion policy; this checkpoint is GCBC".into()),
                 ParameterValue::String(m) if ["none", "linear", "ensemble", "inpaint"].contains(&m.as_str()) => Ok(()),
@@ -83,11 +93,7 @@ impl LiveParameters {
 
     /// Applies a checked value.
     pub fn apply(&mut self, name: &str, value: &ParameterValue) {
-        let number = match value {
-            ParameterValue::Double(v) => *v,
-            ParameterValue::Integer(v) => *v as f64,
-            _ => f64::NAN,
-        };
+        let number = number(value).unwrap_or(f64::NAN);
         match (name, value) {
             ("max_obs_age_ms", _) => self.max_obs_age_ms = number,
             ("scheduler.blend.window_s", _) => self.window_s = number,
@@ -100,13 +106,12 @@ impl LiveParameters {
     }
 }
 
-fn in_range(value: &ParameterValue, lo: f64, hi: f64) -> bool {
-    let v = match value {
-        ParameterValue::Double(v) => *v,
-        ParameterValue::Integer(v) => *v as f64,
-        _ => return false,
-    };
-    v.is_finite() && (lo..=hi).contains(&v)
+fn number(value: &ParameterValue) -> Option<f64> {
+    match value {
+        ParameterValue::Double(v) => Some(*v),
+        ParameterValue::Integer(v) => Some(*v as f64),
+        _ => None,
+    }
 }
 
 #[cfg(test)]

@@ -13,6 +13,8 @@ pub mod node;
 pub mod node_clock;
 pub mod node_config;
 pub mod outputs;
+pub mod parameter_descriptors;
+pub mod parameter_services;
 pub mod parameters;
 pub mod reports;
 pub mod ros_args;

@@ -13,6 +13,7 @@ use super::messages::*;
 use super::node_clock::NodeClock;
 use super::node_config::NodeConfig;
 use super::outputs::Outputs;
+use super::parameter_services::{self, ParameterServices};
 use super::reports::Counters;
 use super::ros_args::RosArgs;
 use super::topics;
@@ -149,7 +150,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // exists.)
     let live = Arc::new(Mutex::new(LiveParameters::new(cfg.max_obs_age_ms, cfg.scheduler.blend, !matches!(policy, Served::Gcbc(_)))));
     let node_exists = Arc::new(AtomicBool::new(false));
-    let (exists, check_live, apply_live) = (node_exists.clone(), live.clone(), live.clone());
+    let (exists, check_live, apply_live, service_live) = (node_exists.clone(), live.clone(), live.clone(), live.clone());
     let validator = move |name: &str, value: &ParameterValue| -> Result<(), String> {
         if !exists.load(Ordering::Relaxed) {
             return Ok(());
@@ -160,12 +161,12 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         let mut p = apply_live.lock().expect("parameter lock");
         let before = p.clone();
         p.apply(name, value);
-        if *p != before {
+        if (p.max_obs_age_ms, p.blend()) != (before.max_obs_age_ms, before.blend()) {
             tracing::info!("parameter {name} set: max_obs_age_ms {}, blend {:?}", p.max_obs_age_ms, p.blend());
         }
         Ok(())
     };
-    let mut options = NodeOptions::new().enable_rosout(true).start_parameter_services(true).parameter_validator(Box::new(validator)).parameter_set_action(Box::new(apply));
+    let mut options = NodeOptions::new().enable_rosout(true).start_parameter_services(false).parameter_validator(Box::new(validator)).parameter_set_action(Box::new(apply));
     options = declare_parameters(options, "", &params);
     for (name, value) in live.lock().expect("parameter lock").declared() {
         options = options.declare_parameter(name, value);
@@ -209,8 +210,14 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     };
     // The node's own status, received back: proof that its DDS participant still delivers.
     let status_loopback = node.create_subscription::<PolicyStatus>(&status_topic, Some(reliable.clone()))?;
+    // The parameter services are the node's own, for descriptors (parameter_services.rs).
+    let check: parameter_services::Check = Box::new(move |name, value| service_live.lock().expect("parameter lock").check(name, value));
+    let services = ParameterServices::create(&mut node, check)?;
     let spinner = node.spinner()?;
     let spinner_thread = std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
+    let node = Arc::new(node);
+    let services_stop = Arc::new(AtomicBool::new(false));
+    let services_thread = services.spawn(node.clone(), services_stop.clone())?;
     tracing::info!("node {} up on ROS domain {domain_id}, checkpoint {checkpoint_name}", node.fully_qualified_name());
 
     let clock = NodeClock { sim_ns: clock_sub.as_ref().map(|_| Arc::new(AtomicI64::new(0))) };
@@ -246,6 +253,10 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // must be gone before the context (the DDS participant) is, or RustDDS logs an error per entity.
     drop(control);
     drop(out);
+    services_stop.store(true, Ordering::Relaxed);
+    if services_thread.join().is_err() {
+        tracing::warn!("the parameter services thread panicked (see its message above)");
+    }
     drop(node);
     let deadline = Instant::now() + Duration::from_secs(1);
     while !spinner_thread.is_finished() && Instant::now() < deadline {

@@ -2,6 +2,7 @@
 //! scheduler. Every field is a ROS 2 parameter of the node, set from params files (`config/node/*.yaml`)
 //! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
+use super::parameter_descriptors::BOUNDS;
 use crate::config::{ConfigError, SamplerKind};
 use crate::control::limits::ArmLimits;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
@@ -44,6 +45,8 @@ impl Output {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NodeConfig {
+    /// `fr3` or `panda`: the built-in joint limits table (control/limits.rs) and the joint trajectory
+    /// topic's controller name (`<robot>_arm_controller/joint_trajectory`).
     pub robot: Robot,
     /// The robot's URDF (XML, as robot_state_publisher's `robot_description` parameter holds it); its
     /// joint limits narrow the built-in table of `robot` (control/robot_description.rs). Empty: none.
@@ -59,20 +62,24 @@ pub struct NodeConfig {
     pub output: Output,
     /// Command stream rate (100 Hz default; up to 1000).
     pub control_rate_hz: f64,
+    /// Rate of `~/status` (playfusion_msgs/PolicyStatus).
     pub status_rate_hz: f64,
+    /// Rate of `/diagnostics` (diagnostic_msgs/DiagnosticArray).
     pub diagnostics_rate_hz: f64,
     /// Observations older than this stop planning and bring the arm to a hold (watchdog).
     pub max_obs_age_ms: f64,
     /// Largest allowed gap between the newest camera frame and the joint state it is paired with.
     pub max_camera_joint_skew_ms: f64,
-    /// Sampler and steps used when serving (DDIM 10 by default).
+    /// Sampler used when serving: `ddim` (the default) or `ddpm`.
     pub sampler: SamplerKind,
+    /// Denoising steps K of the DDIM sampler (DDPM always runs the checkpoint's training steps).
     pub inference_steps: usize,
     /// Extra lead added to the measured inference latency when deciding to re-plan.
     pub replan_margin_ms: f64,
     /// Holds every planned chunk this long (node clock) before using it: stands in for a slower robot
     /// computer when measuring the blend modes (README "Real-time chunking"). 0 in normal use.
     pub inference_delay_ms: f64,
+    /// Longer instructions (UTF-8 bytes) are refused and counted.
     pub max_instruction_bytes: usize,
     /// Words that make an instruction a stop, wherever they appear in it (after Unicode NFKC and lower
     /// case: "Stop!", "please stop", "ＳＴＯＰ"). An empty instruction is a stop too.
@@ -194,69 +201,19 @@ impl NodeConfig {
 
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid { origin: origin.into(), field: field.into(), value, allowed: allowed.into() };
-        if !(1.0..=1000.0).contains(&self.control_rate_hz) {
-            return Err(bad("control_rate_hz", self.control_rate_hz.to_string(), "must be in 1..=1000"));
+        // Every number against its range (parameter_descriptors.rs, which `ros2 param describe` shows).
+        let tree = serde_json::to_value(self).expect("the node config serialises");
+        for b in BOUNDS {
+            let value = b.name.split('.').try_fold(&tree, |v, k| v.get(k)).and_then(|v| v.as_f64());
+            if let Some(v) = value.filter(|v| !b.admits(*v)) {
+                return Err(bad(b.name, v.to_string(), b.allowed));
+            }
         }
         if self.arm_joint_names.len() != self.built_in_limits().joints.len() {
             return Err(bad("arm_joint_names", format!("{} names", self.arm_joint_names.len()), "must name the robot's 7 arm joints"));
         }
-        let t = &self.tracking;
-        for (field, v) in [
-            ("status_rate_hz", self.status_rate_hz),
-            ("diagnostics_rate_hz", self.diagnostics_rate_hz),
-            ("max_obs_age_ms", self.max_obs_age_ms),
-            ("max_camera_joint_skew_ms", self.max_camera_joint_skew_ms),
-            ("warn_interval_s", self.warn_interval_s),
-            ("max_future_stamp_ms", self.max_future_stamp_ms),
-            ("window_grace_ms", self.window_grace_ms),
-            ("tracking.max_error_rad", t.max_error_rad),
-            ("tracking.max_duration_ms", t.max_duration_ms),
-            ("exit_brake_timeout_s", self.exit_brake_timeout_s),
-        ] {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(bad(field, v.to_string(), "must be a positive number"));
-            }
-        }
-        if !(self.inference_delay_ms >= 0.0 && self.inference_delay_ms <= 10_000.0) {
-            return Err(bad("inference_delay_ms", self.inference_delay_ms.to_string(), "must be in 0..=10000 (0 in normal use)"));
-        }
-        if let crate::control::scheduler::Blend::Inpaint { overlap_s } = self.scheduler.blend {
-            if !(overlap_s >= 0.0 && overlap_s.is_finite()) {
-                return Err(bad("scheduler.blend.overlap_s", overlap_s.to_string(), "must be a non-negative number of seconds"));
-            }
-        }
-        if !(-1.0..=1.0).contains(&self.min_instruction_similarity) {
-            return Err(bad("min_instruction_similarity", self.min_instruction_similarity.to_string(), "must be a cosine similarity in -1..=1 (-1 accepts every instruction)"));
-        }
-        if !(0..=99).contains(&self.realtime_priority) {
-            return Err(bad("realtime_priority", self.realtime_priority.to_string(), "must be in 0..=99"));
-        }
-        if self.inference_threads < 1 {
-            return Err(bad("inference_threads", self.inference_threads.to_string(), "must be >= 1"));
-        }
-        if !(0.0..=0.1).contains(&self.start_pose_tolerance_rad) {
-            return Err(bad("start_pose_tolerance_rad", self.start_pose_tolerance_rad.to_string(), "must be in 0..=0.1 rad"));
-        }
-        if !(t.lag_ms >= 0.0 && t.lag_ms.is_finite()) {
-            return Err(bad("tracking.lag_ms", t.lag_ms.to_string(), "must be a number >= 0"));
-        }
-        if !(self.dds_liveness_timeout_s >= 0.0 && self.dds_liveness_timeout_s.is_finite()) {
-            return Err(bad("dds_liveness_timeout_s", self.dds_liveness_timeout_s.to_string(), "must be >= 0 (0 disables the check)"));
-        }
-        if self.max_image_pixels == 0 {
-            return Err(bad("max_image_pixels", "0".into(), "must be >= 1"));
-        }
         if self.stop_words.iter().all(|w| w.trim().is_empty()) {
             return Err(bad("stop_words", format!("{:?}", self.stop_words), "must list at least one word (default: stop, halt, freeze)"));
-        }
-        if !(self.completion.threshold > 0.0 && self.completion.threshold < 1.0) {
-            return Err(bad("completion.threshold", self.completion.threshold.to_string(), "must be a probability strictly between 0 and 1"));
-        }
-        if !(1..=100).contains(&self.completion.confirmations) {
-            return Err(bad("completion.confirmations", self.completion.confirmations.to_string(), "must be in 1..=100 planning decisions"));
-        }
-        if self.inference_steps == 0 {
-            return Err(bad("inference_steps", "0".into(), "must be >= 1"));
         }
         Ok(())
     }

@@ -1,0 +1,165 @@
+//! What `ros2 param describe` shows for each node parameter: its description, type, numeric range and
+//! whether it is read-only. Descriptions are the doc comments of the config fields the parameters come
+//! from (build.rs extracts them) and, for the blend, live_parameters.rs. The ranges below are also the
+//! ones `NodeConfig::validate` and the live parameters check, so what `describe` says and what the node
+//! accepts cannot drift apart.
+
+use super::live_parameters::LiveParameters;
+use ros2_client::parameters::raw;
+use ros2_client::ParameterValue;
+
+include!(concat!(env!("OUT_DIR"), "/parameter_docs.rs"));
+
+/// The numeric range of one parameter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bound {
+    pub name: &'static str,
+    pub lo: f64,
+    pub hi: f64,
+    /// The bound itself is excluded ("a positive number": lo 0, open).
+    pub lo_open: bool,
+    pub hi_open: bool,
+    pub integer: bool,
+    /// How the error message and `describe` state it.
+    pub allowed: &'static str,
+}
+
+const MAX: f64 = f64::MAX;
+
+const fn closed(name: &'static str, lo: f64, hi: f64, allowed: &'static str) -> Bound {
+    Bound { name, lo, hi, lo_open: false, hi_open: false, integer: false, allowed }
+}
+
+const fn positive(name: &'static str) -> Bound {
+    Bound { name, lo: 0.0, hi: MAX, lo_open: true, hi_open: false, integer: false, allowed: "must be a positive number" }
+}
+
+const fn integer(name: &'static str, lo: f64, hi: f64, allowed: &'static str) -> Bound {
+    Bound { name, lo, hi, lo_open: false, hi_open: false, integer: true, allowed }
+}
+
+/// Every numeric node parameter's range.
+pub const BOUNDS: &[Bound] = &[
+    closed("control_rate_hz", 1.0, 1000.0, "must be in 1..=1000"),
+    positive("status_rate_hz"),
+    positive("diagnostics_rate_hz"),
+    closed("max_obs_age_ms", 1.0, 60_000.0, "must be in 1..=60000 ms"),
+    positive("max_camera_joint_skew_ms"),
+    integer("inference_steps", 1.0, 1000.0, "must be in 1..=1000"),
+    closed("replan_margin_ms", 0.0, 10_000.0, "must be in 0..=10000 ms"),
+    closed("inference_delay_ms", 0.0, 10_000.0, "must be in 0..=10000 (0 in normal use)"),
+    integer("max_instruction_bytes", 1.0, MAX, "must be >= 1"),
+    positive("max_future_stamp_ms"),
+    integer("max_image_pixels", 1.0, MAX, "must be >= 1"),
+    positive("window_grace_ms"),
+    closed("start_pose_tolerance_rad", 0.0, 0.1, "must be in 0..=0.1 rad"),
+    positive("tracking.max_error_rad"),
+    positive("tracking.max_duration_ms"),
+    closed("tracking.lag_ms", 0.0, MAX, "must be a number >= 0"),
+    positive("exit_brake_timeout_s"),
+    closed("dds_liveness_timeout_s", 0.0, MAX, "must be >= 0 (0 disables the check)"),
+    closed("min_instruction_similarity", -1.0, 1.0, "must be a cosine similarity in -1..=1 (-1 accepts every instruction)"),
+    positive("warn_interval_s"),
+    integer("inference_threads", 1.0, 1024.0, "must be in 1..=1024"),
+    integer("realtime_priority", 0.0, 99.0, "must be in 0..=99"),
+    positive("scheduler.tracking_bandwidth_hz"),
+    integer("scheduler.max_chunks", 1.0, 64.0, "must be in 1..=64"),
+    closed("scheduler.blend.window_s", 0.0, 10.0, "must be in 0..=10 s"),
+    closed("scheduler.blend.overlap_s", 0.0, 10.0, "must be in 0..=10 s"),
+    closed("scheduler.blend.decay", 0.0, 100.0, "must be in 0..=100"),
+    Bound { name: "completion.threshold", lo: 0.0, hi: 1.0, lo_open: true, hi_open: true, integer: false, allowed: "must be a probability strictly between 0 and 1" },
+    integer("completion.confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
+];
+
+impl Bound {
+    pub fn admits(&self, v: f64) -> bool {
+        let above = if self.lo_open { v > self.lo } else { v >= self.lo };
+        let below = if self.hi_open { v < self.hi } else { v <= self.hi };
+        v.is_finite() && above && below && (!self.integer || v.fract() == 0.0)
+    }
+}
+
+pub fn bound(name: &str) -> Option<&'static Bound> {
+    BOUNDS.iter().find(|b| b.name == name)
+}
+
+/// A parameter's description, or None when it has none (a test keeps every parameter described).
+pub fn description(name: &str) -> Option<&'static str> {
+    PARAMETER_DOCS.iter().chain(LiveParameters::DOCS).find(|(n, _)| *n == name).map(|(_, d)| *d)
+}
+
+/// The descriptor `ros2 param describe NODE name` shows.
+pub fn descriptor(name: &str, value: &ParameterValue) -> raw::ParameterDescriptor {
+    let dynamic = LiveParameters::is_dynamic(name);
+    let b = bound(name);
+    let range = |from: f64, to: f64| raw::FloatingPointRange { from_value: from, to_value: to, step: 0.0 };
+    let mut constraints = b.map(|b| b.allowed.to_string()).unwrap_or_default();
+    if !dynamic {
+        let read_only = "read-only: read at start-up; set it in a params file or with -p and restart the node";
+        constraints = if constraints.is_empty() { read_only.to_string() } else { format!("{constraints}; {read_only}") };
+    } else {
+        constraints = format!("{constraints}{}takes effect while the node runs", if constraints.is_empty() { "" } else { "; " });
+    }
+    raw::ParameterDescriptor {
+        name: name.to_string(),
+        r#type: ParameterValue::to_parameter_type_raw(value),
+        description: description(name).unwrap_or("").to_string(),
+        additional_constraints: constraints,
+        read_only: !dynamic,
+        dynamic_typing: false,
+        floating_point_range: b.filter(|b| !b.integer && matches!(value, ParameterValue::Double(_))).map(|b| range(b.lo, b.hi)).into_iter().collect(),
+        integer_range: b
+            .filter(|_| matches!(value, ParameterValue::Integer(_)))
+            .map(|b| raw::IntegerRange { from_value: b.lo as i64, to_value: if b.hi >= i64::MAX as f64 { i64::MAX } else { b.hi as i64 }, step: if b.integer { 1 } else { 0 } })
+            .into_iter()
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros::node_config::NodeConfig;
+
+    /// The dotted names of every leaf of the default config, as the node declares them.
+    fn leaves(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
+        match v {
+            serde_json::Value::Object(m) => m.iter().for_each(|(k, v)| leaves(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out)),
+            leaf => out.push((prefix.to_string(), leaf.clone())),
+        }
+    }
+
+    #[test]
+    fn every_parameter_is_described_and_every_range_names_a_numeric_parameter() {
+        let mut all = Vec::new();
+        leaves("", &serde_json::to_value(NodeConfig::default()).unwrap(), &mut all);
+        let mut names: Vec<String> = all.iter().map(|(n, _)| n.clone()).collect();
+        names.extend(LiveParameters::new(500.0, crate::control::scheduler::Blend::None, true).declared().into_iter().map(|(n, _)| n.to_string()));
+        let undescribed: Vec<&String> = names.iter().filter(|n| description(n).is_none_or(|d| d.len() < 10)).collect();
+        assert!(undescribed.is_empty(), "parameters without a description (add a /// doc comment to their config field): {undescribed:?}");
+        for b in BOUNDS {
+            assert!(names.iter().any(|n| n == b.name), "BOUNDS names {}, which is no node parameter", b.name);
+        }
+        for (n, v) in &all {
+            if v.is_number() {
+                assert!(bound(n).is_some(), "numeric parameter {n} has no range in BOUNDS");
+            }
+        }
+    }
+
+    #[test]
+    fn descriptors_carry_type_range_and_read_only() {
+        let d = descriptor("control_rate_hz", &ParameterValue::Double(100.0));
+        assert!(d.read_only && d.r#type == 3 && d.description.contains("rate"));
+        assert_eq!((d.floating_point_range[0].from_value, d.floating_point_range[0].to_value), (1.0, 1000.0));
+        assert!(d.additional_constraints.contains("restart"), "{}", d.additional_constraints);
+        let d = descriptor("realtime_priority", &ParameterValue::Integer(80));
+        assert_eq!((d.integer_range[0].from_value, d.integer_range[0].to_value, d.integer_range[0].step), (0, 99, 1));
+        let d = descriptor("max_obs_age_ms", &ParameterValue::Double(500.0));
+        assert!(!d.read_only && d.additional_constraints.contains("while the node runs"));
+        let d = descriptor("scheduler.blend.mode", &ParameterValue::String("inpaint".into()));
+        assert!(!d.read_only && d.r#type == 4 && d.description.contains("inpaint"));
+        assert!(bound("completion.threshold").is_some_and(|b| !b.admits(1.0) && b.admits(0.9) && !b.admits(f64::NAN)));
+        assert!(bound("realtime_priority").is_some_and(|b| b.admits(0.0) && !b.admits(1.5) && !b.admits(100.0)));
+    }
+}
