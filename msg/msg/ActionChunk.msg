@@ -1,5 +1,5 @@
 # One chunk of actions planned by the PlayFusion policy, with the discrete codes it went through.
-# header.stamp is the observation time t_obs; action k is meant for t_obs + k * dt_s.
+# header.stamp is the observation time t_obs; action k is meant for t_obs + k * dt.
 std_msgs/Header header
 string instruction
 # Index of the language code chosen by the policy's language VQ; -1 when that VQ is disabled.
@@ -8,7 +8,8 @@ int32 language_code
 int32[] unet_codes
 # Arm joints in action order; each action is these joint targets (rad) followed by the gripper width (m).
 string[] joint_names
-float64 dt_s
+# The time between consecutive actions.
+builtin_interfaces/Duration dt
 uint32 horizon
 uint32 action_horizon
 uint32 action_dim
@@ -16,7 +17,8 @@ uint32 action_dim
 # size horizon and "action" of size action_dim, as std_msgs multi-arrays describe row-major data).
 float64[] actions
 std_msgs/MultiArrayLayout actions_layout
-float64 inference_ms
+# Wall time the sampler took for this chunk.
+builtin_interfaces/Duration inference_time
 # The training instruction nearest to `instruction` (all-MiniLM-L6-v2 cosine similarity; NaN and
 # empty when the checkpoint lists no training instructions).
 string nearest_instruction

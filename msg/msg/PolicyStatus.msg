@@ -25,7 +25,8 @@ string state_name
 string instruction
 string checkpoint
 uint64 chunks_planned
-float64 last_inference_ms
+# Wall time the sampler took for the last chunk.
+builtin_interfaces/Duration last_inference_time
 uint64 rejected_images
 uint64 rejected_joint_states
 uint64 rejected_instructions

@@ -110,7 +110,7 @@ impl Reporter {
                 instruction: r.instruction.unwrap_or_default().into(),
                 checkpoint: self.checkpoint_name.clone(),
                 chunks_planned: c.chunks_planned,
-                last_inference_ms: r.last_inference_ms,
+                last_inference_time: ros2_client::builtin_interfaces::Duration::from(Duration::from_secs_f64(r.last_inference_ms.max(0.0) / 1e3)),
                 rejected_images: c.rejected_images,
                 rejected_joint_states: c.rejected_joint_states,
                 rejected_instructions: c.rejected_instructions,

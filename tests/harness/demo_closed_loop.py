@@ -34,7 +34,7 @@ from std_msgs.msg import String
 
 import joint_figure
 from node_topics import NodeTopics
-from observer import Observer
+from observer import Observer, stamp_s
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HARNESS = ROOT / "tests" / "harness"
@@ -65,7 +65,7 @@ def live_line(obs, t0_sim, task, done):
         return "waiting for the node's status and the sim's clock"
     rate = sum(1 for t, _ in obs.snapshot(obs.commands) if t > time.monotonic() - 1.0)
     near = f"nearest known \"{s.nearest_instruction}\" ({s.instruction_similarity:.2f})" if s.nearest_instruction else ""
-    return (f"[sim {obs.sim_s - t0_sim:5.1f} s] {s.state_name:<21} chunks {s.chunks_planned:3d}  inference {s.last_inference_ms:5.1f} ms  "
+    return (f"[sim {obs.sim_s - t0_sim:5.1f} s] {s.state_name:<21} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
             f"commands {rate:3d}/s wall  task '{task}': {'DONE' if done else 'not yet'}  {near}")
 
 
@@ -189,7 +189,7 @@ def main():
         wall = time.monotonic() - wall0
         sim_status = json.loads((out / "sim.json").read_text())
         chunks = [c for _, c in obs.snapshot(obs.chunks)]
-        inference = [c.inference_ms for c in chunks]
+        inference = [1e3 * stamp_s(c.inference_time) for c in chunks]
         summary = {"checkpoint": str(args.checkpoint), "seed": args.seed, "instructions": segments,
                    "completed": sum(s["completed"] for s in segments), "asked": len(segments), "chunks": len(chunks),
                    "inference_ms_median": float(np.median(inference)) if inference else None,

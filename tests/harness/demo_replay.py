@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 import joint_figure
+from observer import stamp_s
 from open_loop import chunk_errors, recorded
 from replay_session import ROOT, ReplaySession
 
@@ -33,7 +34,7 @@ def live_line(obs, t_start, wall0):
     cmds = obs.snapshot(obs.commands)
     rate = sum(1 for t, _ in cmds if t > time.monotonic() - 1.0)
     sim = f"{obs.sim_s - t_start:5.1f}" if obs.sim_s is not None else "  -  "
-    return (f"[bag {sim} s | wall {time.monotonic() - wall0:5.1f} s] {s.state_name:<23} chunks {s.chunks_planned:3d}  inference {s.last_inference_ms:5.1f} ms  "
+    return (f"[bag {sim} s | wall {time.monotonic() - wall0:5.1f} s] {s.state_name:<23} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
             f"commands {rate:3d}/s  rejected img/joint/instr {s.rejected_images}/{s.rejected_joint_states}/{s.rejected_instructions}  holds {s.watchdog_holds}  "
             f"\"{s.instruction}\"")
 
@@ -106,7 +107,7 @@ def main():
         print(f"demo: node stopped by SIGINT, exit code {code} after {secs:.1f} s", flush=True)
         chunks = [c for _, c in obs.snapshot(obs.chunks)]
         errors = chunk_errors(chunks, t_rec, q_rec)
-        inference = [c.inference_ms for c in chunks]
+        inference = [1e3 * stamp_s(c.inference_time) for c in chunks]
         status = obs.last_status()
         summary = {
             "checkpoint": str(args.checkpoint), "bag": str(bag), "replay_rate": args.rate, "node_exit_code": code,

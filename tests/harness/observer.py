@@ -19,6 +19,7 @@ from node_topics import NodeTopics
 
 
 def stamp_s(t):
+    """Seconds of a builtin_interfaces Time or Duration."""
     return t.sec + t.nanosec * 1e-9
 
 

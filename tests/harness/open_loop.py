@@ -35,7 +35,7 @@ def chunk_errors(chunks, t_rec, q_rec):
         n_arm = len(c.joint_names)
         actions = np.asarray(c.actions).reshape(c.horizon, c.action_dim)[:, :n_arm]
         t_obs = c.header.stamp.sec + c.header.stamp.nanosec * 1e-9
-        want = interpolate(t_rec, q_rec[:, :n_arm], t_obs + np.arange(c.horizon) * c.dt_s)
+        want = interpolate(t_rec, q_rec[:, :n_arm], t_obs + np.arange(c.horizon) * (c.dt.sec + c.dt.nanosec * 1e-9))
         if np.isnan(want).any():
             continue
         err = actions - want

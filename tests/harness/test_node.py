@@ -83,7 +83,7 @@ def test_waits_for_an_instruction_then_streams_within_limits(system):
     dims = [(d.label, d.size, d.stride) for d in chunk.actions_layout.dim]
     assert dims == [("step", 16, 128), ("action", 8, 8)], "actions carry their row-major layout"
     assert robot.last_status().header.stamp.sec > 0, "PolicyStatus has a std_msgs/Header"
-    assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_ms > 0
+    assert 0 <= chunk.language_code < 32 and len(chunk.unet_codes) == 4 and chunk.inference_time.sec + chunk.inference_time.nanosec > 0
     assert robot.snapshot(robot.trajectories) == [], "output: stream sends no trajectory (test_node_safety covers output: both)"
     status = robot.last_status()
     assert status.state_name == "RUNNING" and status.chunks_planned >= 2 and status.instruction == "open the microwave"

@@ -21,7 +21,7 @@ import yaml
 
 from conftest import BUNDLE, ROOT
 from kitchen.world import PANDA_POS
-from observer import wait_for
+from observer import stamp_s, wait_for
 from open_loop import chunk_errors, recorded
 from replay_session import ReplaySession
 
@@ -105,7 +105,7 @@ def test_stream_rate_limits_names_chunks_status_and_diagnostics(live):
     step = np.abs(np.diff(q, axis=0)).max(axis=0)
     assert np.all(step <= np.array(PANDA_VEL) * 3 / 100), f"per-message steps {step} (3 periods allowed for lost messages)"
     chunk = obs.snapshot(obs.chunks)[-1][1]
-    assert list(chunk.joint_names) == ARM and chunk.instruction == "slide the cabinet door to the right" and chunk.inference_ms > 0
+    assert list(chunk.joint_names) == ARM and chunk.instruction == "slide the cabinet door to the right" and stamp_s(chunk.inference_time) > 0
     traj = obs.snapshot(obs.trajectories)[-1][1]
     assert list(traj.joint_names) == ARM and traj.points
     status = obs.last_status()

@@ -22,6 +22,7 @@ from std_msgs.msg import String
 
 from node_params import ros_params
 from node_topics import NodeTopics
+from observer import stamp_s
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 
@@ -87,7 +88,7 @@ class Listener:
     def _chunk(self, m):
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
         stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": m.inference_ms, "language_code": m.language_code,
+        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": 1e3 * stamp_s(m.inference_time), "language_code": m.language_code,
                             "frozen_steps": m.frozen_steps, "seam_rad": m.seam_discontinuity_rad, "within_rad": m.within_chunk_step_rad,
                             "t_obs_s": stamp, "step": m.step, "steps": m.steps, "done_probability": m.done_probability})
 
