@@ -5,6 +5,7 @@
 /**:
   ros__parameters:
     robot: fr3                      # joint limits preset: fr3 | panda
+    robot_description_wait_s: 0     # > 0: wait this long at start-up for robot_state_publisher's URDF on robot_description; its limits narrow the preset's
     arm_joint_names: [fr3_joint1, fr3_joint2, fr3_joint3, fr3_joint4, fr3_joint5, fr3_joint6, fr3_joint7]
     gripper_joint_names: [fr3_finger_joint1, fr3_finger_joint2]   # width = sum of finger positions
     output: stream                  # stream: joint_command at control rate | trajectory: joint_trajectory per chunk and on holds | both

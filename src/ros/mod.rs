@@ -17,6 +17,7 @@ pub mod parameter_descriptors;
 pub mod parameter_services;
 pub mod parameters;
 pub mod reports;
+pub mod robot_description_topic;
 pub mod ros_args;
 pub mod shared_state;
 pub mod topics;

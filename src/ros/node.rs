@@ -15,6 +15,7 @@ use super::node_config::NodeConfig;
 use super::outputs::Outputs;
 use super::parameter_services::{self, ParameterServices};
 use super::reports::Counters;
+use super::robot_description_topic;
 use super::ros_args::RosArgs;
 use super::topics;
 use super::shared_state::Shared;
@@ -96,10 +97,8 @@ fn load_completion(path: &Path, model: &crate::config::ModelConfig, rule: crate:
 
 pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let mut cfg = opts.config.clone();
-    let (limits, disagreements) = cfg.limits()?;
-    for d in &disagreements {
-        tracing::info!("joint limits: {d}");
-    }
+    // The limits fail here if a description given as a parameter or file is bad; from the topic, below.
+    let (mut limits, mut disagreements) = cfg.limits()?;
     // Everything that can fail before ROS: the checkpoint, its fit to this config, the language model.
     let policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
     let model = policy.config().clone();
@@ -174,6 +173,15 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let mut node: Node = context.new_node(NodeName::new(&namespace, &name).map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?, options)?;
     node_exists.store(true, Ordering::Relaxed);
     let ros_args = &opts.ros_args;
+    if cfg.robot_description.trim().is_empty() && cfg.robot_description_wait_s > 0.0 {
+        let topic = ros_args.resolve(topics::ROBOT_DESCRIPTION);
+        cfg.robot_description = robot_description_topic::receive(&mut node, &topic, cfg.robot_description_wait_s)?;
+        tracing::info!("robot description received on {topic} ({} bytes)", cfg.robot_description.len());
+        (limits, disagreements) = cfg.limits().map_err(|e| anyhow::anyhow!("the URDF on {topic}: {e}"))?;
+    }
+    for d in &disagreements {
+        tracing::info!("joint limits: {d}");
+    }
     let sensor_qos = QosProfile::subscription_default();
     // Reliable, but a full send window fails the write at once instead of blocking the control loop.
     let reliable = QosProfile::publisher_default().reliability(ros2_client::qos::Reliability::Reliable { when_full: ros2_client::qos::WhenFull::Fail });

@@ -51,6 +51,10 @@ pub struct NodeConfig {
     /// The robot's URDF (XML, as robot_state_publisher's `robot_description` parameter holds it); its
     /// joint limits narrow the built-in table of `robot` (control/robot_description.rs). Empty: none.
     pub robot_description: String,
+    /// With `robot_description` empty and this > 0, the node waits up to this long (s) at start-up for the
+    /// URDF on the `robot_description` topic (robot_state_publisher's, transient local) and refuses to
+    /// start without one. 0: the topic is not read.
+    pub robot_description_wait_s: f64,
     /// A ros2_control joint_limits.yaml whose velocity, acceleration, jerk and position limits narrow
     /// the built-in table too. Null: none.
     pub joint_limits_file: Option<std::path::PathBuf>,
@@ -135,6 +139,7 @@ impl Default for NodeConfig {
         Self {
             robot: Robot::Fr3,
             robot_description: String::new(),
+            robot_description_wait_s: 0.0,
             joint_limits_file: None,
             arm_joint_names: (1..=7).map(|i| format!("fr3_joint{i}")).collect(),
             gripper_joint_names: vec!["fr3_finger_joint1".into(), "fr3_finger_joint2".into()],

@@ -41,6 +41,7 @@ const fn integer(name: &'static str, lo: f64, hi: f64, allowed: &'static str) ->
 /// Every numeric node parameter's range.
 pub const BOUNDS: &[Bound] = &[
     closed("control_rate_hz", 1.0, 1000.0, "must be in 1..=1000"),
+    closed("robot_description_wait_s", 0.0, 600.0, "must be in 0..=600 s (0: the topic is not read)"),
     positive("status_rate_hz"),
     positive("diagnostics_rate_hz"),
     closed("max_obs_age_ms", 1.0, 60_000.0, "must be in 1..=60000 ms"),

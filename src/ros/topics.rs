@@ -15,6 +15,8 @@ pub const STATUS: &str = "~/status";
 /// Absolute, as diagnostic aggregators expect.
 pub const DIAGNOSTICS: &str = "/diagnostics";
 pub const CLOCK: &str = "/clock";
+/// std_msgs/String, transient local: the URDF robot_state_publisher publishes.
+pub const ROBOT_DESCRIPTION: &str = "robot_description";
 
 /// sensor_msgs/Image of a model camera: `camera/image_raw` for a one-camera model, else
 /// `camera/NAME/image_raw`.

@@ -87,11 +87,14 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
 
 
 @contextlib.contextmanager
-def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, extra=(), **start_kw):
+def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, extra=(), before_node=None, **start_kw):
     """A node process of its own (start_node's options) and the stand-in robot on `domain`, the node
-    ready for an instruction; yields (node, robot, log) and closes both afterwards."""
+    ready for an instruction; yields (node, robot, log) and closes both afterwards. `before_node(robot)`
+    runs before the node starts (for example, to publish what it reads at start-up)."""
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     runner = RobotRunner()
+    if before_node is not None:
+        before_node(runner.robot)
     log = open(tmp_path / "node.log", "w+")
     node = None
     try:

@@ -2,12 +2,17 @@
 params file (`robot_description`, as robot_state_publisher holds it) with a 0.05 rad/s velocity limit on
 every arm joint makes the node command nothing faster, measured on the commands the stand-in robot
 received, and says at start-up where it narrowed the built-in FR3 table. A description that lacks one
-of the arm's joints stops start-up with a message naming it."""
+of the arm's joints stops start-up with a message naming it. The same URDF published on the
+`robot_description` topic (transient local, as robot_state_publisher does) narrows the limits the same
+way, and waiting for it with nothing published stops start-up with what to do."""
 import os
 import re
 import time
 
 import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 from test_node_safety import node_and_robot, run_task
@@ -16,19 +21,35 @@ FIXTURES = __import__("pathlib").Path(__file__).resolve().parents[1] / "data" / 
 SLOW = 0.05  # rad/s
 
 
-def slow_fr3(tmp_path, drop=None):
+def slow_urdf(drop=None):
     urdf = re.sub(r'velocity="[0-9.]+"', f'velocity="{SLOW}"', (FIXTURES / "fr3.urdf").read_text())
     if drop:
         urdf = re.sub(rf'<joint name="{drop}".*?</joint>', "", urdf, flags=re.S)
+    return urdf
+
+
+def slow_fr3(tmp_path, drop=None):
+    urdf = slow_urdf(drop)
     body = "\n".join("      " + line for line in urdf.splitlines())
     path = tmp_path / "description.yaml"
     path.write_text(f"/**:\n  ros__parameters:\n    robot_description: |\n{body}\n")
     return path
 
 
-def test_a_urdf_velocity_limit_narrows_what_the_node_commands(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    params = slow_fr3(tmp_path)
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 170 + os.getpid() % 20, extra=["--ros-args", "--params-file", str(params)]) as (_, robot, log):
+def publish_description(robot):
+    """robot_state_publisher's way: std_msgs/String on /robot_description, reliable, transient local."""
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    robot.description_pub = robot.create_publisher(String, "/robot_description", qos)
+    robot.description_pub.publish(String(data=slow_urdf()))
+
+
+@pytest.mark.parametrize("source", ["parameter", "topic"])
+def test_a_urdf_velocity_limit_narrows_what_the_node_commands(playfusion_bin, root, checkpoint, tmp_path, source):  # noqa: F811
+    if source == "parameter":
+        extra, before = ["--ros-args", "--params-file", str(slow_fr3(tmp_path))], None
+    else:
+        extra, before = ["--ros-args", "-p", "robot_description_wait_s:=20"], publish_description
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 170 + os.getpid() % 20, extra=extra, before_node=before) as (_, robot, log):
         t0 = time.monotonic()
         run_task(robot)
         time.sleep(3.0)
@@ -47,3 +68,9 @@ def test_a_description_without_an_arm_joint_stops_start_up(run, checkpoint, tmp_
     p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5", "--ros-args", "--params-file", str(params))
     assert p.returncode != 0 and "no joint fr3_joint4" in p.stderr and "arm_joint_names" in p.stderr, p.stderr[-2000:]
     assert "up on ROS domain" not in p.stderr, "it stops before any ROS entity exists"
+
+
+def test_waiting_for_a_description_that_never_comes_stops_start_up(run, checkpoint):  # noqa: F811
+    p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5", "--ros-args", "-p", "robot_description_wait_s:=1")
+    assert p.returncode != 0 and "no URDF on /robot_description within robot_description_wait_s 1" in p.stderr, p.stderr[-2000:]
+    assert "robot_state_publisher" in p.stderr and "up on ROS domain" not in p.stderr, p.stderr[-2000:]
