@@ -67,8 +67,11 @@ impl LiveParameters {
         ("scheduler.blend.decay", "ensemble: each recent chunk's plan is weighted exp(-decay * i), i = 0 the oldest."),
     ];
 
+    /// Why every other parameter refuses a change (set and describe say it the same way).
+    pub const READ_ONLY: &'static str = "read-only: playfusion reads it at start-up; set it in a params file or with -p and restart the node";
+
     pub fn is_dynamic(name: &str) -> bool {
-        matches!(name, "max_obs_age_ms" | "scheduler.blend.mode" | "scheduler.blend.window_s" | "scheduler.blend.overlap_s" | "scheduler.blend.decay")
+        name == "max_obs_age_ms" || Self::DOCS.iter().any(|(n, _)| *n == name)
     }
 
     /// Why `name := value` cannot be applied, or Ok.
@@ -87,7 +90,7 @@ impl LiveParameters {
                 ParameterValue::String(m) if ["none", "linear", "ensemble", "inpaint"].contains(&m.as_str()) => Ok(()),
                 _ => Err("scheduler.blend.mode must be none, linear, ensemble or inpaint".into()),
             },
-            _ => Err(format!("parameter '{name}' is read-only: playfusion reads it at start-up; set it in a params file or with -p and restart the node")),
+            _ => Err(format!("parameter '{name}' is {}", Self::READ_ONLY)),
         }
     }
 

@@ -25,7 +25,7 @@ use crate::control::observation::ObservationBuffer;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Node, NodeName, NodeOptions, ParameterValue, QosProfile};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
@@ -43,13 +43,6 @@ pub struct ServeOptions {
     pub run_for_s: Option<f64>,
     /// Write loop timing statistics (loop_stats.rs) here on exit.
     pub stats_json: Option<PathBuf>,
-}
-
-/// A fully qualified topic name (ros_args.rs resolves it) split for ros2-client.
-fn topic_name(full: &str) -> anyhow::Result<Name> {
-    let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
-    let ns = if ns.is_empty() { "/" } else { ns };
-    Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {full}: {e:?} (check the remaps and the namespace)"))
 }
 
 /// Declares every config field as a ROS 2 parameter (nested fields joined with '.'), except the
@@ -188,7 +181,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let command_qos = reliable.clone().history(ros2_client::qos::History::KeepLast { depth: 1 });
     macro_rules! topic {
         ($t:expr, $pkg:expr, $ty:expr, $qos:expr) => {
-            node.create_topic(&topic_name(&ros_args.resolve($t))?, MessageTypeName::new($pkg, $ty), &$qos)?
+            node.create_topic(&topics::name(&ros_args.resolve($t))?, MessageTypeName::new($pkg, $ty), &$qos)?
         };
     }
     let mut camera_subs = Vec::new();

@@ -5,7 +5,7 @@
 use super::inference::Plan;
 use super::messages::*;
 use super::node_config::NodeConfig;
-use super::reports::to_time;
+use super::reports::{to_duration_ms, to_time};
 use crate::config::ModelConfig;
 use crate::control::scheduler::{Command, Preview, Seam};
 use ros2_client::builtin_interfaces::Duration as RosDuration;
@@ -60,13 +60,13 @@ impl Outputs {
             language_code: plan.language_code,
             unet_codes: plan.unet_codes.clone(),
             joint_names: cfg.arm_joint_names.clone(),
-            dt: RosDuration::from(Duration::from_secs_f64(c.dt_s)),
+            dt: to_duration_ms(c.dt_s * 1e3),
             horizon: c.actions.len() as u32,
             action_horizon: model.action_horizon as u32,
             action_dim: model.action_dim as u32,
             actions: c.actions.iter().flatten().copied().collect(),
             actions_layout: row_major(c.actions.len() as u32, model.action_dim as u32),
-            inference_time: RosDuration::from(Duration::from_secs_f64(plan.inference_ms.max(0.0) / 1e3)),
+            inference_time: to_duration_ms(plan.inference_ms),
             nearest_instruction: plan.nearest.as_ref().map_or_else(String::new, |n| n.instruction.clone()),
             instruction_similarity: plan.nearest.as_ref().map_or(f64::NAN, |n| n.cosine_similarity),
             frozen_steps: plan.frozen_steps as u32,

@@ -96,7 +96,7 @@ pub fn descriptor(name: &str, value: &ParameterValue) -> raw::ParameterDescripto
     let range = |from: f64, to: f64| raw::FloatingPointRange { from_value: from, to_value: to, step: 0.0 };
     let mut constraints = b.map(|b| b.allowed.to_string()).unwrap_or_default();
     if !dynamic {
-        let read_only = "read-only: read at start-up; set it in a params file or with -p and restart the node";
+        let read_only = LiveParameters::READ_ONLY;
         constraints = if constraints.is_empty() { read_only.to_string() } else { format!("{constraints}; {read_only}") };
     } else {
         constraints = format!("{constraints}{}takes effect while the node runs", if constraints.is_empty() { "" } else { "; " });

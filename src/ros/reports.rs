@@ -69,6 +69,11 @@ pub fn to_time(s: f64) -> Time {
     Time::from_nanos((s * 1e9) as i64)
 }
 
+/// A span in milliseconds as a builtin_interfaces/Duration (negative spans as zero).
+pub fn to_duration_ms(ms: f64) -> ros2_client::builtin_interfaces::Duration {
+    Duration::from_secs_f64(ms.max(0.0) / 1e3).into()
+}
+
 impl Reporter {
     pub fn new(cfg: &NodeConfig, model: &ModelConfig, checkpoint_name: &str, node_name: &str) -> Self {
         let now = Instant::now();
@@ -110,7 +115,7 @@ impl Reporter {
                 instruction: r.instruction.unwrap_or_default().into(),
                 checkpoint: self.checkpoint_name.clone(),
                 chunks_planned: c.chunks_planned,
-                last_inference_time: ros2_client::builtin_interfaces::Duration::from(Duration::from_secs_f64(r.last_inference_ms.max(0.0) / 1e3)),
+                last_inference_time: to_duration_ms(r.last_inference_ms),
                 rejected_images: c.rejected_images,
                 rejected_joint_states: c.rejected_joint_states,
                 rejected_instructions: c.rejected_instructions,

@@ -4,7 +4,8 @@
 
 use super::messages::StringMsg;
 use ros2_client::qos::{Durability, History, Reliability};
-use ros2_client::{MessageTypeName, Name, Node, QosProfile};
+use super::topics;
+use ros2_client::{MessageTypeName, Node, QosProfile};
 use std::time::{Duration, Instant};
 
 /// Waits up to `wait_s` for the URDF on `topic` (a resolved name); the error says what to do.
@@ -13,9 +14,7 @@ pub fn receive(node: &mut Node, topic: &str, wait_s: f64) -> anyhow::Result<Stri
         .reliability(Reliability::Reliable { when_full: ros2_client::qos::WhenFull::Fail })
         .durability(Durability::TransientLocal)
         .history(History::KeepLast { depth: 1 });
-    let (ns, base) = topic.rsplit_once('/').unwrap_or(("", topic));
-    let name = Name::new(if ns.is_empty() { "/" } else { ns }, base).map_err(|e| anyhow::anyhow!("topic {topic}: {e:?}"))?;
-    let t = node.create_topic(&name, MessageTypeName::new("std_msgs", "String"), &qos)?;
+    let t = node.create_topic(&topics::name(topic)?, MessageTypeName::new("std_msgs", "String"), &qos)?;
     let sub = node.create_subscription::<StringMsg>(&t, Some(qos))?;
     let deadline = Instant::now() + Duration::from_secs_f64(wait_s);
     while Instant::now() < deadline {

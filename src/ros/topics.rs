@@ -4,6 +4,7 @@
 //! `/joint_states`, `/camera/image_raw`, `/playfusion/instruction`, and so on.
 
 use super::node_config::Robot;
+use ros2_client::Name;
 
 pub const JOINT_STATES: &str = "joint_states";
 pub const INSTRUCTION: &str = "~/instruction";
@@ -17,6 +18,13 @@ pub const DIAGNOSTICS: &str = "/diagnostics";
 pub const CLOCK: &str = "/clock";
 /// std_msgs/String, transient local: the URDF robot_state_publisher publishes.
 pub const ROBOT_DESCRIPTION: &str = "robot_description";
+
+/// A fully qualified topic name (ros_args.rs resolves it) split for ros2-client.
+pub fn name(full: &str) -> anyhow::Result<Name> {
+    let (ns, base) = full.rsplit_once('/').unwrap_or(("", full));
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| anyhow::anyhow!("topic {full}: {e:?} (check the remaps and the namespace)"))
+}
 
 /// sensor_msgs/Image of a model camera: `camera/image_raw` for a one-camera model, else
 /// `camera/NAME/image_raw`.

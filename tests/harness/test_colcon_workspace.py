@@ -33,6 +33,5 @@ def test_colcon_builds_and_installs_the_node_and_its_messages(root):
     assert info["packages"] == ["playfusion", "playfusion_msgs"], info
     assert info["executable"] == str(root / "ws" / "install" / "playfusion" / "lib" / "playfusion" / "playfusion"), info
     assert str(root / "ws" / "install") in info["msgs_from"], info
-    node_env = {k: v for k, v in env.items()}
-    helped = subprocess.run([info["executable"], "serve", "--help"], env=node_env, capture_output=True, text=True, timeout=60)
+    helped = subprocess.run([info["executable"], "serve", "--help"], env=env, capture_output=True, text=True, timeout=60)
     assert helped.returncode == 0 and "--checkpoint" in helped.stdout, helped.stderr[-2000:]
