@@ -9,9 +9,23 @@ cd "$ROOT"
 source launch_scripts/env.sh
 cargo build --release --locked
 mkdir -p .cache/bench
-for preset in cpu paper; do
-  iters=10; [ "$preset" = paper ] && iters=3
+# LeRobot's DiffusionPolicy in its own environment (lerobot 0.4.4 pins torch < 2.11), made once.
+LEROBOT_PY=.cache/lerobot-venv/bin/python
+if [ ! -x "$LEROBOT_PY" ] || ! "$LEROBOT_PY" -c "import lerobot" 2>/dev/null; then
+  echo "creating .cache/lerobot-venv from launch_scripts/lerobot_bench.lock (a few GB, once)" >&2
+  python3 -m venv .cache/lerobot-venv
+  .cache/lerobot-venv/bin/pip install -q -r launch_scripts/lerobot_bench.lock
+fi
+for preset in cpu kitchen paper; do
+  iters=15; [ "$preset" = paper ] && iters=3
   ./target/release/playfusion bench --model "config/model/$preset.yaml" --train-iters "$iters" --sample-iters "$iters" --json > ".cache/bench/policy_$preset.json"
+done
+# Side by side with LeRobot at its small U-Net, alternating the two, at 2 threads and at 1.
+for threads in 2 1; do
+  for round in 1 2 3; do
+    ./target/release/playfusion bench --model config/model/lerobot_small.yaml --threads "$threads" --train-iters 1 --batch 8 --sample-iters 15 --json > ".cache/bench/lerobot_small_t${threads}_r${round}.json"
+    "$LEROBOT_PY" tests/harness/lerobot_bench.py --threads "$threads" --iters 15 2>/dev/null > ".cache/bench/lerobot_t${threads}_r${round}.json"
+  done
 done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
@@ -31,6 +45,23 @@ for p in ["cpu", "paper"]:
         rr = ref["policy"][refkey] if extra else None
         print(f"| {p}: one chunk, {label} | {b[key]:.1f} ms | {f'{rr:.1f} ms' if rr else ''} | {f'{rr / b[key]:.2f}x' if rr else ''} |")
     print(f"| {p}: peak resident memory | {b['peak_rss_mib']:.0f} MiB ({b['parameters'] / 1e6:.1f} M parameters) | | |")
+print()
+print("| preset | chunk, DDIM | of which: g (vision etc.) | plain U-Net pass | optimised / plain | DDPM chunk | 4 draws in one batch |")
+print("|---|---|---|---|---|---|---|")
+for p in ["cpu", "kitchen", "paper"]:
+    b = json.load(open(f".cache/bench/policy_{p}.json"))
+    print(f"| {p} | {b['ddim_fast_interleaved_ms_median']:.1f} ms | {b['condition_ms_median']:.1f} ms | {b['ddim_plain_pass_ms_median']:.1f} ms | "
+          f"{b['fast_sampling_speedup']:.2f}x faster | {b['ddpm_chunk_ms_median']:.1f} ms ({b['ddpm_steps']} steps) | {b['ddim_batch4_ms_median']:.1f} ms |")
+print()
+print("| threads | playfusion, lerobot_small (DDIM 10) | of which: g | LeRobot 0.4.4 DiffusionPolicy | ratio |")
+print("|---|---|---|---|---|")
+for t in [2, 1]:
+    ours = [json.load(open(f".cache/bench/lerobot_small_t{t}_r{i}.json")) for i in (1, 2, 3)]
+    theirs = [json.load(open(f".cache/bench/lerobot_t{t}_r{i}.json")) for i in (1, 2, 3)]
+    o = sorted(x["ddim_fast_interleaved_ms_median"] for x in ours)[1]
+    g = sorted(x["condition_ms_median"] for x in ours)[1]
+    l = sorted(x["ddim10_chunk_ms_median"] for x in theirs)[1]
+    print(f"| {t} | {o:.1f} ms | {g:.1f} ms | {l:.1f} ms (torch {theirs[0]['torch']}) | {l / o:.2f}x |")
 l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")

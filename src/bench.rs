@@ -22,6 +22,16 @@ pub struct BenchReport {
     pub ddpm_chunk_ms_median: f64,
     pub ddim_steps: usize,
     pub ddim_chunk_ms_median: f64,
+    /// The condition g alone (vision, language goal, state), once per chunk.
+    pub condition_ms_median: f64,
+    /// DDIM through the plain U-Net pass (`fast_sampling` off), timed alternately with the optimised
+    /// pass (`ddim_fast_interleaved_ms_median`) so both see the same machine load.
+    pub ddim_plain_pass_ms_median: f64,
+    pub ddim_fast_interleaved_ms_median: f64,
+    /// plain pass / optimised pass, medians of the interleaved runs.
+    pub fast_sampling_speedup: f64,
+    /// Four noise draws for one observation in one batch (for ensembling; g computed once), DDIM.
+    pub ddim_batch4_ms_median: f64,
     /// DDIM with real-time chunking's inpainting (a quarter of the chunk frozen, a quarter guided),
     /// timed alternately with plain DDIM so both see the same machine load.
     pub ddim_inpainted_chunk_ms_median: f64,
@@ -83,6 +93,30 @@ fn interleaved_inpainting(policy: &mut PlayFusionPolicy, obs: &Observation, iter
     (median(&plain), median(&inpainted))
 }
 
+/// Medians of the plain and the optimised U-Net pass (DDIM), alternating one of each per iteration.
+fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let steps = policy.config.diffusion.inference_steps;
+    let (mut plain, mut fast) = (Vec::new(), Vec::new());
+    for i in 0..=iters {
+        for (fast_sampling, out) in [(false, &mut plain), (true, &mut fast)] {
+            policy.fast_sampling = fast_sampling;
+            let ms = time_ms(|| {
+                policy.sample(obs, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
+            });
+            if i > 0 {
+                out.push(ms);
+            }
+        }
+    }
+    (median(&plain), median(&fast))
+}
+
+/// Median time of `f` over `iters` runs after one warm-up.
+fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
+    let ms: Vec<f64> = (0..=iters).map(|i| time_ms(|| f(i))).skip(1).collect();
+    median(&ms)
+}
+
 pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
     let play = SyntheticPlay::new(config, &["open the microwave", "turn on the light"], &[1, 1], 0, device);
     let mut policy = PlayFusionPolicy::new(config, device);
@@ -116,6 +150,13 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
     let ddim = sample(SamplerKind::Ddim);
     let ddpm = sample(SamplerKind::Ddpm);
     let (plain, inpainted) = interleaved_inpainting(&mut policy, &obs, sample_iters, device);
+    let condition = median_ms(sample_iters, |_| {
+        tch::no_grad(|| policy.conditioning.forward(&obs, false));
+    });
+    let (plain_pass, fast_pass) = interleaved_plain_pass(&mut policy, &obs, sample_iters);
+    let batch4 = median_ms(sample_iters, |i| {
+        policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
+    });
     BenchReport {
         preset: preset.to_string(),
         parameters: policy.parameter_count(),
@@ -127,6 +168,11 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
         ddpm_chunk_ms_median: ddpm,
         ddim_steps: d.inference_steps,
         ddim_chunk_ms_median: ddim,
+        condition_ms_median: condition,
+        ddim_plain_pass_ms_median: plain_pass,
+        ddim_fast_interleaved_ms_median: fast_pass,
+        fast_sampling_speedup: plain_pass / fast_pass,
+        ddim_batch4_ms_median: batch4,
         ddim_inpainted_chunk_ms_median: inpainted,
         ddim_plain_interleaved_ms_median: plain,
         inpainting_overhead_ratio: inpainted / plain,

@@ -5,6 +5,7 @@
 pub mod baselines;
 pub mod completion;
 pub mod conditioning;
+pub mod conv1d;
 pub mod diffusion;
 pub mod embedding_cache;
 pub mod inpainting;

@@ -3,7 +3,7 @@
 //! + beta_1 (U-Net codebook + commitment) + beta_2 (language codebook + commitment), and sampled from
 //! N(0, I) through DDPM or DDIM (eq. 3). Observations and actions are in robot units at this boundary.
 
-use super::conditioning::{Conditioning, Observation};
+use super::conditioning::{Condition, Conditioning, Observation};
 use super::diffusion::NoiseScheduler;
 use super::inpainting::Inpainting;
 use super::normalizer::LimitsNormalizer;
@@ -97,6 +97,10 @@ pub struct PlayFusionPolicy {
     /// The distinct instructions of the training annotations (saved in the checkpoint, so a user can
     /// see how far a new command is from anything the robot learned).
     pub training_instructions: Vec<String>,
+    /// Sample with the optimised U-Net pass (all K steps' FiLM in one product, matrix-product
+    /// convolutions, bare code lookup). False runs the plain pass, the reference the golden test holds
+    /// the optimised one to.
+    pub fast_sampling: bool,
 }
 
 impl PlayFusionPolicy {
@@ -114,6 +118,7 @@ impl PlayFusionPolicy {
             unet,
             vs,
             training_instructions: Vec::new(),
+            fast_sampling: true,
         }
     }
 
@@ -217,7 +222,28 @@ impl PlayFusionPolicy {
     /// weights 0 the chunk equals `sample`'s for the same seed.
     pub fn sample_inpainted(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>, inpainting: Option<&Inpainting>) -> Result<Chunk, ShapeError> {
         self.check_observation(obs)?;
-        let shape = [obs.batch_size(), self.config.horizon, self.config.action_dim];
+        let cond = tch::no_grad(|| self.conditioning.forward(obs, false));
+        self.sample_given(cond, sampler, inference_steps, seed, inpainting)
+    }
+
+    /// `draws` chunks for one observation in one batch (for ensembling): the condition g is computed
+    /// once and shared, so the extra cost is the U-Net's on a larger batch.
+    pub fn sample_draws(&mut self, obs: &Observation, draws: i64, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
+        self.check_observation(obs)?;
+        if obs.batch_size() != 1 || draws < 1 {
+            return Err(ShapeError { what: "observation for several draws".into(), got: vec![obs.batch_size(), draws], expected: "one observation and at least one draw".into() });
+        }
+        let mut cond = tch::no_grad(|| self.conditioning.forward(obs, false));
+        cond.g = cond.g.repeat([draws, 1]);
+        if let Some(q) = cond.language.as_mut() {
+            q.indices = q.indices.repeat([draws]);
+        }
+        self.sample_given(cond, sampler, inference_steps, seed, None)
+    }
+
+    fn sample_given(&mut self, cond: Condition, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>, inpainting: Option<&Inpainting>) -> Result<Chunk, ShapeError> {
+        let b = cond.g.size()[0];
+        let shape = [b, self.config.horizon, self.config.action_dim];
         if let Some(p) = inpainting {
             let (a, w) = (p.actions.size(), p.weights.size());
             let batch_ok = |n: i64| n == 1 || n == shape[0];
@@ -229,12 +255,11 @@ impl PlayFusionPolicy {
         let mut noise = NoiseSource::new(seed, self.device());
         let mut blend_noise = NoiseSource::new(seed.map(|s| s ^ 0x5eed_1a9e), self.device());
         tch::no_grad(|| {
-            let b = obs.batch_size();
-            let cond = self.conditioning.forward(obs, false);
             let steps = self.scheduler.timesteps(sampler, inference_steps);
             let known = inpainting.map(|p| self.action_normalizer.normalize(&p.actions.to_kind(Kind::Float)));
             // A policy trained with prefix conditioning reads its frozen steps clean at every step.
             let clean = inpainting.filter(|_| self.config.diffusion.prefix_conditioning > 0.0).map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
+            let film = self.fast_sampling.then(|| self.film_for_every_step(&steps, &cond.g));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {
@@ -244,11 +269,13 @@ impl PlayFusionPolicy {
                 if let (Some(m), Some(k)) = (&clean, &known) {
                     x = k * m + &x * (m.ones_like() - m);
                 }
-                let k = Tensor::full([b], t as i64, (Kind::Int64, self.device()));
-                let out = self.unet.forward(&x, &k, &cond.g, false);
+                let out = match &film {
+                    Some(f) => self.unet.denoise(&x, &f.iter().map(|t| t.narrow(0, i as i64 * b, b)).collect::<Vec<_>>(), false, true),
+                    None => self.unet.forward(&x, &Tensor::full([b], t as i64, (Kind::Int64, self.device())), &cond.g, false),
+                };
                 if i + 1 == steps.len() {
-                    unet_codes = out.quantised.as_ref().map(|q| {
-                        let idx = q.indices.view([b, -1]);
+                    unet_codes = out.codes.as_ref().map(|codes| {
+                        let idx = codes.view([b, -1]);
                         (0..b).map(|j| Vec::<i64>::try_from(&idx.get(j)).unwrap_or_default()).collect()
                     });
                 }
@@ -268,6 +295,15 @@ impl PlayFusionPolicy {
             let language_codes = cond.language.as_ref().map(|q| Vec::<i64>::try_from(&q.indices).unwrap_or_default());
             Ok(Chunk { actions: self.action_normalizer.unnormalize(&x), language_codes, unet_codes })
         })
+    }
+
+    /// Every U-Net block's FiLM for every denoising step at once, step-major ([S * B, 2, c, 1]): g is
+    /// the same at every step, so this is one product per block per chunk instead of one per step.
+    fn film_for_every_step(&self, steps: &[usize], g: &Tensor) -> Vec<Tensor> {
+        let b = g.size()[0];
+        let k: Vec<i64> = steps.iter().flat_map(|&t| std::iter::repeat(t as i64).take(b as usize)).collect();
+        let k = Tensor::from_slice(&k).to_device(self.device());
+        self.unet.film(&k, &g.repeat([steps.len() as i64, 1]))
     }
 
     /// The two vector quantisers by name ("unet", "language"), where enabled.

@@ -6,25 +6,31 @@
 //! Blocks: Conv1d(k, pad k/2) -> GroupNorm -> Mish; residual blocks take FiLM (scale, bias) from the
 //! global condition after their first conv; down-sampling Conv1d(3, stride 2), up-sampling
 //! ConvTranspose1d(4, 2, 1). The condition is [diffusion-step embedding, g].
+//!
+//! Sampling runs the same network K times with the same g, so `film` computes every block's FiLM
+//! (scale, bias) for a whole batch of (diffusion step, g) pairs in one pass, and `denoise` takes one
+//! step's share. With `fast` (inference), short convolutions run as matrix products (conv1d.rs) and the
+//! bottleneck only looks up codes.
 
+use super::conv1d::Conv1d;
 use super::vq::{Quantised, VectorQuantiser};
 use crate::config::ModelConfig;
 use tch::{nn, nn::Module, Kind, Tensor};
 
 struct Conv1dBlock {
-    conv: nn::Conv1D,
+    conv: Conv1d,
     norm: nn::GroupNorm,
 }
 
 impl Conv1dBlock {
     fn new(p: nn::Path, c_in: i64, c_out: i64, k: i64, groups: i64) -> Self {
-        let conv = nn::conv1d(&p / "conv", c_in, c_out, k, nn::ConvConfig { padding: k / 2, ..Default::default() });
+        let conv = Conv1d::new(&p / "conv", c_in, c_out, k, 1, k / 2);
         let norm = nn::group_norm(&p / "norm", groups, c_out, Default::default());
         Self { conv, norm }
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
-        self.norm.forward(&self.conv.forward(x)).mish()
+    fn forward(&self, x: &Tensor, fast: bool) -> Tensor {
+        self.norm.forward(&self.conv.forward(x, fast)).mish()
     }
 }
 
@@ -33,13 +39,13 @@ struct ResidualBlock {
     block1: Conv1dBlock,
     block2: Conv1dBlock,
     film: nn::Linear,
-    residual: Option<nn::Conv1D>,
+    residual: Option<Conv1d>,
     c_out: i64,
 }
 
 impl ResidualBlock {
     fn new(p: nn::Path, c_in: i64, c_out: i64, cond_dim: i64, k: i64, groups: i64) -> Self {
-        let residual = (c_in != c_out).then(|| nn::conv1d(&p / "residual", c_in, c_out, 1, Default::default()));
+        let residual = (c_in != c_out).then(|| Conv1d::new(&p / "residual", c_in, c_out, 1, 1, 0));
         Self {
             block1: Conv1dBlock::new(&p / "conv1", c_in, c_out, k, groups),
             block2: Conv1dBlock::new(&p / "conv2", c_out, c_out, k, groups),
@@ -49,14 +55,32 @@ impl ResidualBlock {
         }
     }
 
-    fn forward(&self, x: &Tensor, cond: &Tensor) -> Tensor {
-        let h = self.block1.forward(x);
-        let film = self.film.forward(&cond.mish()).view([-1, 2, self.c_out, 1]);
-        let h = &h * film.select(1, 0) + film.select(1, 1);
-        let h = self.block2.forward(&h);
+    /// FiLM [N, 2, c_out, 1] (scale, bias) from mish(condition) [N, cond_dim].
+    fn film(&self, cond_mish: &Tensor) -> Tensor {
+        self.film.forward(cond_mish).view([-1, 2, self.c_out, 1])
+    }
+
+    fn forward(&self, x: &Tensor, film: &Tensor, fast: bool) -> Tensor {
+        let h = self.block1.forward(x, fast);
+        let h = film.select(1, 1).addcmul(&h, &film.select(1, 0));
+        let h = self.block2.forward(&h, fast);
         match &self.residual {
-            Some(conv) => h + conv.forward(x),
+            Some(conv) => h + conv.forward(x, fast),
             None => h + x,
+        }
+    }
+}
+
+enum Resample {
+    Down(Conv1d),
+    Up(nn::ConvTranspose1D),
+}
+
+impl Resample {
+    fn forward(&self, x: &Tensor, fast: bool) -> Tensor {
+        match self {
+            Resample::Down(conv) => conv.forward(x, fast),
+            Resample::Up(conv) => conv.forward(x),
         }
     }
 }
@@ -64,7 +88,7 @@ impl ResidualBlock {
 struct Level {
     res1: ResidualBlock,
     res2: ResidualBlock,
-    resample: Option<Box<dyn Module>>,
+    resample: Option<Resample>,
 }
 
 /// Sinusoidal embedding of the diffusion step k, then Linear(d, 4d) -> Mish -> Linear(4d, d).
@@ -96,7 +120,9 @@ impl TimestepEncoder {
 /// The noise predictor's output together with the bottleneck's quantisation.
 pub struct UnetOutput {
     pub eps: Tensor,
-    /// None when the U-Net VQ is disabled (ablation).
+    /// The bottleneck's code indices [B * T'] (None when the U-Net VQ is disabled, an ablation).
+    pub codes: Option<Tensor>,
+    /// Losses and statistics of the quantisation (None without the VQ, and in a `fast` pass).
     pub quantised: Option<Quantised>,
 }
 
@@ -106,7 +132,7 @@ pub struct ConditionalUnet1d {
     mid: Vec<ResidualBlock>,
     up: Vec<Level>,
     final_block: Conv1dBlock,
-    final_conv: nn::Conv1D,
+    final_conv: Conv1d,
     /// U-Net codebook e_u over the first `quantised_channels` bottleneck channels.
     pub vq: Option<VectorQuantiser>,
     quantised_channels: i64,
@@ -127,10 +153,7 @@ impl ConditionalUnet1d {
             .enumerate()
             .map(|(i, &(c_in, c_out))| {
                 let lp = &p / "down" / i;
-                let resample: Option<Box<dyn Module>> = (i + 1 < levels).then(|| {
-                    let conv = nn::conv1d(&lp / "downsample", c_out, c_out, 3, nn::ConvConfig { stride: 2, padding: 1, ..Default::default() });
-                    Box::new(conv) as Box<dyn Module>
-                });
+                let resample = (i + 1 < levels).then(|| Resample::Down(Conv1d::new(&lp / "downsample", c_out, c_out, 3, 2, 1)));
                 Level {
                     res1: ResidualBlock::new(&lp / "res" / 0, c_in, c_out, cond_dim, k, groups),
                     res2: ResidualBlock::new(&lp / "res" / 1, c_out, c_out, cond_dim, k, groups),
@@ -150,7 +173,7 @@ impl ConditionalUnet1d {
                 Level {
                     res1: ResidualBlock::new(&lp / "res" / 0, 2 * c_out, c_in, cond_dim, k, groups),
                     res2: ResidualBlock::new(&lp / "res" / 1, c_in, c_in, cond_dim, k, groups),
-                    resample: Some(Box::new(conv)),
+                    resample: Some(Resample::Up(conv)),
                 }
             })
             .collect();
@@ -163,7 +186,7 @@ impl ConditionalUnet1d {
             mid,
             up,
             final_block: Conv1dBlock::new(&p / "final" / "block", start, start, k, groups),
-            final_conv: nn::conv1d(&p / "final" / "conv", start, config.action_dim, 1, Default::default()),
+            final_conv: Conv1d::new(&p / "final" / "conv", start, config.action_dim, 1, 1, 0),
             vq,
             quantised_channels,
         }
@@ -171,43 +194,72 @@ impl ConditionalUnet1d {
 
     /// Predicts the noise in `sample` [B, H, action_dim] at diffusion steps `k` [B] given g [B, G].
     pub fn forward(&mut self, sample: &Tensor, k: &Tensor, global_cond: &Tensor, train: bool) -> UnetOutput {
-        let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1);
+        let film = self.film(k, global_cond);
+        self.denoise(sample, &film, train, false)
+    }
+
+    /// Every residual block's FiLM [N, 2, c, 1], in the order `denoise` visits them, for N pairs of
+    /// diffusion step `k` [N] and g [N, G].
+    pub fn film(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
+        let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
+        self.blocks().map(|block| block.film(&cond)).collect()
+    }
+
+    fn blocks(&self) -> impl Iterator<Item = &ResidualBlock> {
+        fn pairs(levels: &[Level]) -> impl Iterator<Item = &ResidualBlock> {
+            levels.iter().flat_map(|l| [&l.res1, &l.res2])
+        }
+        pairs(&self.down).chain(self.mid.iter()).chain(pairs(&self.up))
+    }
+
+    /// Predicts the noise in `sample` [B, H, action_dim] given each block's FiLM [B, 2, c, 1] (`film`).
+    /// `fast` (inference only): matrix-product convolutions and a bare code lookup.
+    pub fn denoise(&mut self, sample: &Tensor, film: &[Tensor], train: bool, fast: bool) -> UnetOutput {
+        let mut film = film.iter();
+        let mut next = || film.next().expect("one FiLM per residual block");
         let mut x = sample.transpose(1, 2);
         let mut skips = Vec::with_capacity(self.down.len());
         for level in &self.down {
-            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            x = level.res1.forward(&x, next(), fast);
+            x = level.res2.forward(&x, next(), fast);
             skips.push(x.shallow_clone());
             if let Some(down) = &level.resample {
-                x = down.forward(&x);
+                x = down.forward(&x, fast);
             }
         }
         for block in &self.mid {
-            x = block.forward(&x, &cond);
+            x = block.forward(&x, next(), fast);
         }
-        let (x, quantised) = self.bottleneck(x, train);
-        let mut x = x;
+        let (mut x, codes, quantised) = self.bottleneck(x, train, fast);
         for level in &self.up {
             let skip = skips.pop().expect("one skip per down level");
             x = Tensor::cat(&[x, skip], 1);
-            x = level.res2.forward(&level.res1.forward(&x, &cond), &cond);
+            x = level.res1.forward(&x, next(), fast);
+            x = level.res2.forward(&x, next(), fast);
             if let Some(up) = &level.resample {
-                x = up.forward(&x);
+                x = up.forward(&x, fast);
             }
         }
-        let eps = self.final_conv.forward(&self.final_block.forward(&x)).transpose(1, 2);
-        UnetOutput { eps, quantised }
+        let eps = self.final_conv.forward(&self.final_block.forward(&x, fast), fast).transpose(1, 2);
+        UnetOutput { eps, codes, quantised }
     }
 
     /// The discrete bottleneck: each temporal position's first `quantised_channels` channels -> nearest code.
-    fn bottleneck(&mut self, x: Tensor, train: bool) -> (Tensor, Option<Quantised>) {
-        let Some(vq) = self.vq.as_mut() else { return (x, None) };
+    fn bottleneck(&mut self, x: Tensor, train: bool, fast: bool) -> (Tensor, Option<Tensor>, Option<Quantised>) {
+        let Some(vq) = self.vq.as_mut() else { return (x, None, None) };
         let (b, c, t) = x.size3().expect("bottleneck latent is [B, C, T]");
         let q = self.quantised_channels;
         let head = x.narrow(1, 0, q);
         let z = head.permute([0, 2, 1]).reshape([b * t, q]);
-        let quantised = vq.forward(&z, train);
-        let head_q = quantised.z_q.view([b, t, q]).permute([0, 2, 1]);
+        let (z_q, codes, quantised) = if fast {
+            let (z_q, codes) = vq.lookup(&z);
+            (z_q, codes, None)
+        } else {
+            let quantised = vq.forward(&z, train);
+            (quantised.z_q.shallow_clone(), quantised.indices.shallow_clone(), Some(quantised))
+        };
+        let head_q = z_q.view([b, t, q]).permute([0, 2, 1]);
         let x = if q == c { head_q } else { Tensor::cat(&[head_q, x.narrow(1, q, c - q)], 1) };
-        (x, Some(quantised))
+        (x, Some(codes), quantised)
     }
 }

@@ -79,6 +79,12 @@ impl VectorQuantiser {
     }
 
     /// Quantises the rows of `z` [N, D]. With `train`, applies the collapse remedies first.
+    /// Inference only: the nearest codes and their indices, without losses or statistics.
+    pub fn lookup(&self, z: &Tensor) -> (Tensor, Tensor) {
+        let indices = self.nearest(z);
+        (self.codebook.index_select(0, &indices), indices)
+    }
+
     pub fn forward(&mut self, z: &Tensor, train: bool) -> Quantised {
         if train {
             self.maintain_codebook(z);

@@ -1,0 +1,117 @@
+//! The optimised sampling pass (`fast_sampling`: every step's FiLM in one product per block,
+//! matrix-product convolutions, bare code lookup; model/unet.rs, model/conv1d.rs) gives the chunk the
+//! plain pass gives for the same noise: on the bundled kitchen policy and on the cpu preset, with DDIM
+//! and DDPM, with and without an inpainted prefix.
+//!
+//! Float32 sums in another order differ by ~1e-6. One U-Net evaluation agrees to 1e-5. A whole chunk
+//! passes 10-50 evaluations, and DDIM's first step divides by sqrt(abar) (about 0.06), so chunks are
+//! compared to 1e-4 rad. The bundled policy's codebook holds near-duplicate codes (dead codes are
+//! re-seeded next to live ones), so a 1e-6 move of the bottleneck latent can pick the other code of a
+//! tie; its chunks are compared to 1e-3 rad, still far below a step of the stream (~0.01 rad).
+
+use playfusion::config::{ModelConfig, SamplerKind};
+use playfusion::control::prefix::weights;
+use playfusion::model::conditioning::Observation;
+use playfusion::model::inpainting::Inpainting;
+use playfusion::model::policy::{Chunk, PlayFusionPolicy};
+use playfusion::synthetic::SyntheticPlay;
+use std::path::Path;
+use tch::{Device, Kind, Tensor};
+
+
+fn sample(policy: &mut PlayFusionPolicy, fast: bool, obs: &Observation, sampler: SamplerKind, prefix: Option<&Inpainting>) -> Chunk {
+    policy.fast_sampling = fast;
+    let steps = policy.config.diffusion.inference_steps;
+    policy.sample_inpainted(obs, sampler, steps, Some(11), prefix).expect("observation matches the policy")
+}
+
+/// One U-Net evaluation, plain and optimised, on the same random input at several diffusion steps.
+/// Float32 sums in another order move the bottleneck latent by ~1e-6, which can flip a code that sits
+/// on a tie between two nearly equal codes; such an evaluation is compared code for code instead.
+fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation, what: &str) {
+    let c = policy.config.clone();
+    let b = obs.batch_size();
+    let g = tch::no_grad(|| policy.conditioning.forward(obs, false).g);
+    let mut compared = 0;
+    for t in [0i64, 10, 25, c.diffusion.train_steps as i64 - 1] {
+        let x = Tensor::randn([b, c.horizon, c.action_dim], (Kind::Float, Device::Cpu));
+        let k = Tensor::full([b], t, (Kind::Int64, Device::Cpu));
+        let (plain, fast) = tch::no_grad(|| {
+            let plain = policy.unet.forward(&x, &k, &g, false);
+            let film = policy.unet.film(&k, &g);
+            (plain, policy.unet.denoise(&x, &film, false, true))
+        });
+        let codes = |o: &playfusion::model::unet::UnetOutput| o.codes.as_ref().map(|c| Vec::<i64>::try_from(c).unwrap());
+        let (pc, fc) = (codes(&plain), codes(&fast));
+        let err = (&plain.eps - &fast.eps).abs().max().double_value(&[]);
+        if pc == fc {
+            assert!(err < 1e-5, "{what}, batch {b}, step {t}: noise predictions differ by {err:.2e}");
+            compared += 1;
+        } else {
+            let (pc, fc) = (pc.unwrap(), fc.unwrap());
+            let flipped = pc.iter().zip(&fc).filter(|(p, f)| p != f).count();
+            assert!(flipped * 8 <= pc.len(), "{what}, batch {b}, step {t}: {flipped} of {} codes differ", pc.len());
+        }
+    }
+    assert!(compared >= 3, "{what}, batch {b}: only {compared} of 4 evaluations had the same codes");
+}
+
+fn assert_same_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, what: &str, tolerance_rad: f64) {
+    let h = policy.config.horizon as usize;
+    let first = sample(policy, false, obs, SamplerKind::Ddim, None).actions.get(0).to_kind(Kind::Double);
+    let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&first.get(k)).unwrap()).collect();
+    let prefix = Inpainting::from_rows(&rows, &weights(h, h / 4, h / 4), Device::Cpu);
+    for sampler in [SamplerKind::Ddim, SamplerKind::Ddpm] {
+        for inpainting in [None, Some(&prefix)] {
+            let plain = sample(policy, false, obs, sampler, inpainting);
+            let fast = sample(policy, true, obs, sampler, inpainting);
+            let err = (&plain.actions - &fast.actions).abs().max().double_value(&[]);
+            let case = format!("{what}, {sampler:?}, batch {}, inpainted {}", obs.batch_size(), inpainting.is_some());
+            eprintln!("{case}: {err:.2e}");
+            assert!(err < tolerance_rad, "{case}: optimised and plain chunks differ by {err:.2e} rad");
+            assert_eq!(plain.language_codes, fast.language_codes, "{case}: language codes");
+        }
+    }
+}
+
+#[test]
+fn the_bundled_policy_samples_the_same_chunk_either_way() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/policies/kitchen.safetensors");
+    let mut policy = playfusion::checkpoint::load(&path, Device::Cpu).expect("the bundled policy loads");
+    let play = SyntheticPlay::new(&policy.config.clone(), &["open the microwave", "turn on the light"], &[1, 1], 0, Device::Cpu);
+    assert_same_noise_prediction(&mut policy, &play.observation(1, 1), "kitchen policy");
+    assert_same_chunks(&mut policy, &play.observation(1, 1), "kitchen policy", 1e-3);
+    assert_same_chunks(&mut policy, &play.observation(0, 3), "kitchen policy", 1e-3);
+}
+
+#[test]
+fn the_cpu_preset_samples_the_same_chunk_either_way() {
+    let config = ModelConfig::from_yaml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/model/cpu.yaml")).unwrap();
+    let play = SyntheticPlay::new(&config, &["open the microwave"], &[1], 0, Device::Cpu);
+    let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
+    policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    assert_same_noise_prediction(&mut policy, &play.observation(0, 1), "cpu preset");
+    assert_same_chunks(&mut policy, &play.observation(0, 1), "cpu preset", 1e-4);
+}
+
+#[test]
+fn draws_in_one_batch_are_the_chunks_of_the_repeated_observation() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/policies/kitchen.safetensors");
+    let mut policy = playfusion::checkpoint::load(&path, Device::Cpu).expect("the bundled policy loads");
+    let play = SyntheticPlay::new(&policy.config.clone(), &["open the microwave"], &[1], 0, Device::Cpu);
+    let obs = play.observation(0, 1);
+    let repeated = Observation {
+        images: obs.images.iter().map(|t| t.repeat([3, 1, 1, 1, 1])).collect(),
+        state: obs.state.repeat([3, 1, 1]),
+        instruction: obs.instruction.repeat([3, 1]),
+    };
+    let draws = policy.sample_draws(&obs, 3, SamplerKind::Ddim, 10, Some(5)).unwrap();
+    let batch = policy.sample(&repeated, SamplerKind::Ddim, 10, Some(5)).unwrap();
+    assert_eq!(draws.actions.size(), vec![3, policy.config.horizon, policy.config.action_dim]);
+    let err = (&draws.actions - &batch.actions).abs().max().double_value(&[]);
+    assert!(err < 1e-3, "draws and the repeated observation's chunks differ by {err:.2e} rad");
+    let spread = (draws.actions.get(0) - draws.actions.get(1)).abs().max().double_value(&[]);
+    assert!(spread > 1e-3, "two draws came out the same ({spread:.2e} rad apart)");
+    assert_eq!(draws.language_codes.as_ref().map(Vec::len), Some(3));
+    assert!(policy.sample_draws(&repeated, 2, SamplerKind::Ddim, 10, None).is_err(), "draws need one observation");
+}
