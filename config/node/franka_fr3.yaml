@@ -17,6 +17,7 @@
     sampler: ddim
     inference_steps: 10
     replan_margin_ms: 30            # added to the measured inference latency when scheduling re-plans
+    fresh_frame_lookahead_ms: 100   # plan this much early when a new camera frame is in, so inference starts on a fresh frame; 0: exactly when due
     inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
     max_instruction_bytes: 1024
     min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")

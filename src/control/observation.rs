@@ -86,6 +86,13 @@ impl ObservationBuffer {
         self.joints.back()
     }
 
+    /// The stamp t_obs a window assembled now would have (`window`): the oldest of the cameras' newest
+    /// frames and the newest joint state. None while a stream has nothing yet.
+    pub fn newest_stamp(&self) -> Option<f64> {
+        let joint = self.joints.back()?.stamp_s;
+        self.frames.iter().map(|q| q.back().map(|f| f.stamp_s)).try_fold(joint, |t, s| s.map(|s| t.min(s)))
+    }
+
     /// Checks freshness at `now` without assembling a window.
     pub fn check(&self, now_s: f64, max_age_s: f64) -> Result<(), NotReady> {
         let j = self.joints.back().ok_or(NotReady::NoJointState)?;

@@ -55,6 +55,8 @@ pub struct ControlLoop<'a> {
     scheduler: Option<ChunkScheduler>,
     monitor: TrackingMonitor,
     planned_version: u64,
+    /// t_obs of the last planning request (fresh frames are those newer than it).
+    planned_t_obs: f64,
     in_flight: bool,
     latency_s: f64,
     submitted_at: f64,
@@ -89,6 +91,7 @@ impl<'a> ControlLoop<'a> {
             scheduler: None,
             monitor: TrackingMonitor::new(cfg.tracking.clone()),
             planned_version: 0,
+            planned_t_obs: f64::NEG_INFINITY,
             in_flight: false,
             latency_s: 0.2,
             submitted_at: 0.0,
@@ -161,6 +164,7 @@ impl<'a> ControlLoop<'a> {
                 self.in_flight = false;
                 self.delayed.clear();
                 self.planned_version = 0;
+                self.planned_t_obs = f64::NEG_INFINITY;
                 self.tracking_fault_version = None;
                 self.window_failing_since = None;
             }
@@ -369,12 +373,19 @@ impl<'a> ControlLoop<'a> {
         let sch = self.scheduler.as_mut().expect("started");
         let new_instruction = s.instruction_version != self.planned_version;
         let lead = self.latency_s + self.cfg.replan_margin_ms / 1e3;
-        let due = self.cfg.continuous_replanning || sch.is_holding() || sch.replan_due(now, self.model.action_horizon as usize, lead);
+        let (ta, lookahead) = (self.model.action_horizon as usize, self.cfg.fresh_frame_lookahead_ms / 1e3);
+        let fresh = s.buffer.newest_stamp().is_some_and(|t| t > self.planned_t_obs);
+        let due = if self.cfg.continuous_replanning && lookahead > 0.0 {
+            fresh
+        } else {
+            self.cfg.continuous_replanning || sch.is_holding() || sch.replan_due(now, ta, lead) || (fresh && lookahead > 0.0 && sch.replan_due(now, ta, lead + lookahead))
+        };
         if new_instruction || (!self.in_flight && due) {
             let max_age = self.live.max_obs_age_ms / 1e3;
             match s.buffer.window(self.model.obs_horizon as usize, self.model.dt_s, now, max_age, self.cfg.max_camera_joint_skew_ms / 1e3) {
                 Ok(window) => {
                     self.window_failing_since = None;
+                    self.planned_t_obs = window.t_obs_s;
                     let takes_over = now + self.latency_s + self.cfg.replan_margin_ms / 1e3;
                     let prefix = sch.prefix_for(window.t_obs_s, self.model.horizon as usize, self.model.dt_s, takes_over);
                     if self.io.slot.submit(Request { window, instruction: text, instruction_version: s.instruction_version, prefix }) {

@@ -80,6 +80,10 @@ pub struct NodeConfig {
     pub inference_steps: usize,
     /// Extra lead added to the measured inference latency when deciding to re-plan.
     pub replan_margin_ms: f64,
+    /// Plan up to this much before a re-plan is due when a camera frame newer than the last plan's has
+    /// arrived, so inference starts on a fresh frame instead of one up to a camera period old (and with
+    /// `continuous_replanning`, plan only on a new frame). 0: plan exactly when due.
+    pub fresh_frame_lookahead_ms: f64,
     /// Holds every planned chunk this long (node clock) before using it: stands in for a slower robot
     /// computer when measuring the blend modes (README "Real-time chunking"). 0 in normal use.
     pub inference_delay_ms: f64,
@@ -152,6 +156,7 @@ impl Default for NodeConfig {
             sampler: SamplerKind::Ddim,
             inference_steps: 10,
             replan_margin_ms: 30.0,
+            fresh_frame_lookahead_ms: 100.0,
             inference_delay_ms: 0.0,
             max_instruction_bytes: 1024,
             stop_words: default_stop_words(),

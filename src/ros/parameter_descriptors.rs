@@ -48,6 +48,7 @@ pub const BOUNDS: &[Bound] = &[
     positive("max_camera_joint_skew_ms"),
     integer("inference_steps", 1.0, 1000.0, "must be in 1..=1000"),
     closed("replan_margin_ms", 0.0, 10_000.0, "must be in 0..=10000 ms"),
+    closed("fresh_frame_lookahead_ms", 0.0, 10_000.0, "must be in 0..=10000 ms (0: plan exactly when due)"),
     closed("inference_delay_ms", 0.0, 10_000.0, "must be in 0..=10000 (0 in normal use)"),
     integer("max_instruction_bytes", 1.0, MAX, "must be >= 1"),
     positive("max_future_stamp_ms"),
