@@ -46,22 +46,23 @@ for p in ["cpu", "paper"]:
         print(f"| {p}: one chunk, {label} | {b[key]:.1f} ms | {f'{rr:.1f} ms' if rr else ''} | {f'{rr / b[key]:.2f}x' if rr else ''} |")
     print(f"| {p}: peak resident memory | {b['peak_rss_mib']:.0f} MiB ({b['parameters'] / 1e6:.1f} M parameters) | | |")
 print()
-print("| preset | chunk, DDIM | of which: g (vision etc.) | plain U-Net pass | optimised / plain | DDPM chunk | 4 draws in one batch |")
-print("|---|---|---|---|---|---|---|")
+print("| preset | chunk, DDIM | of which: g (vision etc.) | plain U-Net pass | optimised / plain | on a camera stream | DDPM chunk | 4 draws in one batch |")
+print("|---|---|---|---|---|---|---|---|")
 for p in ["cpu", "kitchen", "paper"]:
     b = json.load(open(f".cache/bench/policy_{p}.json"))
     print(f"| {p} | {b['ddim_fast_interleaved_ms_median']:.1f} ms | {b['condition_ms_median']:.1f} ms | {b['ddim_plain_pass_ms_median']:.1f} ms | "
-          f"{b['fast_sampling_speedup']:.2f}x faster | {b['ddpm_chunk_ms_median']:.1f} ms ({b['ddpm_steps']} steps) | {b['ddim_batch4_ms_median']:.1f} ms |")
+          f"{b['fast_sampling_speedup']:.2f}x faster | {b['ddim_streaming_chunk_ms_median']:.1f} ms | {b['ddpm_chunk_ms_median']:.1f} ms ({b['ddpm_steps']} steps) | {b['ddim_batch4_ms_median']:.1f} ms |")
 print()
-print("| threads | playfusion, lerobot_small (DDIM 10) | of which: g | LeRobot 0.4.4 DiffusionPolicy | ratio |")
-print("|---|---|---|---|---|")
+print("| threads | playfusion, lerobot_small (DDIM 10) | of which: g | on a camera stream | LeRobot 0.4.4 DiffusionPolicy | ratio | ratio on a stream |")
+print("|---|---|---|---|---|---|---|")
 for t in [2, 1]:
     ours = [json.load(open(f".cache/bench/lerobot_small_t{t}_r{i}.json")) for i in (1, 2, 3)]
     theirs = [json.load(open(f".cache/bench/lerobot_t{t}_r{i}.json")) for i in (1, 2, 3)]
     o = sorted(x["ddim_fast_interleaved_ms_median"] for x in ours)[1]
     g = sorted(x["condition_ms_median"] for x in ours)[1]
+    st = sorted(x["ddim_streaming_chunk_ms_median"] for x in ours)[1]
     l = sorted(x["ddim10_chunk_ms_median"] for x in theirs)[1]
-    print(f"| {t} | {o:.1f} ms | {g:.1f} ms | {l:.1f} ms (torch {theirs[0]['torch']}) | {l / o:.2f}x |")
+    print(f"| {t} | {o:.1f} ms | {g:.1f} ms | {st:.1f} ms | {l:.1f} ms (torch {theirs[0]['torch']}) | {l / o:.2f}x | {l / st:.2f}x |")
 l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")

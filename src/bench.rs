@@ -8,7 +8,7 @@ use crate::model::policy::PlayFusionPolicy;
 use crate::optimizer::{Optimizer, OptimizerSettings};
 use crate::synthetic::SyntheticPlay;
 use std::time::Instant;
-use tch::Device;
+use tch::{Device, Tensor};
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
@@ -30,6 +30,9 @@ pub struct BenchReport {
     pub ddim_fast_interleaved_ms_median: f64,
     /// plain pass / optimised pass, medians of the interleaved runs.
     pub fast_sampling_speedup: f64,
+    /// Serving on a camera stream: each chunk's observation shares T_o - 1 frames with the one before,
+    /// whose features the frame cache keeps (model/frame_cache.rs), DDIM.
+    pub ddim_streaming_chunk_ms_median: f64,
     /// Four noise draws for one observation in one batch (for ensembling; g computed once), DDIM.
     pub ddim_batch4_ms_median: f64,
     /// DDIM with real-time chunking's inpainting (a quarter of the chunk frozen, a quarter guided),
@@ -111,6 +114,19 @@ fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iter
     (median(&plain), median(&fast))
 }
 
+/// Median DDIM chunk time when each observation brings one new frame per camera (frame cache on).
+fn streaming_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> f64 {
+    let steps = policy.config.diffusion.inference_steps;
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let ms = median_ms(iters, |i| {
+        current.images = current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
+        policy.sample(&current, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
+    });
+    policy.conditioning.frame_caches = None;
+    ms
+}
+
 /// Median time of `f` over `iters` runs after one warm-up.
 fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
     let ms: Vec<f64> = (0..=iters).map(|i| time_ms(|| f(i))).skip(1).collect();
@@ -157,6 +173,7 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
     let batch4 = median_ms(sample_iters, |i| {
         policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
     });
+    let streaming = streaming_chunks(&mut policy, &obs, sample_iters);
     BenchReport {
         preset: preset.to_string(),
         parameters: policy.parameter_count(),
@@ -173,6 +190,7 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
         ddim_fast_interleaved_ms_median: fast_pass,
         fast_sampling_speedup: plain_pass / fast_pass,
         ddim_batch4_ms_median: batch4,
+        ddim_streaming_chunk_ms_median: streaming,
         ddim_inpainted_chunk_ms_median: inpainted,
         ddim_plain_interleaved_ms_median: plain,
         inpainting_overhead_ratio: inpainted / plain,

@@ -202,6 +202,14 @@ impl Served {
         }
     }
 
+    /// Serving: encode each camera frame once, keeping the features of the last `frames` frames.
+    pub fn cache_frames(&mut self, frames: usize) {
+        match self {
+            Self::PlayFusion(p) => p.conditioning.cache_frames(frames),
+            Self::Gcbc(p) => p.conditioning.cache_frames(frames),
+        }
+    }
+
     /// The training instructions the checkpoint lists (none for GCBC).
     pub fn training_instructions(&self) -> &[String] {
         match self {

@@ -115,3 +115,23 @@ fn draws_in_one_batch_are_the_chunks_of_the_repeated_observation() {
     assert_eq!(draws.language_codes.as_ref().map(Vec::len), Some(3));
     assert!(policy.sample_draws(&repeated, 2, SamplerKind::Ddim, 10, None).is_err(), "draws need one observation");
 }
+
+#[test]
+fn cached_frame_features_give_the_chunk_fresh_encoding_gives() {
+    let config = ModelConfig::from_yaml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/model/cpu.yaml")).unwrap();
+    let play = SyntheticPlay::new(&config, &["open the microwave"], &[1], 0, Device::Cpu);
+    let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
+    policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    let first = play.observation(0, 1);
+    // The next observation: the newer of the two frames, then a new one.
+    let mut next = first.shallow_clone();
+    next.images = first.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
+    let uncached = policy.sample(&next, SamplerKind::Ddim, 10, Some(3)).unwrap().actions;
+    policy.conditioning.cache_frames(4);
+    policy.sample(&first, SamplerKind::Ddim, 10, Some(3)).unwrap();
+    let cached = policy.sample(&next, SamplerKind::Ddim, 10, Some(3)).unwrap().actions;
+    let cache = &policy.conditioning.frame_caches.as_ref().unwrap()[0];
+    assert_eq!((cache.hits, cache.misses), (1, 3), "the shared frame came from the cache, the new one was encoded");
+    let err = (&cached - &uncached).abs().max().double_value(&[]);
+    assert!(err < 1e-4, "cached and freshly encoded frames give chunks {err:.2e} rad apart");
+}

@@ -1,6 +1,7 @@
 //! The condition g = [quantised phi_l(z_l), phi_v(images over T_o), joint state over T_o] (paper
 //! section 3.1), shared by PlayFusion and the GCBC baseline so both see exactly the same inputs.
 
+use super::frame_cache::FrameCache;
 use super::language_goal::LanguageGoal;
 use super::normalizer::LimitsNormalizer;
 use super::vision::VisionEncoder;
@@ -35,6 +36,8 @@ impl Observation {
 pub struct Conditioning {
     pub language: LanguageGoal,
     vision: Vec<VisionEncoder>,
+    /// One per camera when serving (`cache_frames`): frames already encoded are not encoded again.
+    pub frame_caches: Option<Vec<FrameCache>>,
     pub state_normalizer: LimitsNormalizer,
     dim: i64,
 }
@@ -58,6 +61,7 @@ impl Conditioning {
         Self {
             language: LanguageGoal::new(&p / "language", &config.language),
             vision,
+            frame_caches: None,
             state_normalizer: LimitsNormalizer::identity(config.state_dim as usize),
             dim,
         }
@@ -68,13 +72,22 @@ impl Conditioning {
         self.dim
     }
 
+    /// Serving: keep the visual features of the last `frames` frames of each camera (frame_cache.rs).
+    pub fn cache_frames(&mut self, frames: usize) {
+        self.frame_caches = Some(self.vision.iter().map(|_| FrameCache::new(frames)).collect());
+    }
+
     pub fn forward(&mut self, obs: &Observation, train: bool) -> Condition {
         let b = obs.batch_size();
         let goal = self.language.forward(&obs.instruction, train);
         let mut parts = vec![goal.goal];
-        for (encoder, images) in self.vision.iter().zip(&obs.images) {
+        for (i, (encoder, images)) in self.vision.iter().zip(&obs.images).enumerate() {
             let flat = images.flatten(0, 1);
-            parts.push(encoder.forward(&flat).view([b, -1]));
+            let features = match self.frame_caches.as_mut().filter(|_| !train) {
+                Some(caches) => caches[i].features(&flat, encoder.weights_version(), |x| encoder.forward(x)),
+                None => encoder.forward(&flat),
+            };
+            parts.push(features.view([b, -1]));
         }
         parts.push(self.state_normalizer.normalize(&obs.state).view([b, -1]));
         Condition { g: Tensor::cat(&parts, 1), language: goal.quantised }

@@ -8,6 +8,7 @@ pub mod conditioning;
 pub mod conv1d;
 pub mod diffusion;
 pub mod embedding_cache;
+pub mod frame_cache;
 pub mod inpainting;
 pub mod instruction_index;
 pub mod instruction_plan;

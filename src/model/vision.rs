@@ -79,6 +79,27 @@ impl VisionEncoder {
         Self { stem, stem_pool, blocks, head }
     }
 
+    /// Identifies the current weights: the sum of every parameter's version counter and address, which
+    /// moves with any in-place update (optimiser step, checkpoint load) or replacement.
+    pub fn weights_version(&self) -> i64 {
+        let mut tensors: Vec<&Tensor> = vec![&self.stem.0.ws, &self.head.ws];
+        fn norm(n: &nn::GroupNorm) -> Vec<&Tensor> {
+            n.ws.iter().chain(n.bs.iter()).collect()
+        }
+        tensors.extend(norm(&self.stem.1));
+        tensors.extend(self.head.bs.iter());
+        for b in &self.blocks {
+            tensors.extend([&b.conv1.ws, &b.conv2.ws]);
+            tensors.extend(norm(&b.norm1));
+            tensors.extend(norm(&b.norm2));
+            if let Some((c, n)) = &b.shortcut {
+                tensors.push(&c.ws);
+                tensors.extend(norm(n));
+            }
+        }
+        tensors.iter().map(|t| t.internal_version().wrapping_add(t.data_ptr() as i64)).fold(0i64, i64::wrapping_add)
+    }
+
     /// Images [N, 3, H, W] in [0, 1] -> features [N, feature_dim].
     pub fn forward(&self, images: &Tensor) -> Tensor {
         let x = images * 2.0 - 1.0;

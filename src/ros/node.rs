@@ -93,8 +93,10 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // The limits fail here if a description given as a parameter or file is bad; from the topic, below.
     let (mut limits, mut disagreements) = cfg.limits()?;
     // Everything that can fail before ROS: the checkpoint, its fit to this config, the language model.
-    let policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
+    let mut policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
     let model = policy.config().clone();
+    // Plans on consecutive frames share T_o - 1 of them: encode each frame once.
+    policy.cache_frames(2 * model.obs_horizon as usize);
     if model.action_dim as usize != cfg.arm_joint_names.len() + 1 {
         anyhow::bail!("{}: the checkpoint drives {} arm joints, arm_joint_names lists {}", opts.config_origin, model.action_dim - 1, cfg.arm_joint_names.len());
     }
