@@ -67,7 +67,6 @@ fn assert_same_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, what: &s
             let fast = sample(policy, true, obs, sampler, inpainting);
             let err = (&plain.actions - &fast.actions).abs().max().double_value(&[]);
             let case = format!("{what}, {sampler:?}, batch {}, inpainted {}", obs.batch_size(), inpainting.is_some());
-            eprintln!("{case}: {err:.2e}");
             assert!(err < tolerance_rad, "{case}: optimised and plain chunks differ by {err:.2e} rad");
             assert_eq!(plain.language_codes, fast.language_codes, "{case}: language codes");
         }
