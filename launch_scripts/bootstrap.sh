@@ -35,7 +35,7 @@ if [ "$(cat .venv/.lock.sha256 2>/dev/null)" != "$lock_sum" ]; then
   echo "$lock_sum" > .venv/.lock.sha256
 fi
 
-# 3. The wheels' CMake exports name their builder's paths; point those at this venv (FACTS).
+# 3. The wheels' CMake exports name their builder's paths; point those at this venv.
 py_include="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
 np_include="$(.venv/bin/python -c 'import numpy, os; print(os.path.join(os.path.dirname(numpy.__file__), "_core", "include"))')"
 link() { # link TARGET NAME

@@ -4,7 +4,7 @@ PLAYFUSION_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export PLAYFUSION_ROOT
 export VIRTUAL_ENV="$PLAYFUSION_ROOT/.venv"
 export PATH="$VIRTUAL_ENV/bin:$HOME/.cargo/bin:$PATH"
-# torch-sys takes libtorch from the venv's torch wheel (FACTS: presence of the variable is enough).
+# torch-sys takes libtorch from the venv's torch wheel (torch-sys only checks that the variable is set).
 export LIBTORCH_USE_PYTORCH=1
 export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"

@@ -1,6 +1,6 @@
 //! The last stage before anything is published: a per-joint filter that turns desired targets into a
 //! command stream whose finite differences respect the arm's position, velocity, acceleration and jerk
-//! limits (FACTS: Franka tables; libfranka rejects commands that break them).
+//! limits (Franka's published robot and interface specifications; libfranka rejects commands that break them).
 //!
 //! Each joint is a triple integrator sampled at the control period dt: the filter picks the jerk j of
 //! the next step, then a' = a + j dt, v' = v + a' dt, q' = q + v' dt, so the published positions' first,
@@ -114,7 +114,7 @@ pub struct ArmLimits {
 }
 
 impl ArmLimits {
-    /// Franka Research 3 (FACTS: franka_description limits; libfranka rate limiting: 10 rad/s^2, 5000 rad/s^3).
+    /// Franka Research 3 (franka_description joint limits; libfranka rate limiting: 10 rad/s^2, 5000 rad/s^3).
     pub fn fr3() -> Self {
         let pos = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518), (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)];
         let vel = [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26];
@@ -126,7 +126,7 @@ impl ArmLimits {
         Self { joints, gripper_min_m: 0.0, gripper_max_m: 0.08, gripper_speed_m_s: 0.1 }
     }
 
-    /// Franka Panda (FACTS table).
+    /// Franka Panda (Franka's published Panda limits table).
     pub fn panda() -> Self {
         let pos = [(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)];
         let vel = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];

@@ -3,7 +3,7 @@
 //! Numbers follow Python `diffusers` (DDPMScheduler with `fixed_small` variance, DDIMScheduler with
 //! eta = 0, `leading` timestep spacing, `set_alpha_to_one`): betas are computed in f64 and stored as f32,
 //! `alphas_cumprod` is a running f32 product, exactly as diffusers does, so the golden test holds to 1e-6.
-//! Unlike diffusers-rs and candle, the cosine schedule uses real division (FACTS: their integer division
+//! Unlike diffusers-rs and candle, the cosine schedule uses real division (their integer division
 //! yields betas = [0, ..., 0, 0.999]).
 
 use crate::config::{BetaSchedule, DiffusionConfig, SamplerKind};

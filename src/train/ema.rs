@@ -1,4 +1,4 @@
-//! Exponential moving average of the weights (diffusion_policy's EMAModel; FACTS): after update t the
+//! Exponential moving average of the weights (diffusion_policy's EMAModel): after update t the
 //! shadow weights move toward the live ones with decay 1 - (1 + t)^-power, clamped to [0, max_decay].
 //! Checkpoints and validation use the shadow model.
 

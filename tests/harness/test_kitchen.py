@@ -1,4 +1,4 @@
-"""The Franka Kitchen play world (issue 5): every scripted expert succeeds on randomised resets; generated
+"""The Franka Kitchen play world (tests/harness/kitchen/): every scripted expert succeeds on randomised resets; generated
 play is a readable rosbag2 whose annotations match the completions the simulator reported; the simulator
 node answers a command stream and rejects bad commands; and the closed-loop evaluation runs through ROS
 2 with the scripted experts and with the policy node."""

@@ -1,4 +1,4 @@
-"""Replay-bag integration tests (issue 7): a recorded Franka Kitchen play episode (the bundled play data,
+"""Replay-bag integration tests: a recorded Franka Kitchen play episode (the bundled play data,
 tests/data/kitchen_play, held out from training) is published by `replay.py` in place of the robot; the
 policy node runs as its own process, started by `launch_scripts/serve.sh` with the demo policy trained on
 the rest of the bundle (conftest.kitchen_policy). Everything crosses real DDS between processes.
@@ -28,7 +28,7 @@ from replay_session import ReplaySession
 HELD_OUT = "kitchen_0003"
 BAG = BUNDLE / HELD_OUT
 ARM = [f"panda_joint{i}" for i in range(1, 8)]
-# Panda velocity limits (FACTS.md; src/control/limits.rs); positions: kitchen.world.PANDA_POS.
+# Panda velocity limits (src/control/limits.rs); positions: kitchen.world.PANDA_POS.
 PANDA_VEL = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
 PERIOD_S = 0.8  # one inference period of the demo model: action_horizon 8 x dt 0.1 s
 

@@ -2,7 +2,7 @@
 is: joint position targets for the 7 arm joints plus a gripper width, tracked by the model's own
 position actuators, stepped in control ticks. Resets are randomised (arm pose and object noise), task
 completion uses the environment's own goals and threshold, and the camera renders with shadows and
-reflections off (FACTS: ~10x cheaper, same geometry and colours) into an offscreen buffer of the
+reflections off (measured ~10x cheaper, same geometry and colours) into an offscreen buffer of the
 image's own size."""
 import os
 
@@ -21,7 +21,7 @@ ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
 PHYSICS_DT = 0.002
 TICK_S = 0.02  # control tick: joint states and commands at 50 Hz
-# Panda joint position limits (rad, FACTS table): the policy node's preset and the sim enforce them,
+# Panda joint position limits (rad, Franka's published Panda limits): the policy node's preset and the sim enforce them,
 # so the experts stay within them too (the kitchen model's own ranges are wider on some joints).
 PANDA_POS = np.array([(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)])
 # Multisample anti-aliasing of the policy's camera. The environment asks for 8 samples; with OSMesa that
