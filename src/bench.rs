@@ -152,16 +152,9 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
-        let mut ms = Vec::new();
-        for i in 0..=sample_iters {
-            let t = time_ms(|| {
-                policy.sample(&obs, sampler, d.inference_steps, Some(i as i64)).expect("observation matches");
-            });
-            if i > 0 {
-                ms.push(t);
-            }
-        }
-        median(&ms)
+        median_ms(sample_iters, |i| {
+            policy.sample(&obs, sampler, d.inference_steps, Some(i as i64)).expect("observation matches");
+        })
     };
     let ddim = sample(SamplerKind::Ddim);
     let ddpm = sample(SamplerKind::Ddpm);

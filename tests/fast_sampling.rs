@@ -83,12 +83,18 @@ fn the_bundled_policy_samples_the_same_chunk_either_way() {
     assert_same_chunks(&mut policy, &play.observation(0, 3), "kitchen policy", 1e-3);
 }
 
-#[test]
-fn the_cpu_preset_samples_the_same_chunk_either_way() {
+/// A randomly initialised cpu-preset policy, its normalisers fitted on synthetic play.
+fn cpu_preset() -> (PlayFusionPolicy, SyntheticPlay) {
     let config = ModelConfig::from_yaml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/model/cpu.yaml")).unwrap();
     let play = SyntheticPlay::new(&config, &["open the microwave"], &[1], 0, Device::Cpu);
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    (policy, play)
+}
+
+#[test]
+fn the_cpu_preset_samples_the_same_chunk_either_way() {
+    let (mut policy, play) = cpu_preset();
     assert_same_noise_prediction(&mut policy, &play.observation(0, 1), "cpu preset");
     assert_same_chunks(&mut policy, &play.observation(0, 1), "cpu preset", 1e-4);
 }
@@ -117,10 +123,7 @@ fn draws_in_one_batch_are_the_chunks_of_the_repeated_observation() {
 
 #[test]
 fn cached_frame_features_give_the_chunk_fresh_encoding_gives() {
-    let config = ModelConfig::from_yaml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/model/cpu.yaml")).unwrap();
-    let play = SyntheticPlay::new(&config, &["open the microwave"], &[1], 0, Device::Cpu);
-    let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
-    policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    let (mut policy, play) = cpu_preset();
     let first = play.observation(0, 1);
     // The next observation: the newer of the two frames, then a new one.
     let mut next = first.shallow_clone();
