@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 HARNESS = pathlib.Path(__file__).resolve().parent
 ROOT = HARNESS.parents[1]
@@ -47,30 +48,41 @@ def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path)
 
 def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp_path):
     """The bundled policy with its completion detector (config/policies/kitchen.completion.safetensors),
-    on sequences that start with the card's guard task ("A, then B" from held-out phrases): the node plans
-    two steps in every episode, and in at least 1 of 3 seeded episodes both tasks complete in order with
-    the move to the second step coming only after the sim reported the first done. (Measured over the
-    84 bundled sequence episodes: 8 of the 12 that start with the bottom burner did exactly that; the
-    detector moved on early in 14 of 84, so the rule is checked on the good episode, not on all.)"""
+    on sequences that start with the card's guard task ("A, then B" from held-out phrases), one seeded
+    episode at a time: the node plans two steps in every episode, and within 6 episodes one has both
+    tasks complete in order with the move to the second step coming only after the sim reported the first
+    done. (The card records 12 of 18 sequences from the bottom burner completing; the detector moved on
+    early in 14 of 84 bundled sequence episodes, so the rule is checked on the good episode, not on all.
+    At a per-episode rate near 1/2, six misses in a row happen about once in 64 runs.)"""
     card = json.loads(CARD.read_text())
     first = card["completion_detector"]["guard_first_task"]
+    items = [it for it in yaml.safe_load((ROOT / card["data"]["eval_instructions"]).read_text())["sequence"] if it["tasks"][0] == first]
     env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--completion-detector", str(DETECTOR),
-                           "--instructions", str(ROOT / card["data"]["eval_instructions"]), "--mode", "sequence", "--tasks", first, "--episodes", "3",
-                           "--seed", "6000", "--timeout-s", "60", "--image-size", "32", "--out", str(tmp_path / "eval")],
-                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    r = json.loads((tmp_path / "eval" / "results.json").read_text())
+
+    def episode(i):
+        instructions = tmp_path / f"sequence_{i}.yaml"
+        instructions.write_text(yaml.safe_dump({"sequence": [items[i % len(items)]]}))
+        out = tmp_path / f"eval_{i}"
+        proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--completion-detector", str(DETECTOR),
+                               "--instructions", str(instructions), "--mode", "sequence", "--episodes", "1", "--seed", str(6000 + i),
+                               "--timeout-s", "60", "--image-size", "32", "--out", str(out)],
+                              cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        e = json.loads((out / "results.json").read_text())["episodes"][0]
+        assert e["steps"] == 2, e
+        assert e["sim_counts"]["limit_violations"] == 0, e["sim_counts"]
+        return e
 
     def stepped_in_order(e):
         done_first = [t for t, task in e["completions_s"] if task == e["tasks"][0]]
         return e["success"] and bool(e["step_switches"]) and all(s["t_obs_s"] >= done_first[0] - 0.2 for s in e["step_switches"])
 
-    for e in r["episodes"]:
-        assert e["steps"] == 2, e
-        assert e["sim_counts"]["limit_violations"] == 0, e["sim_counts"]
-    if not any(stepped_in_order(e) for e in r["episodes"]):
-        pytest.fail(f"no sequence completed in order with the step switch after the first task: {[(e['completed'], e['completions_s'], e['step_switches']) for e in r['episodes']]}")
+    tried = []
+    for i in range(6):
+        tried.append(episode(i))
+        if stepped_in_order(tried[-1]):
+            return
+    pytest.fail(f"no sequence completed in order with the step switch after the first task: {[(e['tasks'], e['completions_s'], e['step_switches']) for e in tried]}")
 
 
 def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):

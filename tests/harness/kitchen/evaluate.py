@@ -68,7 +68,7 @@ class Listener:
 
         self.node = rclpy.create_node("kitchen_eval")
         self.completed, self.chunks = [], []
-        self.sim_time_s, self.joint_states, self.node_state = 0.0, 0, None
+        self.sim_time_s, self.joint_states, self.node_state, self.node_instruction = 0.0, 0, None, None
         self.node.create_subscription(Clock, TOPICS.clock, self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
         self.node.create_subscription(JointState, TOPICS.joint_states, self._js, 10)
@@ -83,7 +83,7 @@ class Listener:
         self.joint_states += 1
 
     def _status(self, m):
-        self.node_state = m.state_name
+        self.node_state, self.node_instruction = m.state_name, m.instruction
 
     def _chunk(self, m):
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
@@ -95,7 +95,7 @@ class Listener:
     def reset(self):
         self.completed.clear()
         self.chunks.clear()
-        self.node_state = None
+        self.node_state = self.node_instruction = None
 
     def spin(self, seconds):
         end = time.monotonic() + seconds
@@ -112,6 +112,17 @@ class Listener:
         """Like `ros2 topic pub --once`: waits for the subscriptions, publishes once."""
         self.spin_until(lambda: self.pub.get_subscription_count() >= subscribers, timeout_s)
         self.pub.publish(String(data=text))
+
+    def say_to_node(self, text, timeout_s=20):
+        """say(), then wait until the node's status names the instruction; returns the wait in ms.
+        A reliable sample sent before the node's reader has matched this writer (discovery is not
+        symmetric) reaches it only on the writer's next heartbeat, seconds later; the episode starts
+        when the node has it, not when it was sent."""
+        t0 = time.monotonic()
+        self.say(text)
+        if not self.spin_until(lambda: self.node_instruction == text, timeout_s):
+            raise RuntimeError(f"the node did not report the instruction {text!r} within {timeout_s} s (its status says {self.node_instruction!r})")
+        return 1e3 * (time.monotonic() - t0)
 
 
 def _stop(proc):
@@ -163,8 +174,8 @@ def run_episode(ep, index, args, listener, out):
         else:
             listener.spin(1.0)
         listener.reset()
+        delivery_ms = listener.say_to_node(ep["instruction"]) if args.policy == "node" else listener.say(ep["instruction"])
         t0 = time.monotonic()
-        listener.say(ep["instruction"])
         sim_t0 = listener.sim_time_s
         wall_budget = 4 * args.timeout_s  # lockstep runs slower than real time only on an overloaded machine
         while time.monotonic() - t0 < wall_budget and listener.sim_time_s - sim_t0 < args.timeout_s:
@@ -190,7 +201,7 @@ def run_episode(ep, index, args, listener, out):
     switches = [{"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)} for a, c in zip(chunks, chunks[1:]) if c["step"] != a["step"]]
     return {"index": index, "instruction": ep["instruction"], "tasks": ep["tasks"], "completed": names, "success": success,
             "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success,
-            "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
+            "instruction_delivery_ms": round(delivery_ms, 1) if delivery_ms is not None else None, "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
             "real_time_factor": round(sim_s / wall_s, 3) if wall_s > 0 else None,
             "latency_sim_ms_median": _median([c["latency_sim_ms"] for c in chunks]), "inference_ms_median": _median([c["inference_ms"] for c in chunks]),
             "chunks": len(chunks), "language_code": max(set(codes), key=codes.count) if codes else None,
