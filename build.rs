@@ -12,7 +12,7 @@ fn main() {
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     node_states("msg/msg/PolicyStatus.msg");
     parameter_docs(&[
-        ("src/ros/node_config.rs", "NodeConfig", ""),
+        ("src/ros/config.rs", "NodeConfig", ""),
         ("src/control/scheduler.rs", "SchedulerConfig", "scheduler."),
         ("src/control/tracking_monitor.rs", "TrackingConfig", "tracking."),
         ("src/model/completion.rs", "CompletionRule", "completion."),

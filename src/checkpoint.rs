@@ -4,7 +4,7 @@
 //! of it and names what differs. The file is written to a temporary name and renamed, so a crash never
 //! leaves half a checkpoint under the real name.
 
-use crate::config::{ConfigError, ModelConfig};
+use crate::model::config::{ConfigError, ModelConfig};
 use crate::model::baselines::GcbcPolicy;
 use crate::model::completion::CompletionDetector;
 use crate::model::normalizer::LimitsNormalizer;
@@ -109,7 +109,7 @@ pub fn write_tensors(tensors: &BTreeMap<String, Tensor>, metadata: HashMap<Strin
         std::fs::create_dir_all(dir).map_err(|e| werr(e.to_string()))?;
     }
     safetensors::tensor::serialize_to_file(views, &Some(metadata), &tmp).map_err(|e| werr(e.to_string()))?;
-    crate::durable::persist(&tmp, path).map_err(|e| werr(e.to_string()))
+    crate::util::durable::persist(&tmp, path).map_err(|e| werr(e.to_string()))
 }
 
 /// Reads every F32 tensor and the metadata of a safetensors file written by `write_tensors`.

@@ -1,20 +1,20 @@
-//! playfusion: the PlayFusion method (Chen, Bahl, Pathak, CoRL 2023) as a library: the policy network
-//! (`model`), its configuration (`config`) and self-describing checkpoints (`checkpoint`); play data from
-//! rosbag2 (`data`) and the trainer (`train`); the chunk scheduler and limit filter (`control`) and the
-//! ROS 2 node (`ros`).
+//! playfusion: the PlayFusion method (Chen, Bahl, Pathak, CoRL 2023) as a library. Layers, each using
+//! only the ones above it in this list:
+//! - `util`: statistics, process memory, PNG plots, all-or-nothing files;
+//! - `msgs`: ROS 2 message structs, CDR and conversions, as plain data;
+//! - `model`: the policy network, its configuration and the samplers; `checkpoint`: self-describing files;
+//! - `data`: play from rosbag2 into the training cache; `optimizer` and `train`: the trainer;
+//! - `control`: the chunk scheduler and limit filter (no ROS, no tensors);
+//! - `ros`: the ROS 2 node;
+//! - `cli`: one file per `playfusion` command.
 
-pub mod bench;
 pub mod checkpoint;
-pub mod codebook;
-pub mod config;
+pub mod cli;
 pub mod control;
-pub mod model;
-pub mod synthetic;
 pub mod data;
-pub mod durable;
-pub mod demo;
-pub mod embed;
+pub mod model;
+pub mod msgs;
 pub mod optimizer;
-pub mod plot;
 pub mod ros;
 pub mod train;
+pub mod util;

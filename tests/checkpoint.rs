@@ -4,12 +4,12 @@
 mod common;
 
 use playfusion::checkpoint::{self, CheckpointError};
-use playfusion::config::SamplerKind;
-use playfusion::demo::fit;
+use playfusion::model::config::SamplerKind;
+use playfusion::train::fit::fit;
 use playfusion::model::conditioning::Observation;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::OptimizerSettings;
-use playfusion::synthetic::SyntheticPlay;
+use playfusion::data::synthetic::SyntheticPlay;
 use safetensors::tensor::{SafeTensors, TensorView};
 use std::collections::HashMap;
 use std::path::Path;

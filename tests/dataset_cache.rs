@@ -1,7 +1,7 @@
 //! The dataset cache read back through memory maps, and the training windows indexed from it.
 
 use playfusion::data::cache::{DatasetIndex, Episode, EpisodeWriter, SegmentSteps};
-use playfusion::data::import::{CameraStream, DatasetConfig};
+use playfusion::data::config::{CameraStream, DatasetConfig};
 use playfusion::data::windows::{action_steps, enumerate, observation_steps};
 use std::collections::BTreeMap;
 

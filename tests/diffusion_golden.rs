@@ -1,7 +1,7 @@
 //! The Rust noise schedules and DDPM / DDIM steps against Python `diffusers` (golden file written by
 //! tests/golden/make_diffusers_golden.py), for several N and both schedules, to 1e-6.
 
-use playfusion::config::{BetaSchedule, DiffusionConfig, SamplerKind};
+use playfusion::model::config::{BetaSchedule, DiffusionConfig, SamplerKind};
 use playfusion::model::diffusion::NoiseScheduler;
 use serde_json::Value;
 use tch::Tensor;

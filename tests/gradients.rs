@@ -3,9 +3,9 @@
 
 mod common;
 
-use playfusion::config::{ModelConfig, SamplerKind};
+use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::model::policy::PlayFusionPolicy;
-use playfusion::synthetic::SyntheticPlay;
+use playfusion::data::synthetic::SyntheticPlay;
 use std::path::Path;
 use tch::{Device, Kind};
 

@@ -4,11 +4,11 @@
 
 mod common;
 
-use playfusion::config::SamplerKind;
+use playfusion::model::config::SamplerKind;
 use playfusion::control::prefix::weights;
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
-use playfusion::synthetic::SyntheticPlay;
+use playfusion::data::synthetic::SyntheticPlay;
 use tch::{Device, Kind, Tensor};
 
 fn rows(t: &Tensor) -> Vec<Vec<f64>> {

@@ -2,11 +2,11 @@
 
 mod common;
 
-use playfusion::config::SamplerKind;
-use playfusion::demo::fit;
+use playfusion::model::config::SamplerKind;
+use playfusion::train::fit::fit;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::OptimizerSettings;
-use playfusion::synthetic::{chunk_rms, SyntheticPlay};
+use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use tch::Device;
 
 #[test]

@@ -6,14 +6,14 @@
 
 mod common;
 
-use playfusion::config::SamplerKind;
+use playfusion::model::config::SamplerKind;
 use playfusion::control::prefix::weights;
 use playfusion::model::inpainting::Inpainting;
-use playfusion::demo::fit;
+use playfusion::train::fit::fit;
 use playfusion::model::baselines::GcbcPolicy;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::{Optimizer, OptimizerSettings};
-use playfusion::synthetic::{chunk_rms, SyntheticPlay};
+use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use tch::Device;
 
 /// Of 32 samples with `mode` as the committed prefix (per-step `weights`), how many stay on `mode`.

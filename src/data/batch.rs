@@ -5,7 +5,7 @@
 
 use super::play_set::PlaySet;
 use super::windows::{self, Window};
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use crate::model::conditioning::Observation;
 use rand::Rng;
 use std::collections::BTreeMap;

@@ -3,7 +3,7 @@
 //! `index.json`, plus `dataset.json` at the top. Episodes are memory-mapped when read, so a dataset far
 //! larger than RAM trains without being loaded whole.
 
-use super::import::DatasetConfig;
+use super::config::DatasetConfig;
 use memmap2::Mmap;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -7,41 +7,13 @@
 use super::annotations::Annotations;
 use super::bag::{Bag, RawMessage};
 use super::cache::{EpisodeWriter, SegmentSteps};
-use super::cdr::decode;
-use crate::ros::convert::{image_to_rgb, joint_state_to_state};
-use crate::ros::messages::{CompressedImage, Float64MultiArray, Image, JointState};
-use serde::{Deserialize, Serialize};
+use super::config::{CameraStream, DatasetConfig};
+use crate::msgs::cdr::decode;
+use crate::msgs::convert::{image_to_rgb, joint_state_to_state};
+use crate::msgs::messages::{CompressedImage, Float64MultiArray, Image, JointState};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// What to read from the bags (config/dataset/*.yaml).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DatasetConfig {
-    /// Bag folders or files, relative to this file.
-    pub bags: Vec<PathBuf>,
-    /// Hindsight annotations, relative to this file.
-    pub annotations: PathBuf,
-    /// Camera name -> (topic, height, width); raw sensor_msgs/Image or CompressedImage (JPEG, PNG).
-    pub cameras: BTreeMap<String, CameraStream>,
-    pub joint_states_topic: String,
-    /// Commanded arm targets (std_msgs/Float64MultiArray, arm joints in `arm_joint_names` order).
-    pub command_topic: String,
-    /// Commanded gripper width (std_msgs/Float64); absent: the measured width is the target.
-    pub gripper_command_topic: Option<String>,
-    pub arm_joint_names: Vec<String>,
-    pub gripper_joint_names: Vec<String>,
-    /// Policy period the streams are resampled to, s.
-    pub dt_s: f64,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraStream {
-    pub topic: String,
-    pub height: u32,
-    pub width: u32,
-}
 
 #[derive(Debug, thiserror::Error)]
 pub enum ImportError {
@@ -129,7 +101,7 @@ fn decode_image(m: &RawMessage, cam: &CameraStream, origin_ns: i64) -> Result<(f
         "sensor_msgs/msg/Image" => {
             let img: Image = decode(&m.data).map_err(|e| e.to_string())?;
             let size = (img.width, img.height);
-            Ok((stamp_of(img.header.stamp.to_nanos(), m.log_time_ns, origin_ns), image_to_rgb(&img, cam.width, cam.height, crate::ros::convert::DEFAULT_MAX_IMAGE_PIXELS).map_err(|e| e.to_string())?, size))
+            Ok((stamp_of(img.header.stamp.to_nanos(), m.log_time_ns, origin_ns), image_to_rgb(&img, cam.width, cam.height, crate::msgs::convert::DEFAULT_MAX_IMAGE_PIXELS).map_err(|e| e.to_string())?, size))
         }
         "sensor_msgs/msg/CompressedImage" => {
             let c: CompressedImage = decode(&m.data).map_err(|e| e.to_string())?;
@@ -184,7 +156,7 @@ pub fn import_bag(config: &DatasetConfig, bag_path: &Path, name: &str, annotatio
         Some(topic) => {
             let mut g = Vec::new();
             for m in on(&bag, topic) {
-                let v: crate::ros::messages::Float64 = decode(&m.data).map_err(|e| err(topic, m, e.to_string()))?;
+                let v: crate::msgs::messages::Float64 = decode(&m.data).map_err(|e| err(topic, m, e.to_string()))?;
                 g.push((stamp_of(0, m.log_time_ns, origin_ns), vec![v.data]));
             }
             Some(tidy(g, &mut w))
@@ -271,7 +243,7 @@ pub fn import_dataset(config_path: &Path, out: &Path) -> Result<Vec<EpisodeSumma
     let write_err = |e: std::io::Error| ImportError::Write { path: out.into(), reason: e.to_string() };
     // Built beside `out` and swapped in when complete: a failed or interrupted import leaves the
     // previous cache as it was, never a mix of two.
-    crate::durable::replace_dir(out, |fresh| {
+    crate::util::durable::replace_dir(out, |fresh| {
         let mut writer = EpisodeWriter::new(fresh).map_err(write_err)?;
         let bar = indicatif::ProgressBar::new(config.bags.len() as u64);
         let mut summaries = Vec::new();

@@ -2,8 +2,8 @@
 //! type, message count, rate and time span, and whether every message of the known types decodes.
 
 use super::bag::{Bag, BagError, RawMessage};
-use super::cdr::decode;
-use crate::ros::messages::{CompressedImage, Float64MultiArray, Image, JointState};
+use crate::msgs::cdr::decode;
+use crate::msgs::messages::{CompressedImage, Float64MultiArray, Image, JointState};
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct TopicReport {
@@ -29,7 +29,7 @@ pub struct BagReport {
 
 /// Decodes one message of a known type; Ok(None) for types this tool does not know.
 fn check(m: &RawMessage) -> Result<Option<String>, String> {
-    let e = |e: super::cdr::CdrError| e.to_string();
+    let e = |e: crate::msgs::cdr::CdrError| e.to_string();
     Ok(match m.type_name.as_str() {
         "sensor_msgs/msg/JointState" => Some(decode::<JointState>(&m.data).map_err(e)?.name.join(",")),
         "sensor_msgs/msg/Image" => {

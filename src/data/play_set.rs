@@ -4,7 +4,7 @@
 
 use super::cache::{DatasetIndex, Episode};
 use super::windows::{self, Window};
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use std::path::{Path, PathBuf};

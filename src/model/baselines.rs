@@ -6,7 +6,7 @@
 use super::conditioning::{Conditioning, Observation};
 use super::normalizer::LimitsNormalizer;
 use super::policy::ShapeError;
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use tch::{nn, nn::Module, Device, Tensor};
 
 pub struct GcbcPolicy {

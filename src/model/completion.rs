@@ -11,7 +11,7 @@
 
 use super::conditioning::{Conditioning, Observation};
 use super::normalizer::LimitsNormalizer;
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use std::collections::BTreeMap;
 use tch::{nn, nn::Module, Device, Kind, Tensor};
 

@@ -6,7 +6,7 @@ use super::language_goal::LanguageGoal;
 use super::normalizer::LimitsNormalizer;
 use super::vision::VisionEncoder;
 use super::vq::Quantised;
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use tch::{nn, Tensor};
 
 /// What the policy observes at one decision time (a batch of B).

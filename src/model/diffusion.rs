@@ -6,7 +6,7 @@
 //! Unlike diffusers-rs and candle, the cosine schedule uses real division (their integer division
 //! yields betas = [0, ..., 0, 0.999]).
 
-use crate::config::{BetaSchedule, DiffusionConfig, SamplerKind};
+use crate::model::config::{BetaSchedule, DiffusionConfig, SamplerKind};
 use serde::Serialize;
 use tch::Tensor;
 

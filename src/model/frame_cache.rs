@@ -101,7 +101,7 @@ mod tests {
         assert_eq!((cache.hits, cache.misses), (1, 3), "b comes from the cache, c is encoded");
         assert!(second.get(0).equal(&first.get(1)));
         assert!((second.get(1) - encode(&c).get(0)).abs().max().double_value(&[]) < 1e-5);
-        cache.features(&Tensor::cat(&[&b, &c], 0), 2, encode);
+        let _ = cache.features(&Tensor::cat(&[&b, &c], 0), 2, encode);
         assert_eq!((cache.hits, cache.misses), (1, 5), "new weights: nothing reused");
     }
 }

@@ -3,7 +3,7 @@
 //! code of the language codebook e_l; the quantised goal becomes part of the condition g.
 
 use super::vq::{Quantised, VectorQuantiser};
-use crate::config::LanguageConfig;
+use crate::model::config::LanguageConfig;
 use tch::{nn, nn::Module, Tensor};
 
 pub struct LanguageGoal {

@@ -4,6 +4,7 @@
 
 pub mod baselines;
 pub mod completion;
+pub mod config;
 pub mod conditioning;
 pub mod conv1d;
 pub mod diffusion;

@@ -9,7 +9,7 @@ use super::inpainting::Inpainting;
 use super::normalizer::LimitsNormalizer;
 use super::unet::ConditionalUnet1d;
 use super::vq::{Quantised, VectorQuantiser};
-use crate::config::{ModelConfig, SamplerKind};
+use crate::model::config::{ModelConfig, SamplerKind};
 use tch::{nn, Device, Kind, Tensor};
 
 /// An observation or batch whose shape does not match the policy's configuration.

@@ -14,7 +14,7 @@
 
 use super::conv1d::Conv1d;
 use super::vq::{Quantised, VectorQuantiser};
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use tch::{nn, nn::Module, Kind, Tensor};
 
 struct Conv1dBlock {

@@ -3,7 +3,7 @@
 //! GroupNorm as in diffusion_policy, so training and serving statistics are the same. Images enter as
 //! [N, 3, H, W] floats in [0, 1] and are mapped to [-1, 1] here, once, for training and serving alike.
 
-use crate::config::{VisionBackbone, VisionConfig};
+use crate::model::config::{VisionBackbone, VisionConfig};
 use tch::{nn, nn::Module, Tensor};
 
 fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> nn::Conv2D {

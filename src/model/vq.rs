@@ -8,7 +8,7 @@
 //! whose running usage falls below `dead_code_threshold` are re-seeded from random encoder outputs every
 //! `reseed_every_steps` training steps. `fraction_used` and `perplexity` are reported in the metrics.
 
-use crate::config::VqConfig;
+use crate::model::config::VqConfig;
 use tch::{nn, Kind, Tensor};
 
 /// Output of one quantisation.

@@ -9,11 +9,11 @@
 use super::inference::{Outcome, Plan, Request, RequestSlot};
 use super::loop_stats::LoopStats;
 use super::node_clock::{NodeClock, Pacer, Tick};
-use super::node_config::NodeConfig;
+use super::config::NodeConfig;
 use super::outputs::Outputs;
 use super::reports::{NodeState, Reporter, Snapshot};
 use super::shared_state::Shared;
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use crate::control::limits::ArmLimits;
 use super::live_parameters::LiveParameters;
 use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};

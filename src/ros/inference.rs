@@ -6,7 +6,7 @@
 //! detector, a compound instruction ("A, then B") is planned one step at a time: each request first
 //! asks the detector whether the current step is done, and moves the plan on when its rule fires.
 
-use crate::config::SamplerKind;
+use crate::model::config::SamplerKind;
 use crate::control::observation::ObservationWindow;
 use crate::control::prefix::Prefix;
 use crate::model::inpainting::Inpainting;
@@ -222,7 +222,7 @@ fn first_or_nan(p: &[f64]) -> f64 {
 }
 
 /// The observation tensors of a window; the instruction embedding is zero until the step is known.
-fn observation(c: &crate::config::ModelConfig, window: &ObservationWindow) -> Observation {
+fn observation(c: &crate::model::config::ModelConfig, window: &ObservationWindow) -> Observation {
     let to = window.states.len() as i64;
     let images = c
         .cameras

@@ -5,12 +5,12 @@
 //! samples the middleware cannot deserialise are counted too. The node's own status, received back,
 //! feeds the DDS liveness check (control_loop.rs).
 
-use super::convert::{clean_instruction, image_to_rgb, joint_state_to_state};
-use super::messages::*;
+use crate::msgs::convert::{clean_instruction, image_to_rgb, joint_state_to_state};
+use crate::msgs::messages::*;
 use super::node_clock::{stamp_s, NodeClock};
-use super::node_config::NodeConfig;
+use super::config::NodeConfig;
 use super::shared_state::{Input, Shared};
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use crate::control::observation::{Frame, JointSample};
 use futures::StreamExt;
 use ros2_client::builtin_interfaces::Time;

@@ -59,7 +59,7 @@ impl LiveParameters {
     }
 
     /// The blend parameters' descriptions (`ros2 param describe`); max_obs_age_ms is described by its
-    /// config field (node_config.rs).
+    /// config field (ros/config.rs).
     pub const DOCS: &'static [(&'static str, &'static str)] = &[
         ("scheduler.blend.mode", "How the stream passes from one chunk to the next: none (switch at once), linear (cross-fade over window_s), ensemble (ACT temporal ensembling with decay) or inpaint (real-time chunking: each chunk is sampled to continue the executing one, guided over overlap_s). A change applies from the next chunk on."),
         ("scheduler.blend.window_s", "linear: the cross-fade's length, s."),

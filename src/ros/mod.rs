@@ -2,16 +2,14 @@
 //! instruction strings. Out: the control-rate command stream, per-chunk trajectories and metadata,
 //! status and diagnostics. Tensors appear only in `inference.rs`, the node's one boundary to the model.
 
+pub mod config;
 pub mod control_loop;
-pub mod convert;
 pub mod inference;
 pub mod loop_stats;
 pub mod input;
 pub mod live_parameters;
-pub mod messages;
 pub mod node;
 pub mod node_clock;
-pub mod node_config;
 pub mod outputs;
 pub mod parameter_descriptors;
 pub mod parameter_services;

@@ -9,9 +9,9 @@ use super::control_loop::{ControlLoop, LoopIo};
 use super::inference::{self, Planner, RequestSlot};
 use super::input::{self, Subscriptions, TopicNames};
 use super::live_parameters::LiveParameters;
-use super::messages::*;
+use crate::msgs::messages::*;
 use super::node_clock::NodeClock;
-use super::node_config::NodeConfig;
+use super::config::NodeConfig;
 use super::outputs::Outputs;
 use super::parameter_services::{self, ParameterServices};
 use super::reports::Counters;
@@ -77,7 +77,7 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
 }
 
 /// Loads a completion detector and checks that it reads the policy's observations.
-fn load_completion(path: &Path, model: &crate::config::ModelConfig, rule: crate::model::completion::CompletionRule) -> anyhow::Result<inference::Completion> {
+fn load_completion(path: &Path, model: &crate::model::config::ModelConfig, rule: crate::model::completion::CompletionRule) -> anyhow::Result<inference::Completion> {
     let (detector, report) = checkpoint::load_completion(path, tch::Device::Cpu)?;
     let d = &detector.config;
     if d.cameras != model.cameras || d.obs_horizon != model.obs_horizon || d.state_dim != model.state_dim || d.language.embedding_dim != model.language.embedding_dim {

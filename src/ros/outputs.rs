@@ -3,10 +3,10 @@
 //! status and diagnostics.
 
 use super::inference::Plan;
-use super::messages::*;
-use super::node_config::NodeConfig;
+use crate::msgs::messages::*;
+use super::config::NodeConfig;
 use super::reports::{to_duration_ms, to_time};
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use crate::control::scheduler::{Command, Preview, Seam};
 use ros2_client::builtin_interfaces::Duration as RosDuration;
 use ros2_client::Publisher;

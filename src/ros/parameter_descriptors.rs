@@ -121,7 +121,7 @@ pub fn descriptor(name: &str, value: &ParameterValue) -> raw::ParameterDescripto
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::node_config::NodeConfig;
+    use crate::ros::config::NodeConfig;
 
     /// The dotted names of every leaf of the default config, as the node declares them.
     fn leaves(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {

@@ -6,9 +6,9 @@
 //! scheduler's blend) starts afresh when the mode changes, so `-p scheduler.blend.mode:=linear
 //! -p scheduler.blend.window_s:=0.2` replaces the inpaint blend and its `overlap_s`.
 
-use super::node_config::NodeConfig;
+use super::config::NodeConfig;
 use super::ros_args::RosArgs;
-use crate::config::ConfigError;
+use crate::model::config::ConfigError;
 use serde_json::{Map, Value};
 use std::path::{Path, PathBuf};
 
@@ -183,7 +183,7 @@ mod tests {
         assert_eq!(c.robot_description, urdf);
         let c = node_config(&[], &ros("--ros-args -p language_model_dir:=/opt/minilm -p sampler:=ddpm")).unwrap();
         assert_eq!(c.language_model_dir.as_deref(), Some(Path::new("/opt/minilm")));
-        assert_eq!(c.sampler, crate::config::SamplerKind::Ddpm);
+        assert_eq!(c.sampler, crate::model::config::SamplerKind::Ddpm);
     }
 
     #[test]

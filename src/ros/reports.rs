@@ -2,9 +2,9 @@
 //! `diagnostics_rate_hz`, from the counters the node keeps, with the rates of accepted inputs (per camera
 //! and joint states) over each diagnostics interval, so dropped or rejected sensor data shows up there.
 
-use super::messages::*;
-use super::node_config::NodeConfig;
-use crate::config::ModelConfig;
+use crate::msgs::messages::*;
+use super::config::NodeConfig;
+use crate::model::config::ModelConfig;
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::Publisher;
 use std::time::{Duration, Instant};

@@ -3,7 +3,7 @@
 //! (`-r joint_states:=/franka/joint_states`, ros_args.rs). Under the root namespace they resolve to
 //! `/joint_states`, `/camera/image_raw`, `/playfusion/instruction`, and so on.
 
-use super::node_config::Robot;
+use super::config::Robot;
 use ros2_client::Name;
 
 pub const JOINT_STATES: &str = "joint_states";

@@ -1,7 +1,7 @@
 //! `config/train/*.yaml`: what to train, on which imported dataset, for how long, and the paper's
 //! ablations and baseline as switches. Paths are relative to the config file. Validated once at load.
 
-use crate::config::{ConfigError, ModelConfig};
+use crate::model::config::{ConfigError, ModelConfig};
 use crate::optimizer::OptimizerSettings;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -170,7 +170,7 @@ impl TrainConfig {
         for p in [&mut saved.model, &mut saved.dataset, &mut saved.out_dir] {
             *p = relative_to(p, &self.out_dir)?;
         }
-        crate::durable::write(&self.out_dir.join("train_config.yaml"), serde_yaml::to_string(&saved)?)?;
+        crate::util::durable::write(&self.out_dir.join("train_config.yaml"), serde_yaml::to_string(&saved)?)?;
         Ok(())
     }
 

@@ -62,7 +62,7 @@ mod tests {
 
     #[test]
     fn decay_follows_the_schedule() {
-        let cfg = crate::config::ModelConfig::default();
+        let cfg = crate::model::config::ModelConfig::default();
         let live = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, 8, tch::Device::Cpu);
         let mut shadow = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, 8, tch::Device::Cpu);
         let ema = Ema::new(&EmaSettings::default(), &live, &mut shadow);

@@ -3,7 +3,7 @@
 
 use super::config::PolicyKind;
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::{ModelConfig, SamplerKind};
+use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::baselines::GcbcPolicy;
 use crate::model::conditioning::Observation;
 use crate::model::policy::{PlayFusionPolicy, ShapeError, VqStats};

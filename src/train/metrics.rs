@@ -2,7 +2,7 @@
 //! validation ran) and `RUN_DIR/training.png` with the loss terms, learning rate, and for both VQs the
 //! perplexity and the fraction of codes used, plus the held-out loss and open-loop action error.
 
-use crate::plot::{self, Panel, PlotError, Series};
+use crate::util::plot::{self, Panel, PlotError, Series};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -54,7 +54,7 @@ impl MetricsLog {
         for r in &self.rows {
             Self::write_row(&mut f, r)?;
         }
-        crate::durable::write(&self.csv, f)
+        crate::util::durable::write(&self.csv, f)
     }
 
     fn write_row(f: &mut impl Write, r: &Row) -> std::io::Result<()> {

@@ -7,6 +7,7 @@
 pub mod completion;
 pub mod config;
 pub mod ema;
+pub mod fit;
 pub mod learner;
 pub mod metrics;
 pub mod run;

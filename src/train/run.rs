@@ -260,6 +260,6 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         last_checkpoint: last_ckpt,
         best_checkpoint: best_ckpt.exists().then_some(best_ckpt),
     };
-    crate::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    crate::util::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

@@ -1,7 +1,7 @@
 //! Shared by the integration tests: the tiny model preset (tests/data/tiny_model.yaml).
 #![allow(dead_code)]
 
-use playfusion::config::ModelConfig;
+use playfusion::model::config::ModelConfig;
 use std::path::Path;
 
 pub fn tiny_config() -> ModelConfig {

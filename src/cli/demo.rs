@@ -1,54 +1,58 @@
-//! `playfusion demo`: the network end to end on generated play (synthetic.rs): trains PlayFusion for a
+//! `playfusion demo`: the network end to end on generated play (data/synthetic.rs): trains PlayFusion for a
 //! few hundred steps with a progress bar, saves and reloads the checkpoint, samples a chunk for every
 //! instruction, reports how close each lands to its own task versus the others, and plots them.
 //! Instructions are embedded with the real all-MiniLM-L6-v2.
 
 use crate::checkpoint;
-use crate::config::{ModelConfig, SamplerKind};
+use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::embedding_cache::EmbeddingCache;
-use crate::model::policy::{LossTerms, PlayFusionPolicy};
+use crate::model::policy::PlayFusionPolicy;
 use crate::model::sentence_encoder::SentenceEncoder;
-use crate::optimizer::{Optimizer, OptimizerSettings};
-use crate::plot::{self, Panel, Series};
-use crate::synthetic::{chunk_rms, SyntheticPlay};
+use crate::optimizer::OptimizerSettings;
+use crate::train::fit::fit;
+use crate::util::plot::{self, Panel, Series};
+use crate::data::synthetic::{chunk_rms, SyntheticPlay};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tch::{Device, Tensor};
 
 pub const INSTRUCTIONS: [&str; 4] = ["open the microwave", "turn on the light switch", "slide the cabinet open", "move the kettle"];
 /// The kettle can be moved two ways: the demo's multimodal task.
 pub const MODES: [usize; 4] = [1, 1, 1, 2];
 
-/// Trains `policy` on `play`; calls `on_step(step, terms, lr)` after each update.
-pub fn fit(
-    policy: &mut PlayFusionPolicy,
-    play: &SyntheticPlay,
+#[derive(clap::Args)]
+pub struct Args {
+    /// Model preset (YAML).
+    #[arg(long, default_value = "config/model/cpu.yaml")]
+    model: PathBuf,
+    #[arg(long, default_value_t = 800)]
+    steps: i64,
+    #[arg(long, default_value_t = 32)]
+    batch: i64,
+    /// Where the checkpoint and the PNG go.
+    #[arg(long, default_value = ".cache/demo")]
+    out: PathBuf,
+    #[arg(long, value_enum, default_value_t = SamplerKind::Ddim)]
+    sampler: SamplerKind,
+    #[arg(long, default_value_t = 0)]
+    seed: i64,
+}
+
+struct DemoOptions<'a> {
+    config: &'a ModelConfig,
     steps: i64,
     batch: i64,
-    settings: &OptimizerSettings,
-    mut on_step: impl FnMut(i64, &LossTerms, f64),
-) -> Result<(), anyhow::Error> {
-    policy.fit_normalizers(&play.all_actions(), &play.all_states());
-    let mut opt = Optimizer::new(&policy.vs, settings, steps)?;
-    for step in 0..steps {
-        let (obs, actions) = play.batch(batch);
-        let terms = policy.loss(&obs, &actions)?;
-        let lr = opt.step(&terms.total);
-        on_step(step, &terms, lr);
-    }
-    Ok(())
+    out_dir: &'a Path,
+    sampler: SamplerKind,
+    seed: i64,
 }
 
-pub struct DemoOptions<'a> {
-    pub config: &'a ModelConfig,
-    pub steps: i64,
-    pub batch: i64,
-    pub out_dir: &'a Path,
-    pub sampler: SamplerKind,
-    pub seed: i64,
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let config = ModelConfig::from_yaml_file(&a.model)?;
+    demo(&DemoOptions { config: &config, steps: a.steps, batch: a.batch, out_dir: &a.out, sampler: a.sampler, seed: a.seed })
 }
 
-pub fn run(o: &DemoOptions) -> Result<(), anyhow::Error> {
+fn demo(o: &DemoOptions) -> Result<(), anyhow::Error> {
     std::fs::create_dir_all(o.out_dir)?;
     let device = Device::Cpu;
     let encoder = SentenceEncoder::load(None, device)?;

@@ -3,7 +3,7 @@
 //! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
 use super::parameter_descriptors::BOUNDS;
-use crate::config::{ConfigError, SamplerKind};
+use crate::model::config::{ConfigError, SamplerKind};
 use crate::control::limits::ArmLimits;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;
@@ -161,7 +161,7 @@ impl Default for NodeConfig {
             max_instruction_bytes: 1024,
             stop_words: default_stop_words(),
             max_future_stamp_ms: 50.0,
-            max_image_pixels: crate::ros::convert::DEFAULT_MAX_IMAGE_PIXELS,
+            max_image_pixels: crate::msgs::convert::DEFAULT_MAX_IMAGE_PIXELS,
             window_grace_ms: 1000.0,
             start_pose_tolerance_rad: 0.005,
             tracking: TrackingConfig::default(),

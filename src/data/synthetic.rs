@@ -5,7 +5,7 @@
 //! swaps in real all-MiniLM-L6-v2 embeddings with `with_embeddings`); images carry no information about the instruction, so the policy can
 //! only tell tasks apart through language.
 
-use crate::config::ModelConfig;
+use crate::model::config::ModelConfig;
 use crate::model::conditioning::Observation;
 use tch::{Device, Kind, Tensor};
 

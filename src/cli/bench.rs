@@ -1,14 +1,52 @@
 //! `playfusion bench`: training-step time and sampling latency of a model preset on this machine,
 //! reported as medians over repeated runs (the machine is shared and noisy), with peak resident memory.
 
-use crate::config::{ModelConfig, SamplerKind};
+use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::conditioning::Observation;
 use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
-use crate::optimizer::{Optimizer, OptimizerSettings};
-use crate::synthetic::SyntheticPlay;
+use crate::optimizer::OptimizerSettings;
+use crate::train::fit::fit_batches;
+use crate::data::synthetic::SyntheticPlay;
+use crate::util::memory::peak_rss_mib;
+use crate::util::stats::{median, time_ms};
+use std::path::PathBuf;
 use std::time::Instant;
 use tch::{Device, Tensor};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "config/model/cpu.yaml")]
+    model: PathBuf,
+    #[arg(long, default_value_t = 64)]
+    batch: i64,
+    #[arg(long, default_value_t = 10)]
+    train_iters: usize,
+    #[arg(long, default_value_t = 7)]
+    sample_iters: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let config = ModelConfig::from_yaml_file(&a.model)?;
+    let name = a.model.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    let r = measure(&name, &config, a.batch, a.train_iters, a.sample_iters, Device::Cpu);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("preset {} ({} parameters, {} threads)", r.preset, r.parameters, r.threads);
+    println!("  train step, batch {}: median {:.1} ms over {} steps", r.train_batch, r.train_step_ms_median, r.train_step_ms.len());
+    println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
+    println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
+    println!(
+        "  one chunk, DDIM {} with inpainting: median {:.1} ms against {:.1} ms plain, interleaved ({:.2}x)",
+        r.ddim_steps, r.ddim_inpainted_chunk_ms_median, r.ddim_plain_interleaved_ms_median, r.inpainting_overhead_ratio
+    );
+    println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
+    Ok(())
+}
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
@@ -42,33 +80,6 @@ pub struct BenchReport {
     /// inpainted / plain, medians of the interleaved runs.
     pub inpainting_overhead_ratio: f64,
     pub peak_rss_mib: f64,
-}
-
-pub fn median(xs: &[f64]) -> f64 {
-    let mut v = xs.to_vec();
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) }
-}
-
-/// Peak resident set size of this process (VmHWM), MiB.
-pub fn peak_rss_mib() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|kb| kb.parse::<f64>().ok())
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
-
-fn time_ms(f: impl FnOnce()) -> f64 {
-    let t = Instant::now();
-    f();
-    t.elapsed().as_secs_f64() * 1e3
 }
 
 /// Measures `train_iters` AdamW steps at `batch` and `sample_iters` single-chunk samples per sampler
@@ -133,22 +144,21 @@ fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
     median(&ms)
 }
 
-pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
+pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
     let play = SyntheticPlay::new(config, &["open the microwave", "turn on the light"], &[1, 1], 0, device);
     let mut policy = PlayFusionPolicy::new(config, device);
     policy.fit_normalizers(&play.all_actions(), &play.all_states());
-    let mut opt = Optimizer::new(&policy.vs, &OptimizerSettings::default(), 1000).expect("AdamW over the policy");
+    // Batches drawn beforehand, so each timed update is the loss, backward and AdamW step alone.
+    let batches: Vec<_> = (0..=train_iters).map(|_| play.batch(batch)).collect();
     let mut train_step_ms = Vec::new();
-    for i in 0..=train_iters {
-        let (obs, actions) = play.batch(batch);
-        let ms = time_ms(|| {
-            let loss = policy.loss(&obs, &actions).expect("synthetic batch matches the config");
-            opt.step(&loss.total);
-        });
+    let mut last = Instant::now();
+    fit_batches(&mut policy, batches.len() as i64, &OptimizerSettings::default(), |i| { let (o, a) = &batches[i as usize]; (o.shallow_clone(), a.shallow_clone()) }, |i, _, _| {
         if i > 0 {
-            train_step_ms.push(ms);
+            train_step_ms.push(last.elapsed().as_secs_f64() * 1e3); // the first update is the warm-up
         }
-    }
+        last = Instant::now();
+    })
+    .expect("synthetic batches match the config");
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
@@ -191,39 +201,3 @@ pub fn run(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, s
     }
 }
 
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct LanguageBenchReport {
-    pub threads: i32,
-    pub single_ms: Vec<f64>,
-    pub single_ms_median: f64,
-    pub batch: usize,
-    pub batch_ms_median: f64,
-    pub batch_sentences_per_s: f64,
-    pub peak_rss_mib: f64,
-}
-
-/// Latency of one instruction (uncached, after warm-up) and of batches of `batch` instructions.
-pub fn run_language(encoder: &crate::model::sentence_encoder::SentenceEncoder, iters: usize, batch: usize) -> LanguageBenchReport {
-    let verbs = ["open", "close", "push", "pull", "slide", "turn on", "turn off", "move"];
-    let things = ["the microwave", "the light switch", "the kettle", "the hinge cabinet", "the slide cabinet", "the top burner", "the bottom burner"];
-    let text = |i: usize| format!("{} {} {} times", verbs[i % verbs.len()], things[(i / verbs.len()) % things.len()], i);
-    encoder.embed("warm up the encoder").expect("embeds");
-    let single_ms: Vec<f64> = (0..iters).map(|i| time_ms(|| drop(encoder.embed(&text(i)).expect("embeds")))).collect();
-    let batches: Vec<f64> = (0..iters.div_ceil(4).max(3))
-        .map(|k| {
-            let texts: Vec<String> = (0..batch).map(|i| text(1000 + k * batch + i)).collect();
-            let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
-            time_ms(|| drop(encoder.embed_batch(&refs).expect("embeds")))
-        })
-        .collect();
-    let batch_ms_median = median(&batches);
-    LanguageBenchReport {
-        threads: tch::get_num_threads(),
-        single_ms_median: median(&single_ms),
-        single_ms,
-        batch,
-        batch_ms_median,
-        batch_sentences_per_s: batch as f64 / (batch_ms_median / 1e3),
-        peak_rss_mib: peak_rss_mib(),
-    }
-}

@@ -8,11 +8,11 @@ use crate::data::batch::BatchBuilder;
 use crate::data::play_set::PlaySet;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::sentence_encoder::SentenceEncoder;
-use crate::plot::{self, Heatmap};
+use crate::util::plot::{self, Heatmap};
 use anyhow::Context;
 use rand::SeedableRng;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tch::Device;
 
 #[derive(Debug, serde::Serialize)]
@@ -24,7 +24,28 @@ pub struct InstructionCodes {
     pub unet_code_counts: BTreeMap<i64, u64>,
 }
 
-pub fn run(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_instruction: usize, model_dir: Option<&Path>) -> Result<Vec<InstructionCodes>, anyhow::Error> {
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Imported dataset folder whose instructions and windows to run.
+    #[arg(long)]
+    data: PathBuf,
+    /// PNG to write; the JSON goes beside it.
+    #[arg(long, default_value = "codebook.png")]
+    out: PathBuf,
+    /// Windows sampled per instruction.
+    #[arg(long, default_value_t = 16)]
+    windows: usize,
+    #[arg(long)]
+    model_dir: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    codebook(&a.checkpoint, &a.data, &a.out, a.windows, a.model_dir.as_deref()).map(|_| ())
+}
+
+pub fn codebook(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_instruction: usize, model_dir: Option<&Path>) -> Result<Vec<InstructionCodes>, anyhow::Error> {
     let device = Device::Cpu;
     let mut policy = checkpoint::load(checkpoint_path, device)?;
     let model = policy.config.clone();

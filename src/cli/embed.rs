@@ -6,7 +6,7 @@ use crate::checkpoint;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::{InstructionIndex, Nearest};
 use crate::model::sentence_encoder::SentenceEncoder;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use tch::{Device, Tensor};
 
 #[derive(serde::Serialize)]
@@ -29,7 +29,25 @@ struct Report {
     grounded_language_code: Option<i64>,
 }
 
-pub fn run(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&Path>, json: bool) -> anyhow::Result<()> {
+#[derive(clap::Args)]
+pub struct Args {
+    /// One or more instructions.
+    #[arg(required = true)]
+    text: Vec<String>,
+    /// all-MiniLM-L6-v2 folder (default: $PLAYFUSION_MINILM_DIR, then the project venv).
+    #[arg(long)]
+    model_dir: Option<PathBuf>,
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    embed(&a.text, a.model_dir.as_deref(), a.checkpoint.as_deref(), a.json)
+}
+
+fn embed(texts: &[String], model_dir: Option<&Path>, checkpoint_path: Option<&Path>, json: bool) -> anyhow::Result<()> {
     let encoder = SentenceEncoder::load(model_dir, Device::Cpu)?;
     let policy = checkpoint_path.map(|p| checkpoint::load(p, Device::Cpu)).transpose()?;
     let mut cache = EmbeddingCache::new(4096);

@@ -1,7 +1,7 @@
 //! Checks and converts incoming ROS messages into plain observation data: images to the model's RGB
 //! size, joint states to policy order by name, instructions to clean text. Every refusal says why.
 
-use super::messages::{Image, JointState};
+use crate::msgs::messages::{Image, JointState};
 use image::{imageops, ImageBuffer, Rgb};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -116,7 +116,7 @@ pub fn clean_instruction(text: &str, max_bytes: usize) -> Result<String, InputEr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::messages::Header;
+    use crate::msgs::messages::Header;
     use ros2_client::builtin_interfaces::Time;
 
     const CAP: u64 = 4096 * 4096;

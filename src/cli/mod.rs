@@ -1,0 +1,14 @@
+//! The `playfusion` commands, one file each: a clap `Args` struct (or subcommand enum) and `run`.
+//! main.rs only parses and dispatches.
+
+pub mod bench;
+pub mod bench_language;
+pub mod codebook;
+pub mod dataset;
+pub mod demo;
+pub mod embed;
+pub mod inspect_checkpoint;
+pub mod inspect_scheduler;
+pub mod serve;
+pub mod train;
+pub mod train_completion;

@@ -1,0 +1,60 @@
+//! `playfusion train`: PlayFusion (or a baseline) on an imported play dataset, from a config or resumed.
+
+use crate::train::config::TrainConfig;
+use crate::train::run::{train, TrainOptions};
+use anyhow::Context;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Train config (YAML), e.g. config/train/cpu.yaml.
+    #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
+    config: Option<PathBuf>,
+    /// Continue the run in this folder exactly where it stopped (its train_config.yaml and
+    /// train_state.safetensors).
+    #[arg(long, value_name = "RUN_DIR")]
+    resume: Option<PathBuf>,
+    /// Stop after this many updates in total, saving the state (as an interruption would).
+    #[arg(long)]
+    stop_after: Option<i64>,
+    /// Total updates of the run, replacing the config's `steps`. With --resume it extends (or
+    /// shortens) a run: the cosine decay is re-spread over the new total from the step reached
+    /// (a warm restart), and the run's train_config.yaml records the new total.
+    #[arg(long)]
+    steps: Option<i64>,
+    /// all-MiniLM-L6-v2 folder (default: $PLAYFUSION_MINILM_DIR, then the bootstrap's copy).
+    #[arg(long)]
+    model_dir: Option<PathBuf>,
+    /// Print the run summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let (mut config, resume) = match (a.config, a.resume) {
+        (Some(path), None) => (TrainConfig::from_yaml_file(&path)?, false),
+        (None, Some(dir)) => (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true),
+        _ => unreachable!("clap requires exactly one of --config and --resume"),
+    };
+    if let Some(n) = a.steps {
+        anyhow::ensure!(n >= 1, "--steps {n}: a run needs at least 1 step");
+        config.steps = n;
+    }
+    let device = tch::Device::cuda_if_available();
+    let s = train(&TrainOptions { config, resume, stop_after: a.stop_after, language_model_dir: a.model_dir, device })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    println!(
+        "{} of {} steps in {:.0} s ({:.0} samples/s median); last checkpoint {}",
+        s.steps_done, s.steps_total, s.wall_s, s.samples_per_s_median.unwrap_or(0.0), s.last_checkpoint.display()
+    );
+    if let (Some(u), Some(l)) = (s.untrained, s.last) {
+        println!(
+            "held-out open-loop RMS: {:.4} rad untrained -> {:.4} rad now (best {:.4} at step {})",
+            u.action_rmse_rad, l.action_rmse_rad, s.best_val_action_rmse_rad.unwrap_or(f64::NAN), s.best_step.unwrap_or(0)
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,7 @@
+//! Small tools the other layers share, with no dependency on any of them: summary statistics
+//! (`stats`), process memory (`memory`), PNG plots (`plot`) and files written all-or-nothing (`durable`).
+
+pub mod durable;
+pub mod memory;
+pub mod plot;
+pub mod stats;
