@@ -21,6 +21,11 @@ if [ ${#need[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 command -v cargo >/dev/null || [ -x "$HOME/.cargo/bin/cargo" ] || { echo "bootstrap: no Rust toolchain (cargo) found; install rustup first" >&2; exit 1; }
+# The test command runs rustfmt and clippy: the default rustup profile has them; a minimal one does not.
+if command -v rustup >/dev/null && ! { cargo fmt --version && cargo clippy --version; } >/dev/null 2>&1; then
+  log "adding the rustfmt and clippy components"
+  rustup component add rustfmt clippy
+fi
 
 # 2. Python venv from the lock file (re-installed only when the lock changes).
 PY="${PYTHON:-python3.11}"; command -v "$PY" >/dev/null || PY=python3

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Every test of the project: bootstrap (idempotent), build, the Rust tests, then the Python harness.
+# Every test of the project: bootstrap (idempotent), build, formatters and linters, the Rust tests, then
+# the Python harness.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -7,5 +8,10 @@ bash launch_scripts/bootstrap.sh
 # shellcheck disable=SC1091
 source launch_scripts/env.sh
 cargo build --release --locked
+# Formatting and lints (rustfmt.toml, ruff.toml): a diff or a warning fails the run.
+cargo fmt --check
+cargo clippy --release --locked --all-targets -- -D warnings
+ruff check .
+ruff format --check .
 cargo test --release --locked
 python -m pytest -q --durations=12 tests/harness

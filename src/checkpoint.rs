@@ -4,9 +4,9 @@
 //! of it and names what differs. The file is written to a temporary name and renamed, so a crash never
 //! leaves half a checkpoint under the real name.
 
-use crate::model::config::{ConfigError, ModelConfig};
 use crate::model::baselines::GcbcPolicy;
 use crate::model::completion::CompletionDetector;
+use crate::model::config::{ConfigError, ModelConfig};
 use crate::model::normalizer::LimitsNormalizer;
 use crate::model::policy::PlayFusionPolicy;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -29,7 +29,9 @@ pub enum CheckpointError {
     Corrupt { path: PathBuf, reason: String },
     #[error("{path} is a safetensors file but not a {expected} file (metadata `format` is {found:?}); check which file you passed")]
     NotAPolicy { path: PathBuf, found: Option<String>, expected: &'static str },
-    #[error("checkpoint {path} has format version {found}; this build reads version {FORMAT_VERSION}. Re-export it with a matching playfusion")]
+    #[error(
+        "checkpoint {path} has format version {found}; this build reads version {FORMAT_VERSION}. Re-export it with a matching playfusion"
+    )]
     Version { path: PathBuf, found: String },
     #[error("checkpoint {path}: metadata `{key}` is {reason}")]
     Metadata { path: PathBuf, key: String, reason: String },
@@ -112,8 +114,11 @@ pub fn write_tensors(tensors: &BTreeMap<String, Tensor>, metadata: HashMap<Strin
     crate::util::durable::persist(&tmp, path).map_err(|e| werr(e.to_string()))
 }
 
+/// A safetensors file's metadata and its tensors by name.
+pub type TensorFile = (HashMap<String, String>, BTreeMap<String, Tensor>);
+
 /// Reads every F32 tensor and the metadata of a safetensors file written by `write_tensors`.
-pub fn read_tensors(path: &Path) -> Result<(HashMap<String, String>, BTreeMap<String, Tensor>), CheckpointError> {
+pub fn read_tensors(path: &Path) -> Result<TensorFile, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
     let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() };
     let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
@@ -122,7 +127,13 @@ pub fn read_tensors(path: &Path) -> Result<(HashMap<String, String>, BTreeMap<St
     let mut out = BTreeMap::new();
     for (name, view) in file.tensors() {
         if view.dtype() != Dtype::F32 {
-            return Err(CheckpointError::Shape { path: path.into(), name, file: view.shape().to_vec(), dtype: format!("{:?}", view.dtype()), model: vec![] });
+            return Err(CheckpointError::Shape {
+                path: path.into(),
+                name,
+                file: view.shape().to_vec(),
+                dtype: format!("{:?}", view.dtype()),
+                model: vec![],
+            });
         }
         let data: Vec<f32> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
@@ -132,14 +143,20 @@ pub fn read_tensors(path: &Path) -> Result<(HashMap<String, String>, BTreeMap<St
 }
 
 fn metadata_field<'a>(meta: &'a HashMap<String, String>, path: &Path, key: &str) -> Result<&'a str, CheckpointError> {
-    meta.get(key)
-        .map(String::as_str)
-        .ok_or_else(|| CheckpointError::Metadata { path: path.into(), key: key.into(), reason: "missing".into() })
+    meta.get(key).map(String::as_str).ok_or_else(|| CheckpointError::Metadata {
+        path: path.into(),
+        key: key.into(),
+        reason: "missing".into(),
+    })
 }
 
 fn parse_json<T: serde::de::DeserializeOwned>(meta: &HashMap<String, String>, path: &Path, key: &str) -> Result<T, CheckpointError> {
     let text = metadata_field(meta, path, key)?;
-    serde_json::from_str(text).map_err(|e| CheckpointError::Metadata { path: path.into(), key: key.into(), reason: format!("not valid: {e}") })
+    serde_json::from_str(text).map_err(|e| CheckpointError::Metadata {
+        path: path.into(),
+        key: key.into(),
+        reason: format!("not valid: {e}"),
+    })
 }
 
 /// Reads the model config stored in a checkpoint without building the model.
@@ -154,7 +171,8 @@ fn read_metadata(bytes: &[u8], path: &Path) -> Result<HashMap<String, String>, C
 }
 
 fn read_metadata_of(bytes: &[u8], path: &Path, format: &'static str) -> Result<HashMap<String, String>, CheckpointError> {
-    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     let meta = header.metadata().clone().unwrap_or_default();
     if meta.get("format").map(String::as_str) != Some(format) {
         return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned(), expected: format });
@@ -189,6 +207,8 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
 }
 
 /// A checkpoint the node can serve: PlayFusion, or the GCBC baseline (for the comparison).
+// One value per process, moved once: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum Served {
     PlayFusion(PlayFusionPolicy),
     Gcbc(GcbcPolicy),
@@ -222,7 +242,8 @@ impl Served {
 /// Loads a PlayFusion or GCBC checkpoint, whichever `path` holds, with all of `load`'s checks.
 pub fn load_served(path: &Path, device: Device) -> Result<Served, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
+    let (_, header) =
+        SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     if header.metadata().as_ref().and_then(|m| m.get("format")).map(String::as_str) == Some(GCBC_FORMAT) {
         return load_gcbc(&bytes, path, device).map(Served::Gcbc);
     }
@@ -236,8 +257,15 @@ fn load_gcbc(bytes: &[u8], path: &Path, device: Device) -> Result<GcbcPolicy, Ch
     let tensors = SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     // The head width: from the metadata, or (older files) from the first head layer's shape.
     let hidden_dim = match meta.get("gcbc_hidden_dim") {
-        Some(v) => v.parse().map_err(|_| CheckpointError::Metadata { path: path.into(), key: "gcbc_hidden_dim".into(), reason: format!("{v:?}, not an integer") })?,
-        None => tensors.tensor("head.0.weight").map_err(|_| CheckpointError::MissingTensor { path: path.into(), name: "head.0.weight".into() })?.shape()[0] as i64,
+        Some(v) => v.parse().map_err(|_| CheckpointError::Metadata {
+            path: path.into(),
+            key: "gcbc_hidden_dim".into(),
+            reason: format!("{v:?}, not an integer"),
+        })?,
+        None => tensors
+            .tensor("head.0.weight")
+            .map_err(|_| CheckpointError::MissingTensor { path: path.into(), name: "head.0.weight".into() })?
+            .shape()[0] as i64,
     };
     let mut policy = GcbcPolicy::new(&config, hidden_dim, device);
     policy.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
@@ -315,11 +343,18 @@ fn fill_variables(variables: &HashMap<String, Tensor>, tensors: &SafeTensors, pa
 }
 
 fn check_normalizer(n: &LimitsNormalizer, dim: i64, path: &Path, key: &str) -> Result<(), CheckpointError> {
-    let ok = n.dim() == dim as usize && n.offset.len() == n.dim() && n.scale.iter().chain(&n.offset).all(|v| v.is_finite()) && n.scale.iter().all(|s| *s != 0.0);
+    let ok = n.dim() == dim as usize
+        && n.offset.len() == n.dim()
+        && n.scale.iter().chain(&n.offset).all(|v| v.is_finite())
+        && n.scale.iter().all(|s| *s != 0.0);
     if ok {
         Ok(())
     } else {
-        Err(CheckpointError::Metadata { path: path.into(), key: key.into(), reason: format!("not a finite, non-degenerate normaliser of {dim} dimensions") })
+        Err(CheckpointError::Metadata {
+            path: path.into(),
+            key: key.into(),
+            reason: format!("not a finite, non-degenerate normaliser of {dim} dimensions"),
+        })
     }
 }
 

@@ -4,7 +4,11 @@ use clap::{Parser, Subcommand};
 use playfusion::cli;
 
 #[derive(Parser)]
-#[command(name = "playfusion", version, about = "PlayFusion: language-conditioned discrete diffusion policies learned from play (CoRL 2023)")]
+#[command(
+    name = "playfusion",
+    version,
+    about = "PlayFusion: language-conditioned discrete diffusion policies learned from play (CoRL 2023)"
+)]
 struct Cli {
     /// Intra-op threads for libtorch (default: all cores).
     #[arg(long, global = true)]
@@ -49,7 +53,8 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=warn,ros2_client=warn"));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=warn,ros2_client=warn"));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {

@@ -4,12 +4,12 @@
 mod common;
 
 use playfusion::checkpoint::{self, CheckpointError};
-use playfusion::model::config::SamplerKind;
-use playfusion::train::fit::fit;
+use playfusion::data::synthetic::SyntheticPlay;
 use playfusion::model::conditioning::Observation;
+use playfusion::model::config::SamplerKind;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::OptimizerSettings;
-use playfusion::data::synthetic::SyntheticPlay;
+use playfusion::train::fit::fit;
 use safetensors::tensor::{SafeTensors, TensorView};
 use std::collections::HashMap;
 use std::path::Path;
@@ -37,10 +37,8 @@ fn rewrite(src: &Path, dst: &Path, edit: impl Fn(&mut Vec<(String, Vec<usize>, V
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> =
         st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec())).collect();
     edit(&mut tensors, &mut meta);
-    let views: Vec<(String, TensorView)> = tensors
-        .iter()
-        .map(|(n, s, d)| (n.clone(), TensorView::new(safetensors::Dtype::F32, s.clone(), d).unwrap()))
-        .collect();
+    let views: Vec<(String, TensorView)> =
+        tensors.iter().map(|(n, s, d)| (n.clone(), TensorView::new(safetensors::Dtype::F32, s.clone(), d).unwrap())).collect();
     safetensors::tensor::serialize_to_file(views, &Some(meta), dst).unwrap();
 }
 
@@ -63,7 +61,18 @@ fn round_trip_gives_bit_identical_samples() {
     let bytes = std::fs::read(&path).unwrap();
     let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
     let meta = header.metadata().clone().unwrap();
-    for key in ["model_config", "action_normalizer", "state_normalizer", "joint_names", "dt_s", "obs_horizon", "horizon", "action_horizon", "language_model", "format_version"] {
+    for key in [
+        "model_config",
+        "action_normalizer",
+        "state_normalizer",
+        "joint_names",
+        "dt_s",
+        "obs_horizon",
+        "horizon",
+        "action_horizon",
+        "language_model",
+        "format_version",
+    ] {
         assert!(meta.contains_key(key), "metadata lacks {key}");
     }
     assert!(SafeTensors::deserialize(&bytes).unwrap().names().iter().any(|n| n.as_str() == "unet.down.0.res.1.conv1.conv.weight"));

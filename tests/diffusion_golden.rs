@@ -33,7 +33,8 @@ fn to_vec(t: &Tensor) -> Vec<f64> {
 
 #[test]
 fn schedules_and_steps_match_diffusers() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/diffusers_schedulers.json")).expect("golden file");
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/diffusers_schedulers.json")).expect("golden file");
     let golden: Value = serde_json::from_str(&text).unwrap();
     let shape: Vec<i64> = golden["meta"]["shape"].as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect();
     let sample = tensor(&floats(&golden["meta"]["sample"]), &shape);

@@ -9,15 +9,14 @@
 //! re-seeded next to live ones), so a 1e-6 move of the bottleneck latent can pick the other code of a
 //! tie; its chunks are compared to 1e-3 rad, still far below a step of the stream (~0.01 rad).
 
-use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::control::prefix::weights;
+use playfusion::data::synthetic::SyntheticPlay;
 use playfusion::model::conditioning::Observation;
+use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::{Chunk, PlayFusionPolicy};
-use playfusion::data::synthetic::SyntheticPlay;
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
-
 
 fn sample(policy: &mut PlayFusionPolicy, fast: bool, obs: &Observation, sampler: SamplerKind, prefix: Option<&Inpainting>) -> Chunk {
     policy.fast_sampling = fast;

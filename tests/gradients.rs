@@ -3,9 +3,9 @@
 
 mod common;
 
+use playfusion::data::synthetic::SyntheticPlay;
 use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::model::policy::PlayFusionPolicy;
-use playfusion::data::synthetic::SyntheticPlay;
 use std::path::Path;
 use tch::{Device, Kind};
 

@@ -4,11 +4,11 @@
 
 mod common;
 
-use playfusion::model::config::SamplerKind;
 use playfusion::control::prefix::weights;
+use playfusion::data::synthetic::SyntheticPlay;
+use playfusion::model::config::SamplerKind;
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
-use playfusion::data::synthetic::SyntheticPlay;
 use tch::{Device, Kind, Tensor};
 
 fn rows(t: &Tensor) -> Vec<Vec<f64>> {
@@ -33,7 +33,8 @@ fn frozen_steps_equal_the_prefix_and_free_sampling_is_unchanged() {
 
         let frozen = 4;
         let w = weights(h, frozen, 2);
-        let inpainted = policy.sample_inpainted(&obs, sampler, 5, Some(7), Some(&Inpainting::from_rows(&prefix, &w, Device::Cpu))).unwrap().actions;
+        let inpainted =
+            policy.sample_inpainted(&obs, sampler, 5, Some(7), Some(&Inpainting::from_rows(&prefix, &w, Device::Cpu))).unwrap().actions;
         for b in 0..3 {
             let got = rows(&inpainted.get(b));
             for k in 0..h {

@@ -27,7 +27,8 @@ fn paraphrases_are_closer_to_each_other_than_to_other_commands() {
     for (gi, g) in emb.iter().enumerate() {
         for (i, a) in g.iter().enumerate() {
             let within = g.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, b)| cos(a, b)).fold(f32::MAX, f32::min);
-            let across = emb.iter().enumerate().filter(|(h, _)| *h != gi).flat_map(|(_, o)| o.iter().map(|b| cos(a, b))).fold(f32::MIN, f32::max);
+            let across =
+                emb.iter().enumerate().filter(|(h, _)| *h != gi).flat_map(|(_, o)| o.iter().map(|b| cos(a, b))).fold(f32::MIN, f32::max);
             assert!(within > across, "{:?}: least similar paraphrase {within:.3} <= most similar other command {across:.3}", groups[gi][i]);
         }
     }
@@ -47,7 +48,14 @@ fn huge_and_control_character_instructions_are_embedded_in_bounded_time() {
     assert!(ms < 2000, "1 MB instruction took {ms} ms");
     let norm: f32 = e.iter().map(|x| x * x).sum::<f32>().sqrt();
     assert!((norm - 1.0).abs() < 1e-4);
-    for nasty in ["\u{0}\u{1}\u{7f}open\u{1b}[31m the microwave", "\u{feff}\u{200b}", "\u{0}", "", "🦾".repeat(10_000).as_str(), "\u{d7ff}\u{e000}\u{10ffff}"] {
+    for nasty in [
+        "\u{0}\u{1}\u{7f}open\u{1b}[31m the microwave",
+        "\u{feff}\u{200b}",
+        "\u{0}",
+        "",
+        "🦾".repeat(10_000).as_str(),
+        "\u{d7ff}\u{e000}\u{10ffff}",
+    ] {
         let e = enc.embed(nasty).unwrap();
         assert!(e.iter().all(|x| x.is_finite()), "{nasty:?} gives a finite embedding");
     }

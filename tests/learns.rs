@@ -2,11 +2,11 @@
 
 mod common;
 
+use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use playfusion::model::config::SamplerKind;
-use playfusion::train::fit::fit;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::OptimizerSettings;
-use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
+use playfusion::train::fit::fit;
 use tch::Device;
 
 #[test]
@@ -17,7 +17,13 @@ fn sampled_chunks_follow_their_instruction() {
     // fails, its language VQ putting two instructions on one code (README: known limits).
     let config = common::tiny_config();
     let instructions = ["open the microwave", "turn on the light", "slide the cabinet", "move the kettle"];
-    let play = SyntheticPlay::new(&config, &instructions, &[1, 1, 1, 1], std::env::var("PF_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(7), Device::Cpu);
+    let play = SyntheticPlay::new(
+        &config,
+        &instructions,
+        &[1, 1, 1, 1],
+        std::env::var("PF_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(7),
+        Device::Cpu,
+    );
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let steps = std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1600);
@@ -45,11 +51,20 @@ fn sampled_chunks_follow_their_instruction() {
             let errs: Vec<f64> = play.tasks.iter().map(|t| chunk_rms(&s, &t.modes[0])).collect();
             let nearest = (0..errs.len()).min_by(|&x, &y| errs[x].total_cmp(&errs[y])).unwrap();
             eprintln!("task {i} sample {b}: rms {:.4} to its own task (tasks are >= {min_between:.4} apart)", errs[i]);
-            assert_eq!(nearest, i, "instruction {:?}: sample {b} is nearer task {nearest} ({:.4} vs {:.4})", task.instruction, errs[nearest], errs[i]);
+            assert_eq!(
+                nearest, i,
+                "instruction {:?}: sample {b} is nearer task {nearest} ({:.4} vs {:.4})",
+                task.instruction, errs[nearest], errs[i]
+            );
             if errs[i] < 0.25 * min_between {
                 close += 1;
             }
         }
-        assert!(close >= 15, "instruction {:?}: only {close}/16 samples within {:.4} rad RMS of its trajectory", task.instruction, 0.25 * min_between);
+        assert!(
+            close >= 15,
+            "instruction {:?}: only {close}/16 samples within {:.4} rad RMS of its trajectory",
+            task.instruction,
+            0.25 * min_between
+        );
     }
 }

@@ -6,14 +6,14 @@
 
 mod common;
 
-use playfusion::model::config::SamplerKind;
 use playfusion::control::prefix::weights;
-use playfusion::model::inpainting::Inpainting;
-use playfusion::train::fit::fit;
+use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use playfusion::model::baselines::GcbcPolicy;
+use playfusion::model::config::SamplerKind;
+use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::{Optimizer, OptimizerSettings};
-use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
+use playfusion::train::fit::fit;
 use tch::Device;
 
 /// Of 32 samples with `mode` as the committed prefix (per-step `weights`), how many stay on `mode`.
@@ -64,7 +64,8 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
     // about evenly between the modes (above); at least 24 of 32 on one mode would have probability
     // below 0.4 % under that even split. Measured: 24-32 of 32, varying with the training's noise.
     for (mode, name) in [(a, "A"), (b, "B")] {
-        let kept = samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 2, 2), threshold);
+        let kept =
+            samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 2, 2), threshold);
         eprintln!("inpainted with mode {name}'s first half: {kept} of 32 samples continue mode {name}");
         assert!(kept >= 24, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
     }
@@ -102,7 +103,8 @@ fn training_time_prefix_conditioning_continues_the_committed_mode() {
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
     for (mode, name) in [(a, "A"), (b, "B")] {
-        let kept = samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 2, 0), threshold);
+        let kept =
+            samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 2, 0), threshold);
         eprintln!("trained with prefix conditioning, committed to mode {name}: {kept} of 32 samples continue it");
         assert!(kept >= 24, "prefix conditioning keeps mode {name}: only {kept} of 32 samples continue it");
     }

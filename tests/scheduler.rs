@@ -35,9 +35,18 @@ fn starts_at_the_measured_pose_and_waits_for_a_plan() {
 #[test]
 fn tracks_a_chunk_and_skips_actions_already_in_the_past() {
     let rate = 100.0;
-    let mut s = ChunkScheduler::new(ArmLimits::fr3(), SchedulerConfig { blend: Blend::None, ..Default::default() }, rate, &HOME, 0.04, 0.0).unwrap();
+    let mut s = ChunkScheduler::new(ArmLimits::fr3(), SchedulerConfig { blend: Blend::None, ..Default::default() }, rate, &HOME, 0.04, 0.0)
+        .unwrap();
     // A slow ramp on joint 0: 0.05 rad per 0.1 s action, observed at t = 1.0, arriving 0.3 s late.
-    let c = chunk(1.0, 0.1, 16, |k, col| if col == 0 { 0.05 * k as f64 } else if col < 7 { HOME[col] } else { 0.04 });
+    let c = chunk(1.0, 0.1, 16, |k, col| {
+        if col == 0 {
+            0.05 * k as f64
+        } else if col < 7 {
+            HOME[col]
+        } else {
+            0.04
+        }
+    });
     s.accept(c, 1.3).unwrap();
     let mut out = Vec::new();
     run(&mut s, 1.3, rate, 150, &mut out);
@@ -55,13 +64,37 @@ fn tracks_a_chunk_and_skips_actions_already_in_the_past() {
 fn a_switch_blends_without_a_jump_and_preempts_the_old_plan() {
     let rate = 500.0;
     let limits = ArmLimits::fr3();
-    let mut s = ChunkScheduler::new(limits.clone(), SchedulerConfig { blend: Blend::Linear { window_s: 0.2 }, ..Default::default() }, rate, &HOME, 0.04, 0.0).unwrap();
-    let up = chunk(0.0, 0.1, 16, |k, col| if col == 1 { HOME[1] + 0.02 * k as f64 } else if col < 7 { HOME[col] } else { 0.04 });
+    let mut s = ChunkScheduler::new(
+        limits.clone(),
+        SchedulerConfig { blend: Blend::Linear { window_s: 0.2 }, ..Default::default() },
+        rate,
+        &HOME,
+        0.04,
+        0.0,
+    )
+    .unwrap();
+    let up = chunk(0.0, 0.1, 16, |k, col| {
+        if col == 1 {
+            HOME[1] + 0.02 * k as f64
+        } else if col < 7 {
+            HOME[col]
+        } else {
+            0.04
+        }
+    });
     s.accept(up, 0.0).unwrap();
     let mut out = Vec::new();
     run(&mut s, 0.0, rate, 300, &mut out);
     // New instruction at 0.6 s: a plan going the other way.
-    let down = chunk(0.6, 0.1, 16, |k, col| if col == 1 { HOME[1] + 0.12 - 0.02 * k as f64 } else if col < 7 { HOME[col] } else { 0.0 });
+    let down = chunk(0.6, 0.1, 16, |k, col| {
+        if col == 1 {
+            HOME[1] + 0.12 - 0.02 * k as f64
+        } else if col < 7 {
+            HOME[col]
+        } else {
+            0.0
+        }
+    });
     s.accept(down, 0.6).unwrap();
     run(&mut s, 0.6, rate, 600, &mut out);
     limits.audit(&joints(&out), 1.0 / rate).unwrap();
@@ -80,7 +113,19 @@ fn hold_brakes_to_rest_within_limits_and_a_new_plan_resumes() {
     let limits = ArmLimits::fr3();
     let mut s = ChunkScheduler::new(limits.clone(), SchedulerConfig::default(), rate, &HOME, 0.04, 0.0).unwrap();
     // A fast plan: joint 0 sweeps 2 rad in 1 s (faster than the arm may go: the filter caps it).
-    s.accept(chunk(0.0, 0.1, 16, |k, col| if col == 0 { 0.2 * k as f64 } else if col < 7 { HOME[col] } else { 0.04 }), 0.0).unwrap();
+    s.accept(
+        chunk(0.0, 0.1, 16, |k, col| {
+            if col == 0 {
+                0.2 * k as f64
+            } else if col < 7 {
+                HOME[col]
+            } else {
+                0.04
+            }
+        }),
+        0.0,
+    )
+    .unwrap();
     let mut out = Vec::new();
     run(&mut s, 0.0, rate, 500, &mut out);
     s.hold();
@@ -129,7 +174,11 @@ fn event(h: usize) -> impl Strategy<Value = Event> {
 }
 
 fn blend() -> impl Strategy<Value = Blend> {
-    prop_oneof![Just(Blend::None), (0.0f64..0.5).prop_map(|window_s| Blend::Linear { window_s }), (0.0f64..1.0).prop_map(|decay| Blend::Ensemble { decay })]
+    prop_oneof![
+        Just(Blend::None),
+        (0.0f64..0.5).prop_map(|window_s| Blend::Linear { window_s }),
+        (0.0f64..1.0).prop_map(|decay| Blend::Ensemble { decay })
+    ]
 }
 
 proptest! {
@@ -192,7 +241,11 @@ fn a_hold_from_full_speed_comes_to_rest_within_the_limits() {
     let limits = ArmLimits::fr3();
     let rate = 100.0;
     let mut s = ChunkScheduler::new(limits.clone(), SchedulerConfig::default(), rate, &HOME, 0.04, 0.0).unwrap();
-    s.accept(chunk(0.0, 0.1, 16, |k, col| if col < 7 { HOME[col] + 0.4 * k as f64 * if col % 2 == 0 { 1.0 } else { -1.0 } * 0.1 } else { 0.04 }), 0.0).unwrap();
+    s.accept(
+        chunk(0.0, 0.1, 16, |k, col| if col < 7 { HOME[col] + 0.4 * k as f64 * if col % 2 == 0 { 1.0 } else { -1.0 } * 0.1 } else { 0.04 }),
+        0.0,
+    )
+    .unwrap();
     let mut out: Vec<_> = (0..60).map(|k| s.tick(k as f64 / rate)).collect();
     assert!(!s.at_rest(), "moving before the hold");
     s.hold();
@@ -224,12 +277,20 @@ fn a_start_outside_the_limits_is_refused_and_an_expired_chunk_dropped() {
 
 #[derive(Debug, Clone)]
 enum Stress {
-    Chunk { obs_lag_ticks: usize, dt: f64, actions: Vec<Vec<f64>> },
+    Chunk {
+        obs_lag_ticks: usize,
+        dt: f64,
+        actions: Vec<Vec<f64>>,
+    },
     Hold,
     /// The process was descheduled: `ticks` control periods pass without a tick.
-    Stall { ticks: usize },
+    Stall {
+        ticks: usize,
+    },
     /// The node's clock jumps (a sim reset back, a clock step ahead) by this many seconds.
-    ClockJump { by_s: f64 },
+    ClockJump {
+        by_s: f64,
+    },
 }
 
 fn stress() -> impl Strategy<Value = Stress> {

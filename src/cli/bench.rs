@@ -1,13 +1,13 @@
 //! `playfusion bench`: training-step time and sampling latency of a model preset on this machine,
 //! reported as medians over repeated runs (the machine is shared and noisy), with peak resident memory.
 
-use crate::model::config::{ModelConfig, SamplerKind};
+use crate::data::synthetic::SyntheticPlay;
 use crate::model::conditioning::Observation;
+use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::optimizer::OptimizerSettings;
 use crate::train::fit::fit_batches;
-use crate::data::synthetic::SyntheticPlay;
 use crate::util::memory::peak_rss_mib;
 use crate::util::stats::{median, time_ms};
 use std::path::PathBuf;
@@ -131,7 +131,8 @@ fn streaming_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usi
     policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
     let mut current = obs.shallow_clone();
     let ms = median_ms(iters, |i| {
-        current.images = current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
+        current.images =
+            current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
         policy.sample(&current, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
     });
     policy.conditioning.frame_caches = None;
@@ -152,12 +153,21 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     let batches: Vec<_> = (0..=train_iters).map(|_| play.batch(batch)).collect();
     let mut train_step_ms = Vec::new();
     let mut last = Instant::now();
-    fit_batches(&mut policy, batches.len() as i64, &OptimizerSettings::default(), |i| { let (o, a) = &batches[i as usize]; (o.shallow_clone(), a.shallow_clone()) }, |i, _, _| {
-        if i > 0 {
-            train_step_ms.push(last.elapsed().as_secs_f64() * 1e3); // the first update is the warm-up
-        }
-        last = Instant::now();
-    })
+    fit_batches(
+        &mut policy,
+        batches.len() as i64,
+        &OptimizerSettings::default(),
+        |i| {
+            let (o, a) = &batches[i as usize];
+            (o.shallow_clone(), a.shallow_clone())
+        },
+        |i, _, _| {
+            if i > 0 {
+                train_step_ms.push(last.elapsed().as_secs_f64() * 1e3); // the first update is the warm-up
+            }
+            last = Instant::now();
+        },
+    )
     .expect("synthetic batches match the config");
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
@@ -200,4 +210,3 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         peak_rss_mib: peak_rss_mib(),
     }
 }
-

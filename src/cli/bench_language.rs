@@ -46,7 +46,15 @@ pub struct LanguageBenchReport {
 /// Latency of one instruction (uncached, after warm-up) and of batches of `batch` instructions.
 pub fn measure(encoder: &SentenceEncoder, iters: usize, batch: usize) -> LanguageBenchReport {
     let verbs = ["open", "close", "push", "pull", "slide", "turn on", "turn off", "move"];
-    let things = ["the microwave", "the light switch", "the kettle", "the hinge cabinet", "the slide cabinet", "the top burner", "the bottom burner"];
+    let things = [
+        "the microwave",
+        "the light switch",
+        "the kettle",
+        "the hinge cabinet",
+        "the slide cabinet",
+        "the top burner",
+        "the bottom burner",
+    ];
     let text = |i: usize| format!("{} {} {} times", verbs[i % verbs.len()], things[(i / verbs.len()) % things.len()], i);
     encoder.embed("warm up the encoder").expect("embeds");
     let single_ms: Vec<f64> = (0..iters).map(|i| time_ms(|| drop(encoder.embed(&text(i)).expect("embeds")))).collect();

@@ -45,7 +45,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     codebook(&a.checkpoint, &a.data, &a.out, a.windows, a.model_dir.as_deref()).map(|_| ())
 }
 
-pub fn codebook(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_instruction: usize, model_dir: Option<&Path>) -> Result<Vec<InstructionCodes>, anyhow::Error> {
+pub fn codebook(
+    checkpoint_path: &Path,
+    data: &Path,
+    out: &Path,
+    windows_per_instruction: usize,
+    model_dir: Option<&Path>,
+) -> Result<Vec<InstructionCodes>, anyhow::Error> {
     let device = Device::Cpu;
     let mut policy = checkpoint::load(checkpoint_path, device)?;
     let model = policy.config.clone();
@@ -66,7 +72,12 @@ pub fn codebook(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_ins
         for code in chunk.unet_codes.iter().flatten().flatten() {
             *counts.entry(*code).or_insert(0u64) += 1;
         }
-        report.push(InstructionCodes { instruction: instruction.clone(), windows: n, language_code: chunk.language_codes.as_ref().and_then(|c| c.first().copied()), unet_code_counts: counts });
+        report.push(InstructionCodes {
+            instruction: instruction.clone(),
+            windows: n,
+            language_code: chunk.language_codes.as_ref().and_then(|c| c.first().copied()),
+            unet_code_counts: counts,
+        });
     }
     let json = out.with_extension("json");
     std::fs::write(&json, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json.display()))?;
@@ -97,6 +108,13 @@ pub fn codebook(checkpoint_path: &Path, data: &Path, out: &Path, windows_per_ins
     let column_labels: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
     let title = format!("U-Net codes per instruction (share of assignments), {}", checkpoint_path.display());
     plot::draw_heatmap(out, &Heatmap { title: &title, row_labels: &rows, column_labels: &column_labels, values: &values })?;
-    println!("{}: {} instructions, {} distinct language codes, {} U-Net codes used; JSON {}", out.display(), report.len(), report.iter().filter_map(|r| r.language_code).collect::<std::collections::BTreeSet<_>>().len(), totals.len(), json.display());
+    println!(
+        "{}: {} instructions, {} distinct language codes, {} U-Net codes used; JSON {}",
+        out.display(),
+        report.len(),
+        report.iter().filter_map(|r| r.language_code).collect::<std::collections::BTreeSet<_>>().len(),
+        totals.len(),
+        json.display()
+    );
     Ok(report)
 }

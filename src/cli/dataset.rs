@@ -63,7 +63,14 @@ fn run_inspect(a: InspectArgs) -> anyhow::Result<()> {
     for r in &reports {
         println!("{} ({:.1} s)", r.path, r.duration_s);
         for t in &r.topics {
-            println!("  {:<40} {:<34} {:>6} msgs {:>7.1} Hz  {}", t.name, t.type_name, t.count, t.rate_hz, t.detail.as_deref().unwrap_or(""));
+            println!(
+                "  {:<40} {:<34} {:>6} msgs {:>7.1} Hz  {}",
+                t.name,
+                t.type_name,
+                t.count,
+                t.rate_hz,
+                t.detail.as_deref().unwrap_or("")
+            );
             if let Some(e) = &t.first_error {
                 println!("    {} undecodable, first: {e}", t.undecodable);
             }

@@ -4,6 +4,7 @@
 //! Instructions are embedded with the real all-MiniLM-L6-v2.
 
 use crate::checkpoint;
+use crate::data::synthetic::{chunk_rms, SyntheticPlay};
 use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::policy::PlayFusionPolicy;
@@ -11,7 +12,6 @@ use crate::model::sentence_encoder::SentenceEncoder;
 use crate::optimizer::OptimizerSettings;
 use crate::train::fit::fit;
 use crate::util::plot::{self, Panel, Series};
-use crate::data::synthetic::{chunk_rms, SyntheticPlay};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use tch::{Device, Tensor};
@@ -61,13 +61,25 @@ fn demo(o: &DemoOptions) -> Result<(), anyhow::Error> {
     let play = SyntheticPlay::new(o.config, &INSTRUCTIONS, &MODES, o.seed, device).with_embeddings(&embeddings);
     let mut policy = PlayFusionPolicy::new(o.config, device);
     policy.training_instructions = INSTRUCTIONS.iter().map(|s| s.to_string()).collect();
-    println!("PlayFusion policy: {} parameters, horizon {} x {} actions, T_o {}", policy.parameter_count(), o.config.horizon, o.config.action_dim, o.config.obs_horizon);
+    println!(
+        "PlayFusion policy: {} parameters, horizon {} x {} actions, T_o {}",
+        policy.parameter_count(),
+        o.config.horizon,
+        o.config.action_dim,
+        o.config.obs_horizon
+    );
     let bar = ProgressBar::new(o.steps as u64);
     bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}, {per_sec}] {msg}")?);
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     fit(&mut policy, &play, o.steps, o.batch, &settings, |_, t, _| {
         let vq = |s: Option<crate::model::policy::VqStats>| s.map_or("off".to_string(), |s| format!("{:.1}", s.perplexity));
-        bar.set_message(format!("loss {:.4} diffusion {:.4} ppl unet {} lang {}", t.total.double_value(&[]), t.diffusion, vq(t.unet_vq), vq(t.language_vq)));
+        bar.set_message(format!(
+            "loss {:.4} diffusion {:.4} ppl unet {} lang {}",
+            t.total.double_value(&[]),
+            t.diffusion,
+            vq(t.unet_vq),
+            vq(t.language_vq)
+        ));
         bar.inc(1);
     })?;
     bar.finish();
@@ -75,6 +87,16 @@ fn demo(o: &DemoOptions) -> Result<(), anyhow::Error> {
     checkpoint::save(&policy, &ckpt)?;
     let mut policy = checkpoint::load(&ckpt, device)?;
     println!("checkpoint: {} (reloaded)", ckpt.display());
+    let panels = sample_every_instruction(&mut policy, &play, o)?;
+    let png = o.out_dir.join("demo_chunks.png");
+    plot::draw_panels(&png, &panels, 2)?;
+    println!("plot: {}", png.display());
+    Ok(())
+}
+
+/// Samples 8 chunks per instruction, prints how close they land to their own task and to the others,
+/// and returns one plot panel per instruction (recorded modes against the sampled chunks, joint 1).
+fn sample_every_instruction(policy: &mut PlayFusionPolicy, play: &SyntheticPlay, o: &DemoOptions) -> anyhow::Result<Vec<Panel>> {
     let mut panels = Vec::new();
     for (i, task) in play.tasks.iter().enumerate() {
         let obs = play.observation(i, 8);
@@ -98,17 +120,29 @@ fn demo(o: &DemoOptions) -> Result<(), anyhow::Error> {
         let mut series = Vec::new();
         for (m, mode) in task.modes.iter().enumerate() {
             let y = Vec::<f32>::try_from(&mode.select(1, 0)).unwrap_or_default();
-            series.push(Series { label: format!("recorded mode {m}"), points: y.iter().enumerate().map(|(t, v)| (t as f64 * o.config.dt_s, *v as f64)).collect(), colour: 0, dashed: false });
+            series.push(Series {
+                label: format!("recorded mode {m}"),
+                points: y.iter().enumerate().map(|(t, v)| (t as f64 * o.config.dt_s, *v as f64)).collect(),
+                colour: 0,
+                dashed: false,
+            });
         }
         for b in 0..8 {
             let y = Vec::<f32>::try_from(&chunk.actions.get(b).select(1, 0)).unwrap_or_default();
             let label = if b == 0 { "sampled".to_string() } else { String::new() };
-            series.push(Series { label, points: y.iter().enumerate().map(|(t, v)| (t as f64 * o.config.dt_s, *v as f64)).collect(), colour: 1, dashed: true });
+            series.push(Series {
+                label,
+                points: y.iter().enumerate().map(|(t, v)| (t as f64 * o.config.dt_s, *v as f64)).collect(),
+                colour: 1,
+                dashed: true,
+            });
         }
-        panels.push(Panel { title: format!("\"{}\"", task.instruction), x_label: "time in chunk (s)".into(), y_label: "joint 1 target (rad)".into(), series });
+        panels.push(Panel {
+            title: format!("\"{}\"", task.instruction),
+            x_label: "time in chunk (s)".into(),
+            y_label: "joint 1 target (rad)".into(),
+            series,
+        });
     }
-    let png = o.out_dir.join("demo_chunks.png");
-    plot::draw_panels(&png, &panels, 2)?;
-    println!("plot: {}", png.display());
-    Ok(())
+    Ok(panels)
 }

@@ -39,7 +39,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ScheduleArg::SquaredcosCapV2 => BetaSchedule::SquaredcosCapV2,
         ScheduleArg::Linear => BetaSchedule::Linear,
     };
-    let cfg = DiffusionConfig { beta_schedule, train_steps: a.train_steps, beta_start: a.beta_start, beta_end: a.beta_end, inference_steps: a.inference_steps, ..Default::default() };
+    let cfg = DiffusionConfig {
+        beta_schedule,
+        train_steps: a.train_steps,
+        beta_start: a.beta_start,
+        beta_end: a.beta_end,
+        inference_steps: a.inference_steps,
+        ..Default::default()
+    };
     let probe = ModelConfig { diffusion: cfg.clone(), ..Default::default() };
     probe.validate("command line")?;
     let s = NoiseScheduler::new(&cfg);

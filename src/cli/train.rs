@@ -33,7 +33,9 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let (mut config, resume) = match (a.config, a.resume) {
         (Some(path), None) => (TrainConfig::from_yaml_file(&path)?, false),
-        (None, Some(dir)) => (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true),
+        (None, Some(dir)) => {
+            (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true)
+        }
         _ => unreachable!("clap requires exactly one of --config and --resume"),
     };
     if let Some(n) = a.steps {
@@ -48,12 +50,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     }
     println!(
         "{} of {} steps in {:.0} s ({:.0} samples/s median); last checkpoint {}",
-        s.steps_done, s.steps_total, s.wall_s, s.samples_per_s_median.unwrap_or(0.0), s.last_checkpoint.display()
+        s.steps_done,
+        s.steps_total,
+        s.wall_s,
+        s.samples_per_s_median.unwrap_or(0.0),
+        s.last_checkpoint.display()
     );
     if let (Some(u), Some(l)) = (s.untrained, s.last) {
         println!(
             "held-out open-loop RMS: {:.4} rad untrained -> {:.4} rad now (best {:.4} at step {})",
-            u.action_rmse_rad, l.action_rmse_rad, s.best_val_action_rmse_rad.unwrap_or(f64::NAN), s.best_step.unwrap_or(0)
+            u.action_rmse_rad,
+            l.action_rmse_rad,
+            s.best_val_action_rmse_rad.unwrap_or(f64::NAN),
+            s.best_step.unwrap_or(0)
         );
     }
     Ok(())

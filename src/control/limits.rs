@@ -116,7 +116,15 @@ pub struct ArmLimits {
 impl ArmLimits {
     /// Franka Research 3 (franka_description joint limits; libfranka rate limiting: 10 rad/s^2, 5000 rad/s^3).
     pub fn fr3() -> Self {
-        let pos = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518), (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)];
+        let pos = [
+            (-2.7437, 2.7437),
+            (-1.7837, 1.7837),
+            (-2.9007, 2.9007),
+            (-3.0421, -0.1518),
+            (-2.8065, 2.8065),
+            (0.5445, 4.5169),
+            (-3.0159, 3.0159),
+        ];
         let vel = [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26];
         let joints = pos
             .iter()
@@ -128,7 +136,15 @@ impl ArmLimits {
 
     /// Franka Panda (Franka's published Panda limits table).
     pub fn panda() -> Self {
-        let pos = [(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)];
+        let pos = [
+            (-2.8973, 2.8973),
+            (-1.7628, 1.7628),
+            (-2.8973, 2.8973),
+            (-3.0718, -0.0698),
+            (-2.8973, 2.8973),
+            (-0.0175, 3.7525),
+            (-2.8973, 2.8973),
+        ];
         let vel = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
         let acc = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
         let jerk = [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0];
@@ -149,7 +165,9 @@ impl ArmLimits {
                 }
             }
         }
-        let diff = |x: &[Vec<f64>]| -> Vec<Vec<f64>> { x.windows(2).map(|w| w[1].iter().zip(&w[0]).map(|(b, a)| (b - a) / dt).collect()).collect() };
+        let diff = |x: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            x.windows(2).map(|w| w[1].iter().zip(&w[0]).map(|(b, a)| (b - a) / dt).collect()).collect()
+        };
         let v = diff(commands);
         let a = diff(&v);
         let j = diff(&a);

@@ -109,7 +109,14 @@ impl ObservationBuffer {
     }
 
     /// T_o frames spaced `dt_s` apart, ending at the newest camera frame (or joint state without cameras).
-    pub fn window(&self, obs_horizon: usize, dt_s: f64, now_s: f64, max_age_s: f64, max_skew_s: f64) -> Result<ObservationWindow, NotReady> {
+    pub fn window(
+        &self,
+        obs_horizon: usize,
+        dt_s: f64,
+        now_s: f64,
+        max_age_s: f64,
+        max_skew_s: f64,
+    ) -> Result<ObservationWindow, NotReady> {
         self.check(now_s, max_age_s)?;
         let t_obs = self
             .frames
@@ -117,7 +124,8 @@ impl ObservationBuffer {
             .filter_map(|q| q.back().map(|f| f.stamp_s))
             .fold(f64::INFINITY, f64::min)
             .min(self.joints.back().map_or(f64::INFINITY, |j| j.stamp_s));
-        let nearest_joint = |t: f64| self.joints.iter().min_by(|a, b| (a.stamp_s - t).abs().total_cmp(&(b.stamp_s - t).abs())).expect("checked non-empty");
+        let nearest_joint =
+            |t: f64| self.joints.iter().min_by(|a, b| (a.stamp_s - t).abs().total_cmp(&(b.stamp_s - t).abs())).expect("checked non-empty");
         let mut images = vec![Vec::with_capacity(obs_horizon); self.cameras.len()];
         let mut states = Vec::with_capacity(obs_horizon);
         for i in 0..obs_horizon {

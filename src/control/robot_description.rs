@@ -26,7 +26,9 @@ pub enum DescriptionError {
     Joint { joint: String, problem: String },
     #[error("joint limits file {path}: {problem} (expected ros2_control's `joint_limits: {{JOINT: {{has_velocity_limits: true, max_velocity: ..}}}}`)")]
     LimitsFile { path: String, problem: String },
-    #[error("{source_name} lists no joint {joint} of arm_joint_names (it has {known:?}): check arm_joint_names against the robot's description")]
+    #[error(
+        "{source_name} lists no joint {joint} of arm_joint_names (it has {known:?}): check arm_joint_names against the robot's description"
+    )]
     Missing { source_name: String, joint: String, known: Vec<String> },
 }
 
@@ -39,7 +41,15 @@ pub fn from_urdf(xml: &str) -> Result<BTreeMap<String, JointBounds>, Description
         let kind = joint.attribute("type").unwrap_or_default();
         let Some(limit) = joint.children().find(|c| c.has_tag_name("limit")) else { continue };
         let num = |attr: &str| -> Result<Option<f64>, DescriptionError> {
-            limit.attribute(attr).map(|v| v.trim().parse::<f64>().map_err(|_| DescriptionError::Joint { joint: name.clone(), problem: format!("limit {attr}=\"{v}\" is not a number") })).transpose()
+            limit
+                .attribute(attr)
+                .map(|v| {
+                    v.trim().parse::<f64>().map_err(|_| DescriptionError::Joint {
+                        joint: name.clone(),
+                        problem: format!("limit {attr}=\"{v}\" is not a number"),
+                    })
+                })
+                .transpose()
         };
         let position = match (kind, num("lower")?, num("upper")?) {
             ("continuous", _, _) => None,
@@ -74,7 +84,12 @@ pub fn from_joint_limits_yaml(text: &str, path: &str) -> Result<BTreeMap<String,
             (true, _, _) => return Err(bad(format!("{name}: has_position_limits needs min_position <= max_position"))),
             _ => None,
         };
-        let b = JointBounds { position, velocity: when("has_velocity_limits", "max_velocity")?, acceleration: when("has_acceleration_limits", "max_acceleration")?, jerk: when("has_jerk_limits", "max_jerk")? };
+        let b = JointBounds {
+            position,
+            velocity: when("has_velocity_limits", "max_velocity")?,
+            acceleration: when("has_acceleration_limits", "max_acceleration")?,
+            jerk: when("has_jerk_limits", "max_jerk")?,
+        };
         out.insert(name, b);
     }
     Ok(out)
@@ -82,11 +97,20 @@ pub fn from_joint_limits_yaml(text: &str, path: &str) -> Result<BTreeMap<String,
 
 /// `table` narrowed joint by joint (in `names` order) by a description; returns the limits and one line
 /// per bound where the two disagree.
-pub fn narrowed(table: &ArmLimits, names: &[String], source_name: &str, bounds: &BTreeMap<String, JointBounds>) -> Result<(ArmLimits, Vec<String>), DescriptionError> {
+pub fn narrowed(
+    table: &ArmLimits,
+    names: &[String],
+    source_name: &str,
+    bounds: &BTreeMap<String, JointBounds>,
+) -> Result<(ArmLimits, Vec<String>), DescriptionError> {
     let mut out = table.clone();
     let mut notes = Vec::new();
     for (axis, name) in out.joints.iter_mut().zip(names) {
-        let b = bounds.get(name).ok_or_else(|| DescriptionError::Missing { source_name: source_name.into(), joint: name.clone(), known: bounds.keys().cloned().collect() })?;
+        let b = bounds.get(name).ok_or_else(|| DescriptionError::Missing {
+            source_name: source_name.into(),
+            joint: name.clone(),
+            known: bounds.keys().cloned().collect(),
+        })?;
         let mut note = |what: &str, built_in: f64, described: f64, narrower: f64| {
             if (built_in - described).abs() > 1e-9 {
                 let side = if narrower == described { source_name } else { "the built-in table" };
@@ -100,10 +124,17 @@ pub fn narrowed(table: &ArmLimits, names: &[String], source_name: &str, bounds: 
             note("lower position", position_min, lo, axis.position_min);
             note("upper position", position_max, hi, axis.position_max);
             if axis.position_min > axis.position_max {
-                return Err(DescriptionError::Joint { joint: name.clone(), problem: format!("its range [{lo}, {hi}] does not overlap the built-in [{position_min}, {position_max}]") });
+                return Err(DescriptionError::Joint {
+                    joint: name.clone(),
+                    problem: format!("its range [{lo}, {hi}] does not overlap the built-in [{position_min}, {position_max}]"),
+                });
             }
         }
-        for (what, built_in, described, slot) in [("velocity", velocity, b.velocity, &mut axis.velocity), ("acceleration", acceleration, b.acceleration, &mut axis.acceleration), ("jerk", jerk, b.jerk, &mut axis.jerk)] {
+        for (what, built_in, described, slot) in [
+            ("velocity", velocity, b.velocity, &mut axis.velocity),
+            ("acceleration", acceleration, b.acceleration, &mut axis.acceleration),
+            ("jerk", jerk, b.jerk, &mut axis.jerk),
+        ] {
             if let Some(d) = described {
                 *slot = built_in.min(d);
                 note(what, built_in, d, *slot);
@@ -157,7 +188,13 @@ mod tests {
         let (l, notes) = narrowed(&ArmLimits::panda(), &names("panda"), "yaml", &from_joint_limits_yaml(&y, "yaml").unwrap()).unwrap();
         assert!(notes.is_empty() && l == ArmLimits::panda(), "{notes:?}");
         // The FR3 table under the Panda's limits: the narrower of each wins, and every difference is named.
-        let (l, notes) = narrowed(&ArmLimits::fr3(), &names("panda"), "panda.urdf", &from_urdf(&std::fs::read_to_string(dir.join("panda.urdf")).unwrap()).unwrap()).unwrap();
+        let (l, notes) = narrowed(
+            &ArmLimits::fr3(),
+            &names("panda"),
+            "panda.urdf",
+            &from_urdf(&std::fs::read_to_string(dir.join("panda.urdf")).unwrap()).unwrap(),
+        )
+        .unwrap();
         assert_eq!((l.joints[0].velocity, l.joints[0].position_max, l.joints[5].position_min), (2.175, 2.7437, 0.5445));
         assert!(notes.len() >= 14, "{notes:?}");
     }
@@ -167,9 +204,15 @@ mod tests {
         let y = "joint_limits:\n  panda_joint1: {has_velocity_limits: true, max_velocity: 2.0, has_acceleration_limits: true, max_acceleration: 5.0, has_jerk_limits: false, max_jerk: 1.0}\n";
         let b = from_joint_limits_yaml(y, "x.yaml").unwrap();
         assert_eq!(b["panda_joint1"], JointBounds { position: None, velocity: Some(2.0), acceleration: Some(5.0), jerk: None });
-        assert!(from_joint_limits_yaml("joint_limits:\n  j: {has_velocity_limits: true}\n", "x.yaml").unwrap_err().to_string().contains("max_velocity"));
+        assert!(from_joint_limits_yaml("joint_limits:\n  j: {has_velocity_limits: true}\n", "x.yaml")
+            .unwrap_err()
+            .to_string()
+            .contains("max_velocity"));
         assert!(from_joint_limits_yaml("limits: {}\n", "x.yaml").is_err());
-        assert!(from_urdf("<robot><joint name='j' type='revolute'><limit lower='a' upper='1' velocity='1'/></joint></robot>").unwrap_err().to_string().contains("not a number"));
+        assert!(from_urdf("<robot><joint name='j' type='revolute'><limit lower='a' upper='1' velocity='1'/></joint></robot>")
+            .unwrap_err()
+            .to_string()
+            .contains("not a number"));
         assert!(from_urdf("not xml").is_err());
     }
 }

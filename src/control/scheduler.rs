@@ -115,14 +115,26 @@ impl ChunkScheduler {
     /// refuses when a joint is further than `tolerance_rad` outside its limits (or not finite); within
     /// the tolerance (sensor noise, a controller resting on its limit) it starts at the limit. The
     /// gripper width is clamped: it is a measured sum of finger positions with its own rate limit.
-    pub fn new(limits: ArmLimits, config: SchedulerConfig, control_rate_hz: f64, measured: &[f64], gripper_m: f64, tolerance_rad: f64) -> Result<Self, OutOfLimits> {
+    pub fn new(
+        limits: ArmLimits,
+        config: SchedulerConfig,
+        control_rate_hz: f64,
+        measured: &[f64],
+        gripper_m: f64,
+        tolerance_rad: f64,
+    ) -> Result<Self, OutOfLimits> {
         for (joint, (&q, l)) in measured.iter().zip(&limits.joints).enumerate() {
             if !(q >= l.position_min - tolerance_rad && q <= l.position_max + tolerance_rad) {
                 return Err(OutOfLimits { joint, q, min: l.position_min, max: l.position_max });
             }
         }
-        let axes = measured.iter().zip(&limits.joints).map(|(&q, l)| AxisState { q: q.clamp(l.position_min, l.position_max), v: 0.0, a: 0.0 }).collect();
-        let gripper_m = if gripper_m.is_finite() { gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m) } else { limits.gripper_min_m };
+        let axes = measured
+            .iter()
+            .zip(&limits.joints)
+            .map(|(&q, l)| AxisState { q: q.clamp(l.position_min, l.position_max), v: 0.0, a: 0.0 })
+            .collect();
+        let gripper_m =
+            if gripper_m.is_finite() { gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m) } else { limits.gripper_min_m };
         Ok(Self { limits, config, dt_s: 1.0 / control_rate_hz, axes, gripper_m, chunks: VecDeque::new(), previous: None, holding: true })
     }
 
@@ -267,7 +279,11 @@ impl ChunkScheduler {
                     v += wi * vi;
                     w += wi;
                 }
-                if w > 0.0 { (p / w, v / w) } else { newest.sample(t, col) }
+                if w > 0.0 {
+                    (p / w, v / w)
+                } else {
+                    newest.sample(t, col)
+                }
             }
             _ => newest.sample(t, col),
         }

@@ -41,7 +41,9 @@ mod tests {
     #[test]
     fn stop_is_recognised_however_it_is_typed() {
         let s = StopWords::new(&default_stop_words());
-        for text in ["stop", "Stop!", "STOP.", "  please stop! ", "ＳＴＯＰ", "ｓｔｏｐ", "halt", "Freeze!!", "stop the kettle", "", " ...? "] {
+        for text in
+            ["stop", "Stop!", "STOP.", "  please stop! ", "ＳＴＯＰ", "ｓｔｏｐ", "halt", "Freeze!!", "stop the kettle", "", " ...? "]
+        {
             assert!(s.is_stop(text), "{text:?} should stop");
         }
         for text in ["open the microwave", "stopper in the sink", "unstoppable", "move the kettle", "turn on the light"] {

@@ -73,7 +73,8 @@ impl TrackingMonitor {
         let Some((_, cmd)) = self.sent.iter().rev().find(|(t, _)| *t <= t_cmd).or(self.sent.front()) else {
             return Ok(());
         };
-        let (joint, error_rad) = cmd.iter().zip(joints).map(|(c, m)| (c - m).abs()).enumerate().fold((0, 0.0), |b, (i, e)| if e > b.1 { (i, e) } else { b });
+        let (joint, error_rad) =
+            cmd.iter().zip(joints).map(|(c, m)| (c - m).abs()).enumerate().fold((0, 0.0), |b, (i, e)| if e > b.1 { (i, e) } else { b });
         if error_rad <= self.config.max_error_rad {
             self.above_since = None;
             return Ok(());
@@ -81,7 +82,13 @@ impl TrackingMonitor {
         let since = *self.above_since.get_or_insert(t_s);
         let for_ms = (t_s - since) * 1e3;
         if for_ms > self.config.max_duration_ms {
-            return Err(TrackingFault { joint, error_rad, max_rad: self.config.max_error_rad, for_ms, max_ms: self.config.max_duration_ms });
+            return Err(TrackingFault {
+                joint,
+                error_rad,
+                max_rad: self.config.max_error_rad,
+                for_ms,
+                max_ms: self.config.max_duration_ms,
+            });
         }
         Ok(())
     }

@@ -48,7 +48,10 @@ impl Annotations {
                 return Err(err(i, format!("spans {} s to {} s: need 0 <= start < end", s.start, s.end)));
             }
             let Some(&d) = durations_s.get(&s.bag) else {
-                return Err(err(i, format!("names bag '{}', which is not in the dataset ({:?})", s.bag, durations_s.keys().collect::<Vec<_>>())));
+                return Err(err(
+                    i,
+                    format!("names bag '{}', which is not in the dataset ({:?})", s.bag, durations_s.keys().collect::<Vec<_>>()),
+                ));
             };
             if s.end > d + 1e-6 {
                 return Err(err(i, format!("ends at {:.1} s, after the end of bag '{}' at {d:.1} s", s.end, s.bag)));
@@ -75,8 +78,12 @@ mod tests {
     fn bad_segments_are_named() {
         let durations = BTreeMap::from([("play_0".to_string(), 30.0)]);
         let p = Path::new("annotations.yaml");
-        let a = Annotations { segments: vec![seg("play_0", 0.0, 10.0, "open the microwave"), seg("play_0", 25.0, 31.2, "turn on the light")] };
-        assert_eq!(a.validate(p, &durations).unwrap_err().to_string(), "annotations.yaml segment 1: ends at 31.2 s, after the end of bag 'play_0' at 30.0 s");
+        let a =
+            Annotations { segments: vec![seg("play_0", 0.0, 10.0, "open the microwave"), seg("play_0", 25.0, 31.2, "turn on the light")] };
+        assert_eq!(
+            a.validate(p, &durations).unwrap_err().to_string(),
+            "annotations.yaml segment 1: ends at 31.2 s, after the end of bag 'play_0' at 30.0 s"
+        );
         let a = Annotations { segments: vec![seg("play_0", 1.0, 2.0, "  ")] };
         assert!(a.validate(p, &durations).unwrap_err().to_string().contains("segment 0: has an empty instruction"));
         let a = Annotations { segments: vec![seg("play_9", 1.0, 2.0, "x")] };
@@ -87,7 +94,12 @@ mod tests {
 
     #[test]
     fn overlapping_segments_both_cover_a_time() {
-        let a = Annotations { segments: vec![seg("b", 0.0, 10.0, "open the microwave"), seg("b", 5.0, 20.0, "open the microwave and then switch on the light")] };
+        let a = Annotations {
+            segments: vec![
+                seg("b", 0.0, 10.0, "open the microwave"),
+                seg("b", 5.0, 20.0, "open the microwave and then switch on the light"),
+            ],
+        };
         assert_eq!(a.at("b", 7.0).count(), 2);
         assert_eq!(a.at("b", 15.0).collect::<Vec<_>>(), vec!["open the microwave and then switch on the light"]);
         assert_eq!(a.at("b", 25.0).count(), 0, "uncovered time is still play");

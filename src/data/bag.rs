@@ -55,8 +55,10 @@ impl Bag {
     pub fn open(path: &Path) -> Result<Self, BagError> {
         let files: Vec<(PathBuf, String)> = if path.is_dir() {
             let meta_path = path.join("metadata.yaml");
-            let text = std::fs::read_to_string(&meta_path).map_err(|e| BagError::NotABag { path: path.into(), reason: format!("no readable metadata.yaml ({e})") })?;
-            let meta: Metadata = serde_yaml::from_str(&text).map_err(|e| BagError::NotABag { path: meta_path.clone(), reason: e.to_string() })?;
+            let text = std::fs::read_to_string(&meta_path)
+                .map_err(|e| BagError::NotABag { path: path.into(), reason: format!("no readable metadata.yaml ({e})") })?;
+            let meta: Metadata =
+                serde_yaml::from_str(&text).map_err(|e| BagError::NotABag { path: meta_path.clone(), reason: e.to_string() })?;
             let info = meta.rosbag2_bagfile_information;
             info.relative_file_paths.iter().map(|f| (path.join(f), info.storage_identifier.clone())).collect()
         } else {
@@ -72,7 +74,12 @@ impl Bag {
             match kind.as_str() {
                 "mcap" => read_mcap(file, &mut messages)?,
                 "sqlite3" => read_sqlite(file, &mut messages)?,
-                other => return Err(BagError::NotABag { path: file.clone(), reason: format!("storage '{other}' is not supported (mcap, sqlite3)") }),
+                other => {
+                    return Err(BagError::NotABag {
+                        path: file.clone(),
+                        reason: format!("storage '{other}' is not supported (mcap, sqlite3)"),
+                    })
+                }
             }
         }
         messages.sort_by_key(|m| m.log_time_ns);
@@ -123,7 +130,10 @@ fn read_sqlite(file: &Path, out: &mut Vec<RawMessage>) -> Result<(), BagError> {
     let rows = stmt.query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, Vec<u8>>(2)?))).map_err(corrupt)?;
     for row in rows {
         let (topic_id, t, data) = row.map_err(corrupt)?;
-        let (topic, type_name) = topics.get(&topic_id).cloned().ok_or_else(|| BagError::Corrupt { path: file.into(), reason: format!("message on unknown topic id {topic_id}") })?;
+        let (topic, type_name) = topics
+            .get(&topic_id)
+            .cloned()
+            .ok_or_else(|| BagError::Corrupt { path: file.into(), reason: format!("message on unknown topic id {topic_id}") })?;
         out.push(RawMessage { topic, type_name, log_time_ns: t, data });
     }
     Ok(())

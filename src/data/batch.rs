@@ -5,8 +5,8 @@
 
 use super::play_set::PlaySet;
 use super::windows::{self, Window};
-use crate::model::config::ModelConfig;
 use crate::model::conditioning::Observation;
+use crate::model::config::ModelConfig;
 use rand::Rng;
 use std::collections::BTreeMap;
 use tch::{Device, Tensor};
@@ -37,7 +37,8 @@ impl BatchBuilder<'_> {
     pub fn build(&self, windows: &[&Window], shift_px: u32, rng: &mut impl Rng) -> RawBatch {
         let m = self.model;
         let (to, h) = (m.obs_horizon as usize, m.horizon as usize);
-        let mut images: Vec<Vec<f32>> = m.cameras.iter().map(|c| Vec::with_capacity(windows.len() * to * 3 * (c.height * c.width) as usize)).collect();
+        let mut images: Vec<Vec<f32>> =
+            m.cameras.iter().map(|c| Vec::with_capacity(windows.len() * to * 3 * (c.height * c.width) as usize)).collect();
         let (mut state, mut instruction, mut actions) = (Vec::new(), Vec::new(), Vec::new());
         for w in windows {
             let ep = &self.set.episodes[w.episode];

@@ -125,7 +125,12 @@ impl Episode {
             if m.len() != need {
                 return Err(std::io::Error::new(
                     std::io::ErrorKind::InvalidData,
-                    format!("{}: {} bytes, but index.json's {} steps need {need}; the cache is damaged: import the dataset again", ep.join(&file).display(), m.len(), index.steps),
+                    format!(
+                        "{}: {} bytes, but index.json's {} steps need {need}; the cache is damaged: import the dataset again",
+                        ep.join(&file).display(),
+                        m.len(),
+                        index.steps
+                    ),
                 ));
             }
             Ok(m)

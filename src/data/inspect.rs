@@ -66,7 +66,17 @@ pub fn inspect(path: &std::path::Path) -> Result<BagReport, BagError> {
                 }
             }
             let rate_hz = if msgs.len() > 1 && last > first { (msgs.len() - 1) as f64 / (last - first) } else { 0.0 };
-            TopicReport { name: t.name, type_name: t.type_name, count: t.count, rate_hz, first_s: first - t0, last_s: last - t0, undecodable, first_error, detail }
+            TopicReport {
+                name: t.name,
+                type_name: t.type_name,
+                count: t.count,
+                rate_hz,
+                first_s: first - t0,
+                last_s: last - t0,
+                undecodable,
+                first_error,
+                detail,
+            }
         })
         .collect();
     Ok(BagReport { path: path.display().to_string(), duration_s: t1 - t0, topics })

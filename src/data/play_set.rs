@@ -62,7 +62,11 @@ impl PlaySet {
         let (mut train, mut val) = (Vec::new(), Vec::new());
         for (i, (name, ep)) in index.episodes.iter().zip(&episodes).enumerate() {
             let w = windows::enumerate(i, ep);
-            if held.contains(name) { val.extend(w) } else { train.extend(w) }
+            if held.contains(name) {
+                val.extend(w)
+            } else {
+                train.extend(w)
+            }
         }
         if train.is_empty() {
             return Err(PlaySetError::NoTrainingWindows { dir: dir.into() });
@@ -90,7 +94,10 @@ impl PlaySet {
 fn check_fit(dir: &Path, d: &DatasetIndex, m: &ModelConfig) -> Result<(), PlaySetError> {
     let mismatch = |what: String| Err(PlaySetError::Mismatch { dir: dir.into(), what });
     if d.state_dim as i64 != m.state_dim || d.action_dim as i64 != m.action_dim {
-        return mismatch(format!("state/action size {}/{} in the dataset, {}/{} in the model", d.state_dim, d.action_dim, m.state_dim, m.action_dim));
+        return mismatch(format!(
+            "state/action size {}/{} in the dataset, {}/{} in the model",
+            d.state_dim, d.action_dim, m.state_dim, m.action_dim
+        ));
     }
     if (d.dt_s - m.dt_s).abs() > 1e-9 {
         return mismatch(format!("dt_s {} in the dataset, {} in the model: re-import with dt_s: {}", d.dt_s, m.dt_s, m.dt_s));
@@ -100,9 +107,18 @@ fn check_fit(dir: &Path, d: &DatasetIndex, m: &ModelConfig) -> Result<(), PlaySe
     }
     for cam in &m.cameras {
         match d.cameras.get(&cam.name) {
-            None => return mismatch(format!("the model's camera `{}` is not in the dataset (it has {:?})", cam.name, d.cameras.keys().collect::<Vec<_>>())),
+            None => {
+                return mismatch(format!(
+                    "the model's camera `{}` is not in the dataset (it has {:?})",
+                    cam.name,
+                    d.cameras.keys().collect::<Vec<_>>()
+                ))
+            }
             Some(&[h, w]) if h as i64 != cam.height || w as i64 != cam.width => {
-                return mismatch(format!("camera `{}` is {h}x{w} in the dataset, {}x{} in the model: re-import at the model's size", cam.name, cam.height, cam.width))
+                return mismatch(format!(
+                    "camera `{}` is {h}x{w} in the dataset, {}x{} in the model: re-import at the model's size",
+                    cam.name, cam.height, cam.width
+                ))
             }
             _ => {}
         }

@@ -5,8 +5,8 @@
 //! swaps in real all-MiniLM-L6-v2 embeddings with `with_embeddings`); images carry no information about the instruction, so the policy can
 //! only tell tasks apart through language.
 
-use crate::model::config::ModelConfig;
 use crate::model::conditioning::Observation;
+use crate::model::config::ModelConfig;
 use tch::{Device, Kind, Tensor};
 
 /// Franka home pose (rad) plus an open gripper (m): the centre of every generated chunk.
@@ -91,7 +91,11 @@ impl SyntheticPlay {
         let b = tasks.len() as i64;
         let instruction = Tensor::stack(&tasks.iter().map(|&t| self.tasks[t as usize].embedding.shallow_clone()).collect::<Vec<_>>(), 0);
         let start = Tensor::from_slice(&HOME[..self.state_dim.min(8) as usize]).to_kind(Kind::Float);
-        let start = if self.state_dim > 8 { Tensor::cat(&[start, Tensor::zeros([self.state_dim - 8], (Kind::Float, Device::Cpu))], 0) } else { start };
+        let start = if self.state_dim > 8 {
+            Tensor::cat(&[start, Tensor::zeros([self.state_dim - 8], (Kind::Float, Device::Cpu))], 0)
+        } else {
+            start
+        };
         let state = start.view([1, 1, -1]).expand([b, self.obs_horizon, self.state_dim], false)
             + Tensor::randn([b, self.obs_horizon, self.state_dim], (Kind::Float, Device::Cpu)) * 0.01;
         let images = self

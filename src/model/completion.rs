@@ -69,7 +69,8 @@ impl CompletionDetector {
     pub fn logits(&mut self, obs: &Observation, train: bool) -> Tensor {
         let g = self.conditioning.forward(obs, train).g;
         let (h, u) = (self.head.forward(&g), self.selector.forward(&obs.instruction));
-        (h * u).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float) / (self.hidden_dim as f64).sqrt() + self.bias.forward(&obs.instruction).view([-1])
+        (h * u).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float) / (self.hidden_dim as f64).sqrt()
+            + self.bias.forward(&obs.instruction).view([-1])
     }
 
     /// Binary cross-entropy against `done` [B] in {0, 1}.
@@ -116,7 +117,7 @@ impl CompletionWatch {
 
     /// Feeds one decision's p(done); true once the step counts as done (and from then on).
     pub fn update(&mut self, p: f64) -> bool {
-        if !(p >= self.rule.threshold) {
+        if p.is_nan() || p < self.rule.threshold {
             // Below the threshold, or NaN (a failed forward pass): never counts as done.
             self.armed = true;
             self.run = 0;

@@ -50,11 +50,7 @@ pub struct Condition {
 
 impl Conditioning {
     pub fn new(p: nn::Path, config: &ModelConfig) -> Self {
-        let vision = config
-            .cameras
-            .iter()
-            .map(|cam| VisionEncoder::new(&p / "vision" / cam.name.as_str(), &config.vision))
-            .collect();
+        let vision = config.cameras.iter().map(|cam| VisionEncoder::new(&p / "vision" / cam.name.as_str(), &config.vision)).collect();
         let dim = config.language.goal_dim
             + config.cameras.len() as i64 * config.obs_horizon * config.vision.feature_dim
             + config.obs_horizon * config.state_dim;

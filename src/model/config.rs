@@ -233,6 +233,14 @@ impl Default for ModelConfig {
     }
 }
 
+fn positive(origin: &str, field: &str, v: i64) -> Result<(), ConfigError> {
+    if v > 0 {
+        Ok(())
+    } else {
+        Err(invalid(origin, field, v, "must be > 0"))
+    }
+}
+
 fn invalid(origin: &str, field: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
     ConfigError::Invalid { origin: origin.into(), field: field.into(), value: value.to_string(), allowed: allowed.into() }
 }
@@ -241,8 +249,7 @@ impl ModelConfig {
     /// Reads a model YAML (either the file itself or a file with a top-level `model:` section).
     pub fn from_yaml_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let config: Self =
-            serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
+        let config: Self = serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
         config.validate(&path.display().to_string())?;
         Ok(config)
     }
@@ -255,13 +262,18 @@ impl ModelConfig {
 
     /// Checks every field once; `origin` names the file or checkpoint in error messages.
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
-        let positive = |field: &str, v: i64| {
-            if v > 0 { Ok(()) } else { Err(invalid(origin, field, v, "must be > 0")) }
-        };
-        positive("action_dim", self.action_dim)?;
-        positive("state_dim", self.state_dim)?;
-        positive("horizon", self.horizon)?;
-        positive("obs_horizon", self.obs_horizon)?;
+        self.validate_inputs(origin)?;
+        self.validate_unet(origin)?;
+        self.validate_encoders(origin)?;
+        self.validate_diffusion(origin)
+    }
+
+    /// Horizons, dt, joints and cameras.
+    fn validate_inputs(&self, origin: &str) -> Result<(), ConfigError> {
+        positive(origin, "action_dim", self.action_dim)?;
+        positive(origin, "state_dim", self.state_dim)?;
+        positive(origin, "horizon", self.horizon)?;
+        positive(origin, "obs_horizon", self.obs_horizon)?;
         if self.action_horizon < 1 || self.action_horizon > self.horizon {
             return Err(invalid(origin, "action_horizon", self.action_horizon, "must be in 1..=horizon"));
         }
@@ -278,23 +290,48 @@ impl ModelConfig {
         }
         for (i, cam) in self.cameras.iter().enumerate() {
             if cam.name.is_empty() || !cam.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
-                return Err(invalid(origin, &format!("cameras[{i}].name"), &cam.name, "must be non-empty letters, digits or '_' (it names the encoder's weights)"));
+                return Err(invalid(
+                    origin,
+                    &format!("cameras[{i}].name"),
+                    &cam.name,
+                    "must be non-empty letters, digits or '_' (it names the encoder's weights)",
+                ));
             }
             if cam.height < 16 || cam.width < 16 {
-                return Err(invalid(origin, &format!("cameras[{i}].height/width"), format!("{}x{}", cam.height, cam.width), "must be at least 16x16"));
+                return Err(invalid(
+                    origin,
+                    &format!("cameras[{i}].height/width"),
+                    format!("{}x{}", cam.height, cam.width),
+                    "must be at least 16x16",
+                ));
             }
         }
+        Ok(())
+    }
+
+    /// The U-Net and both vector quantisers.
+    fn validate_unet(&self, origin: &str) -> Result<(), ConfigError> {
         let levels = self.unet.down_dims.len() as u32;
         if levels == 0 {
             return Err(invalid(origin, "unet.down_dims", "[]", "must list at least one level"));
         }
         let factor = 1i64 << (levels - 1);
         if self.horizon % factor != 0 {
-            return Err(invalid(origin, "horizon", self.horizon, &format!("must be divisible by 2^(levels-1) = {factor} for unet.down_dims of {levels} levels")));
+            return Err(invalid(
+                origin,
+                "horizon",
+                self.horizon,
+                &format!("must be divisible by 2^(levels-1) = {factor} for unet.down_dims of {levels} levels"),
+            ));
         }
         for (i, d) in self.unet.down_dims.iter().enumerate() {
             if *d <= 0 || d % self.unet.group_norm_groups != 0 {
-                return Err(invalid(origin, &format!("unet.down_dims[{i}]"), d, &format!("must be positive and divisible by unet.group_norm_groups = {}", self.unet.group_norm_groups)));
+                return Err(invalid(
+                    origin,
+                    &format!("unet.down_dims[{i}]"),
+                    d,
+                    &format!("must be positive and divisible by unet.group_norm_groups = {}", self.unet.group_norm_groups),
+                ));
             }
         }
         if self.unet.kernel_size < 1 || self.unet.kernel_size % 2 == 0 {
@@ -304,7 +341,12 @@ impl ModelConfig {
             return Err(invalid(origin, "unet.timestep_embed_dim", self.unet.timestep_embed_dim, "must be even and >= 4"));
         }
         if !(self.unet.quantised_fraction > 0.0 && self.unet.quantised_fraction <= 1.0) || self.unet_quantised_channels() < 1 {
-            return Err(invalid(origin, "unet.quantised_fraction", self.unet.quantised_fraction, "must be in (0, 1] and leave at least one channel"));
+            return Err(invalid(
+                origin,
+                "unet.quantised_fraction",
+                self.unet.quantised_fraction,
+                "must be in (0, 1] and leave at least one channel",
+            ));
         }
         for (name, vq) in [("unet.vq", &self.unet.vq), ("language.vq", &self.language.vq)] {
             if vq.codebook_size < 2 {
@@ -317,13 +359,28 @@ impl ModelConfig {
                 return Err(invalid(origin, &format!("{name}.reseed_every_steps"), vq.reseed_every_steps, "must be >= 1"));
             }
         }
-        positive("language.embedding_dim", self.language.embedding_dim)?;
-        positive("language.hidden_dim", self.language.hidden_dim)?;
-        positive("language.goal_dim", self.language.goal_dim)?;
-        positive("vision.feature_dim", self.vision.feature_dim)?;
+        Ok(())
+    }
+
+    /// The language MLP and the vision encoder.
+    fn validate_encoders(&self, origin: &str) -> Result<(), ConfigError> {
+        positive(origin, "language.embedding_dim", self.language.embedding_dim)?;
+        positive(origin, "language.hidden_dim", self.language.hidden_dim)?;
+        positive(origin, "language.goal_dim", self.language.goal_dim)?;
+        positive(origin, "vision.feature_dim", self.vision.feature_dim)?;
         if self.vision.base_channels % self.vision.group_norm_groups != 0 {
-            return Err(invalid(origin, "vision.base_channels", self.vision.base_channels, "must be divisible by vision.group_norm_groups"));
+            return Err(invalid(
+                origin,
+                "vision.base_channels",
+                self.vision.base_channels,
+                "must be divisible by vision.group_norm_groups",
+            ));
         }
+        Ok(())
+    }
+
+    /// The noise schedule and the sampler.
+    fn validate_diffusion(&self, origin: &str) -> Result<(), ConfigError> {
         let d = &self.diffusion;
         if d.train_steps < 2 || d.train_steps > 10_000 {
             return Err(invalid(origin, "diffusion.train_steps", d.train_steps, "must be in 2..=10000"));
@@ -332,7 +389,12 @@ impl ModelConfig {
             return Err(invalid(origin, "diffusion.inference_steps", d.inference_steps, "must be in 1..=diffusion.train_steps"));
         }
         if d.beta_schedule == BetaSchedule::Linear && !(0.0 < d.beta_start && d.beta_start < d.beta_end && d.beta_end < 1.0) {
-            return Err(invalid(origin, "diffusion.beta_start/beta_end", format!("{}/{}", d.beta_start, d.beta_end), "need 0 < beta_start < beta_end < 1"));
+            return Err(invalid(
+                origin,
+                "diffusion.beta_start/beta_end",
+                format!("{}/{}", d.beta_start, d.beta_end),
+                "need 0 < beta_start < beta_end < 1",
+            ));
         }
         if d.clip_sample_range <= 0.0 {
             return Err(invalid(origin, "diffusion.clip_sample_range", d.clip_sample_range, "must be > 0"));

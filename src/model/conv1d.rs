@@ -84,7 +84,9 @@ mod tests {
     fn the_matrix_product_form_equals_the_convolution() {
         let vs = nn::VarStore::new(Device::Cpu);
         for (i, &(c_in, c_out, k, stride, pad, t)) in
-            [(8, 64, 5, 1, 2, 4), (256, 256, 5, 1, 2, 4), (64, 64, 3, 2, 1, 16), (512, 128, 1, 1, 0, 4), (128, 64, 5, 1, 2, 8)].iter().enumerate()
+            [(8, 64, 5, 1, 2, 4), (256, 256, 5, 1, 2, 4), (64, 64, 3, 2, 1, 16), (512, 128, 1, 1, 0, 4), (128, 64, 5, 1, 2, 8)]
+                .iter()
+                .enumerate()
         {
             let conv = Conv1d::new(vs.root() / i, c_in, c_out, k, stride, pad);
             let x = Tensor::randn([1, c_in, t], (Kind::Float, Device::Cpu));

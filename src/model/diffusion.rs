@@ -41,9 +41,7 @@ impl NoiseScheduler {
                 let (start, end) = (config.beta_start as f32, config.beta_end as f32);
                 let step = (end - start) / (n as f32 - 1.0);
                 let half = n / 2;
-                (0..n)
-                    .map(|i| if i < half { start + step * i as f32 } else { end - step * (n - 1 - i) as f32 })
-                    .collect()
+                (0..n).map(|i| if i < half { start + step * i as f32 } else { end - step * (n - 1 - i) as f32 }).collect()
             }
         };
         let mut alphas_cumprod = Vec::with_capacity(n);
@@ -69,7 +67,7 @@ impl NoiseScheduler {
     /// Noised sample x_k = sqrt(abar_k) x_0 + sqrt(1 - abar_k) eps, for a batch of timesteps.
     pub fn add_noise(&self, x0: &Tensor, noise: &Tensor, timesteps: &Tensor) -> Tensor {
         let abar = Tensor::from_slice(&self.alphas_cumprod).to_device(x0.device()).index_select(0, timesteps);
-        let shape: Vec<i64> = std::iter::once(-1).chain(std::iter::repeat(1).take(x0.dim() - 1)).collect();
+        let shape: Vec<i64> = std::iter::once(-1).chain(std::iter::repeat_n(1, x0.dim() - 1)).collect();
         let abar = abar.view(shape.as_slice());
         x0 * abar.sqrt() + noise * (abar.ones_like() - &abar).sqrt()
     }

@@ -61,7 +61,10 @@ impl EmbeddingCache {
 
     /// Embeds a set of texts once each (in batches of 64) into a text -> embedding map: what the trainer
     /// and the codebook figure need for a dataset's instructions.
-    pub fn embedding_map(encoder: &SentenceEncoder, texts: &[String]) -> Result<std::collections::BTreeMap<String, Vec<f32>>, EncoderError> {
+    pub fn embedding_map(
+        encoder: &SentenceEncoder,
+        texts: &[String],
+    ) -> Result<std::collections::BTreeMap<String, Vec<f32>>, EncoderError> {
         let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
         let vectors = Self::new(refs.len().max(1)).embed_all(encoder, &refs, 64)?;
         Ok(texts.iter().cloned().zip(vectors).collect())

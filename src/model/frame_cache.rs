@@ -33,7 +33,8 @@ impl FrameCache {
         }
         let n = images.size()[0];
         let keys: Vec<u64> = (0..n).map(|i| self.key(&images.get(i))).collect();
-        let known: Vec<Option<Tensor>> = keys.iter().map(|k| self.entries.iter().find(|(e, _)| e == k).map(|(_, f)| f.shallow_clone())).collect();
+        let known: Vec<Option<Tensor>> =
+            keys.iter().map(|k| self.entries.iter().find(|(e, _)| e == k).map(|(_, f)| f.shallow_clone())).collect();
         let missing: Vec<i64> = (0..n).filter(|&i| known[i as usize].is_none()).collect();
         self.hits += (n as usize - missing.len()) as u64;
         self.misses += missing.len() as u64;

@@ -25,7 +25,10 @@ impl Inpainting {
         let h = actions.len() as i64;
         let flat: Vec<f32> = actions.iter().flatten().map(|&x| x as f32).collect();
         let w: Vec<f32> = weights.iter().map(|&x| x.clamp(0.0, 1.0) as f32).collect();
-        Self { actions: Tensor::from_slice(&flat).view([1, h, -1]).to_device(device), weights: Tensor::from_slice(&w).view([1, h]).to_device(device) }
+        Self {
+            actions: Tensor::from_slice(&flat).view([1, h, -1]).to_device(device),
+            weights: Tensor::from_slice(&w).view([1, h]).to_device(device),
+        }
     }
 
     /// Blends `x` (normalised, at noise level `level`; None: the clean sample) toward `known` (the

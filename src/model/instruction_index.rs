@@ -76,7 +76,11 @@ impl InstructionIndex {
     }
 
     fn best(&self, embedding: &[f32], keep: impl Fn(usize) -> bool) -> Option<usize> {
-        (0..self.texts.len()).filter(|&i| keep(i)).map(|i| (i, cosine(&self.embeddings[i], embedding))).max_by(|a, b| a.1.total_cmp(&b.1)).map(|(i, _)| i)
+        (0..self.texts.len())
+            .filter(|&i| keep(i))
+            .map(|i| (i, cosine(&self.embeddings[i], embedding)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
     }
 
     fn entry(&self, i: usize, embedding: &[f32]) -> Nearest {
@@ -118,7 +122,10 @@ mod tests {
     #[test]
     fn a_compound_is_grounded_to_a_compound_and_falls_back_to_any_step_count() {
         let i = index();
-        assert_eq!(i.ground("pop the microwave, then shove the kettle", &[1.0, 0.0, 0.0]).unwrap().nearest.instruction, "open the microwave, then move the kettle");
+        assert_eq!(
+            i.ground("pop the microwave, then shove the kettle", &[1.0, 0.0, 0.0]).unwrap().nearest.instruction,
+            "open the microwave, then move the kettle"
+        );
         let three = "a, then b, then c";
         assert_eq!(i.ground(three, &[0.0, 1.0, 0.0]).unwrap().nearest.instruction, "move the kettle");
         assert!(InstructionIndex::from_embeddings(vec![], vec![]).ground("x", &[1.0]).is_none());

@@ -8,7 +8,8 @@
 use super::completion::{CompletionRule, CompletionWatch};
 
 /// Connectives between steps, longest first so ", and then" is not cut at ", ".
-const CONNECTIVES: [&str; 8] = [", and after that ", " and after that ", ", after that ", ", and then ", " and then ", ", then ", "; then ", " then "];
+const CONNECTIVES: [&str; 8] =
+    [", and after that ", " and after that ", ", after that ", ", and then ", " and then ", ", then ", "; then ", " then "];
 /// Words that only announce the first step.
 const LEADING: [&str; 2] = ["first ", "first, "];
 
@@ -61,7 +62,14 @@ pub struct StepPlan {
 
 impl StepPlan {
     pub fn new(instruction: &str, version: u64, rule: CompletionRule) -> Self {
-        Self { instruction: instruction.to_string(), version, steps: steps(instruction), current: 0, watch: CompletionWatch::new(rule), rule }
+        Self {
+            instruction: instruction.to_string(),
+            version,
+            steps: steps(instruction),
+            current: 0,
+            watch: CompletionWatch::new(rule),
+            rule,
+        }
     }
 
     pub fn step(&self) -> &str {
@@ -121,6 +129,9 @@ mod tests {
 
     #[test]
     fn splits_three_steps_in_order() {
-        assert_eq!(steps("turn on the light, then open the microwave and then move the kettle"), vec!["turn on the light", "open the microwave", "move the kettle"]);
+        assert_eq!(
+            steps("turn on the light, then open the microwave and then move the kettle"),
+            vec!["turn on the light", "open the microwave", "move the kettle"]
+        );
     }
 }

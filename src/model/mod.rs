@@ -4,8 +4,8 @@
 
 pub mod baselines;
 pub mod completion;
-pub mod config;
 pub mod conditioning;
+pub mod config;
 pub mod conv1d;
 pub mod diffusion;
 pub mod embedding_cache;

@@ -1,6 +1,6 @@
 //! PlayFusionPolicy (paper section 3): DDPM over normalised action chunks with the conditional U-Net
-//! epsilon_theta(g, a^k, k), trained with L_PlayFusion (eq. 5) = diffusion loss
-//! + beta_1 (U-Net codebook + commitment) + beta_2 (language codebook + commitment), and sampled from
+//! epsilon_theta(g, a^k, k), trained with L_PlayFusion (eq. 5), the diffusion loss plus
+//! beta_1 (U-Net codebook + commitment) plus beta_2 (language codebook + commitment), and sampled from
 //! N(0, I) through DDPM or DDIM (eq. 3). Observations and actions are in robot units at this boundary.
 
 use super::conditioning::{Condition, Conditioning, Observation};
@@ -137,12 +137,20 @@ impl PlayFusionPolicy {
         let c = &self.config;
         let b = obs.state.size().first().copied().unwrap_or(0);
         let expect = |what: &str, t: &Tensor, shape: Vec<i64>| {
-            if t.size() == shape { Ok(()) } else { Err(ShapeError { what: what.into(), got: t.size(), expected: format!("{shape:?}") }) }
+            if t.size() == shape {
+                Ok(())
+            } else {
+                Err(ShapeError { what: what.into(), got: t.size(), expected: format!("{shape:?}") })
+            }
         };
         expect("state", &obs.state, vec![b, c.obs_horizon, c.state_dim])?;
         expect("instruction embedding", &obs.instruction, vec![b, c.language.embedding_dim])?;
         if obs.images.len() != c.cameras.len() {
-            return Err(ShapeError { what: "images".into(), got: vec![obs.images.len() as i64], expected: format!("{} cameras", c.cameras.len()) });
+            return Err(ShapeError {
+                what: "images".into(),
+                got: vec![obs.images.len() as i64],
+                expected: format!("{} cameras", c.cameras.len()),
+            });
         }
         for (cam, img) in c.cameras.iter().zip(&obs.images) {
             expect(&format!("camera '{}'", cam.name), img, vec![b, c.obs_horizon, 3, cam.height, cam.width])?;
@@ -164,7 +172,11 @@ impl PlayFusionPolicy {
         self.check_observation(obs)?;
         let (b, c) = (obs.batch_size(), &self.config);
         if actions.size() != [b, c.horizon, c.action_dim] {
-            return Err(ShapeError { what: "actions".into(), got: actions.size(), expected: format!("[{b}, {}, {}]", c.horizon, c.action_dim) });
+            return Err(ShapeError {
+                what: "actions".into(),
+                got: actions.size(),
+                expected: format!("[{b}, {}, {}]", c.horizon, c.action_dim),
+            });
         }
         let (beta_u, beta_l) = (c.unet.vq.beta, c.language.vq.beta);
         let cond = self.conditioning.forward(obs, train);
@@ -187,10 +199,10 @@ impl PlayFusionPolicy {
         };
         let mut total = diffusion.shallow_clone();
         if let Some(q) = &out.quantised {
-            total = total + (&q.codebook_loss + &q.commitment_loss) * beta_u;
+            total = &total + (&q.codebook_loss + &q.commitment_loss) * beta_u; // not `+=`: that adds in place, into `diffusion` too
         }
         if let Some(q) = &cond.language {
-            total = total + (&q.codebook_loss + &q.commitment_loss) * beta_l;
+            total = &total + (&q.codebook_loss + &q.commitment_loss) * beta_l; // not `+=`: that adds in place, into `diffusion` too
         }
         Ok(LossTerms {
             diffusion: diffusion.double_value(&[]),
@@ -213,14 +225,27 @@ impl PlayFusionPolicy {
 
     /// Samples one chunk per batch element with the given sampler. With `seed`, the noise comes from a
     /// private generator, so the result is reproducible whatever else uses libtorch's global RNG.
-    pub fn sample(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
+    pub fn sample(
+        &mut self,
+        obs: &Observation,
+        sampler: SamplerKind,
+        inference_steps: usize,
+        seed: Option<i64>,
+    ) -> Result<Chunk, ShapeError> {
         self.sample_inpainted(obs, sampler, inference_steps, seed, None)
     }
 
     /// `sample`, with the known prefix of `inpainting` blended in after every denoising step
     /// (inpainting.rs): real-time chunking. The blend's noise has a generator of its own, so with all
     /// weights 0 the chunk equals `sample`'s for the same seed.
-    pub fn sample_inpainted(&mut self, obs: &Observation, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>, inpainting: Option<&Inpainting>) -> Result<Chunk, ShapeError> {
+    pub fn sample_inpainted(
+        &mut self,
+        obs: &Observation,
+        sampler: SamplerKind,
+        inference_steps: usize,
+        seed: Option<i64>,
+        inpainting: Option<&Inpainting>,
+    ) -> Result<Chunk, ShapeError> {
         self.check_observation(obs)?;
         let cond = tch::no_grad(|| self.conditioning.forward(obs, false));
         self.sample_given(cond, sampler, inference_steps, seed, inpainting)
@@ -228,10 +253,21 @@ impl PlayFusionPolicy {
 
     /// `draws` chunks for one observation in one batch (for ensembling): the condition g is computed
     /// once and shared, so the extra cost is the U-Net's on a larger batch.
-    pub fn sample_draws(&mut self, obs: &Observation, draws: i64, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>) -> Result<Chunk, ShapeError> {
+    pub fn sample_draws(
+        &mut self,
+        obs: &Observation,
+        draws: i64,
+        sampler: SamplerKind,
+        inference_steps: usize,
+        seed: Option<i64>,
+    ) -> Result<Chunk, ShapeError> {
         self.check_observation(obs)?;
         if obs.batch_size() != 1 || draws < 1 {
-            return Err(ShapeError { what: "observation for several draws".into(), got: vec![obs.batch_size(), draws], expected: "one observation and at least one draw".into() });
+            return Err(ShapeError {
+                what: "observation for several draws".into(),
+                got: vec![obs.batch_size(), draws],
+                expected: "one observation and at least one draw".into(),
+            });
         }
         let mut cond = tch::no_grad(|| self.conditioning.forward(obs, false));
         cond.g = cond.g.repeat([draws, 1]);
@@ -241,7 +277,14 @@ impl PlayFusionPolicy {
         self.sample_given(cond, sampler, inference_steps, seed, None)
     }
 
-    fn sample_given(&mut self, cond: Condition, sampler: SamplerKind, inference_steps: usize, seed: Option<i64>, inpainting: Option<&Inpainting>) -> Result<Chunk, ShapeError> {
+    fn sample_given(
+        &mut self,
+        cond: Condition,
+        sampler: SamplerKind,
+        inference_steps: usize,
+        seed: Option<i64>,
+        inpainting: Option<&Inpainting>,
+    ) -> Result<Chunk, ShapeError> {
         let b = cond.g.size()[0];
         let shape = [b, self.config.horizon, self.config.action_dim];
         if let Some(p) = inpainting {
@@ -249,7 +292,11 @@ impl PlayFusionPolicy {
             let batch_ok = |n: i64| n == 1 || n == shape[0];
             if a.len() != 3 || w.len() != 2 || a[1..] != shape[1..] || w[1] != shape[1] || !batch_ok(a[0]) || !batch_ok(w[0]) {
                 let got = a.into_iter().chain(w).collect();
-                return Err(ShapeError { what: "inpainting prefix (actions then weights; batch 1 is shared)".into(), got, expected: format!("{shape:?} then {:?}", &shape[..2]) });
+                return Err(ShapeError {
+                    what: "inpainting prefix (actions then weights; batch 1 is shared)".into(),
+                    got,
+                    expected: format!("{shape:?} then {:?}", &shape[..2]),
+                });
             }
         }
         let mut noise = NoiseSource::new(seed, self.device());
@@ -258,7 +305,9 @@ impl PlayFusionPolicy {
             let steps = self.scheduler.timesteps(sampler, inference_steps);
             let known = inpainting.map(|p| self.action_normalizer.normalize(&p.actions.to_kind(Kind::Float)));
             // A policy trained with prefix conditioning reads its frozen steps clean at every step.
-            let clean = inpainting.filter(|_| self.config.diffusion.prefix_conditioning > 0.0).map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
+            let clean = inpainting
+                .filter(|_| self.config.diffusion.prefix_conditioning > 0.0)
+                .map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
             let film = self.fast_sampling.then(|| self.film_for_every_step(&steps, &cond.g));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
@@ -301,7 +350,7 @@ impl PlayFusionPolicy {
     /// the same at every step, so this is one product per block per chunk instead of one per step.
     fn film_for_every_step(&self, steps: &[usize], g: &Tensor) -> Vec<Tensor> {
         let b = g.size()[0];
-        let k: Vec<i64> = steps.iter().flat_map(|&t| std::iter::repeat(t as i64).take(b as usize)).collect();
+        let k: Vec<i64> = steps.iter().flat_map(|&t| std::iter::repeat_n(t as i64, b as usize)).collect();
         let k = Tensor::from_slice(&k).to_device(self.device());
         self.unet.film(&k, &g.repeat([steps.len() as i64, 1]))
     }

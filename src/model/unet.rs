@@ -169,7 +169,13 @@ impl ConditionalUnet1d {
             .enumerate()
             .map(|(i, &(c_in, c_out))| {
                 let lp = &p / "up" / i;
-                let conv = nn::conv_transpose1d(&lp / "upsample", c_in, c_in, 4, nn::ConvTransposeConfig { stride: 2, padding: 1, ..Default::default() });
+                let conv = nn::conv_transpose1d(
+                    &lp / "upsample",
+                    c_in,
+                    c_in,
+                    4,
+                    nn::ConvTransposeConfig { stride: 2, padding: 1, ..Default::default() },
+                );
                 Level {
                     res1: ResidualBlock::new(&lp / "res" / 0, 2 * c_out, c_in, cond_dim, k, groups),
                     res2: ResidualBlock::new(&lp / "res" / 1, c_in, c_in, cond_dim, k, groups),

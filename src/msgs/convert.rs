@@ -94,7 +94,11 @@ pub fn joint_state_to_state(msg: &JointState, arm: &[String], gripper: &[String]
     let position = |name: &String| -> Result<f64, InputError> {
         let i = msg.name.iter().position(|m| m == name).ok_or_else(|| InputError::MissingJoint(name.clone()))?;
         let q = msg.position[i];
-        if q.is_finite() { Ok(q) } else { Err(InputError::NotFinite(name.clone())) }
+        if q.is_finite() {
+            Ok(q)
+        } else {
+            Err(InputError::NotFinite(name.clone()))
+        }
     };
     let mut state = arm.iter().map(position).collect::<Result<Vec<_>, _>>()?;
     let width = gripper.iter().map(position).sum::<Result<f64, _>>()?;
@@ -149,7 +153,13 @@ mod tests {
     #[test]
     fn joint_states_map_by_name() {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-        let msg = JointState { header: Header::at(Time::ZERO), name: names(&["f2", "b", "a", "f1", "extra"]), position: vec![0.01, 2.0, 1.0, 0.02, 9.0], velocity: vec![], effort: vec![] };
+        let msg = JointState {
+            header: Header::at(Time::ZERO),
+            name: names(&["f2", "b", "a", "f1", "extra"]),
+            position: vec![0.01, 2.0, 1.0, 0.02, 9.0],
+            velocity: vec![],
+            effort: vec![],
+        };
         assert_eq!(joint_state_to_state(&msg, &names(&["a", "b"]), &names(&["f1", "f2"])).unwrap(), vec![1.0, 2.0, 0.03]);
         assert_eq!(joint_state_to_state(&msg, &names(&["a", "c"]), &[]), Err(InputError::MissingJoint("c".into())));
         let mut nan = msg.clone();

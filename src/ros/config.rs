@@ -3,13 +3,13 @@
 //! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
 use super::parameter_descriptors::BOUNDS;
-use crate::model::config::{ConfigError, SamplerKind};
 use crate::control::limits::ArmLimits;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
 use crate::control::tracking_monitor::TrackingConfig;
 use crate::model::completion::CompletionRule;
+use crate::model::config::{ConfigError, SamplerKind};
 use crate::model::instruction_index::InstructionGrounding;
 use serde::{Deserialize, Serialize};
 
@@ -201,7 +201,8 @@ impl NodeConfig {
         }
         if let Some(path) = &self.joint_limits_file {
             let shown = path.display().to_string();
-            let text = std::fs::read_to_string(path).map_err(|e| DescriptionError::LimitsFile { path: shown.clone(), problem: e.to_string() })?;
+            let text =
+                std::fs::read_to_string(path).map_err(|e| DescriptionError::LimitsFile { path: shown.clone(), problem: e.to_string() })?;
             let (l, n) = narrowed(&limits, &self.arm_joint_names, &shown, &from_joint_limits_yaml(&text, &shown)?)?;
             limits = l;
             notes.extend(n);
@@ -210,7 +211,12 @@ impl NodeConfig {
     }
 
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
-        let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid { origin: origin.into(), field: field.into(), value, allowed: allowed.into() };
+        let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid {
+            origin: origin.into(),
+            field: field.into(),
+            value,
+            allowed: allowed.into(),
+        };
         // Every number against its range (parameter_descriptors.rs, which `ros2 param describe` shows).
         let tree = serde_json::to_value(self).expect("the node config serialises");
         for b in BOUNDS {

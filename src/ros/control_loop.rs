@@ -6,20 +6,20 @@
 //! the stream; an unrecoverable fault (the inference thread died, DDS stopped delivering) and every
 //! exit (SIGINT/SIGTERM, --run-for-s) brake the stream to rest, within `exit_brake_timeout_s`.
 
+use super::config::NodeConfig;
 use super::inference::{Outcome, Plan, Request, RequestSlot};
+use super::live_parameters::LiveParameters;
 use super::loop_stats::LoopStats;
 use super::node_clock::{NodeClock, Pacer, Tick};
-use super::config::NodeConfig;
 use super::outputs::Outputs;
 use super::reports::{NodeState, Reporter, Snapshot};
 use super::shared_state::Shared;
-use crate::model::config::ModelConfig;
 use crate::control::limits::ArmLimits;
-use super::live_parameters::LiveParameters;
 use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
 use crate::control::stop_words::StopWords;
-use crate::control::trajectory::ChunkError;
 use crate::control::tracking_monitor::TrackingMonitor;
+use crate::control::trajectory::ChunkError;
+use crate::model::config::ModelConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Mutex};
 use std::time::{Duration, Instant};
@@ -110,7 +110,8 @@ impl<'a> ControlLoop<'a> {
     /// Runs until a signal, `run_for_s` or a fault, then brakes to rest. Err: the fault.
     pub fn run(&mut self, run_for_s: Option<f64>) -> anyhow::Result<()> {
         let started = Instant::now();
-        while !self.io.stop.load(Ordering::Relaxed) && run_for_s.is_none_or(|d| started.elapsed().as_secs_f64() < d) && self.fault.is_none() {
+        while !self.io.stop.load(Ordering::Relaxed) && run_for_s.is_none_or(|d| started.elapsed().as_secs_f64() < d) && self.fault.is_none()
+        {
             let tick = self.pacer.wait(self.io.clock, self.io.stop, &mut self.stats);
             self.iterate(tick == Tick::Control);
         }
@@ -137,13 +138,25 @@ impl<'a> ControlLoop<'a> {
         } else {
             self.state = NodeState::WaitingForClock;
         }
-        let report = self.reporter.due().then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone()));
+        let report = self
+            .reporter
+            .due()
+            .then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone()));
         drop(guard);
         if control_tick && self.io.clock.started() {
             self.command(now);
         }
         if let Some((counters, last_error, instruction, nearest, progress)) = report {
-            let snap = Snapshot { now, state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), progress: progress.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
+            let snap = Snapshot {
+                now,
+                state: self.state,
+                instruction: instruction.as_deref(),
+                nearest: nearest.as_ref(),
+                progress: progress.as_ref(),
+                counters: &counters,
+                last_error: &last_error,
+                last_inference_ms: self.last_inference_ms,
+            };
             if self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap) {
                 shared.lock().expect("state lock").statuses_without_loopback += 1;
             }
@@ -226,7 +239,11 @@ impl<'a> ControlLoop<'a> {
         let from_the_future = plan.chunk.t_obs_s > now + self.cfg.max_future_stamp_ms / 1e3;
         let seam = sch.seam(&plan.chunk, now);
         let streaming = !sch.is_holding(); // a first chunk meets a hold, not another chunk
-        let accepted = if from_the_future { Err(ChunkError::Expired { t_obs_s: plan.chunk.t_obs_s, end_s: plan.chunk.end_s(), now_s: now }) } else { sch.accept(plan.chunk.clone(), now) };
+        let accepted = if from_the_future {
+            Err(ChunkError::Expired { t_obs_s: plan.chunk.t_obs_s, end_s: plan.chunk.end_s(), now_s: now })
+        } else {
+            sch.accept(plan.chunk.clone(), now)
+        };
         match accepted {
             Ok(()) => {
                 s.counters.chunks_planned += 1;
@@ -352,7 +369,14 @@ impl<'a> ControlLoop<'a> {
     fn start_stream(&mut self, s: &mut Shared) -> Result<(), NodeState> {
         let j = s.buffer.latest_state().expect("fresh inputs include a joint state");
         let (arm, grip) = j.state.split_at(j.state.len() - 1);
-        match ChunkScheduler::new(self.lim.clone(), SchedulerConfig { blend: self.live.blend(), ..self.cfg.scheduler.clone() }, self.cfg.control_rate_hz, arm, grip[0], self.cfg.start_pose_tolerance_rad) {
+        match ChunkScheduler::new(
+            self.lim.clone(),
+            SchedulerConfig { blend: self.live.blend(), ..self.cfg.scheduler.clone() },
+            self.cfg.control_rate_hz,
+            arm,
+            grip[0],
+            self.cfg.start_pose_tolerance_rad,
+        ) {
             Ok(sch) => {
                 tracing::info!("command stream starts from the measured pose {arm:.3?}");
                 self.scheduler = Some(sch);
@@ -378,7 +402,10 @@ impl<'a> ControlLoop<'a> {
         let due = if self.cfg.continuous_replanning && lookahead > 0.0 {
             fresh
         } else {
-            self.cfg.continuous_replanning || sch.is_holding() || sch.replan_due(now, ta, lead) || (fresh && lookahead > 0.0 && sch.replan_due(now, ta, lead + lookahead))
+            self.cfg.continuous_replanning
+                || sch.is_holding()
+                || sch.replan_due(now, ta, lead)
+                || (fresh && lookahead > 0.0 && sch.replan_due(now, ta, lead + lookahead))
         };
         if new_instruction || (!self.in_flight && due) {
             let max_age = self.live.max_obs_age_ms / 1e3;
@@ -399,14 +426,22 @@ impl<'a> ControlLoop<'a> {
                     s.warn.warn("window", &format!("cannot assemble observations: {e}"));
                     let since = *self.window_failing_since.get_or_insert(now);
                     if (now - since) * 1e3 > self.cfg.window_grace_ms {
-                        s.last_error = format!("no observation window for {:.0} ms (window_grace_ms {}): {e}; holding", (now - since) * 1e3, self.cfg.window_grace_ms);
+                        s.last_error = format!(
+                            "no observation window for {:.0} ms (window_grace_ms {}): {e}; holding",
+                            (now - since) * 1e3,
+                            self.cfg.window_grace_ms
+                        );
                         sch.hold();
                         return NodeState::StaleInput;
                     }
                 }
             }
         }
-        if sch.is_holding() && sch.active().is_none() { NodeState::WaitingForInstruction } else { NodeState::Running }
+        if sch.is_holding() && sch.active().is_none() {
+            NodeState::WaitingForInstruction
+        } else {
+            NodeState::Running
+        }
     }
 
     fn command(&mut self, now: f64) {
@@ -455,17 +490,30 @@ impl<'a> ControlLoop<'a> {
             }
             match self.scheduler.as_ref().is_some_and(ChunkScheduler::at_rest) {
                 true => tracing::info!("braked to rest in {ticks} ticks ({:.0} ms)", t0.elapsed().as_secs_f64() * 1e3),
-                false => tracing::warn!("the stream did not reach rest within exit_brake_timeout_s {} (the clock stalled?): exiting anyway", self.cfg.exit_brake_timeout_s),
+                false => tracing::warn!(
+                    "the stream did not reach rest within exit_brake_timeout_s {} (the clock stalled?): exiting anyway",
+                    self.cfg.exit_brake_timeout_s
+                ),
             }
         }
         if self.fault.is_none() && self.state != NodeState::WaitingForObservations {
             self.state = NodeState::Holding;
         }
         let s = self.io.shared.lock().expect("state lock");
-        let (counters, last_error, instruction, nearest, progress) = (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone());
+        let (counters, last_error, instruction, nearest, progress) =
+            (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone());
         drop(s);
         self.reporter.force_due();
-        let snap = Snapshot { now: self.io.clock.now_s(), state: self.state, instruction: instruction.as_deref(), nearest: nearest.as_ref(), progress: progress.as_ref(), counters: &counters, last_error: &last_error, last_inference_ms: self.last_inference_ms };
+        let snap = Snapshot {
+            now: self.io.clock.now_s(),
+            state: self.state,
+            instruction: instruction.as_deref(),
+            nearest: nearest.as_ref(),
+            progress: progress.as_ref(),
+            counters: &counters,
+            last_error: &last_error,
+            last_inference_ms: self.last_inference_ms,
+        };
         self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap);
     }
 }

@@ -6,18 +6,18 @@
 //! detector, a compound instruction ("A, then B") is planned one step at a time: each request first
 //! asks the detector whether the current step is done, and moves the plan on when its rule fires.
 
-use crate::model::config::SamplerKind;
+use crate::checkpoint::Served;
 use crate::control::observation::ObservationWindow;
 use crate::control::prefix::Prefix;
-use crate::model::inpainting::Inpainting;
 use crate::control::trajectory::TimedChunk;
-use crate::model::conditioning::Observation;
-use crate::model::embedding_cache::EmbeddingCache;
-use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
-use crate::checkpoint::Served;
-use crate::model::sentence_encoder::SentenceEncoder;
 use crate::model::completion::{CompletionDetector, CompletionRule};
+use crate::model::conditioning::Observation;
+use crate::model::config::SamplerKind;
+use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::inpainting::Inpainting;
+use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
 use crate::model::instruction_plan::StepPlan;
+use crate::model::sentence_encoder::SentenceEncoder;
 use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::Instant;
 use tch::{Kind, Tensor};
@@ -154,14 +154,22 @@ impl Planner {
         let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
         let nearest = self.index.nearest(&embedding);
         if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
-            return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), nearest: n.clone(), min_similarity: self.min_similarity }));
+            return Ok(Outcome::Refused(Refusal {
+                instruction: r.instruction.clone(),
+                nearest: n.clone(),
+                min_similarity: self.min_similarity,
+            }));
         }
         obs.instruction = condition(&self.index, self.grounding, &progress.step_instruction, embedding);
         let (actions, language_code, unet_codes) = match &mut self.policy {
             Served::PlayFusion(p) => {
                 let inpainting = r.prefix.as_ref().map(|x| Inpainting::from_rows(&x.actions, &x.weights, p.device()));
                 let s = p.sample_inpainted(&obs, self.sampler, self.inference_steps, None, inpainting.as_ref())?;
-                (s.actions, s.language_codes.map_or(-1, |v| v[0] as i32), s.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()))
+                (
+                    s.actions,
+                    s.language_codes.map_or(-1, |v| v[0] as i32),
+                    s.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()),
+                )
             }
             Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()), // one regression: nothing to inpaint
         };

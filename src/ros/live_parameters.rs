@@ -28,7 +28,15 @@ pub struct LiveParameters {
 
 impl LiveParameters {
     pub fn new(max_obs_age_ms: f64, blend: Blend, inpaint_allowed: bool) -> Self {
-        let mut p = Self { max_obs_age_ms, mode: String::new(), window_s: DEFAULT_WINDOW_S, overlap_s: DEFAULT_OVERLAP_S, decay: DEFAULT_DECAY, inpaint_allowed, version: 0 };
+        let mut p = Self {
+            max_obs_age_ms,
+            mode: String::new(),
+            window_s: DEFAULT_WINDOW_S,
+            overlap_s: DEFAULT_OVERLAP_S,
+            decay: DEFAULT_DECAY,
+            inpaint_allowed,
+            version: 0,
+        };
         match blend {
             Blend::None => p.mode = "none".into(),
             Blend::Linear { window_s } => (p.mode, p.window_s) = ("linear".into(), window_s),
@@ -68,7 +76,8 @@ impl LiveParameters {
     ];
 
     /// Why every other parameter refuses a change (set and describe say it the same way).
-    pub const READ_ONLY: &'static str = "read-only: playfusion reads it at start-up; set it in a params file or with -p and restart the node";
+    pub const READ_ONLY: &'static str =
+        "read-only: playfusion reads it at start-up; set it in a params file or with -p and restart the node";
 
     pub fn is_dynamic(name: &str) -> bool {
         name == "max_obs_age_ms" || Self::DOCS.iter().any(|(n, _)| *n == name)
@@ -86,7 +95,9 @@ impl LiveParameters {
                 }
             }
             "scheduler.blend.mode" => match value {
-                ParameterValue::String(m) if m == "inpaint" && !self.inpaint_allowed => Err("scheduler.blend.mode inpaint needs a diffusion policy; this checkpoint is GCBC".into()),
+                ParameterValue::String(m) if m == "inpaint" && !self.inpaint_allowed => {
+                    Err("scheduler.blend.mode inpaint needs a diffusion policy; this checkpoint is GCBC".into())
+                }
                 ParameterValue::String(m) if ["none", "linear", "ensemble", "inpaint"].contains(&m.as_str()) => Ok(()),
                 _ => Err("scheduler.blend.mode must be none, linear, ensemble or inpaint".into()),
             },
@@ -126,7 +137,11 @@ mod tests {
         let mut p = LiveParameters::new(500.0, Blend::Inpaint { overlap_s: 0.4 }, true);
         assert_eq!(p.blend(), Blend::Inpaint { overlap_s: 0.4 });
         assert_eq!(p.declared().len(), 5);
-        for (name, value) in [("scheduler.blend.mode", ParameterValue::String("linear".into())), ("scheduler.blend.window_s", ParameterValue::Double(0.1)), ("max_obs_age_ms", ParameterValue::Integer(50))] {
+        for (name, value) in [
+            ("scheduler.blend.mode", ParameterValue::String("linear".into())),
+            ("scheduler.blend.window_s", ParameterValue::Double(0.1)),
+            ("max_obs_age_ms", ParameterValue::Integer(50)),
+        ] {
             p.check(name, &value).unwrap();
             p.apply(name, &value);
         }

@@ -2,9 +2,9 @@
 //! intervals between published commands (jitter), observation-to-command latency of every accepted
 //! chunk, inference times, CPU time and peak memory.
 
+use crate::control::scheduler::Seam;
 use crate::util::memory::peak_rss_mib;
 use crate::util::stats::median;
-use crate::control::scheduler::Seam;
 use std::time::Instant;
 
 const KEEP: usize = 200_000;

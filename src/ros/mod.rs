@@ -4,10 +4,11 @@
 
 pub mod config;
 pub mod control_loop;
+pub mod endpoints;
 pub mod inference;
-pub mod loop_stats;
 pub mod input;
 pub mod live_parameters;
+pub mod loop_stats;
 pub mod node;
 pub mod node_clock;
 pub mod outputs;

@@ -33,7 +33,11 @@ impl NodeClock {
 /// A message stamp in seconds; a zero stamp means "now" on the node's clock.
 pub fn stamp_s(t: &Time, clock: &NodeClock) -> f64 {
     let ns = t.to_nanos();
-    if ns == 0 { clock.now_s() } else { ns as f64 * 1e-9 }
+    if ns == 0 {
+        clock.now_s()
+    } else {
+        ns as f64 * 1e-9
+    }
 }
 
 /// What one wait of the control loop ended with.

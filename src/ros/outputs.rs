@@ -2,12 +2,12 @@
 //! the gripper command, JointTrajectory (the scheduler's limit-respecting preview), ActionChunk,
 //! status and diagnostics.
 
-use super::inference::Plan;
-use crate::msgs::messages::*;
 use super::config::NodeConfig;
+use super::inference::Plan;
 use super::reports::{to_duration_ms, to_time};
-use crate::model::config::ModelConfig;
 use crate::control::scheduler::{Command, Preview, Seam};
+use crate::model::config::ModelConfig;
+use crate::msgs::messages::*;
 use ros2_client::builtin_interfaces::Duration as RosDuration;
 use ros2_client::Publisher;
 use std::time::Duration;
@@ -48,7 +48,8 @@ impl Outputs {
                 time_from_start: RosDuration::from(Duration::from_secs_f64(p.t_s)),
             })
             .collect();
-        let _ = self.trajectory.publish(JointTrajectory { header: Header::at(to_time(now)), joint_names: cfg.arm_joint_names.clone(), points });
+        let _ =
+            self.trajectory.publish(JointTrajectory { header: Header::at(to_time(now)), joint_names: cfg.arm_joint_names.clone(), points });
     }
 
     /// The chunk's metadata (ActionChunk).

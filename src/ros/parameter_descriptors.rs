@@ -69,7 +69,15 @@ pub const BOUNDS: &[Bound] = &[
     closed("scheduler.blend.window_s", 0.0, 10.0, "must be in 0..=10 s"),
     closed("scheduler.blend.overlap_s", 0.0, 10.0, "must be in 0..=10 s"),
     closed("scheduler.blend.decay", 0.0, 100.0, "must be in 0..=100"),
-    Bound { name: "completion.threshold", lo: 0.0, hi: 1.0, lo_open: true, hi_open: true, integer: false, allowed: "must be a probability strictly between 0 and 1" },
+    Bound {
+        name: "completion.threshold",
+        lo: 0.0,
+        hi: 1.0,
+        lo_open: true,
+        hi_open: true,
+        integer: false,
+        allowed: "must be a probability strictly between 0 and 1",
+    },
     integer("completion.confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
 ];
 
@@ -109,10 +117,18 @@ pub fn descriptor(name: &str, value: &ParameterValue) -> raw::ParameterDescripto
         additional_constraints: constraints,
         read_only: !dynamic,
         dynamic_typing: false,
-        floating_point_range: b.filter(|b| !b.integer && matches!(value, ParameterValue::Double(_))).map(|b| range(b.lo, b.hi)).into_iter().collect(),
+        floating_point_range: b
+            .filter(|b| !b.integer && matches!(value, ParameterValue::Double(_)))
+            .map(|b| range(b.lo, b.hi))
+            .into_iter()
+            .collect(),
         integer_range: b
             .filter(|_| matches!(value, ParameterValue::Integer(_)))
-            .map(|b| raw::IntegerRange { from_value: b.lo as i64, to_value: if b.hi >= i64::MAX as f64 { i64::MAX } else { b.hi as i64 }, step: if b.integer { 1 } else { 0 } })
+            .map(|b| raw::IntegerRange {
+                from_value: b.lo as i64,
+                to_value: if b.hi >= i64::MAX as f64 { i64::MAX } else { b.hi as i64 },
+                step: if b.integer { 1 } else { 0 },
+            })
             .into_iter()
             .collect(),
     }
@@ -126,7 +142,9 @@ mod tests {
     /// The dotted names of every leaf of the default config, as the node declares them.
     fn leaves(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
         match v {
-            serde_json::Value::Object(m) => m.iter().for_each(|(k, v)| leaves(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out)),
+            serde_json::Value::Object(m) => {
+                m.iter().for_each(|(k, v)| leaves(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out))
+            }
             leaf => out.push((prefix.to_string(), leaf.clone())),
         }
     }
@@ -136,7 +154,9 @@ mod tests {
         let mut all = Vec::new();
         leaves("", &serde_json::to_value(NodeConfig::default()).unwrap(), &mut all);
         let mut names: Vec<String> = all.iter().map(|(n, _)| n.clone()).collect();
-        names.extend(LiveParameters::new(500.0, crate::control::scheduler::Blend::None, true).declared().into_iter().map(|(n, _)| n.to_string()));
+        names.extend(
+            LiveParameters::new(500.0, crate::control::scheduler::Blend::None, true).declared().into_iter().map(|(n, _)| n.to_string()),
+        );
         let undescribed: Vec<&String> = names.iter().filter(|n| description(n).is_none_or(|d| d.len() < 10)).collect();
         assert!(undescribed.is_empty(), "parameters without a description (add a /// doc comment to their config field): {undescribed:?}");
         for b in BOUNDS {

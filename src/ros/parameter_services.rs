@@ -30,7 +30,11 @@ pub struct ParameterServices {
 /// How often the services look for requests: parameter calls are interactive, not real-time.
 const POLL: Duration = Duration::from_millis(10);
 
-fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(node: &mut Node, service: &str, ty: &str) -> anyhow::Result<Server<Req, Resp>> {
+fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
+    node: &mut Node,
+    service: &str,
+    ty: &str,
+) -> anyhow::Result<Server<Req, Resp>> {
     let qos = QosProfile::publisher_default().history(ros2_client::qos::History::KeepLast { depth: 10 });
     let name = Name::new(&node.fully_qualified_name(), service).map_err(|e| anyhow::anyhow!("service name {service}: {e:?}"))?;
     Ok(node.create_server(ros2_client::ServiceMapping::Enhanced, &name, &ServiceTypeName::new("rcl_interfaces", ty), qos.clone(), qos)?)
@@ -65,9 +69,15 @@ impl ParameterServices {
     /// Answers whatever requests are waiting; false if there were none.
     fn answer_one_round(&self, node: &Node) -> bool {
         let mut busy = false;
-        busy |= answer(&self.get, |r| GetParametersResponse { values: r.names.iter().map(|n| node.get_parameter(n).unwrap_or(ParameterValue::NotSet).into()).collect() });
+        busy |= answer(&self.get, |r| GetParametersResponse {
+            values: r.names.iter().map(|n| node.get_parameter(n).unwrap_or(ParameterValue::NotSet).into()).collect(),
+        });
         busy |= answer(&self.get_types, |r| GetParameterTypesResponse {
-            values: r.names.iter().map(|n| ParameterValue::to_parameter_type_raw(&node.get_parameter(n).unwrap_or(ParameterValue::NotSet))).collect(),
+            values: r
+                .names
+                .iter()
+                .map(|n| ParameterValue::to_parameter_type_raw(&node.get_parameter(n).unwrap_or(ParameterValue::NotSet)))
+                .collect(),
         });
         busy |= answer(&self.set, |r| SetParametersResponse { results: r.parameter.iter().map(|p| result(set_one(node, p))).collect() });
         busy |= answer(&self.set_atomically, |r| SetParametersAtomicallyResponse { result: result(self.set_all(node, &r.parameter)) });
@@ -145,7 +155,9 @@ pub fn list(names: &[String], prefixes: &[String], depth: u64) -> ListParameters
     let mut sorted = names.to_vec();
     sorted.sort();
     for name in sorted {
-        let under = |p: &String| name == *p || name.strip_prefix(p.as_str()).and_then(|r| r.strip_prefix('.')).is_some_and(|r| within(&format!(".{r}")));
+        let under = |p: &String| {
+            name == *p || name.strip_prefix(p.as_str()).and_then(|r| r.strip_prefix('.')).is_some_and(|r| within(&format!(".{r}")))
+        };
         if (prefixes.is_empty() && within(&name)) || prefixes.iter().any(under) {
             if let Some((ns, _)) = name.rsplit_once('.') {
                 if !out.prefixes.iter().any(|p| p == ns) {
@@ -164,7 +176,8 @@ mod tests {
 
     #[test]
     fn listing_follows_rclcpp_prefix_and_depth_rules() {
-        let names: Vec<String> = ["control_rate_hz", "scheduler.max_chunks", "scheduler.blend.mode", "tracking.lag_ms"].iter().map(|s| s.to_string()).collect();
+        let names: Vec<String> =
+            ["control_rate_hz", "scheduler.max_chunks", "scheduler.blend.mode", "tracking.lag_ms"].iter().map(|s| s.to_string()).collect();
         let all = list(&names, &[], 0);
         assert_eq!(all.names.len(), 4);
         assert!(all.prefixes.contains(&"scheduler.blend".to_string()) && all.prefixes.contains(&"tracking".to_string()));

@@ -25,13 +25,28 @@ pub fn node_config(files: &[PathBuf], args: &RosArgs) -> Result<NodeConfig, Conf
         origins.push(origin);
     }
     for (name, text) in &args.params {
-        let origin = format!("-p {name}:={}", if text.len() > 40 { format!("{}...", &text[..text.char_indices().nth(40).map_or(text.len(), |(i, _)| i)]) } else { text.clone() });
-        let leaf = parse_value(text, get(&value, name)).map_err(|problem| ConfigError::Parameter { origin: origin.clone(), name: name.clone(), problem })?;
+        let origin = format!(
+            "-p {name}:={}",
+            if text.len() > 40 {
+                format!("{}...", &text[..text.char_indices().nth(40).map_or(text.len(), |(i, _)| i)])
+            } else {
+                text.clone()
+            }
+        );
+        let leaf = parse_value(text, get(&value, name)).map_err(|problem| ConfigError::Parameter {
+            origin: origin.clone(),
+            name: name.clone(),
+            problem,
+        })?;
         set(&mut value, name, leaf).map_err(|problem| ConfigError::Parameter { origin: origin.clone(), name: name.clone(), problem })?;
         origins.push(origin);
     }
     let origin = if origins.is_empty() { "the defaults".to_string() } else { origins.join(", ") };
-    let cfg: NodeConfig = serde_json::from_value(value).map_err(|e| ConfigError::Parameter { origin: origin.clone(), name: "(one of them)".into(), problem: e.to_string() })?;
+    let cfg: NodeConfig = serde_json::from_value(value).map_err(|e| ConfigError::Parameter {
+        origin: origin.clone(),
+        name: "(one of them)".into(),
+        problem: e.to_string(),
+    })?;
     cfg.validate(&origin)?;
     Ok(cfg)
 }
@@ -41,7 +56,8 @@ fn params_file(path: &Path, node: &str, fqn: &str) -> Result<Vec<(String, Value)
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
     let doc: serde_yaml::Value = serde_yaml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.into(), source })?;
     let bad = |problem: String| ConfigError::Parameter { origin: path.display().to_string(), name: "(file)".into(), problem };
-    let entries = doc.as_mapping().ok_or_else(|| bad("is not a params file: expected `NODE: {ros__parameters: {...}}` at the top".into()))?;
+    let entries =
+        doc.as_mapping().ok_or_else(|| bad("is not a params file: expected `NODE: {ros__parameters: {...}}` at the top".into()))?;
     let keys: Vec<String> = entries.keys().filter_map(|k| k.as_str().map(String::from)).collect();
     let mut out = Vec::new();
     for key in keys.iter().filter(|k| applies(k, node, fqn)) {
@@ -50,7 +66,9 @@ fn params_file(path: &Path, node: &str, fqn: &str) -> Result<Vec<(String, Value)
         flatten("", params, &mut out);
     }
     if out.is_empty() && !keys.iter().any(|k| applies(k, node, fqn)) {
-        return Err(bad(format!("has no entry for node {fqn} (its entries: {keys:?}); write `{node}:` or `/**:` with `ros__parameters:` under it")));
+        return Err(bad(format!(
+            "has no entry for node {fqn} (its entries: {keys:?}); write `{node}:` or `/**:` with `ros__parameters:` under it"
+        )));
     }
     Ok(out)
 }
@@ -142,7 +160,11 @@ mod tests {
     #[test]
     fn files_then_overrides_in_order_nested_or_dotted() {
         let dir = tempfile::tempdir().unwrap();
-        let a = write(dir.path(), "a.yaml", "/**:\n  ros__parameters:\n    control_rate_hz: 50\n    scheduler: {blend: {overlap_s: 0.3, mode: inpaint}}\n");
+        let a = write(
+            dir.path(),
+            "a.yaml",
+            "/**:\n  ros__parameters:\n    control_rate_hz: 50\n    scheduler: {blend: {overlap_s: 0.3, mode: inpaint}}\n",
+        );
         let b = write(dir.path(), "b.yaml", "playfusion:\n  ros__parameters:\n    control_rate_hz: 200\n    tracking.max_error_rad: 0.5\n");
         let c = node_config(&[a.clone(), b.clone()], &ros("--ros-args -p status_rate_hz:=5")).unwrap();
         assert_eq!((c.control_rate_hz, c.status_rate_hz, c.tracking.max_error_rad), (200.0, 5.0, 0.5));
@@ -154,8 +176,12 @@ mod tests {
     #[test]
     fn entries_for_other_nodes_do_not_apply_and_a_file_for_none_is_refused() {
         let dir = tempfile::tempdir().unwrap();
-        let f = write(dir.path(), "f.yaml", "/robot2/playfusion:\n  ros__parameters: {control_rate_hz: 10}\nother: {ros__parameters: {x: 1}}\n");
-        assert_eq!(node_config(&[f.clone()], &ros("--ros-args -r __ns:=/robot2")).unwrap().control_rate_hz, 10.0);
+        let f = write(
+            dir.path(),
+            "f.yaml",
+            "/robot2/playfusion:\n  ros__parameters: {control_rate_hz: 10}\nother: {ros__parameters: {x: 1}}\n",
+        );
+        assert_eq!(node_config(std::slice::from_ref(&f), &ros("--ros-args -r __ns:=/robot2")).unwrap().control_rate_hz, 10.0);
         let e = node_config(&[f], &ros("--ros-args -r __ns:=/robot1")).unwrap_err().to_string();
         assert!(e.contains("no entry for node /robot1/playfusion") && e.contains("ros__parameters"), "{e}");
     }
@@ -179,7 +205,14 @@ mod tests {
     #[test]
     fn a_text_parameter_takes_a_urdf_or_a_path_as_it_is() {
         let urdf = "<robot name=\"r\"><joint name=\"fr3_joint1\" type=\"revolute\"><limit lower=\"-1\" upper=\"1\" velocity=\"0.5\"/></joint></robot>";
-        let c = node_config(&[], &RosArgs { params: vec![("robot_description".into(), urdf.into()), ("joint_limits_file".into(), "/tmp/x: y.yaml".into())], ..Default::default() }).unwrap();
+        let c = node_config(
+            &[],
+            &RosArgs {
+                params: vec![("robot_description".into(), urdf.into()), ("joint_limits_file".into(), "/tmp/x: y.yaml".into())],
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(c.robot_description, urdf);
         let c = node_config(&[], &ros("--ros-args -p language_model_dir:=/opt/minilm -p sampler:=ddpm")).unwrap();
         assert_eq!(c.language_model_dir.as_deref(), Some(Path::new("/opt/minilm")));
@@ -191,7 +224,8 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/node");
         for preset in ["franka_fr3.yaml", "panda.yaml", "kitchen_sim.yaml"] {
             node_config(&[root.join(preset)], &RosArgs::default()).unwrap_or_else(|e| panic!("{preset}: {e}"));
-            node_config(&[root.join(preset)], &ros("--ros-args -r __ns:=/robot2 -r __node:=arm")).unwrap_or_else(|e| panic!("{preset} under /robot2/arm: {e}"));
+            node_config(&[root.join(preset)], &ros("--ros-args -r __ns:=/robot2 -r __node:=arm"))
+                .unwrap_or_else(|e| panic!("{preset} under /robot2/arm: {e}"));
         }
     }
 }

@@ -2,9 +2,9 @@
 //! `diagnostics_rate_hz`, from the counters the node keeps, with the rates of accepted inputs (per camera
 //! and joint states) over each diagnostics interval, so dropped or rejected sensor data shows up there.
 
-use crate::msgs::messages::*;
 use super::config::NodeConfig;
 use crate::model::config::ModelConfig;
+use crate::msgs::messages::*;
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::Publisher;
 use std::time::{Duration, Instant};
@@ -84,7 +84,10 @@ impl Reporter {
             next_diagnostics: now,
             camera_names: model.cameras.iter().map(|c| c.name.clone()).collect(),
             checkpoint_name: checkpoint_name.into(),
-            hardware_id: format!("{} arm via {node_name}", serde_json::to_value(cfg.robot).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()),
+            hardware_id: format!(
+                "{} arm via {node_name}",
+                serde_json::to_value(cfg.robot).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
+            ),
             inputs_at_diagnostics: (now, vec![0; model.cameras.len()], 0),
         }
     }

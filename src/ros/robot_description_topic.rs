@@ -2,9 +2,9 @@
 //! reliable, transient local, so a node that starts later still receives it), for the joint limits
 //! (control/robot_description.rs) when the `robot_description` parameter is empty.
 
+use super::topics;
 use crate::msgs::messages::StringMsg;
 use ros2_client::qos::{Durability, History, Reliability};
-use super::topics;
 use ros2_client::{MessageTypeName, Node, QosProfile};
 use std::time::{Duration, Instant};
 

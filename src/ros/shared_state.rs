@@ -2,9 +2,9 @@
 //! current instruction, counters and the last error, plus rate-limited warnings (one line per kind per
 //! interval, with the count of those suppressed, so a flood of bad messages never floods the log).
 
+use super::inference::StepProgress;
 use super::reports::Counters;
 use crate::control::observation::ObservationBuffer;
-use super::inference::StepProgress;
 use crate::model::instruction_index::Nearest;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
@@ -98,7 +98,13 @@ impl Shared {
     /// Counts a message stamped `ahead_ms` ahead of the node's clock, beyond `max_ms`, as rejected.
     pub fn reject_future_stamp(&mut self, input: Input, source: &str, ahead_ms: f64, max_ms: f64) {
         self.counters.future_stamps += 1;
-        self.reject(input, format!("{source}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {max_ms}); {} dropped", input.key().replace('_', " ")));
+        self.reject(
+            input,
+            format!(
+                "{source}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {max_ms}); {} dropped",
+                input.key().replace('_', " ")
+            ),
+        );
     }
 
     /// Counts a sample the middleware could not deserialise.

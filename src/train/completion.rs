@@ -14,6 +14,7 @@ use crate::data::batch::BatchBuilder;
 use crate::data::play_set::PlaySet;
 use crate::data::windows::Window;
 use crate::model::completion::{CompletionDetector, CompletionRule, CompletionWatch};
+use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_plan;
 use crate::model::normalizer::LimitsNormalizer;
@@ -153,7 +154,13 @@ fn probabilities(detector: &mut CompletionDetector, builder: &BatchBuilder, wind
         .collect()
 }
 
-fn score_pairs(detector: &mut CompletionDetector, builder: &BatchBuilder, done: &[Window], not_done: &[Window], o: &CompletionOptions) -> PairScores {
+fn score_pairs(
+    detector: &mut CompletionDetector,
+    builder: &BatchBuilder,
+    done: &[Window],
+    not_done: &[Window],
+    o: &CompletionOptions,
+) -> PairScores {
     fn pick(v: &[Window], n: usize) -> Vec<&Window> {
         v.iter().step_by((v.len() / n).max(1)).take(n).collect()
     }
@@ -202,10 +209,18 @@ fn segment_spans(detector: &mut CompletionDetector, builder: &BatchBuilder, ids:
     for &e in ids {
         let ep = &builder.set.episodes[e];
         for s in ep.index.segments.iter().filter(|s| instruction_plan::steps(&s.instruction).len() == 1) {
-            let span: Vec<Window> = (s.start.saturating_sub(before)..(s.end + after).min(ep.index.steps)).map(|step| Window { episode: e, step, instruction: s.instruction.clone() }).collect();
+            let span: Vec<Window> = (s.start.saturating_sub(before)..(s.end + after).min(ep.index.steps))
+                .map(|step| Window { episode: e, step, instruction: s.instruction.clone() })
+                .collect();
             let p = probabilities(detector, builder, &span.iter().collect::<Vec<_>>(), 64, device);
             let points = span.iter().map(|w| w.step).zip(p).collect();
-            out.push(Span { recording: builder.set.index.episodes[e].clone(), instruction: s.instruction.clone(), start: s.start, end: s.end, points });
+            out.push(Span {
+                recording: builder.set.index.episodes[e].clone(),
+                instruction: s.instruction.clone(),
+                start: s.start,
+                end: s.end,
+                points,
+            });
         }
     }
     out
@@ -250,49 +265,43 @@ fn traces(spans: &[Span], threshold: f64, confirmations: usize, margin_steps: us
         .collect()
 }
 
-pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionReport> {
-    let started = Instant::now();
-    let model = checkpoint::read_config(&o.checkpoint).or_else(|_| checkpoint::load_served(&o.checkpoint, Device::Cpu).map(|s| s.config().clone())).with_context(|| format!("reading the policy {}", o.checkpoint.display()))?;
-    let set = PlaySet::open(&o.dataset, &model, &o.held_out, o.validation_fraction, o.seed)?;
-    let held: Vec<usize> = (0..set.episodes.len()).filter(|&i| set.held_out_recordings.contains(&set.index.episodes[i])).collect();
-    let train: Vec<usize> = (0..set.episodes.len()).filter(|i| !held.contains(i)).collect();
-    let margin = (o.margin_s / model.dt_s).round() as usize;
-    let Pairs { done, not_done, hard } = labelled_pairs(&set, &train, margin, o.stride, model.dt_s);
-    let held_pairs = labelled_pairs(&set, &held, margin, o.stride, model.dt_s);
-    anyhow::ensure!(!done.is_empty() && !not_done.is_empty(), "{}: no single-step segment gives both done and not-done pairs; the detector needs annotated task completions", o.dataset.display());
-
-    let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
-    let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
-    drop(encoder);
-    let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
-
-    tch::manual_seed(o.seed as i64);
-    let (mut detector, warm) = match &o.init {
+/// The detector to train: `--init`'s, or a fresh one warm-started from the policy's vision and language
+/// weights (with the count of tensors copied).
+fn initial_detector(o: &CompletionOptions, model: &ModelConfig) -> anyhow::Result<(CompletionDetector, usize)> {
+    Ok(match &o.init {
         Some(path) => (checkpoint::load_completion(path, o.device)?.0, 0),
         None => {
-            let mut d = CompletionDetector::new(&model, o.hidden_dim, o.device);
+            let mut d = CompletionDetector::new(model, o.hidden_dim, o.device);
             let (meta, tensors) = checkpoint::read_tensors(&o.checkpoint)?;
-            let normalizer: LimitsNormalizer = serde_json::from_str(meta.get("state_normalizer").map(String::as_str).unwrap_or("null")).with_context(|| format!("{}: no state normaliser in its metadata", o.checkpoint.display()))?;
+            let normalizer: LimitsNormalizer = serde_json::from_str(meta.get("state_normalizer").map(String::as_str).unwrap_or("null"))
+                .with_context(|| format!("{}: no state normaliser in its metadata", o.checkpoint.display()))?;
             let warm = d.warm_start(&tensors, &normalizer);
             (d, warm)
         }
-    };
-    let settings = OptimizerSettings { learning_rate: o.learning_rate, warmup_steps: 100, ..Default::default() };
-    let mut opt = Optimizer::new(&detector.vs, &settings, o.steps)?;
-    println!("completion detector: {} done / {} not-done training pairs from {} recordings; {warm} tensors warm-started from {}", done.len(), not_done.len(), train.len(), o.checkpoint.display());
+    })
+}
 
+/// `o.steps` updates on balanced batches: half done pairs, half not-done (a share of them hard).
+fn fit_detector(
+    detector: &mut CompletionDetector,
+    opt: &mut Optimizer,
+    builder: &BatchBuilder,
+    pairs: &Pairs,
+    model: &ModelConfig,
+    o: &CompletionOptions,
+) -> anyhow::Result<()> {
     let bar = ProgressBar::new(o.steps as u64);
     bar.set_style(ProgressStyle::with_template("train-completion {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")?);
     let mut rng = rand::rngs::StdRng::seed_from_u64(o.seed);
     let half = (o.batch_size / 2).max(1);
     for step in 0..o.steps {
-        let mut picked: Vec<&Window> = (0..half).map(|_| &done[rng.random_range(0..done.len())]).collect();
+        let mut picked: Vec<&Window> = (0..half).map(|_| &pairs.done[rng.random_range(0..pairs.done.len())]).collect();
         for _ in 0..half {
-            let pool = if !hard.is_empty() && rng.random_bool(o.hard_fraction) { &hard } else { &not_done };
+            let pool = if !pairs.hard.is_empty() && rng.random_bool(o.hard_fraction) { &pairs.hard } else { &pairs.not_done };
             picked.push(&pool[rng.random_range(0..pool.len())]);
         }
         let labels: Vec<f32> = (0..2 * half).map(|i| if i < half { 1.0 } else { 0.0 }).collect();
-        let (obs, _) = builder.build(&picked, 2, &mut rng).to_tensors(&model, o.device);
+        let (obs, _) = builder.build(&picked, 2, &mut rng).to_tensors(model, o.device);
         let loss = detector.loss(&obs, &Tensor::from_slice(&labels).to_device(o.device));
         opt.step(&loss);
         bar.inc(1);
@@ -301,19 +310,63 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
         }
     }
     bar.finish_and_clear();
-    let held_out_pairs = if held_pairs.done.is_empty() { PairScores::default() } else { score_pairs(&mut detector, &builder, &held_pairs.done, &held_pairs.not_done, o) };
+    Ok(())
+}
+
+pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionReport> {
+    let started = Instant::now();
+    let model = checkpoint::read_config(&o.checkpoint)
+        .or_else(|_| checkpoint::load_served(&o.checkpoint, Device::Cpu).map(|s| s.config().clone()))
+        .with_context(|| format!("reading the policy {}", o.checkpoint.display()))?;
+    let set = PlaySet::open(&o.dataset, &model, &o.held_out, o.validation_fraction, o.seed)?;
+    let held: Vec<usize> = (0..set.episodes.len()).filter(|&i| set.held_out_recordings.contains(&set.index.episodes[i])).collect();
+    let train: Vec<usize> = (0..set.episodes.len()).filter(|i| !held.contains(i)).collect();
+    let margin = (o.margin_s / model.dt_s).round() as usize;
+    let Pairs { done, not_done, hard } = labelled_pairs(&set, &train, margin, o.stride, model.dt_s);
+    let held_pairs = labelled_pairs(&set, &held, margin, o.stride, model.dt_s);
+    anyhow::ensure!(
+        !done.is_empty() && !not_done.is_empty(),
+        "{}: no single-step segment gives both done and not-done pairs; the detector needs annotated task completions",
+        o.dataset.display()
+    );
+
+    let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
+    let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
+    drop(encoder);
+    let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
+
+    tch::manual_seed(o.seed as i64);
+    let (mut detector, warm) = initial_detector(o, &model)?;
+    let settings = OptimizerSettings { learning_rate: o.learning_rate, warmup_steps: 100, ..Default::default() };
+    let mut opt = Optimizer::new(&detector.vs, &settings, o.steps)?;
+    let counts = (done.len(), not_done.len(), hard.len());
+    println!(
+        "completion detector: {} done / {} not-done training pairs from {} recordings; {warm} tensors warm-started from {}",
+        done.len(),
+        not_done.len(),
+        train.len(),
+        o.checkpoint.display()
+    );
+
+    fit_detector(&mut detector, &mut opt, &builder, &Pairs { done, not_done, hard }, &model, o)?;
+    let held_out_pairs = if held_pairs.done.is_empty() {
+        PairScores::default()
+    } else {
+        score_pairs(&mut detector, &builder, &held_pairs.done, &held_pairs.not_done, o)
+    };
     let spans = segment_spans(&mut detector, &builder, &held, o.device);
     let held_out_segments = score_segments(&spans, o.threshold, o.confirmations, margin, model.dt_s);
-    let held_out_sweep = [0.5, 0.7, 0.8, 0.9, 0.95].iter().flat_map(|&t| [3, 5, 8].map(|c| score_segments(&spans, t, c, margin, model.dt_s))).collect();
+    let held_out_sweep =
+        [0.5, 0.7, 0.8, 0.9, 0.95].iter().flat_map(|&t| [3, 5, 8].map(|c| score_segments(&spans, t, c, margin, model.dt_s))).collect();
     let report = CompletionReport {
         policy_checkpoint: o.checkpoint.display().to_string(),
         dataset: o.dataset.display().to_string(),
         steps: o.steps,
         wall_s: started.elapsed().as_secs_f64(),
         warm_started_tensors: warm,
-        training_pairs_done: done.len(),
-        training_pairs_not_done: not_done.len(),
-        training_pairs_hard: hard.len(),
+        training_pairs_done: counts.0,
+        training_pairs_not_done: counts.1,
+        training_pairs_hard: counts.2,
         hard_fraction: o.hard_fraction,
         threshold: o.threshold,
         confirmations: o.confirmations,

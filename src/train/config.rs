@@ -189,7 +189,14 @@ impl TrainConfig {
     }
 
     pub fn validate(&self, origin: &Path) -> Result<(), ConfigError> {
-        let positive = [("steps", self.steps), ("batch_size", self.batch_size), ("checkpoint_every_steps", self.checkpoint_every_steps), ("log_every_steps", self.log_every_steps), ("validation.every_steps", self.validation.every_steps), ("gcbc_hidden_dim", self.gcbc_hidden_dim)];
+        let positive = [
+            ("steps", self.steps),
+            ("batch_size", self.batch_size),
+            ("checkpoint_every_steps", self.checkpoint_every_steps),
+            ("log_every_steps", self.log_every_steps),
+            ("validation.every_steps", self.validation.every_steps),
+            ("gcbc_hidden_dim", self.gcbc_hidden_dim),
+        ];
         for (field, v) in positive {
             if v < 1 {
                 return Err(invalid(origin, field, v, "must be at least 1"));
@@ -211,7 +218,12 @@ impl TrainConfig {
             }
         }
         if !(0.0..=1.0).contains(&self.ema.max_decay) || self.ema.power <= 0.0 {
-            return Err(invalid(origin, "ema", format!("power {} max_decay {}", self.ema.power, self.ema.max_decay), "power > 0 and max_decay in [0, 1]"));
+            return Err(invalid(
+                origin,
+                "ema",
+                format!("power {} max_decay {}", self.ema.power, self.ema.max_decay),
+                "power > 0 and max_decay in [0, 1]",
+            ));
         }
         Ok(())
     }

@@ -3,14 +3,16 @@
 
 use super::config::PolicyKind;
 use crate::checkpoint::{self, CheckpointError};
-use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::baselines::GcbcPolicy;
 use crate::model::conditioning::Observation;
+use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::policy::{PlayFusionPolicy, ShapeError, VqStats};
 use crate::model::vq::VectorQuantiser;
 use std::path::Path;
 use tch::{nn, Device, Tensor};
 
+// One per training run: the size difference between the variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum Learner {
     PlayFusion(PlayFusionPolicy),
     Gcbc(GcbcPolicy),

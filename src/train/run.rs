@@ -7,14 +7,14 @@
 
 use super::config::{PolicyKind, TrainConfig};
 use super::ema::Ema;
-use super::learner::Learner;
+use super::learner::{Learner, StepLoss};
 use super::metrics::{MetricsLog, Row};
 use super::state::{self, Progress};
 use super::validation::{Scores, ValidationSet};
 use crate::data::batch::{BatchBuilder, RawBatch};
 use crate::data::play_set::PlaySet;
+use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
-use crate::model::policy::VqStats;
 use crate::model::sentence_encoder::SentenceEncoder;
 use crate::optimizer::Optimizer;
 use anyhow::Context;
@@ -63,17 +63,35 @@ fn step_seed(seed: u64, step: i64) -> u64 {
     z ^ (z >> 31)
 }
 
-fn vq_cells(s: Option<VqStats>) -> [Option<f64>; 4] {
-    s.map_or([None; 4], |s| [Some(s.codebook_loss), Some(s.commitment_loss), Some(s.perplexity), Some(s.fraction_used)])
+fn val_row(step: i64, s: &Scores) -> Row {
+    Row {
+        step: Some(step as f64),
+        val_action_loss: Some(s.action_loss),
+        val_action_rmse_rad: Some(s.action_rmse_rad),
+        val_executed_rmse_rad: Some(s.executed_rmse_rad),
+        ..Row::default()
+    }
 }
 
-fn val_row(step: i64, s: &Scores) -> Row {
-    let mut r: Row = [None; 16];
-    r[0] = Some(step as f64);
-    r[13] = Some(s.action_loss);
-    r[14] = Some(s.action_rmse_rad);
-    r[15] = Some(s.executed_rmse_rad);
-    r
+/// A training step's row: the loss terms, both VQs' statistics, the learning rate and the throughput.
+fn train_row(step: i64, lr: f64, total: f64, loss: &StepLoss, rate: f64) -> Row {
+    let (u, l) = (loss.unet_vq, loss.language_vq);
+    Row {
+        step: Some(step as f64),
+        learning_rate: Some(lr),
+        loss: Some(total),
+        action_loss: Some(loss.action_loss),
+        unet_codebook_loss: u.map(|s| s.codebook_loss),
+        unet_commitment_loss: u.map(|s| s.commitment_loss),
+        unet_perplexity: u.map(|s| s.perplexity),
+        unet_fraction_used: u.map(|s| s.fraction_used),
+        language_codebook_loss: l.map(|s| s.codebook_loss),
+        language_commitment_loss: l.map(|s| s.commitment_loss),
+        language_perplexity: l.map(|s| s.perplexity),
+        language_fraction_used: l.map(|s| s.fraction_used),
+        samples_per_s: Some(rate),
+        ..Row::default()
+    }
 }
 
 /// Normaliser data: every step of the training recordings ([N, action_dim], [N, state_dim]).
@@ -101,165 +119,274 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     let set = PlaySet::open(&c.dataset, &model, &c.validation.recordings, c.validation.fraction, c.seed)?;
     let state_path = c.out_dir.join("train_state.safetensors");
     if !o.resume && state_path.exists() {
-        anyhow::bail!("{} already holds a training state: continue it with `playfusion train --resume {}`, or set another out_dir", c.out_dir.display(), c.out_dir.display());
+        anyhow::bail!(
+            "{} already holds a training state: continue it with `playfusion train --resume {}`, or set another out_dir",
+            c.out_dir.display(),
+            c.out_dir.display()
+        );
     }
     std::fs::create_dir_all(checkpoint_dir(&c.out_dir)).with_context(|| format!("creating {}", c.out_dir.display()))?;
     c.save_in_run()?;
-
     let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
     let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
     drop(encoder);
 
-    tch::manual_seed(c.seed as i64 & i64::MAX);
-    let mut live = Learner::new(c.policy, &model, c.gcbc_hidden_dim, o.device);
-    let (actions, states) = training_rows(&set);
-    live.fit_normalizers(&actions.to_device(o.device), &states.to_device(o.device));
-    let training_instructions = set.training_instructions();
-    let instruction_count = training_instructions.len();
-    live.set_training_instructions(training_instructions);
-    let mut shadow = Learner::new(c.policy, &model, c.gcbc_hidden_dim, o.device);
-    let mut ema = Ema::new(&c.ema, &live, &mut shadow);
-    let mut opt = Optimizer::new(live.vs(), &c.optimizer, c.steps)?;
-    let mut progress = Progress { step: 0, best_val_action_rmse_rad: None, best_step: None, quantisers: Vec::new() };
-    if o.resume {
-        progress = state::load(&state_path, &mut live, &mut shadow, &mut opt)?;
-        if progress.step > c.steps {
-            anyhow::bail!("{} is at step {}, past the {} steps asked: pass `--steps` of at least {}", c.out_dir.display(), progress.step, c.steps, progress.step);
-        }
-        println!("resumed {} at step {} of {}", c.out_dir.display(), progress.step, c.steps);
-    }
-    let parameters: i64 = live.vs().trainable_variables().iter().map(|t| t.numel() as i64).sum();
-    println!(
-        "{:?}: {parameters} parameters; {} training windows from {} recordings, {} held-out windows from {:?}; {} instructions",
-        c.policy,
-        set.train.len(),
-        set.index.episodes.len() - set.held_out_recordings.len(),
-        set.held_out.len(),
-        set.held_out_recordings,
-        instruction_count
-    );
-
+    let mut run = Run::start(o, &model, &set, state_path)?;
     let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
     let valset = ValidationSet::new(&builder, &set.held_out, c.validation.windows, c.batch_size as usize, o.device);
     if valset.is_none() {
-        eprintln!("warning: no held-out recording (the dataset has {} recording(s)); validation is skipped and `best` follows `last`", set.index.episodes.len());
+        eprintln!(
+            "warning: no held-out recording (the dataset has {} recording(s)); validation is skipped and `best` follows `last`",
+            set.index.episodes.len()
+        );
     }
-    let mut metrics = MetricsLog::open(&c.out_dir, o.resume.then_some(progress.step))?;
-    let mut untrained = None;
-    if !o.resume {
-        // The untrained weights, servable: the baseline any trained checkpoint is compared with.
-        shadow.save(&checkpoint_dir(&c.out_dir).join(format!("step_{:07}.safetensors", 0)))?;
-    }
-    if let (Some(v), false) = (&valset, o.resume) {
-        let s = v.score(&mut shadow)?;
-        metrics.push(val_row(0, &s))?;
-        println!("untrained: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed part {:.4})", s.action_loss, s.action_rmse_rad, s.executed_rmse_rad);
-        untrained = Some(s);
-    }
-
+    let untrained = run.score_untrained(valset.as_ref())?;
     let interrupted = Arc::new(AtomicBool::new(false));
     let _ = signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted.clone());
     let _ = signal_hook::flag::register(signal_hook::consts::SIGTERM, interrupted.clone());
-    let end = o.stop_after.unwrap_or(c.steps).min(c.steps);
-    let bar = ProgressBar::new(c.steps as u64);
-    bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {per_sec} {msg}")?);
-    bar.set_position(progress.step as u64);
     let started = Instant::now();
-    let mut rates = Vec::new();
-    let mut last_scores = None;
-    let last_ckpt = checkpoint_dir(&c.out_dir).join("last.safetensors");
-    let best_ckpt = checkpoint_dir(&c.out_dir).join("best.safetensors");
-
-    std::thread::scope(|scope| -> Result<(), anyhow::Error> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<RawBatch>(c.prefetch_batches.max(1));
-        let builder = &builder;
-        let first = progress.step;
-        scope.spawn(move || {
-            for step in first..end {
-                let mut rng = rand::rngs::StdRng::seed_from_u64(step_seed(c.seed, step));
-                let picked: Vec<_> = (0..c.batch_size).map(|_| &builder.set.train[rng.random_range(0..builder.set.train.len())]).collect();
-                if tx.send(builder.build(&picked, c.augmentation.random_shift_px, &mut rng)).is_err() {
-                    return;
-                }
-            }
-        });
-        let mut window_start = Instant::now();
-        for step in first..end {
-            let raw = rx.recv().context("the batch loader thread stopped")?;
-            tch::manual_seed(step_seed(c.seed, step) as i64 & i64::MAX);
-            let (obs, actions) = raw.to_tensors(&model, o.device);
-            let loss = live.train_loss(&obs, &actions)?;
-            let lr = opt.step(&loss.total);
-            ema.update(step);
-            progress.step = step + 1;
-            let total = loss.total.double_value(&[]);
-            if !total.is_finite() {
-                anyhow::bail!("loss became {total} at step {}: lower optimizer.learning_rate or check the dataset's normalisation", step + 1);
-            }
-            bar.set_position(progress.step as u64);
-            if progress.step % c.log_every_steps == 0 || progress.step == end {
-                let rate = (c.log_every_steps.min(progress.step - first) * c.batch_size) as f64 / window_start.elapsed().as_secs_f64();
-                rates.push(rate);
-                window_start = Instant::now();
-                bar.set_message(format!("loss {total:.4} {rate:.0} samples/s"));
-                let [ucb, ucm, upp, uus] = vq_cells(loss.unet_vq);
-                let [lcb, lcm, lpp, lus] = vq_cells(loss.language_vq);
-                let s = Some(progress.step as f64);
-                metrics.push([s, Some(lr), Some(total), Some(loss.action_loss), ucb, ucm, upp, uus, lcb, lcm, lpp, lus, Some(rate), None, None, None])?;
-            }
-            let stop = progress.step == end || interrupted.load(Ordering::Relaxed);
-            if let Some(v) = valset.as_ref().filter(|_| progress.step % c.validation.every_steps == 0 || progress.step == c.steps) {
-                let s = v.score(&mut shadow)?;
-                metrics.push(val_row(progress.step, &s))?;
-                let line = format!("step {}: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed {:.4})", progress.step, s.action_loss, s.action_rmse_rad, s.executed_rmse_rad);
-                if bar.is_hidden() { println!("{line}") } else { bar.println(line) }
-                if progress.best_val_action_rmse_rad.is_none_or(|b| s.action_rmse_rad < b) {
-                    progress.best_val_action_rmse_rad = Some(s.action_rmse_rad);
-                    progress.best_step = Some(progress.step);
-                    shadow.save(&best_ckpt)?;
-                }
-                last_scores = Some(s);
-            }
-            if progress.step % c.checkpoint_every_steps == 0 || stop {
-                if progress.step % c.checkpoint_every_steps == 0 {
-                    shadow.save(&checkpoint_dir(&c.out_dir).join(format!("step_{:07}.safetensors", progress.step)))?;
-                }
-                shadow.save(&last_ckpt)?;
-                if valset.is_none() {
-                    shadow.save(&best_ckpt)?;
-                }
-                state::save(&state_path, &mut live, &shadow, &opt, &mut progress)?;
-                metrics.plot()?;
-            }
-            if stop {
-                break;
-            }
-        }
-        Ok(())
-    })?;
-    bar.finish_and_clear();
+    run.steps(&builder, valset.as_ref(), &interrupted)?;
+    run.bar.finish_and_clear();
     if interrupted.load(Ordering::Relaxed) {
-        println!("interrupted at step {}; the state is saved: continue with `playfusion train --resume {}`", progress.step, c.out_dir.display());
+        println!(
+            "interrupted at step {}; the state is saved: continue with `playfusion train --resume {}`",
+            run.progress.step,
+            c.out_dir.display()
+        );
     }
-    let mut sorted = rates.clone();
-    sorted.sort_by(f64::total_cmp);
-    let summary = TrainSummary {
-        policy: c.policy,
-        steps_done: progress.step,
-        steps_total: c.steps,
-        finished: progress.step >= c.steps,
-        parameters,
-        training_windows: set.train.len(),
-        held_out_recordings: set.held_out_recordings.clone(),
-        wall_s: started.elapsed().as_secs_f64(),
-        samples_per_s_median: sorted.get(sorted.len() / 2).copied(),
-        untrained,
-        last: last_scores,
-        best_step: progress.best_step,
-        best_val_action_rmse_rad: progress.best_val_action_rmse_rad,
-        last_checkpoint: last_ckpt,
-        best_checkpoint: best_ckpt.exists().then_some(best_ckpt),
-    };
+    let summary = run.summary(&set, untrained, started.elapsed().as_secs_f64());
     crate::util::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// A training run's state between its named steps: the live and EMA learners, the optimiser, progress,
+/// metrics and the progress bar.
+struct Run<'a> {
+    c: &'a TrainConfig,
+    model: &'a ModelConfig,
+    device: Device,
+    resume: bool,
+    stop_after: Option<i64>,
+    live: Learner,
+    shadow: Learner,
+    ema: Ema,
+    opt: Optimizer,
+    progress: Progress,
+    metrics: MetricsLog,
+    bar: ProgressBar,
+    parameters: i64,
+    rates: Vec<f64>,
+    last_scores: Option<Scores>,
+    state_path: PathBuf,
+    last_ckpt: PathBuf,
+    best_ckpt: PathBuf,
+}
+
+impl<'a> Run<'a> {
+    /// Fresh learners with normalisers fitted to the training recordings, or the saved state (--resume).
+    fn start(o: &'a TrainOptions, model: &'a ModelConfig, set: &PlaySet, state_path: PathBuf) -> Result<Self, anyhow::Error> {
+        let c = &o.config;
+        tch::manual_seed(c.seed as i64 & i64::MAX);
+        let mut live = Learner::new(c.policy, model, c.gcbc_hidden_dim, o.device);
+        let (actions, states) = training_rows(set);
+        live.fit_normalizers(&actions.to_device(o.device), &states.to_device(o.device));
+        let training_instructions = set.training_instructions();
+        let instruction_count = training_instructions.len();
+        live.set_training_instructions(training_instructions);
+        let mut shadow = Learner::new(c.policy, model, c.gcbc_hidden_dim, o.device);
+        let ema = Ema::new(&c.ema, &live, &mut shadow);
+        let mut opt = Optimizer::new(live.vs(), &c.optimizer, c.steps)?;
+        let mut progress = Progress { step: 0, best_val_action_rmse_rad: None, best_step: None, quantisers: Vec::new() };
+        if o.resume {
+            progress = state::load(&state_path, &mut live, &mut shadow, &mut opt)?;
+            if progress.step > c.steps {
+                anyhow::bail!(
+                    "{} is at step {}, past the {} steps asked: pass `--steps` of at least {}",
+                    c.out_dir.display(),
+                    progress.step,
+                    c.steps,
+                    progress.step
+                );
+            }
+            println!("resumed {} at step {} of {}", c.out_dir.display(), progress.step, c.steps);
+        }
+        let parameters: i64 = live.vs().trainable_variables().iter().map(|t| t.numel() as i64).sum();
+        println!(
+            "{:?}: {parameters} parameters; {} training windows from {} recordings, {} held-out windows from {:?}; {} instructions",
+            c.policy,
+            set.train.len(),
+            set.index.episodes.len() - set.held_out_recordings.len(),
+            set.held_out.len(),
+            set.held_out_recordings,
+            instruction_count
+        );
+        let metrics = MetricsLog::open(&c.out_dir, o.resume.then_some(progress.step))?;
+        let bar = ProgressBar::new(c.steps as u64);
+        bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {per_sec} {msg}")?);
+        bar.set_position(progress.step as u64);
+        let dir = checkpoint_dir(&c.out_dir);
+        Ok(Self {
+            c,
+            model,
+            device: o.device,
+            resume: o.resume,
+            stop_after: o.stop_after,
+            live,
+            shadow,
+            ema,
+            opt,
+            progress,
+            metrics,
+            bar,
+            parameters,
+            rates: Vec::new(),
+            last_scores: None,
+            state_path,
+            last_ckpt: dir.join("last.safetensors"),
+            best_ckpt: dir.join("best.safetensors"),
+        })
+    }
+
+    /// A fresh run saves its untrained weights (servable: the baseline any trained checkpoint is compared
+    /// with) and scores them on the held-out windows.
+    fn score_untrained(&mut self, valset: Option<&ValidationSet>) -> Result<Option<Scores>, anyhow::Error> {
+        if self.resume {
+            return Ok(None);
+        }
+        self.shadow.save(&checkpoint_dir(&self.c.out_dir).join(format!("step_{:07}.safetensors", 0)))?;
+        let Some(v) = valset else { return Ok(None) };
+        let s = v.score(&mut self.shadow)?;
+        self.metrics.push(val_row(0, &s))?;
+        println!(
+            "untrained: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed part {:.4})",
+            s.action_loss, s.action_rmse_rad, s.executed_rmse_rad
+        );
+        Ok(Some(s))
+    }
+
+    /// The updates from the step reached to the end (or `stop_after`), batches built on a loader thread.
+    fn steps(&mut self, builder: &BatchBuilder, valset: Option<&ValidationSet>, interrupted: &AtomicBool) -> Result<(), anyhow::Error> {
+        let c = self.c;
+        let end = self.end();
+        let first = self.progress.step;
+        std::thread::scope(|scope| -> Result<(), anyhow::Error> {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<RawBatch>(c.prefetch_batches.max(1));
+            scope.spawn(move || {
+                for step in first..end {
+                    let mut rng = rand::rngs::StdRng::seed_from_u64(step_seed(c.seed, step));
+                    let picked: Vec<_> =
+                        (0..c.batch_size).map(|_| &builder.set.train[rng.random_range(0..builder.set.train.len())]).collect();
+                    if tx.send(builder.build(&picked, c.augmentation.random_shift_px, &mut rng)).is_err() {
+                        return;
+                    }
+                }
+            });
+            let mut window_start = Instant::now();
+            for step in first..end {
+                let raw = rx.recv().context("the batch loader thread stopped")?;
+                self.update(step, raw, first, &mut window_start)?;
+                let stop = self.progress.step == end || interrupted.load(Ordering::Relaxed);
+                if let Some(v) = valset.filter(|_| self.progress.step % c.validation.every_steps == 0 || self.progress.step == c.steps) {
+                    self.validate(v)?;
+                }
+                if self.progress.step % c.checkpoint_every_steps == 0 || stop {
+                    self.save(valset.is_none())?;
+                }
+                if stop {
+                    break;
+                }
+            }
+            Ok(())
+        })
+    }
+
+    fn end(&self) -> i64 {
+        self.stop_after.unwrap_or(self.c.steps).min(self.c.steps)
+    }
+
+    /// One optimiser update (and the EMA's), logged every `log_every_steps`.
+    fn update(&mut self, step: i64, raw: RawBatch, first: i64, window_start: &mut Instant) -> Result<(), anyhow::Error> {
+        let c = self.c;
+        tch::manual_seed(step_seed(c.seed, step) as i64 & i64::MAX);
+        let (obs, actions) = raw.to_tensors(self.model, self.device);
+        let loss = self.live.train_loss(&obs, &actions)?;
+        let lr = self.opt.step(&loss.total);
+        self.ema.update(step);
+        self.progress.step = step + 1;
+        let total = loss.total.double_value(&[]);
+        if !total.is_finite() {
+            anyhow::bail!("loss became {total} at step {}: lower optimizer.learning_rate or check the dataset's normalisation", step + 1);
+        }
+        self.bar.set_position(self.progress.step as u64);
+        if self.progress.step % c.log_every_steps == 0 || self.progress.step == self.end() {
+            let rate = (c.log_every_steps.min(self.progress.step - first) * c.batch_size) as f64 / window_start.elapsed().as_secs_f64();
+            self.rates.push(rate);
+            *window_start = Instant::now();
+            self.bar.set_message(format!("loss {total:.4} {rate:.0} samples/s"));
+            self.metrics.push(train_row(self.progress.step, lr, total, &loss, rate))?;
+        }
+        Ok(())
+    }
+
+    /// Scores the EMA weights on the held-out windows; a new best is saved as best.safetensors.
+    fn validate(&mut self, v: &ValidationSet) -> Result<(), anyhow::Error> {
+        let step = self.progress.step;
+        let s = v.score(&mut self.shadow)?;
+        self.metrics.push(val_row(step, &s))?;
+        let line = format!(
+            "step {step}: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed {:.4})",
+            s.action_loss, s.action_rmse_rad, s.executed_rmse_rad
+        );
+        if self.bar.is_hidden() {
+            println!("{line}")
+        } else {
+            self.bar.println(line)
+        }
+        if self.progress.best_val_action_rmse_rad.is_none_or(|b| s.action_rmse_rad < b) {
+            self.progress.best_val_action_rmse_rad = Some(s.action_rmse_rad);
+            self.progress.best_step = Some(step);
+            self.shadow.save(&self.best_ckpt)?;
+        }
+        self.last_scores = Some(s);
+        Ok(())
+    }
+
+    /// The numbered checkpoint (every `checkpoint_every_steps`), last (and best without validation),
+    /// the training state for --resume, and the metrics plot.
+    fn save(&mut self, best_follows_last: bool) -> Result<(), anyhow::Error> {
+        let step = self.progress.step;
+        if step % self.c.checkpoint_every_steps == 0 {
+            self.shadow.save(&checkpoint_dir(&self.c.out_dir).join(format!("step_{step:07}.safetensors")))?;
+        }
+        self.shadow.save(&self.last_ckpt)?;
+        if best_follows_last {
+            self.shadow.save(&self.best_ckpt)?;
+        }
+        state::save(&self.state_path, &mut self.live, &self.shadow, &self.opt, &mut self.progress)?;
+        self.metrics.plot()?;
+        Ok(())
+    }
+
+    fn summary(self, set: &PlaySet, untrained: Option<Scores>, wall_s: f64) -> TrainSummary {
+        let mut sorted = self.rates.clone();
+        sorted.sort_by(f64::total_cmp);
+        let c = self.c;
+        TrainSummary {
+            policy: c.policy,
+            steps_done: self.progress.step,
+            steps_total: c.steps,
+            finished: self.progress.step >= c.steps,
+            parameters: self.parameters,
+            training_windows: set.train.len(),
+            held_out_recordings: set.held_out_recordings.clone(),
+            wall_s,
+            samples_per_s_median: sorted.get(sorted.len() / 2).copied(),
+            untrained,
+            last: self.last_scores,
+            best_step: self.progress.best_step,
+            best_val_action_rmse_rad: self.progress.best_val_action_rmse_rad,
+            best_checkpoint: self.best_ckpt.exists().then_some(self.best_ckpt),
+            last_checkpoint: self.last_ckpt,
+        }
+    }
 }

@@ -52,21 +52,33 @@ pub fn load(path: &Path, live: &mut Learner, shadow: &mut Learner, opt: &mut Opt
     if meta.get("format").map(String::as_str) != Some(FORMAT) {
         return Err(CheckpointError::NotAPolicy { path: path.into(), found: meta.get("format").cloned(), expected: FORMAT });
     }
-    let progress: Progress = serde_json::from_str(meta.get("progress").ok_or_else(|| bad("progress", "missing".into()))?).map_err(|e| bad("progress", e.to_string()))?;
+    let progress: Progress = serde_json::from_str(meta.get("progress").ok_or_else(|| bad("progress", "missing".into()))?)
+        .map_err(|e| bad("progress", e.to_string()))?;
     for (prefix, model) in [("model", &*live), ("ema", &*shadow)] {
         for (name, var) in model.vs().variables() {
             let key = format!("{prefix}.{name}");
             let src = tensors.get(&key).ok_or_else(|| CheckpointError::MissingTensor { path: path.into(), name: key.clone() })?;
             if src.size() != var.size() {
-                return Err(CheckpointError::Shape { path: path.into(), name: key, file: src.size().iter().map(|&d| d as usize).collect(), dtype: "F32".into(), model: var.size() });
+                return Err(CheckpointError::Shape {
+                    path: path.into(),
+                    name: key,
+                    file: src.size().iter().map(|&d| d as usize).collect(),
+                    dtype: "F32".into(),
+                    model: var.size(),
+                });
             }
             tch::no_grad(|| var.shallow_clone().copy_(src));
         }
     }
-    let moments: BTreeMap<String, tch::Tensor> = tensors.iter().filter_map(|(k, t)| k.strip_prefix("adamw.").map(|n| (n.to_string(), t.shallow_clone()))).collect();
+    let moments: BTreeMap<String, tch::Tensor> =
+        tensors.iter().filter_map(|(k, t)| k.strip_prefix("adamw.").map(|n| (n.to_string(), t.shallow_clone()))).collect();
     opt.restore(&moments, progress.step).map_err(|e| bad("adamw", e))?;
     for (name, q) in live.quantisers() {
-        let (_, steps, initialised) = progress.quantisers.iter().find(|(n, ..)| n == name).ok_or_else(|| bad("progress", format!("no state for quantiser {name}")))?;
+        let (_, steps, initialised) = progress
+            .quantisers
+            .iter()
+            .find(|(n, ..)| n == name)
+            .ok_or_else(|| bad("progress", format!("no state for quantiser {name}")))?;
         let key = format!("vq.{name}.usage");
         let usage = tensors.get(&key).ok_or_else(|| CheckpointError::MissingTensor { path: path.into(), name: key.clone() })?;
         q.restore_training_state(usage, *steps, *initialised).map_err(|e| bad(&key, e))?;

@@ -38,10 +38,7 @@ impl ValidationSet {
         let n = count.min(windows.len());
         let picked: Vec<&Window> = (0..n).map(|i| &windows[i * windows.len() / n]).collect();
         let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-        let batches = picked
-            .chunks(batch_size.max(1))
-            .map(|ws| builder.build(ws, 0, &mut rng).to_tensors(builder.model, device))
-            .collect();
+        let batches = picked.chunks(batch_size.max(1)).map(|ws| builder.build(ws, 0, &mut rng).to_tensors(builder.model, device)).collect();
         Some(Self { batches, windows: n, arm_joints: builder.model.joint_names.len() as i64, action_horizon: builder.model.action_horizon })
     }
 
@@ -59,6 +56,10 @@ impl ValidationSet {
             sq_exec += exec.sum(Kind::Double).double_value(&[]);
             n_exec += exec.numel() as f64;
         }
-        Ok(Scores { action_loss: loss / self.windows as f64, action_rmse_rad: (sq_all / n_all).sqrt(), executed_rmse_rad: (sq_exec / n_exec).sqrt() })
+        Ok(Scores {
+            action_loss: loss / self.windows as f64,
+            action_rmse_rad: (sq_all / n_all).sqrt(),
+            executed_rmse_rad: (sq_exec / n_exec).sqrt(),
+        })
     }
 }

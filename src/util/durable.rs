@@ -78,10 +78,14 @@ mod tests {
         let out = root.path().join("cache");
         std::fs::create_dir_all(&out).unwrap();
         std::fs::write(out.join("old.txt"), "old").unwrap();
-        let failed: Result<(), std::io::Error> = replace_dir(&out, |dir| {
-            std::fs::write(dir.join("new.txt"), "half")?;
-            Err(std::io::Error::other("bag 3 is truncated"))
-        }, |e| e);
+        let failed: Result<(), std::io::Error> = replace_dir(
+            &out,
+            |dir| {
+                std::fs::write(dir.join("new.txt"), "half")?;
+                Err(std::io::Error::other("bag 3 is truncated"))
+            },
+            |e| e,
+        );
         assert!(failed.is_err());
         assert_eq!(std::fs::read_to_string(out.join("old.txt")).unwrap(), "old");
         assert!(!out.join("new.txt").exists());

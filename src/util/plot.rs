@@ -24,7 +24,11 @@ fn register_font() -> Result<(), PlotError> {
             plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok()
         });
     });
-    if found { Ok(()) } else { Err(PlotError::NoFont) }
+    if found {
+        Ok(())
+    } else {
+        Err(PlotError::NoFont)
+    }
 }
 
 /// One line of a panel.
@@ -127,7 +131,8 @@ pub fn draw_heatmap(path: &Path, h: &Heatmap) -> Result<(), PlotError> {
     }
     for (c, label) in h.column_labels.iter().enumerate() {
         let x = left + c as i32 * cell_w;
-        let t = Text::new(label.clone(), (x + 3, top + rows * cell_h + 5), ("sans-serif", 10).into_font().transform(FontTransform::Rotate90));
+        let t =
+            Text::new(label.clone(), (x + 3, top + rows * cell_h + 5), ("sans-serif", 10).into_font().transform(FontTransform::Rotate90));
         root.draw(&t).map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))

@@ -3,6 +3,7 @@
 
 Run: .venv/bin/python tests/golden/make_diffusers_golden.py
 """
+
 import json
 import pathlib
 
@@ -16,8 +17,15 @@ EPS = torch.tensor([[0.3, -1.2, 0.6, 0.1], [-0.5, 0.4, 1.5, -0.9]], dtype=torch.
 
 
 def case(schedule: str, n: int, ks: list[int]) -> dict:
-    common = dict(num_train_timesteps=n, beta_schedule=schedule, beta_start=1e-4, beta_end=0.02,
-                  clip_sample=True, clip_sample_range=1.0, prediction_type="epsilon")
+    common = dict(
+        num_train_timesteps=n,
+        beta_schedule=schedule,
+        beta_start=1e-4,
+        beta_end=0.02,
+        clip_sample=True,
+        clip_sample_range=1.0,
+        prediction_type="epsilon",
+    )
     ddpm = DDPMScheduler(variance_type="fixed_small", **common)
     ddpm.set_timesteps(n)
     ddpm_steps = []
@@ -28,11 +36,14 @@ def case(schedule: str, n: int, ks: list[int]) -> dict:
         prev = ddpm.step(EPS, t, SAMPLE, generator=torch.Generator().manual_seed(seed)).prev_sample
         ddpm_steps.append({"t": t, "noise": noise.flatten().tolist(), "prev_sample": prev.flatten().tolist()})
     out = {
-        "schedule": schedule, "train_steps": n,
-        "betas": ddpm.betas.tolist(), "alphas_cumprod": ddpm.alphas_cumprod.tolist(),
+        "schedule": schedule,
+        "train_steps": n,
+        "betas": ddpm.betas.tolist(),
+        "alphas_cumprod": ddpm.alphas_cumprod.tolist(),
         "ddpm_timesteps": [int(t) for t in ddpm.timesteps],
         "ddpm_variance": [float(ddpm._get_variance(t)) for t in range(n)],
-        "ddpm_steps": ddpm_steps, "ddim": [],
+        "ddpm_steps": ddpm_steps,
+        "ddim": [],
     }
     for k in ks:
         ddim = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **common)
@@ -50,8 +61,13 @@ def main() -> None:
     for schedule in ["squaredcos_cap_v2", "linear"]:
         for n, ks in [(10, [1, 5, 10]), (25, [5, 10]), (50, [10, 16, 50]), (100, [10, 16]), (1000, [10, 100])]:
             cases.append(case(schedule, n, ks))
-    meta = {"diffusers": diffusers.__version__, "torch": torch.__version__,
-            "sample": SAMPLE.flatten().tolist(), "eps": EPS.flatten().tolist(), "shape": list(SAMPLE.shape)}
+    meta = {
+        "diffusers": diffusers.__version__,
+        "torch": torch.__version__,
+        "sample": SAMPLE.flatten().tolist(),
+        "eps": EPS.flatten().tolist(),
+        "shape": list(SAMPLE.shape),
+    }
     OUT.write_text(json.dumps({"meta": meta, "cases": cases}))
     print(f"wrote {OUT} ({len(cases)} cases, diffusers {diffusers.__version__})")
 

@@ -4,13 +4,13 @@ at 100 Hz and 500 Hz with DDIM 10 and at 100 Hz with DDPM 50, and at 100 Hz with
 fresh-frame lookahead (fresh_frame_lookahead_ms 0: planning does not wait for a new frame). Reports the node's own loop statistics:
 command interval p50 / p99 / max, gaps over two periods, inference time, observation-to-command
 latency, CPU use and peak memory."""
+
 import json
 import os
 import pathlib
 import subprocess
 import sys
 import time
-
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 from node_params import ros_params  # noqa: E402
@@ -48,11 +48,35 @@ def main():
         if len(sys.argv) > 1:
             plan = plan[: int(sys.argv[1])]
         for rate, sampler, steps, lookahead in plan:
-            params = ros_params(dict(control_rate_hz=rate, sampler=sampler, inference_steps=steps, continuous_replanning=True, fresh_frame_lookahead_ms=lookahead))
+            params = ros_params(
+                dict(
+                    control_rate_hz=rate,
+                    sampler=sampler,
+                    inference_steps=steps,
+                    continuous_replanning=True,
+                    fresh_frame_lookahead_ms=lookahead,
+                )
+            )
             stats = OUT / f"node_{rate}_{sampler}_{lookahead}.json"
             env = dict(os.environ, RUST_LOG="warn")
-            node = subprocess.Popen([str(EXE), "serve", "--config", str(ROOT / "config/node/franka_fr3.yaml"), "--checkpoint", str(ckpt), "--run-for-s", "25",
-                                     "--stats-json", str(stats), "--ros-args", *params], cwd=ROOT, env=env)
+            node = subprocess.Popen(
+                [
+                    str(EXE),
+                    "serve",
+                    "--config",
+                    str(ROOT / "config/node/franka_fr3.yaml"),
+                    "--checkpoint",
+                    str(ckpt),
+                    "--run-for-s",
+                    "25",
+                    "--stats-json",
+                    str(stats),
+                    "--ros-args",
+                    *params,
+                ],
+                cwd=ROOT,
+                env=env,
+            )
             time.sleep(4)
             runner.robot.say("open the microwave")
             node.wait(timeout=60)
@@ -63,13 +87,19 @@ def main():
         runner.close()
     for rate in [100, 500]:
         p50, p99, mx, gaps = sleep_loop_reference(rate, 20)
-        print(f"reference: plain Python sleep loop at {rate} Hz, idle machine, 20 s: interval p50 {p50:.3f} / p99 {p99:.3f} / max {mx:.2f} ms, {gaps} gaps > 2 periods")
-    print("| rate | sampler | fresh-frame lookahead | chunks | inference ms (median) | obs-to-command ms (median) | interval p50 / p99 / max ms | gaps > 2 periods | CPU (cores) | peak RSS |")
+        print(
+            f"reference: plain Python sleep loop at {rate} Hz, idle machine, 20 s: interval p50 {p50:.3f} / p99 {p99:.3f} / max {mx:.2f} ms, {gaps} gaps > 2 periods"
+        )
+    print(
+        "| rate | sampler | fresh-frame lookahead | chunks | inference ms (median) | obs-to-command ms (median) | interval p50 / p99 / max ms | gaps > 2 periods | CPU (cores) | peak RSS |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for s in rows:
         cores = s["cpu_seconds"] / max(s["streaming_seconds"], 1e-9)
-        print(f"| {s['control_rate_hz']:.0f} Hz | {s['sampler']} | {s['lookahead']} ms | {s['chunks']} | {s['inference_ms_median']:.1f} | {s['obs_to_command_ms_median']:.1f} | "
-              f"{s['interval_ms_p50']:.3f} / {s['interval_ms_p99']:.3f} / {s['interval_ms_max']:.2f} | {s['gaps_over_two_periods']} | {cores:.2f} | {s['peak_rss_mib']:.0f} MiB |")
+        print(
+            f"| {s['control_rate_hz']:.0f} Hz | {s['sampler']} | {s['lookahead']} ms | {s['chunks']} | {s['inference_ms_median']:.1f} | {s['obs_to_command_ms_median']:.1f} | "
+            f"{s['interval_ms_p50']:.3f} / {s['interval_ms_p99']:.3f} / {s['interval_ms_max']:.2f} | {s['gaps_over_two_periods']} | {cores:.2f} | {s['peak_rss_mib']:.0f} MiB |"
+        )
 
 
 if __name__ == "__main__":

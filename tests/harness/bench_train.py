@@ -9,6 +9,7 @@
 
     python tests/harness/bench_train.py [--episodes 12] [--steps 60]
 """
+
 import argparse
 import json
 import os
@@ -56,27 +57,58 @@ def main():
     duration = sum(e["duration_s"] for e in summary)
     # Joint states, arm and gripper commands at the control rate, images at the camera rate.
     messages = round(duration * (3 * synthetic_play.CONTROL_HZ + synthetic_play.CAMERA_HZ))
-    train_cfg = {"model": str(ROOT / "config/model/cpu.yaml"), "dataset": str(tmp / "cache0"), "out_dir": str(tmp / "run"),
-                 "steps": args.steps, "batch_size": args.batch, "log_every_steps": 10, "checkpoint_every_steps": 10**6,
-                 "validation": {"fraction": 0.1, "every_steps": 10**6, "windows": 8}}
+    train_cfg = {
+        "model": str(ROOT / "config/model/cpu.yaml"),
+        "dataset": str(tmp / "cache0"),
+        "out_dir": str(tmp / "run"),
+        "steps": args.steps,
+        "batch_size": args.batch,
+        "log_every_steps": 10,
+        "checkpoint_every_steps": 10**6,
+        "validation": {"fraction": 0.1, "every_steps": 10**6, "windows": 8},
+    }
     (tmp / "train.yaml").write_text(yaml.safe_dump(train_cfg))
     sh(BIN, "train", "--config", tmp / "train.yaml", "--json")
-    rows = [l.split(",") for l in (tmp / "run" / "metrics.csv").read_text().splitlines()]
+    rows = [line.split(",") for line in (tmp / "run" / "metrics.csv").read_text().splitlines()]
     col = rows[0].index("samples_per_s")
     rates = [float(r[col]) for r in rows[1:] if r[col]][1:]
-    bare = json.loads(sh(BIN, "bench", "--model", "config/model/cpu.yaml", "--batch", args.batch, "--train-iters", 10, "--sample-iters", 1, "--json"))
-    ref = json.loads(sh(sys.executable, "tests/harness/reference_bench.py", "--model", "config/model/cpu.yaml", "--only-train", "--train-batch", args.batch, "--iters", 10))
+    bare = json.loads(
+        sh(BIN, "bench", "--model", "config/model/cpu.yaml", "--batch", args.batch, "--train-iters", 10, "--sample-iters", 1, "--json")
+    )
+    ref = json.loads(
+        sh(
+            sys.executable,
+            "tests/harness/reference_bench.py",
+            "--model",
+            "config/model/cpu.yaml",
+            "--only-train",
+            "--train-batch",
+            args.batch,
+            "--iters",
+            10,
+        )
+    )
     out = {
-        "import": {"bags": args.episodes, "bag_mib": bag_bytes / 2**20, "play_s": duration, "median_s": imp, "mib_per_s": bag_bytes / 2**20 / imp,
-                   "messages_per_s": messages / imp, "steps_per_s": steps / imp},
+        "import": {
+            "bags": args.episodes,
+            "bag_mib": bag_bytes / 2**20,
+            "play_s": duration,
+            "median_s": imp,
+            "mib_per_s": bag_bytes / 2**20 / imp,
+            "messages_per_s": messages / imp,
+            "steps_per_s": steps / imp,
+        },
         "trainer_samples_per_s_median": statistics.median(rates),
         "bare_step_samples_per_s": args.batch / (bare["train_step_ms_median"] / 1e3),
         "pytorch_samples_per_s": ref["train"]["train_samples_per_s"],
-        "batch": args.batch, "threads": ref["threads"],
+        "batch": args.batch,
+        "threads": ref["threads"],
     }
     print(json.dumps(out, indent=2))
     i = out["import"]
-    print(f"| import, {args.episodes} bags ({i['bag_mib']:.1f} MiB, {i['play_s']:.0f} s of play) | {i['median_s']:.2f} s: {i['mib_per_s']:.0f} MiB/s, {i['messages_per_s']:.0f} messages/s, {i['steps_per_s']:.0f} steps/s | | |")
+    print(
+        f"| import, {args.episodes} bags ({i['bag_mib']:.1f} MiB, {i['play_s']:.0f} s of play) | {i['median_s']:.2f} s: {i['mib_per_s']:.0f} MiB/s, {i['messages_per_s']:.0f} messages/s, {i['steps_per_s']:.0f} steps/s | | |"
+    )
     t, b, r = out["trainer_samples_per_s_median"], out["bare_step_samples_per_s"], out["pytorch_samples_per_s"]
     print(f"| cpu: `playfusion train`, batch {args.batch} | {t:.0f} samples/s (bare update {b:.0f}) | {r:.0f} samples/s | {t / r:.2f}x |")
 

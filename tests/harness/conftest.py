@@ -3,6 +3,7 @@
 launch_scripts/test.sh builds the binary (cargo build --release) and sources launch_scripts/env.sh
 before pytest runs, so the generated playfusion_msgs classes and the venv's packages are importable.
 """
+
 import os
 import pathlib
 import subprocess
@@ -40,8 +41,7 @@ def run(playfusion_bin):
     def _run(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
         env = dict(os.environ)
         env.pop("LD_LIBRARY_PATH", None)  # the binary finds libtorch through its rpath
-        return subprocess.run([str(playfusion_bin), *args], cwd=ROOT, env=env, capture_output=True,
-                              text=True, timeout=timeout)
+        return subprocess.run([str(playfusion_bin), *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
 
     return _run
 
@@ -63,8 +63,14 @@ def kitchen_policy(run, tmp_path_factory):
     if reuse:
         run_dir = pathlib.Path(reuse)
         cfg = yaml.safe_load((run_dir / "train_config.yaml").read_text())
-        return types.SimpleNamespace(cache=run_dir / cfg["dataset"], run_dir=run_dir, summary=json.loads((run_dir / "summary.json").read_text()), config=cfg,
-                                     trained=run_dir / "checkpoints" / "last.safetensors", untrained=run_dir / "checkpoints" / "step_0000000.safetensors")
+        return types.SimpleNamespace(
+            cache=run_dir / cfg["dataset"],
+            run_dir=run_dir,
+            summary=json.loads((run_dir / "summary.json").read_text()),
+            config=cfg,
+            trained=run_dir / "checkpoints" / "last.safetensors",
+            untrained=run_dir / "checkpoints" / "step_0000000.safetensors",
+        )
     out = tmp_path_factory.mktemp("kitchen_policy")
     proc = run("dataset", "import", "--config", str(BUNDLE / "dataset.yaml"), "--out", str(out / "cache"))
     assert proc.returncode == 0, proc.stderr
@@ -73,7 +79,13 @@ def kitchen_policy(run, tmp_path_factory):
     (out / "train.yaml").write_text(yaml.safe_dump(cfg))
     proc = run("train", "--config", str(out / "train.yaml"), "--json", timeout=1200)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    summary = json.loads(proc.stdout[proc.stdout.index("{"):])
+    summary = json.loads(proc.stdout[proc.stdout.index("{") :])
     ckpt = out / "run" / "checkpoints"
-    return types.SimpleNamespace(cache=out / "cache", run_dir=out / "run", summary=summary, config=cfg,
-                                 trained=ckpt / "last.safetensors", untrained=ckpt / "step_0000000.safetensors")
+    return types.SimpleNamespace(
+        cache=out / "cache",
+        run_dir=out / "run",
+        summary=summary,
+        config=cfg,
+        trained=ckpt / "last.safetensors",
+        untrained=ckpt / "step_0000000.safetensors",
+    )

@@ -15,6 +15,7 @@ node is doing. Writes, under --out:
 
     python tests/harness/demo_closed_loop.py --checkpoint config/policies/kitchen.safetensors [--out runs/demo/closed_loop]
 """
+
 import argparse
 import json
 import os
@@ -25,22 +26,24 @@ import sys
 import threading
 import time
 
+import joint_figure
 import numpy as np
 import rclpy
+from node_topics import NodeTopics
+from observer import Observer, stamp_s
 from playfusion_msgs.msg import ActionChunk
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-import joint_figure
-from node_topics import NodeTopics
-from observer import Observer, stamp_s
-
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HARNESS = ROOT / "tests" / "harness"
 # Held-out phrases (tests/harness/kitchen/language.py HELD_OUT): never in any training annotation.
-DEFAULT_INSTRUCTIONS = [("kettle", "nudge the kettle toward the back"), ("top burner", "fire up the top burner"),
-                        ("slide cabinet", "slide the cupboard door aside")]
+DEFAULT_INSTRUCTIONS = [
+    ("kettle", "nudge the kettle toward the back"),
+    ("top burner", "fire up the top burner"),
+    ("slide cabinet", "slide the cupboard door aside"),
+]
 
 
 class DemoObserver(Observer):
@@ -64,9 +67,11 @@ def live_line(obs, t0_sim, task, done):
     if s is None or obs.sim_s is None:
         return "waiting for the node's status and the sim's clock"
     rate = sum(1 for t, _ in obs.snapshot(obs.commands) if t > time.monotonic() - 1.0)
-    near = f"nearest known \"{s.nearest_instruction}\" ({s.instruction_similarity:.2f})" if s.nearest_instruction else ""
-    return (f"[sim {obs.sim_s - t0_sim:5.1f} s] {s.state_name:<21} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
-            f"commands {rate:3d}/s wall  task '{task}': {'DONE' if done else 'not yet'}  {near}")
+    near = f'nearest known "{s.nearest_instruction}" ({s.instruction_similarity:.2f})' if s.nearest_instruction else ""
+    return (
+        f"[sim {obs.sim_s - t0_sim:5.1f} s] {s.state_name:<21} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
+        f"commands {rate:3d}/s wall  task '{task}': {'DONE' if done else 'not yet'}  {near}"
+    )
 
 
 def plot(path, obs, segments, t0_sim, title):
@@ -82,7 +87,9 @@ def plot(path, obs, segments, t0_sim, title):
         for k, seg in enumerate(segments):
             ax.axvspan(seg["start_s"], seg["end_s"], color=colors[k % 10], alpha=0.1)
         ax.set_ylabel(f"joint {j + 1} (rad)")
-    lines = [f"{s['start_s']:5.1f}-{s['end_s']:5.1f} s  {'done' if s['completed'] else 'NOT done'}  {s['instruction'][:48]}" for s in segments]
+    lines = [
+        f"{s['start_s']:5.1f}-{s['end_s']:5.1f} s  {'done' if s['completed'] else 'NOT done'}  {s['instruction'][:48]}" for s in segments
+    ]
     joint_figure.finish(plt, fig, axes, lines, "sim time (s)", title, path, text_y=0.6)
 
 
@@ -91,19 +98,53 @@ def save_streams(path, obs):
     cmds = [(s, m.data) for s, (_, m) in zip(obs.snapshot(obs.command_sim_s), obs.snapshot(obs.commands)) if s is not None]
     meas = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[:7]) for _, m in obs.snapshot(obs.measured)]
     seams = [c for c in obs.snapshot(obs.chunk_arrivals) if c[0] is not None]
-    np.savez(path, command_t=np.array([t for t, _ in cmds]), command_q=np.array([q for _, q in cmds]),
-             measured_t=np.array([t for t, _ in meas]), measured_q=np.array([q for _, q in meas]),
-             chunk_arrival_t=np.array([c[0] for c in seams]), chunk_t_obs=np.array([c[1] for c in seams]), chunk_frozen_steps=np.array([c[2] for c in seams]))
+    np.savez(
+        path,
+        command_t=np.array([t for t, _ in cmds]),
+        command_q=np.array([q for _, q in cmds]),
+        measured_t=np.array([t for t, _ in meas]),
+        measured_q=np.array([q for _, q in meas]),
+        chunk_arrival_t=np.array([c[0] for c in seams]),
+        chunk_t_obs=np.array([c[1] for c in seams]),
+        chunk_frozen_steps=np.array([c[2] for c in seams]),
+    )
 
 
 def start(args, out, env):
-    sim = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--lockstep", "--real-time-factor", str(args.real_time_factor), "--seed", str(args.seed),
-                            "--image-size", str(args.image_size), "--video", str(out / "rollout.gif"), "--video-size", str(args.video_size),
-                            "--status-json", str(out / "sim.json")], cwd=HARNESS, env=env, stdout=subprocess.DEVNULL, stderr=open(out / "sim.log", "w"))
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "kitchen",
+            "sim",
+            "--lockstep",
+            "--real-time-factor",
+            str(args.real_time_factor),
+            "--seed",
+            str(args.seed),
+            "--image-size",
+            str(args.image_size),
+            "--video",
+            str(out / "rollout.gif"),
+            "--video-size",
+            str(args.video_size),
+            "--status-json",
+            str(out / "sim.json"),
+        ],
+        cwd=HARNESS,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=open(out / "sim.log", "w"),
+    )
     node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
     node_env.pop("LD_LIBRARY_PATH", None)
-    node = subprocess.Popen(["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)], cwd=ROOT, env=node_env,
-                            stdout=subprocess.DEVNULL, stderr=open(out / "node.log", "w"))
+    node = subprocess.Popen(
+        ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)],
+        cwd=ROOT,
+        env=node_env,
+        stdout=subprocess.DEVNULL,
+        stderr=open(out / "node.log", "w"),
+    )
     return sim, node
 
 
@@ -123,7 +164,10 @@ def run_instructions(obs, instructions, timeout_s):
     segments = []
     t0_sim = obs.sim_s
     for task, text in instructions:
-        print(f"  -> instruction (as `ros2 topic pub --once /playfusion/instruction std_msgs/msg/String \"{{data: '{text}'}}\"`), asked task: {task}", flush=True)
+        print(
+            f"  -> instruction (as `ros2 topic pub --once /playfusion/instruction std_msgs/msg/String \"{{data: '{text}'}}\"`), asked task: {task}",
+            flush=True,
+        )
         n_done = len(obs.snapshot(obs.completions))
         obs.say(text)
         start = obs.sim_s
@@ -138,10 +182,19 @@ def run_instructions(obs, instructions, timeout_s):
         verdict = f"COMPLETED in {obs.sim_s - start:.1f} s of sim time" if done else f"not completed within {timeout_s:.0f} s"
         print(f"  <- '{task}' {verdict}" + (f"; also completed {others}" if others else ""), flush=True)
         s = obs.last_status()
-        segments.append({"instruction": text, "task": task, "completed": done, "time_s": round(obs.sim_s - start, 2) if done else None,
-                         "other_tasks": others, "start_s": round(start - t0_sim, 2), "end_s": round(obs.sim_s - t0_sim, 2),
-                         "nearest_training_instruction": s.nearest_instruction if s else None,
-                         "similarity": round(s.instruction_similarity, 3) if s else None})
+        segments.append(
+            {
+                "instruction": text,
+                "task": task,
+                "completed": done,
+                "time_s": round(obs.sim_s - start, 2) if done else None,
+                "other_tasks": others,
+                "start_s": round(start - t0_sim, 2),
+                "end_s": round(obs.sim_s - t0_sim, 2),
+                "nearest_training_instruction": s.nearest_instruction if s else None,
+                "similarity": round(s.instruction_similarity, 3) if s else None,
+            }
+        )
     return segments, t0_sim
 
 
@@ -190,19 +243,33 @@ def main():
         sim_status = json.loads((out / "sim.json").read_text())
         chunks = [c for _, c in obs.snapshot(obs.chunks)]
         inference = [1e3 * stamp_s(c.inference_time) for c in chunks]
-        summary = {"checkpoint": str(args.checkpoint), "seed": args.seed, "instructions": segments,
-                   "completed": sum(s["completed"] for s in segments), "asked": len(segments), "chunks": len(chunks),
-                   "inference_ms_median": float(np.median(inference)) if inference else None,
-                   "sim_real_time_factor": sim_status.get("real_time_factor"), "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"),
-                   "sim_counts": sim_status.get("counts"), "node_exit_code": node_code, "sim_exit_code": sim_code, "wall_s": round(wall, 1)}
-        title = (f"kitchen closed loop ({pathlib.Path(args.checkpoint).name}): {summary['completed']}/{summary['asked']} instructions completed, "
-                 f"{len(chunks)} chunks, inference median {summary['inference_ms_median'] or 0:.0f} ms")
+        summary = {
+            "checkpoint": str(args.checkpoint),
+            "seed": args.seed,
+            "instructions": segments,
+            "completed": sum(s["completed"] for s in segments),
+            "asked": len(segments),
+            "chunks": len(chunks),
+            "inference_ms_median": float(np.median(inference)) if inference else None,
+            "sim_real_time_factor": sim_status.get("real_time_factor"),
+            "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"),
+            "sim_counts": sim_status.get("counts"),
+            "node_exit_code": node_code,
+            "sim_exit_code": sim_code,
+            "wall_s": round(wall, 1),
+        }
+        title = (
+            f"kitchen closed loop ({pathlib.Path(args.checkpoint).name}): {summary['completed']}/{summary['asked']} instructions completed, "
+            f"{len(chunks)} chunks, inference median {summary['inference_ms_median'] or 0:.0f} ms"
+        )
         plot(out / "commanded_vs_measured.png", obs, segments, t0_sim, title)
         save_streams(out / "streams.npz", obs)
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         print(json.dumps({k: v for k, v in summary.items() if k != "instructions"}, indent=1))
-        print(f"demo: {summary['completed']}/{summary['asked']} unseen instructions completed; wrote {out / 'rollout.gif'}, "
-              f"{out / 'commanded_vs_measured.png'}, {out / 'summary.json'}")
+        print(
+            f"demo: {summary['completed']}/{summary['asked']} unseen instructions completed; wrote {out / 'rollout.gif'}, "
+            f"{out / 'commanded_vs_measured.png'}, {out / 'summary.json'}"
+        )
         if node_code != 0 or not chunks:
             raise SystemExit("demo: the node did not plan or did not exit cleanly (see node.log)")
     finally:

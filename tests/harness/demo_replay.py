@@ -10,6 +10,7 @@ recording is replayed in place of the robot on its own clock with its annotated 
 
     python tests/harness/demo_replay.py --checkpoint runs/demo/checkpoints/last.safetensors [--out runs/demo/replay]
 """
+
 import argparse
 import json
 import os
@@ -17,9 +18,8 @@ import pathlib
 import signal
 import time
 
-import numpy as np
-
 import joint_figure
+import numpy as np
 from observer import stamp_s
 from open_loop import chunk_errors, recorded
 from replay_session import ROOT, ReplaySession
@@ -34,9 +34,11 @@ def live_line(obs, t_start, wall0):
     cmds = obs.snapshot(obs.commands)
     rate = sum(1 for t, _ in cmds if t > time.monotonic() - 1.0)
     sim = f"{obs.sim_s - t_start:5.1f}" if obs.sim_s is not None else "  -  "
-    return (f"[bag {sim} s | wall {time.monotonic() - wall0:5.1f} s] {s.state_name:<23} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
-            f"commands {rate:3d}/s  rejected img/joint/instr {s.rejected_images}/{s.rejected_joint_states}/{s.rejected_instructions}  holds {s.watchdog_holds}  "
-            f"\"{s.instruction}\"")
+    return (
+        f"[bag {sim} s | wall {time.monotonic() - wall0:5.1f} s] {s.state_name:<23} chunks {s.chunks_planned:3d}  inference {1e3 * stamp_s(s.last_inference_time):5.1f} ms  "
+        f"commands {rate:3d}/s  rejected img/joint/instr {s.rejected_images}/{s.rejected_joint_states}/{s.rejected_instructions}  holds {s.watchdog_holds}  "
+        f'"{s.instruction}"'
+    )
 
 
 def plot(path, obs, bag, t_rec, q_rec, segments, title):
@@ -74,14 +76,20 @@ def main():
 
     out = pathlib.Path(args.out)
     bag = pathlib.Path(args.bag)
-    segments = sorted((s for s in yaml.safe_load(pathlib.Path(args.annotations).read_text())["segments"] if s["bag"] == bag.name), key=lambda s: s["start"])
+    segments = sorted(
+        (s for s in yaml.safe_load(pathlib.Path(args.annotations).read_text())["segments"] if s["bag"] == bag.name),
+        key=lambda s: s["start"],
+    )
     session = ReplaySession(args.checkpoint, args.node_config, bag, args.domain, out, annotations=args.annotations)
     obs = session.observer
     wall0 = time.monotonic()
     t_rec, q_rec = recorded(bag, "/playfusion/joint_command")
     t_start = t_rec[0]
     try:
-        print(f"demo: serving {args.checkpoint} ({pathlib.Path(args.node_config).name}) on ROS domain {args.domain}; logs in {out}", flush=True)
+        print(
+            f"demo: serving {args.checkpoint} ({pathlib.Path(args.node_config).name}) on ROS domain {args.domain}; logs in {out}",
+            flush=True,
+        )
         session.start_node()
         deadline = time.monotonic() + 60
         while obs.last_status() is None:
@@ -97,7 +105,10 @@ def main():
             for line in lines[shown:]:
                 if line.startswith("instruction "):
                     _, t, text = line.split(" ", 2)
-                    print(f"  -> instruction at {float(t):.1f} s (as `ros2 topic pub /playfusion/instruction std_msgs/msg/String \"{{data: '{text}'}}\"`)", flush=True)
+                    print(
+                        f"  -> instruction at {float(t):.1f} s (as `ros2 topic pub /playfusion/instruction std_msgs/msg/String \"{{data: '{text}'}}\"`)",
+                        flush=True,
+                    )
             shown = len(lines)
             print(live_line(obs, t_start, wall0), flush=True)
         obs.say("stop")
@@ -110,19 +121,29 @@ def main():
         inference = [1e3 * stamp_s(c.inference_time) for c in chunks]
         status = obs.last_status()
         summary = {
-            "checkpoint": str(args.checkpoint), "bag": str(bag), "replay_rate": args.rate, "node_exit_code": code,
-            "chunks": len(chunks), "inference_ms_median": float(np.median(inference)) if inference else None,
+            "checkpoint": str(args.checkpoint),
+            "bag": str(bag),
+            "replay_rate": args.rate,
+            "node_exit_code": code,
+            "chunks": len(chunks),
+            "inference_ms_median": float(np.median(inference)) if inference else None,
             "inference_ms_p95": float(np.percentile(inference, 95)) if inference else None,
             "commands": len(obs.snapshot(obs.commands)),
             "open_loop_rmse_rad_median": float(np.median([e[2] for e in errors])) if errors else None,
             "open_loop_executed_rmse_rad_median": float(np.median([e[3] for e in errors])) if errors else None,
             "instructions_planned": sorted({c.instruction for c in chunks}),
-            "rejected": {"images": status.rejected_images, "joint_states": status.rejected_joint_states, "instructions": status.rejected_instructions},
+            "rejected": {
+                "images": status.rejected_images,
+                "joint_states": status.rejected_joint_states,
+                "instructions": status.rejected_instructions,
+            },
             "watchdog_holds": status.watchdog_holds,
         }
         png = out / "commanded_vs_recorded.png"
-        title = (f"{bag.name} replayed into the node ({pathlib.Path(args.checkpoint).name}): {len(chunks)} chunks, inference median "
-                 f"{summary['inference_ms_median'] or 0:.0f} ms, open-loop RMS median {summary['open_loop_rmse_rad_median'] or float('nan'):.2f} rad")
+        title = (
+            f"{bag.name} replayed into the node ({pathlib.Path(args.checkpoint).name}): {len(chunks)} chunks, inference median "
+            f"{summary['inference_ms_median'] or 0:.0f} ms, open-loop RMS median {summary['open_loop_rmse_rad_median'] or float('nan'):.2f} rad"
+        )
         plot(png, obs, bag, t_rec, q_rec, segments, title)
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         print(json.dumps(summary, indent=1))

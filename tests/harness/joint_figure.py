@@ -5,6 +5,7 @@ eighth with the legend and the instruction segments."""
 def joint_axes():
     """A 4x2 figure for 7 joints; returns (plt, fig, axes)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -18,8 +19,15 @@ def finish(plt, fig, axes, segment_lines, xlabel, title, path, text_y=0.55):
     legend_ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     legend_ax.legend(handles, labels, loc="upper left", fontsize=9)
-    legend_ax.text(0.0, text_y, "instructions (shaded):\n" + "\n".join(segment_lines), va="top", fontsize=8, family="monospace",
-                   transform=legend_ax.transAxes)
+    legend_ax.text(
+        0.0,
+        text_y,
+        "instructions (shaded):\n" + "\n".join(segment_lines),
+        va="top",
+        fontsize=8,
+        family="monospace",
+        transform=legend_ax.transAxes,
+    )
     for ax in axes[-1]:
         ax.set_xlabel(xlabel)
     fig.suptitle(title, fontsize=11)

@@ -7,6 +7,7 @@ H 16, U-Net (64, 128, 256), timestep embedding 64, DDIM 10 over 100 training ste
 `DiffusionModel.generate_actions` (vision once, then the denoising loop), batch 1, after warm-up.
 Prints one JSON object.
 """
+
 import argparse
 import json
 import statistics
@@ -25,8 +26,12 @@ def model(steps: int, scheduler: str) -> DiffusionModel:
             "observation.images.front": PolicyFeature(type=FeatureType.VISUAL, shape=(3, 96, 96)),
         },
         output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(8,))},
-        down_dims=(64, 128, 256), diffusion_step_embed_dim=64, crop_shape=None,
-        noise_scheduler_type=scheduler, num_train_timesteps=100, num_inference_steps=steps,
+        down_dims=(64, 128, 256),
+        diffusion_step_embed_dim=64,
+        crop_shape=None,
+        noise_scheduler_type=scheduler,
+        num_train_timesteps=100,
+        num_inference_steps=steps,
     )
     return DiffusionModel(config).eval()
 
@@ -50,10 +55,16 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    print(json.dumps({
-        "lerobot": __import__("lerobot").__version__, "torch": torch.__version__, "threads": a.threads,
-        "ddim10_chunk_ms_median": chunk_ms(model(10, "DDIM"), a.iters),
-    }))
+    print(
+        json.dumps(
+            {
+                "lerobot": __import__("lerobot").__version__,
+                "torch": torch.__version__,
+                "threads": a.threads,
+                "ddim10_chunk_ms_median": chunk_ms(model(10, "DDIM"), a.iters),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """The node's parameters as the harness sets them: `--ros-args -p NAME:=VALUE` arguments for a nested
 dict of overrides (dotted names, a blend's `mode` first), and the parameters a preset (a ROS 2 params
 file, config/node/*.yaml) gives every node."""
+
 import json
 import pathlib
 

@@ -3,19 +3,19 @@ stream, gripper commands, action chunks, PolicyStatus, /diagnostics and trajecto
 instructions as `ros2 topic pub` would. Each message is kept with its arrival time (monotonic wall seconds) and, when the system runs on
 simulated time, the latest `/clock` at arrival (sim seconds; None before the first /clock).
 Used by the stand-in robot (robot.py), the replay tests and the demo."""
+
 import threading
 import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from node_topics import NodeTopics
 from playfusion_msgs.msg import ActionChunk, PolicyStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
-
-from node_topics import NodeTopics
 
 
 def stamp_s(t):
@@ -45,7 +45,7 @@ class Observer(Node):
         self.commands, self.chunks, self.statuses, self.diagnostics, self.trajectories, self.gripper = [], [], [], [], [], []
         self.command_sim_s = []  # the sim time at each command's arrival, parallel to `commands`
         self.sim_s = None
-        rec = lambda store: (lambda m: self._record(store, m))
+        rec = lambda store: lambda m: self._record(store, m)
         self.create_subscription(Clock, t.clock, self._on_clock, 100)
         self.create_subscription(Float64MultiArray, t.joint_command, self._command, 100)
         self.create_subscription(ActionChunk, t.action_chunk, rec(self.chunks), 10)

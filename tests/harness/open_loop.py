@@ -2,6 +2,7 @@
 action k meant for t_obs + k * dt) is compared with what the recording commanded at those times (the
 bag's joint-command topic, the dataset's action labels), interpolated in time. The replay runs on the
 recording's own clock (`replay.py --clock`, node with use_sim_time), so chunk stamps are bag times."""
+
 import pathlib
 
 import numpy as np
@@ -39,5 +40,5 @@ def chunk_errors(chunks, t_rec, q_rec):
         if np.isnan(want).any():
             continue
         err = actions - want
-        out.append((t_obs, c.instruction, float(np.sqrt(np.mean(err ** 2))), float(np.sqrt(np.mean(err[: c.action_horizon] ** 2)))))
+        out.append((t_obs, c.instruction, float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(err[: c.action_horizon] ** 2)))))
     return out

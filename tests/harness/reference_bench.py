@@ -7,6 +7,7 @@
   and DDPM 50, with the same shapes and op sequence as the Rust model (weights random: timing only);
 - train: one training update of that network (L_PlayFusion, backward, clipping, AdamW) at batch 32.
 """
+
 import argparse
 import json
 import math
@@ -67,14 +68,14 @@ class Unet(nn.Module):
         self.down = nn.ModuleList()
         for i, (a, b) in enumerate(pairs):
             last = i == len(pairs) - 1
-            self.down.append(nn.ModuleList([ResBlock(a, b, cond, k, g), ResBlock(b, b, cond, k, g),
-                                            nn.Identity() if last else nn.Conv1d(b, b, 3, 2, 1)]))
+            self.down.append(
+                nn.ModuleList([ResBlock(a, b, cond, k, g), ResBlock(b, b, cond, k, g), nn.Identity() if last else nn.Conv1d(b, b, 3, 2, 1)])
+            )
         mid = u["down_dims"][-1]
         self.mid = nn.ModuleList([ResBlock(mid, mid, cond, k, g) for _ in range(2)])
         self.up = nn.ModuleList()
         for a, b in reversed(pairs[1:]):
-            self.up.append(nn.ModuleList([ResBlock(2 * b, a, cond, k, g), ResBlock(a, a, cond, k, g),
-                                          nn.ConvTranspose1d(a, a, 4, 2, 1)]))
+            self.up.append(nn.ModuleList([ResBlock(2 * b, a, cond, k, g), ResBlock(a, a, cond, k, g), nn.ConvTranspose1d(a, a, 4, 2, 1)]))
         s = u["down_dims"][0]
         self.final = nn.Sequential(Conv1dBlock(s, s, k, g), nn.Conv1d(s, cfg["action_dim"], 1))
         self.q = round(mid * u["quantised_fraction"])
@@ -99,7 +100,7 @@ class Unet(nn.Module):
         e = self.codebook[idx]
         self.vq_loss = ((e - z.detach()) ** 2).mean() + ((z - e.detach()) ** 2).mean()
         zq = (z + (e - z).detach()).view(b, t, self.q).permute(0, 2, 1)
-        x = torch.cat([zq, x[:, self.q:]], 1)
+        x = torch.cat([zq, x[:, self.q :]], 1)
         for r1, r2, us in self.up:
             x = us(r2(r1(torch.cat([x, skips.pop()], 1), c), c))
         return self.final(x).transpose(1, 2)
@@ -111,8 +112,14 @@ class Vision(nn.Module):
         c, g = v["base_channels"], v["group_norm_groups"]
         layers, cin = [nn.Conv2d(3, c, 3, 2, 1, bias=False), nn.GroupNorm(g, c), nn.ReLU()], c
         for cout in [c, 2 * c, 4 * c]:
-            layers += [nn.Conv2d(cin, cout, 3, 2, 1, bias=False), nn.GroupNorm(g, cout), nn.ReLU(),
-                       nn.Conv2d(cout, cout, 3, 1, 1, bias=False), nn.GroupNorm(g, cout), nn.ReLU()]
+            layers += [
+                nn.Conv2d(cin, cout, 3, 2, 1, bias=False),
+                nn.GroupNorm(g, cout),
+                nn.ReLU(),
+                nn.Conv2d(cout, cout, 3, 1, 1, bias=False),
+                nn.GroupNorm(g, cout),
+                nn.ReLU(),
+            ]
             cin = cout
         self.net, self.head = nn.Sequential(*layers), nn.Linear(cin, v["feature_dim"])
 
@@ -128,7 +135,10 @@ def policy_bench(cfg, iters):
     mlp = nn.Sequential(nn.Linear(lang["embedding_dim"], lang["hidden_dim"]), nn.Mish(), nn.Linear(lang["hidden_dim"], lang["goal_dim"]))
     lcode = torch.randn(lang["vq"]["codebook_size"], lang["goal_dim"])
     n = cfg["diffusion"]["train_steps"]
-    betas = [min(1 - math.cos(((i + 1) / n + 0.008) / 1.008 * math.pi / 2) ** 2 / math.cos((i / n + 0.008) / 1.008 * math.pi / 2) ** 2, 0.999) for i in range(n)]
+    betas = [
+        min(1 - math.cos(((i + 1) / n + 0.008) / 1.008 * math.pi / 2) ** 2 / math.cos((i / n + 0.008) / 1.008 * math.pi / 2) ** 2, 0.999)
+        for i in range(n)
+    ]
     abar = torch.cumprod(1 - torch.tensor(betas), 0)
     cam = cams[0]
     img = torch.rand(1, to, 3, cam["height"], cam["width"])
@@ -156,8 +166,10 @@ def policy_bench(cfg, iters):
                     x = x + ((1 - a_p) / (1 - a_t) * beta).sqrt() * torch.randn_like(x)
         return x
 
-    return {"ddim10_chunk_ms_median": median_ms(lambda: sample("ddim"), iters),
-            "ddpm50_chunk_ms_median": median_ms(lambda: sample("ddpm"), max(3, iters // 3))}
+    return {
+        "ddim10_chunk_ms_median": median_ms(lambda: sample("ddim"), iters),
+        "ddpm50_chunk_ms_median": median_ms(lambda: sample("ddpm"), max(3, iters // 3)),
+    }
 
 
 def train_bench(cfg, batch, iters):

@@ -16,6 +16,7 @@ Recorded header stamps are kept, with `/clock` from the recording for a node wit
 
 Each instruction sent is printed on stdout as `instruction <bag time s> <text>`.
 """
+
 import argparse
 import math
 import pathlib
@@ -25,13 +26,12 @@ import time
 import numpy as np
 import rclpy
 import yaml
+from node_topics import NodeTopics
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CompressedImage, Image, JointState
 from std_msgs.msg import String
-
-from node_topics import NodeTopics
 
 TYPES = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CompressedImage": CompressedImage, "sensor_msgs/msg/JointState": JointState}
 
@@ -43,7 +43,11 @@ def _to_rclpy(raw, cls):
     msg.header.frame_id = raw.header.frame_id
     if cls is JointState:
         msg.name = list(raw.name)
-        msg.position, msg.velocity, msg.effort = [float(x) for x in raw.position], [float(x) for x in raw.velocity], [float(x) for x in raw.effort]
+        msg.position, msg.velocity, msg.effort = (
+            [float(x) for x in raw.position],
+            [float(x) for x in raw.velocity],
+            [float(x) for x in raw.effort],
+        )
     elif cls is Image:
         msg.height, msg.width, msg.encoding, msg.is_bigendian, msg.step = raw.height, raw.width, raw.encoding, raw.is_bigendian, raw.step
         msg.data = bytes(raw.data)
@@ -100,7 +104,13 @@ def main(argv=None):
     ap.add_argument("--freeze-joints", type=float, nargs=2, metavar=("START_S", "DURATION_S"), help="send no joint states in this window")
     ap.add_argument("--delay-joints-ms", type=float, default=0.0, help="send joint states this much late")
     ap.add_argument("--corrupt", type=float, default=0.0, help="fraction of messages corrupted (bad image size, NaN joint)")
-    ap.add_argument("--restart", type=float, nargs=2, metavar=("START_S", "DURATION_S"), help="destroy the publisher here, send nothing for DURATION_S, then create it anew")
+    ap.add_argument(
+        "--restart",
+        type=float,
+        nargs=2,
+        metavar=("START_S", "DURATION_S"),
+        help="destroy the publisher here, send nothing for DURATION_S, then create it anew",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     start_ns, messages = load(args.bag)
@@ -153,7 +163,14 @@ def main(argv=None):
                         bad = JointState(header=msg.header, name=list(msg.name), position=[math.nan] * len(msg.position))
                         pubs[topic].publish(bad)
                     elif isinstance(msg, Image):
-                        bad = Image(header=msg.header, height=msg.height, width=msg.width, encoding=msg.encoding, step=msg.step, data=bytes(msg.data)[: len(msg.data) // 2])
+                        bad = Image(
+                            header=msg.header,
+                            height=msg.height,
+                            width=msg.width,
+                            encoding=msg.encoding,
+                            step=msg.step,
+                            data=bytes(msg.data)[: len(msg.data) // 2],
+                        )
                         pubs[topic].publish(bad)
                     continue
                 pubs[topic].publish(msg)

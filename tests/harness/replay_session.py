@@ -2,6 +2,7 @@
 script (`launch_scripts/serve.sh CHECKPOINT NODE_CONFIG`), `replay.py` publishing a bag, and an
 Observer in this process recording what the node publishes. All three are separate DDS participants
 on a ROS domain of their own. Used by test_replay.py and the demo (demo_replay.py)."""
+
 import os
 import pathlib
 import signal
@@ -51,7 +52,14 @@ class ReplaySession:
         """replay.py on the bag (with its annotations) and extra arguments, e.g. "--clock", "--drop-images", "0.2"."""
         self.replays += 1
         self.replay_log = open(self.log_dir / f"replay_{self.replays}.log", "w+")
-        cmd = [sys.executable, str(HARNESS / "replay.py"), "--bag", str(self.bag), *(["--annotations", str(self.annotations)] if self.annotations else []), *args]
+        cmd = [
+            sys.executable,
+            str(HARNESS / "replay.py"),
+            "--bag",
+            str(self.bag),
+            *(["--annotations", str(self.annotations)] if self.annotations else []),
+            *args,
+        ]
         self.replay = subprocess.Popen(cmd, env=self.env, stdout=self.replay_log, stderr=subprocess.STDOUT, text=True)
         return self.replay
 

@@ -3,13 +3,13 @@ like a Franka does (FR3 names, fingers, an extra joint, shuffled order) and reco
 policy node publishes. Its arm goes where it is commanded (the joint states report the latest
 command; `follow = False` freezes it, `offset` adds a bias to what it reports, as a blocked arm or a
 spoofed joint state would). Used by the node tests; every message crosses real DDS between processes."""
+
 import time
 
 import numpy as np
+from observer import Observer, Spinner
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image, JointState
-
-from observer import Observer, Spinner
 
 HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 ARM = [f"fr3_joint{i}" for i in range(1, 8)]
@@ -21,6 +21,7 @@ class FakeRobot(Observer):
         self.sim_start, self.wall_start = sim_time_start, time.monotonic()
         if sim_time_start is not None:
             from rosgraph_msgs.msg import Clock
+
             self.clock_pub = self.create_publisher(Clock, self.topics.clock, 10)
             self.create_timer(0.01, lambda: self.clock_pub.publish(Clock(clock=self.stamp())))
         self.publish_joints = True
@@ -41,6 +42,7 @@ class FakeRobot(Observer):
         if self.sim_start is None:
             return self.get_clock().now().to_msg()
         from builtin_interfaces.msg import Time
+
         t = self.sim_start + (time.monotonic() - self.wall_start)
         return Time(sec=int(t), nanosec=int((t % 1) * 1e9))
 

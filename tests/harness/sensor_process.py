@@ -1,5 +1,6 @@
 """The stand-in robot's camera and joint-state publishers in a process of their own, so a test can kill
 it (SIGKILL: no goodbye on DDS) and start it again, as a crashed driver or a restarted replay would."""
+
 import signal
 import threading
 

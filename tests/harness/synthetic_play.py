@@ -9,6 +9,7 @@ config are written beside them.
 
     python tests/harness/synthetic_play.py --episodes 8 --out DIR [--image-size 16] [--seed 0]
 """
+
 import argparse
 import pathlib
 
@@ -35,7 +36,9 @@ def _msg(type_name, **kw):
 
 
 def _header(t_ns):
-    return _msg("std_msgs/msg/Header", stamp=_msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="camera")
+    return _msg(
+        "std_msgs/msg/Header", stamp=_msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="camera"
+    )
 
 
 def _min_jerk(a, b, n):
@@ -78,7 +81,7 @@ def render(q, size):
     cx = int(np.clip((q[0] + 1.2) / 2.4 * (size - 1), 0, size - 1))
     cy = int(np.clip((q[1] + 1.2) / 1.6 * (size - 1), 0, size - 1))
     r = max(1, size // 8)
-    img[max(0, cy - r):cy + r + 1, max(0, cx - r):cx + r + 1] = (230, int(q[7] / 0.08 * 255), 60)
+    img[max(0, cy - r) : cy + r + 1, max(0, cx - r) : cx + r + 1] = (230, int(q[7] / 0.08 * 255), 60)
     return img
 
 
@@ -94,14 +97,35 @@ def write_episode(path, commands, size, t0_ns):
         for k, c in enumerate(commands):
             t = t0_ns + k * (10**9 // CONTROL_HZ)
             state = state + alpha * (c - state)
-            m = _msg("sensor_msgs/msg/JointState", header=_header(t), name=ARM + FINGERS, position=np.append(state[:7], [state[7] / 2] * 2),
-                     velocity=np.zeros(0), effort=np.zeros(0))
+            m = _msg(
+                "sensor_msgs/msg/JointState",
+                header=_header(t),
+                name=ARM + FINGERS,
+                position=np.append(state[:7], [state[7] / 2] * 2),
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
             w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
-            w.write(cmd, t, TS.serialize_cdr(_msg("std_msgs/msg/Float64MultiArray", layout=layout, data=c[:7].astype(np.float64)), "std_msgs/msg/Float64MultiArray"))
+            w.write(
+                cmd,
+                t,
+                TS.serialize_cdr(
+                    _msg("std_msgs/msg/Float64MultiArray", layout=layout, data=c[:7].astype(np.float64)), "std_msgs/msg/Float64MultiArray"
+                ),
+            )
             w.write(grip, t, TS.serialize_cdr(_msg("std_msgs/msg/Float64", data=float(c[7])), "std_msgs/msg/Float64"))
             if k % (CONTROL_HZ // CAMERA_HZ) == 0:
                 px = render(state, size)
-                m = _msg("sensor_msgs/msg/Image", header=_header(t), height=size, width=size, encoding="rgb8", is_bigendian=0, step=size * 3, data=px.ravel())
+                m = _msg(
+                    "sensor_msgs/msg/Image",
+                    header=_header(t),
+                    height=size,
+                    width=size,
+                    encoding="rgb8",
+                    is_bigendian=0,
+                    step=size * 3,
+                    data=px.ravel(),
+                )
                 w.write(cam, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
 
 
@@ -118,13 +142,20 @@ def generate(out, episodes, image_size=16, seed=0):
         bags.append(name)
         for start, end, task in tasks:
             phrases = TASKS[task][2]
-            segments.append({"bag": name, "start": round(start, 3), "end": round(end, 3), "instruction": phrases[rng.integers(len(phrases))]})
+            segments.append(
+                {"bag": name, "start": round(start, 3), "end": round(end, 3), "instruction": phrases[rng.integers(len(phrases))]}
+            )
     (out / "annotations.yaml").write_text(yaml.safe_dump({"segments": segments}, sort_keys=False))
     config = {
-        "bags": bags, "annotations": "annotations.yaml",
+        "bags": bags,
+        "annotations": "annotations.yaml",
         "cameras": {"front": {"topic": "/camera/image_raw", "height": image_size, "width": image_size}},
-        "joint_states_topic": "/joint_states", "command_topic": "/playfusion/joint_command",
-        "gripper_command_topic": "/playfusion/gripper_command", "arm_joint_names": ARM, "gripper_joint_names": FINGERS, "dt_s": 0.1,
+        "joint_states_topic": "/joint_states",
+        "command_topic": "/playfusion/joint_command",
+        "gripper_command_topic": "/playfusion/gripper_command",
+        "arm_joint_names": ARM,
+        "gripper_joint_names": FINGERS,
+        "dt_s": 0.1,
     }
     path = out / "dataset.yaml"
     path.write_text(yaml.safe_dump(config, sort_keys=False))

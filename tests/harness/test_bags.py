@@ -1,6 +1,7 @@
 """rosbag2 reading: bags written by the Python `rosbags` library (MCAP and sqlite3; raw and compressed
 images, joint states, commands) are read by `playfusion dataset inspect` with the right topics, types,
 counts, rates, spans and contents; a truncated or foreign file is refused with a message naming it."""
+
 import io
 import json
 
@@ -34,16 +35,33 @@ def write_bag(path, plugin):
         for k in range(150):
             t = T0 + k * 20_000_000
             q = np.array([0.01 * k] + [0.0] * 6 + [0.02, 0.02], dtype=np.float64)
-            m = msg("sensor_msgs/msg/JointState", header=header(t), name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], position=q,
-                    velocity=np.zeros(0), effort=np.zeros(0))
+            m = msg(
+                "sensor_msgs/msg/JointState",
+                header=header(t),
+                name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"],
+                position=q,
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
             w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
             if k % 5 == 0:
                 pixels = np.full((24, 32, 3), k, dtype=np.uint8)
-                m = msg("sensor_msgs/msg/Image", header=header(t), height=24, width=32, encoding="rgb8", is_bigendian=0, step=96, data=pixels.ravel())
+                m = msg(
+                    "sensor_msgs/msg/Image",
+                    header=header(t),
+                    height=24,
+                    width=32,
+                    encoding="rgb8",
+                    is_bigendian=0,
+                    step=96,
+                    data=pixels.ravel(),
+                )
                 w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
                 buf = io.BytesIO()
                 PILImage.fromarray(pixels).save(buf, format="PNG")
-                m = msg("sensor_msgs/msg/CompressedImage", header=header(t), format="png", data=np.frombuffer(buf.getvalue(), dtype=np.uint8))
+                m = msg(
+                    "sensor_msgs/msg/CompressedImage", header=header(t), format="png", data=np.frombuffer(buf.getvalue(), dtype=np.uint8)
+                )
                 w.write(png, t, TS.serialize_cdr(m, "sensor_msgs/msg/CompressedImage"))
                 m = msg("std_msgs/msg/Float64MultiArray", layout=layout, data=np.arange(7, dtype=np.float64))
                 w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))
@@ -95,8 +113,10 @@ def test_annotations_are_checked_against_the_bags(run, tmp_path):
     bag = tmp_path / "play_0"
     write_bag(bag, StoragePlugin.MCAP)
     good = tmp_path / "annotations.yaml"
-    good.write_text("segments:\n  - {bag: play_0, start: 0.0, end: 1.5, instruction: open the microwave}\n"
-                    "  - {bag: play_0, start: 1.0, end: 2.9, instruction: open the microwave and then switch on the light}\n")
+    good.write_text(
+        "segments:\n  - {bag: play_0, start: 0.0, end: 1.5, instruction: open the microwave}\n"
+        "  - {bag: play_0, start: 1.0, end: 2.9, instruction: open the microwave and then switch on the light}\n"
+    )
     proc = run("dataset", "inspect", str(bag), "--annotations", str(good))
     assert proc.returncode == 0, proc.stderr
     assert "2 segments, 2 distinct instructions" in proc.stderr
@@ -112,13 +132,20 @@ def test_annotations_are_checked_against_the_bags(run, tmp_path):
 
 def dataset_config(tmp_path, bag_name="play_0", **overrides):
     cfg = {
-        "bags": [bag_name], "annotations": "annotations.yaml",
+        "bags": [bag_name],
+        "annotations": "annotations.yaml",
         "cameras": {"front": {"topic": "/camera/image_raw", "height": 12, "width": 16}},
-        "joint_states_topic": "/joint_states", "command_topic": "/playfusion/joint_command", "gripper_command_topic": None,
-        "arm_joint_names": ARM, "gripper_joint_names": ["fr3_finger_joint1", "fr3_finger_joint2"], "dt_s": 0.1,
+        "joint_states_topic": "/joint_states",
+        "command_topic": "/playfusion/joint_command",
+        "gripper_command_topic": None,
+        "arm_joint_names": ARM,
+        "gripper_joint_names": ["fr3_finger_joint1", "fr3_finger_joint2"],
+        "dt_s": 0.1,
     }
     cfg.update(overrides)
-    (tmp_path / "annotations.yaml").write_text(f"segments:\n  - {{bag: {bag_name}, start: 0.5, end: 1.5, instruction: open the microwave}}\n")
+    (tmp_path / "annotations.yaml").write_text(
+        f"segments:\n  - {{bag: {bag_name}, start: 0.5, end: 1.5, instruction: open the microwave}}\n"
+    )
     path = tmp_path / "dataset.yaml"
     path.write_text(json.dumps(cfg))  # JSON is YAML
     return path
@@ -157,7 +184,9 @@ def test_import_refuses_bad_inputs_with_bag_topic_and_time(run, tmp_path):
     assert proc.returncode != 0 and "bag play_0: topic /camera/missing is missing" in proc.stderr
     cfg = dataset_config(tmp_path, arm_joint_names=ARM[:6] + ["panda_joint7"])
     proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
-    assert proc.returncode != 0 and "bag play_0 topic /joint_states at 0.000 s" in proc.stderr and "lacks joint 'panda_joint7'" in proc.stderr
+    assert (
+        proc.returncode != 0 and "bag play_0 topic /joint_states at 0.000 s" in proc.stderr and "lacks joint 'panda_joint7'" in proc.stderr
+    )
     cfg = dataset_config(tmp_path, cameras={"front": {"topic": "/camera/image_raw/compressed", "height": 12, "width": 16}})
     proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
     assert proc.returncode == 0, "compressed PNG frames decode: " + proc.stderr
@@ -171,13 +200,29 @@ def test_import_refuses_bad_inputs_with_bag_topic_and_time(run, tmp_path):
         img = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
         for k, (h, wd) in enumerate([(24, 32), (24, 32), (48, 64)]):
             t = T0 + k * 100_000_000
-            m = msg("sensor_msgs/msg/Image", header=header(t), height=h, width=wd, encoding="rgb8", is_bigendian=0, step=wd * 3, data=np.zeros(h * wd * 3, dtype=np.uint8))
+            m = msg(
+                "sensor_msgs/msg/Image",
+                header=header(t),
+                height=h,
+                width=wd,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=wd * 3,
+                data=np.zeros(h * wd * 3, dtype=np.uint8),
+            )
             w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
         js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
         cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
         for k in range(3):
             t = T0 + k * 100_000_000
-            m = msg("sensor_msgs/msg/JointState", header=header(t), name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], position=np.zeros(9), velocity=np.zeros(0), effort=np.zeros(0))
+            m = msg(
+                "sensor_msgs/msg/JointState",
+                header=header(t),
+                name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"],
+                position=np.zeros(9),
+                velocity=np.zeros(0),
+                effort=np.zeros(0),
+            )
             w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
             m = msg("std_msgs/msg/Float64MultiArray", layout=msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0), data=np.zeros(7))
             w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))

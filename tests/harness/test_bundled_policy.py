@@ -3,6 +3,7 @@ closed loop with the simulator as the robot, its most reliable task (named in co
 from the evaluation that chose the checkpoint) completes from held-out instructions in at least 2 of 3
 seeded episodes. A change to the sampler, the normaliser, the checkpoint format, the scheduler or the
 node that silently breaks a trained policy fails here."""
+
 import json
 import os
 import pathlib
@@ -31,15 +32,43 @@ def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path)
     card = json.loads(CARD.read_text())
     task = card["guard_task"]
     env = dict(os.environ, ROS_DOMAIN_ID=str(60 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--instructions", str(ROOT / card["data"]["eval_instructions"]),
-                           "--tasks", task, "--episodes", "3", "--seed", "5000", "--timeout-s", str(card.get("guard_timeout_s", 30)), "--image-size", "32",
-                           "--out", str(tmp_path / "eval")], cwd=HARNESS, env=env, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "kitchen",
+            "eval",
+            "--checkpoint",
+            str(POLICY),
+            "--instructions",
+            str(ROOT / card["data"]["eval_instructions"]),
+            "--tasks",
+            task,
+            "--episodes",
+            "3",
+            "--seed",
+            "5000",
+            "--timeout-s",
+            str(card.get("guard_timeout_s", 30)),
+            "--image-size",
+            "32",
+            "--out",
+            str(tmp_path / "eval"),
+        ],
+        cwd=HARNESS,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
     done = [e["completed"] for e in r["episodes"]]
     if r["summary"]["successes"] < 2:
-        pytest.fail(f"the bundled policy completed '{task}' in {r['summary']['successes']}/3 episodes (completed: {done}); "
-                    f"it did so in {card['evaluation']['single']['per_task'][task]} when it was bundled")
+        pytest.fail(
+            f"the bundled policy completed '{task}' in {r['summary']['successes']}/3 episodes (completed: {done}); "
+            f"it did so in {card['evaluation']['single']['per_task'][task]} when it was bundled"
+        )
     for e in r["episodes"]:
         assert e["sim_counts"]["rejected_out_of_limits"] == 0 and e["sim_counts"]["rejected_not_finite"] == 0
         # The robot's own audit: velocity, acceleration and jerk of the targets it applied, per sim tick.
@@ -63,10 +92,37 @@ def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp
         instructions = tmp_path / f"sequence_{i}.yaml"
         instructions.write_text(yaml.safe_dump({"sequence": [items[i % len(items)]]}))
         out = tmp_path / f"eval_{i}"
-        proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--completion-detector", str(DETECTOR),
-                               "--instructions", str(instructions), "--mode", "sequence", "--episodes", "1", "--seed", str(6000 + i),
-                               "--timeout-s", "60", "--image-size", "32", "--out", str(out)],
-                              cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "kitchen",
+                "eval",
+                "--checkpoint",
+                str(POLICY),
+                "--completion-detector",
+                str(DETECTOR),
+                "--instructions",
+                str(instructions),
+                "--mode",
+                "sequence",
+                "--episodes",
+                "1",
+                "--seed",
+                str(6000 + i),
+                "--timeout-s",
+                "60",
+                "--image-size",
+                "32",
+                "--out",
+                str(out),
+            ],
+            cwd=HARNESS,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         e = json.loads((out / "results.json").read_text())["episodes"][0]
         assert e["steps"] == 2, e
@@ -82,7 +138,9 @@ def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp
         tried.append(episode(i))
         if stepped_in_order(tried[-1]):
             return
-    pytest.fail(f"no sequence completed in order with the step switch after the first task: {[(e['tasks'], e['completions_s'], e['step_switches']) for e in tried]}")
+    pytest.fail(
+        f"no sequence completed in order with the step switch after the first task: {[(e['tasks'], e['completions_s'], e['step_switches']) for e in tried]}"
+    )
 
 
 def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
@@ -91,10 +149,32 @@ def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
 
     card = json.loads(CARD.read_text())
     env = dict(os.environ, ROS_DOMAIN_ID=str(80 + os.getpid() % 15))
-    text = {"kettle": "nudge the kettle toward the back", "top burner": "fire up the top burner", "slide cabinet": "slide the cupboard door aside"}
+    text = {
+        "kettle": "nudge the kettle toward the back",
+        "top burner": "fire up the top burner",
+        "slide cabinet": "slide the cupboard door aside",
+    }
     task = card["guard_task"]
-    proc = subprocess.run([sys.executable, str(HARNESS / "demo_closed_loop.py"), "--checkpoint", str(POLICY), "--out", str(tmp_path), "--timeout-s", "20",
-                           "--instruction", task, text.get(task, "nudge the kettle toward the back")], cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(HARNESS / "demo_closed_loop.py"),
+            "--checkpoint",
+            str(POLICY),
+            "--out",
+            str(tmp_path),
+            "--timeout-s",
+            "20",
+            "--instruction",
+            task,
+            text.get(task, "nudge the kettle toward the back"),
+        ],
+        cwd=HARNESS,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "[sim " in proc.stdout, "the live line is printed"
     summary = json.loads((tmp_path / "summary.json").read_text())

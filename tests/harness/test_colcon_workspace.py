@@ -3,6 +3,7 @@ the node (ament_cargo, colcon-ros-cargo), and a shell that sources ws/install/se
 way ROS 2 tools do: the ament index lists the packages, `ros2 run playfusion playfusion` resolves to
 <prefix>/lib/playfusion/playfusion (ros2cli's rule; ros2cli itself has no PyPI wheel), that executable
 runs, and the messages import from the installed workspace rather than from the bootstrap's msg_build."""
+
 import json
 import os
 import subprocess
@@ -24,7 +25,9 @@ PY
 def test_colcon_builds_and_installs_the_node_and_its_messages(root):
     env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH", "COLCON_PREFIX_PATH")}
     env["PATH"] = f"{root / '.venv' / 'bin'}:{env['PATH']}"
-    build = subprocess.run(["bash", "launch_scripts/colcon_build.sh"], cwd=root, env=dict(os.environ), capture_output=True, text=True, timeout=1200)
+    build = subprocess.run(
+        ["bash", "launch_scripts/colcon_build.sh"], cwd=root, env=dict(os.environ), capture_output=True, text=True, timeout=1200
+    )
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     assert "2 packages finished" in build.stdout, build.stdout[-2000:]
     found = subprocess.run(["bash", "-c", SCRIPT], cwd=root, env=env, capture_output=True, text=True, timeout=120)

@@ -1,4 +1,5 @@
 """The demo end to end through the CLI, and its checkpoint read by Python's safetensors and torch."""
+
 import json
 import struct
 
@@ -63,8 +64,14 @@ def test_inspect_checkpoint_and_refusal_of_a_corrupt_file(run, demo, tmp_path):
 
 def test_embed_with_checkpoint_reports_code_and_nearest_training_instruction(run, demo):
     out_dir, _ = demo
-    proc = run("embed", "--json", "--checkpoint", str(out_dir / "demo_policy.safetensors"),
-               "please open the microwave door", "turn the light switch on")
+    proc = run(
+        "embed",
+        "--json",
+        "--checkpoint",
+        str(out_dir / "demo_policy.safetensors"),
+        "please open the microwave door",
+        "turn the light switch on",
+    )
     assert proc.returncode == 0, proc.stderr
     first, second = json.loads(proc.stdout)
     assert 0 <= first["language_code"] < 32 and first["code_distance"] >= 0

@@ -4,6 +4,7 @@ embedding, so a paraphrase that the language MLP sends to another task's code ge
 phrase it paraphrases. Checked on the bundled kitchen policy, served over DDS with the simulator as the
 robot, for "flick the switch on": `playfusion embed --checkpoint` gives the code of the phrase itself and
 the grounded code, and the node's ActionChunks must carry the one its grounding mode names."""
+
 import json
 import os
 import subprocess
@@ -11,7 +12,6 @@ import sys
 
 import pytest
 import yaml
-
 from test_bundled_policy import HARNESS, POLICY
 
 PHRASE = "flick the switch on"
@@ -30,9 +30,33 @@ def served_code(tmp_path, grounding):
     instructions.write_text(yaml.safe_dump({"single": [{"task": "light switch", "instruction": PHRASE}]}))
     out = tmp_path / grounding
     env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(POLICY), "--instructions", str(instructions),
-                           "--episodes", "1", "--timeout-s", "5", "--image-size", "32", "--instruction-grounding", grounding, "--out", str(out)],
-                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "kitchen",
+            "eval",
+            "--checkpoint",
+            str(POLICY),
+            "--instructions",
+            str(instructions),
+            "--episodes",
+            "1",
+            "--timeout-s",
+            "5",
+            "--image-size",
+            "32",
+            "--instruction-grounding",
+            grounding,
+            "--out",
+            str(out),
+        ],
+        cwd=HARNESS,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     episode = json.loads((out / "results.json").read_text())["episodes"][0]
     assert episode["chunks"] > 0, episode

@@ -1,14 +1,14 @@
 """Instructions the policy cannot do (min_instruction_similarity): the node, in its own process over DDS,
 refuses an instruction far from every training instruction, holds the arm, and says why in
 PolicyStatus; known instructions still run, and their chunks name their nearest training instruction."""
+
 import os
 import signal
 import subprocess
 import time
 
-import numpy as np
-
 import node_params
+import numpy as np
 from observer import wait_for
 from robot import HOME, RobotRunner
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
@@ -25,15 +25,29 @@ def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusio
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     env = dict(os.environ, RUST_LOG="info,rustdds=warn,ros2_client=warn")
     env.pop("LD_LIBRARY_PATH", None)
-    node = subprocess.Popen([str(playfusion_bin), "serve", "--config", str(preset), "--checkpoint", str(checkpoint)], cwd=root, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    node = subprocess.Popen(
+        [str(playfusion_bin), "serve", "--config", str(preset), "--checkpoint", str(checkpoint)],
+        cwd=root,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+    )
     runner = RobotRunner()
     robot = runner.robot
     try:
-        wait_for(lambda: (robot.last_status() or None) and robot.last_status().state_name == "WAITING_FOR_INSTRUCTION", 30, "fresh observations")
+        wait_for(
+            lambda: (robot.last_status() or None) and robot.last_status().state_name == "WAITING_FOR_INSTRUCTION", 30, "fresh observations"
+        )
         robot.say("make me a sandwich")
-        s = wait_for(lambda: (lambda s: s if s.state_name == "REFUSED_INSTRUCTION" else None)(robot.last_status()), 15, "REFUSED_INSTRUCTION")
-        assert s.instruction == "make me a sandwich" and s.nearest_instruction in {"open the microwave", "turn on the light switch", "slide the cabinet open", "move the kettle"}
+        s = wait_for(
+            lambda: (lambda s: s if s.state_name == "REFUSED_INSTRUCTION" else None)(robot.last_status()), 15, "REFUSED_INSTRUCTION"
+        )
+        assert s.instruction == "make me a sandwich" and s.nearest_instruction in {
+            "open the microwave",
+            "turn on the light switch",
+            "slide the cabinet open",
+            "move the kettle",
+        }
         assert s.instruction_similarity < threshold and "refused" in s.last_error and s.nearest_instruction in s.last_error
         time.sleep(1.0)
         q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])

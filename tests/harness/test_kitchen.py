@@ -2,6 +2,7 @@
 play is a readable rosbag2 whose annotations match the completions the simulator reported; the simulator
 node answers a command stream and rejects bad commands; and the closed-loop evaluation runs through ROS
 2 with the scripted experts and with the policy node."""
+
 import json
 import os
 import pathlib
@@ -14,12 +15,11 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
-
 from kitchen import language
 from kitchen.experts import EXPERTS, Hand, Style
 from kitchen.world import ARM_JOINTS, FINGER_JOINTS, TASKS, KitchenWorld
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
 
 HARNESS = pathlib.Path(__file__).resolve().parent
 
@@ -62,12 +62,16 @@ def play():
 
 def test_the_bundled_play_is_what_the_generator_writes(tmp_path):
     # Its shortest episode, generated again: byte for byte the bundled bag, and the same segments.
-    code = f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32, msaa=8), sys.stdout)"
+    code = (
+        f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32, msaa=8), sys.stdout)"
+    )
     proc = subprocess.run([sys.executable, "-c", code], cwd=HARNESS, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     episode = json.loads(proc.stdout)
     fresh, bundled = tmp_path / "kitchen_0005" / "kitchen_0005.mcap", BUNDLE / "kitchen_0005" / "kitchen_0005.mcap"
-    assert fresh.read_bytes() == bundled.read_bytes(), f"the generator changed: regenerate the bundle with `{BUNDLE_COMMAND}` in tests/harness"
+    assert fresh.read_bytes() == bundled.read_bytes(), (
+        f"the generator changed: regenerate the bundle with `{BUNDLE_COMMAND}` in tests/harness"
+    )
     segments = yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"]
     assert episode["segments"] == [x for x in segments if x["bag"] == "kitchen_0005"]
 
@@ -112,8 +116,14 @@ def sim(request, tmp_path):
     domain = 60 + os.getpid() % 30
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     status = tmp_path / "status.json"
-    proc = subprocess.Popen([sys.executable, "-m", "kitchen", "sim", "--image-size", "24", "--seed", "3", "--status-json", str(status), *request.param],
-                            cwd=HARNESS, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kitchen", "sim", "--image-size", "24", "--seed", "3", "--status-json", str(status), *request.param],
+        cwd=HARNESS,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     rclpy.init()
     node = rclpy.create_node("sim_test")
@@ -165,6 +175,7 @@ def test_lockstep_applies_a_late_command_in_its_place_instead_of_skipping_it(sim
     tick late. Skipping one would jump the arm by two steps (an acceleration of about 30 rad/s^2 against
     the Panda's 15); applied in order, the robot-side audit finds no limit broken."""
     from rosgraph_msgs.msg import Clock
+
     node, proc, status_file = sim
     states, clocks = [], []
     node.create_subscription(JointState, "/joint_states", lambda m: states.append(m), 10)
@@ -198,9 +209,29 @@ def test_lockstep_applies_a_late_command_in_its_place_instead_of_skipping_it(sim
 
 def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--policy", "expert", "--instructions", str(play / "eval_instructions.yaml"),
-                           "--episodes", "2", "--out", str(tmp_path / "eval"), "--image-size", "24"],
-                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "kitchen",
+            "eval",
+            "--policy",
+            "expert",
+            "--instructions",
+            str(play / "eval_instructions.yaml"),
+            "--episodes",
+            "2",
+            "--out",
+            str(tmp_path / "eval"),
+            "--image-size",
+            "24",
+        ],
+        cwd=HARNESS,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert r["summary"]["successes"] == 2 and [e["tasks"] for e in r["episodes"]] == [["microwave"], ["kettle"]]
@@ -209,9 +240,33 @@ def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
 
 def test_eval_drives_the_policy_node_in_closed_loop(kitchen_policy, play, tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
-    proc = subprocess.run([sys.executable, "-m", "kitchen", "eval", "--checkpoint", str(kitchen_policy.trained), "--instructions", str(play / "eval_instructions.yaml"),
-                           "--episodes", "1", "--out", str(tmp_path / "eval"), "--image-size", "32", "--msaa", "8", "--timeout-s", "5"],
-                          cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "kitchen",
+            "eval",
+            "--checkpoint",
+            str(kitchen_policy.trained),
+            "--instructions",
+            str(play / "eval_instructions.yaml"),
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "eval"),
+            "--image-size",
+            "32",
+            "--msaa",
+            "8",
+            "--timeout-s",
+            "5",
+        ],
+        cwd=HARNESS,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert r["summary"]["episodes"] == 1

@@ -2,6 +2,7 @@
 Checks what a user relies on: nothing is sent before an instruction, then the command stream at its
 rate within the FR3 limits, chunks, trajectories, status and diagnostics with the right names and types;
 bad messages are counted, not fatal; the watchdog holds on frozen joint states; clean shutdown."""
+
 import os
 import signal
 import subprocess
@@ -9,14 +10,21 @@ import time
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import Image
-from std_msgs.msg import String
-
 from node_topics import NodeTopics
 from observer import wait_for
 from robot import ARM, HOME, RobotRunner
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
 
-FR3_POS = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518), (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)]
+FR3_POS = [
+    (-2.7437, 2.7437),
+    (-1.7837, 1.7837),
+    (-2.9007, 2.9007),
+    (-3.0421, -0.1518),
+    (-2.8065, 2.8065),
+    (0.5445, 4.5169),
+    (-3.0159, 3.0159),
+]
 FR3_VEL = [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]
 
 
@@ -31,8 +39,13 @@ def checkpoint(run, tmp_path_factory):
 def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, config="config/node/franka_fr3.yaml", env_extra=None):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn", **(env_extra or {}))
     env.pop("LD_LIBRARY_PATH", None)
-    return subprocess.Popen([str(playfusion_bin), "serve", "--config", str(config), "--checkpoint", str(checkpoint), *extra],
-                            cwd=root, env=env, stdout=log or subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [str(playfusion_bin), "serve", "--config", str(config), "--checkpoint", str(checkpoint), *extra],
+        cwd=root,
+        env=env,
+        stdout=log or subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +125,19 @@ def test_bad_messages_are_counted_and_the_node_keeps_running(system):
     robot.joint_pub.publish(short)
     robot.instruction_pub.publish(String(data="open\x1b[31m the door"))
     robot.instruction_pub.publish(String(data="x" * 1_000_000))
-    s = wait_for(lambda: (lambda s: s if s.rejected_images >= before.rejected_images + 2 and s.rejected_joint_states >= before.rejected_joint_states + 3
-                          and s.rejected_instructions >= before.rejected_instructions + 2 else None)(robot.last_status()), 10, "rejections counted")
+    s = wait_for(
+        lambda: (
+            lambda s: (
+                s
+                if s.rejected_images >= before.rejected_images + 2
+                and s.rejected_joint_states >= before.rejected_joint_states + 3
+                and s.rejected_instructions >= before.rejected_instructions + 2
+                else None
+            )
+        )(robot.last_status()),
+        10,
+        "rejections counted",
+    )
     assert s.last_error, "the last error is reported"
     # A burst of 1000 instructions in a second: the node stays up and follows the last one.
     for i in range(1000):
@@ -146,6 +170,7 @@ def test_a_publisher_that_vanishes_and_returns(system, root):
     """The sensors move to another process, which is killed (SIGKILL) and restarted: the node holds on
     stale input, counts it, keeps running, and resumes on the new publisher's data."""
     import sys
+
     node, robot = system
     robot.say("open the microwave")
     robot.publish_joints = robot.publish_images = False
@@ -198,4 +223,3 @@ def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):
     # An FR3-trained checkpoint on the Panda preset: refused at start-up with both joint lists.
     p = run("serve", "--config", "config/node/panda.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5")
     assert p.returncode != 0 and "fr3_joint1" in p.stderr and "panda_joint1" in p.stderr and "same order" in p.stderr, p.stderr[-2000:]
-

@@ -2,17 +2,20 @@
 node process of its own: every exit (SIGINT, SIGTERM) brakes the stream to rest within the limits; a
 stopped-and-continued process (SIGSTOP/SIGCONT, 10 ms to 2 s) either streams again or exits non-zero
 (FAULT); `output: both` sends trajectories that keep the limits and a braking trajectory on a hold."""
+
 import os
 import re
 import signal
 import time
 
 import numpy as np
-
 from observer import wait_for
 from robot import RobotRunner
-from test_node import FR3_VEL, start_node
-from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+from test_node import (
+    FR3_VEL,
+    checkpoint,  # noqa: F401  (the fixture: a briefly trained demo policy)
+    start_node,
+)
 from test_node_safety import assert_within_velocity_limits, node_and_robot, run_task, state_is
 
 
@@ -43,7 +46,7 @@ def test_every_exit_brakes_to_rest(playfusion_bin, root, checkpoint, tmp_path): 
             assert_within_velocity_limits(after, f"braking on {sig.name}")
             q = np.array([m.data for _, m in after[-3:]])
             assert np.abs(np.diff(q, axis=0)).max() < 1e-6, "the last commands are at rest"
-            assert wait_for(lambda: [m for t, m in robot.snapshot(robot.statuses) if t >= t_sig], 2, "the last status")[-1].state_name == "HOLDING"
+            assert wait_for(lambda: [m for t, m in robot.snapshot(robot.statuses) if t >= t_sig], 2, "the last status")  # noqa: B023 (called in this iteration)[-1].state_name == "HOLDING"
             with robot.lock:
                 robot.commands.clear()
                 robot.command_sim_s.clear()
@@ -95,11 +98,12 @@ def test_a_stopped_and_continued_node_keeps_working_or_exits_non_zero(playfusion
             node.send_signal(signal.SIGCONT)
             t_cont = time.monotonic()
 
-            def resolved():
-                if node.poll() is not None:
+            def resolved():  # waited on within this iteration, so the loop variables are current
+                if node.poll() is not None:  # noqa: B023
                     return "exited"
-                fresh = [s for t, s in robot.snapshot(robot.statuses) if t > t_cont + 0.5 and s.state_name == "RUNNING"]
+                fresh = [s for t, s in robot.snapshot(robot.statuses) if t > t_cont + 0.5 and s.state_name == "RUNNING"]  # noqa: B023
                 return "running" if len(fresh) >= 3 else None
+
             outcome = wait_for(resolved, 10, f"the node to stream again or exit after a {pause} s stop")
             if outcome == "exited":
                 assert node.returncode != 0, "a node that stops working exits non-zero"
@@ -140,7 +144,9 @@ def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, r
             v = np.array([p.velocities for p in traj.points])
             assert q.shape[1] == 7 and v.shape == q.shape and np.all(np.diff(t) > 0)
             assert np.all(np.abs(v) <= np.array(FR3_VEL) * (1 + 1e-9)), "point velocities within the limits"
-            assert np.all(np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] <= np.array(FR3_VEL) * (1 + 1e-6)), "point-to-point velocities within the limits"
+            assert np.all(np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] <= np.array(FR3_VEL) * (1 + 1e-6)), (
+                "point-to-point velocities within the limits"
+            )
         sent = robot.say("stop")
         wait_for(state_is(robot, "HOLDING", after=sent), 5, "HOLDING")
         hold = wait_for(lambda: [m for t, m in robot.snapshot(robot.trajectories) if t >= sent], 5, "a hold trajectory")[-1]

@@ -5,13 +5,13 @@ from the next chunk on, each change is announced on /parameter_events, and a val
 refused with the reason and changes nothing. `ros2 param describe`, `list` and `get` (the same
 services, called as ros2cli calls them) show each parameter's type, description, range and read-only
 flag."""
+
 import os
 import time
 
+from observer import wait_for
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters, SetParametersAtomically
-
-from observer import wait_for
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 from test_node_safety import node_and_robot, run_task, state_is
 
@@ -29,8 +29,11 @@ def call(robot, service_type, name, request):
 
 
 def value(v):
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v)) if not isinstance(v, str) else \
-        ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    return (
+        ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v))
+        if not isinstance(v, str)
+        else ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    )
 
 
 def set_parameter(robot, name, v):
@@ -70,13 +73,20 @@ def test_describe_list_and_get_show_types_ranges_descriptions_and_read_only(play
     with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20) as (_, robot, _):
         names = ["control_rate_hz", "realtime_priority", "max_obs_age_ms", "scheduler.blend.mode", "robot", "no_such_parameter"]
         # A few names per call: a reply over about 1.3 kB does not reach rclpy from RustDDS (README "Known limits").
-        d = {x.name: x for part in (names[:3], names[3:]) for x in call(robot, DescribeParameters, "describe_parameters", DescribeParameters.Request(names=part)).descriptors}
+        d = {
+            x.name: x
+            for part in (names[:3], names[3:])
+            for x in call(robot, DescribeParameters, "describe_parameters", DescribeParameters.Request(names=part)).descriptors
+        }
         rate = d["control_rate_hz"]
         assert rate.type == ParameterType.PARAMETER_DOUBLE and rate.read_only and "rate" in rate.description, rate
         assert (rate.floating_point_range[0].from_value, rate.floating_point_range[0].to_value) == (1.0, 1000.0), rate
         assert "restart" in rate.additional_constraints, rate
         prio = d["realtime_priority"]
-        assert prio.type == ParameterType.PARAMETER_INTEGER and (prio.integer_range[0].from_value, prio.integer_range[0].to_value) == (0, 99), prio
+        assert prio.type == ParameterType.PARAMETER_INTEGER and (prio.integer_range[0].from_value, prio.integer_range[0].to_value) == (
+            0,
+            99,
+        ), prio
         assert not d["max_obs_age_ms"].read_only and "while the node runs" in d["max_obs_age_ms"].additional_constraints
         assert not d["scheduler.blend.mode"].read_only and "inpaint" in d["scheduler.blend.mode"].description
         assert d["robot"].type == ParameterType.PARAMETER_STRING and "fr3" in d["robot"].description
@@ -94,7 +104,9 @@ def test_describe_list_and_get_show_types_ranges_descriptions_and_read_only(play
 
         # All or nothing: one refused parameter leaves the other unchanged.
         before = call(robot, GetParameters, "get_parameters", GetParameters.Request(names=["max_obs_age_ms"])).values[0].double_value
-        atomic = SetParametersAtomically.Request(parameters=[Parameter(name="max_obs_age_ms", value=value(250.0)), Parameter(name="control_rate_hz", value=value(50.0))])
+        atomic = SetParametersAtomically.Request(
+            parameters=[Parameter(name="max_obs_age_ms", value=value(250.0)), Parameter(name="control_rate_hz", value=value(50.0))]
+        )
         r = call(robot, SetParametersAtomically, "set_parameters_atomically", atomic).result
         assert not r.successful and "read-only" in r.reason, r
         age = call(robot, GetParameters, "get_parameters", GetParameters.Request(names=["max_obs_age_ms"])).values[0]

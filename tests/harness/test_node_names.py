@@ -2,14 +2,14 @@
 one domain, each with its own stand-in robot on relative topics, each following only its own
 instruction topic; a params file entry for one node's full name, and `-p` overrides, reach that node's
 parameters (read back through the standard parameter service)."""
+
 import os
 import signal
 import time
 
-from rcl_interfaces.srv import GetParameters
-
 from node_topics import NodeTopics
 from observer import Spinner, wait_for
+from rcl_interfaces.srv import GetParameters
 from robot import FakeRobot
 from test_node import checkpoint, start_node  # noqa: F401  (fixture re-use)
 from test_node_safety import state_is
@@ -29,11 +29,29 @@ def test_two_namespaced_nodes_each_follow_their_own_instruction_topic(playfusion
     domain = 100 + os.getpid() % 30
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     params = tmp_path / "arm2.yaml"
-    params.write_text("/arm2/playfusion:\n  ros__parameters:\n    status_rate_hz: 5.0\n    control_rate_hz: 200\n/arm1/playfusion:\n"
-                      "  ros__parameters:\n    status_rate_hz: 20.0\n")
-    nodes = [start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", f"__ns:=/{arm}", "--params-file", str(params),
-                        *(["-p", "control_rate_hz:=50"] if arm == "arm2" else [])) for arm in ("arm1", "arm2")]
-    spin = Spinner(lambda: FakeRobot("robot_arm1", topics=NodeTopics(namespace="/arm1")), lambda: FakeRobot("robot_arm2", topics=NodeTopics(namespace="/arm2")))
+    params.write_text(
+        "/arm2/playfusion:\n  ros__parameters:\n    status_rate_hz: 5.0\n    control_rate_hz: 200\n/arm1/playfusion:\n"
+        "  ros__parameters:\n    status_rate_hz: 20.0\n"
+    )
+    nodes = [
+        start_node(
+            playfusion_bin,
+            root,
+            checkpoint,
+            domain,
+            "--ros-args",
+            "-r",
+            f"__ns:=/{arm}",
+            "--params-file",
+            str(params),
+            *(["-p", "control_rate_hz:=50"] if arm == "arm2" else []),
+        )
+        for arm in ("arm1", "arm2")
+    ]
+    spin = Spinner(
+        lambda: FakeRobot("robot_arm1", topics=NodeTopics(namespace="/arm1")),
+        lambda: FakeRobot("robot_arm2", topics=NodeTopics(namespace="/arm2")),
+    )
     arm1, arm2 = spin.node, spin.others[0]
     try:
         started = time.monotonic()

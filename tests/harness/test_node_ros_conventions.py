@@ -1,13 +1,13 @@
 """ROS conventions of the node: parameters readable through the standard parameter services, and
 use_sim_time (the node follows /clock: with simulated stamps it runs only if it uses simulated time)."""
+
 import os
 import signal
 import time
 
 import pytest
-from rcl_interfaces.srv import GetParameters
-
 from node_topics import NodeTopics
+from rcl_interfaces.srv import GetParameters
 from robot import RobotRunner
 from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture re-use)
 
@@ -16,7 +16,9 @@ from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture r
 def sim_system(playfusion_bin, root, checkpoint):  # noqa: F811
     domain = 140 + os.getpid() % 50
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_sim", "-r", "__ns:=/lab", "-p", "use_sim_time:=true")
+    node = start_node(
+        playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_sim", "-r", "__ns:=/lab", "-p", "use_sim_time:=true"
+    )
     runner = RobotRunner(sim_time_start=1000.0, topics=NodeTopics(namespace="/lab", node="pf_sim"))
     yield node, runner.robot
     runner.close()
@@ -32,7 +34,9 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     assert 1000 <= status.header.stamp.sec < 1100, f"status stamped in simulated time, got {status.header.stamp.sec}"
     client = robot.create_client(GetParameters, "/lab/pf_sim/get_parameters")
     assert client.wait_for_service(timeout_sec=10), "parameter services of the remapped node /lab/pf_sim"
-    future = client.call_async(GetParameters.Request(names=["control_rate_hz", "sampler", "use_sim_time", "scheduler.tracking_bandwidth_hz"]))
+    future = client.call_async(
+        GetParameters.Request(names=["control_rate_hz", "sampler", "use_sim_time", "scheduler.tracking_bandwidth_hz"])
+    )
     deadline = time.monotonic() + 10
     while not future.done() and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -44,9 +48,14 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     # The node reads its configuration at start-up: `ros2 param set` is refused, with the reason.
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
+
     setter = robot.create_client(SetParameters, "/lab/pf_sim/set_parameters")
     assert setter.wait_for_service(timeout_sec=10)
-    future = setter.call_async(SetParameters.Request(parameters=[Parameter(name="control_rate_hz", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=500.0))]))
+    future = setter.call_async(
+        SetParameters.Request(
+            parameters=[Parameter(name="control_rate_hz", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=500.0))]
+        )
+    )
     deadline = time.monotonic() + 10
     while not future.done() and time.monotonic() < deadline:
         time.sleep(0.05)
@@ -57,4 +66,3 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     while not future.done() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert future.result().values[0].double_value == 100.0, "unchanged"
-

@@ -4,30 +4,34 @@ future-stamped joint state cannot blind the watchdog; duplicate joint names, ove
 and undecodable instructions are rejected and counted; a robot that does not follow its commands
 trips the tracking monitor; every exit brakes to rest; a stopped-and-continued process either keeps
 working or exits non-zero (FAULT). Velocities are computed from the commands' arrival times."""
+
 import contextlib
 import os
-import re
-import signal
 import struct
 import time
 
 import numpy as np
 import pytest
+from observer import wait_for
+from robot import RobotRunner
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
-
-from observer import wait_for
-from robot import HOME, RobotRunner
-from test_node import FR3_VEL, start_node, stop_node
-from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+from test_node import (
+    FR3_VEL,
+    checkpoint,  # noqa: F401  (the fixture: a briefly trained demo policy)
+    start_node,
+    stop_node,
+)
 
 
 def state_is(robot, *names, after=None):
     """A predicate for wait_for: the latest status (one that arrived after `after`, monotonic s, when
     given) is in one of the named states."""
+
     def latest():
         got = [m for t, m in robot.snapshot(robot.statuses) if after is None or t > after]
         return got[-1] if got and got[-1].state_name in names else None
+
     return latest
 
 
@@ -87,7 +91,16 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
 
 
 @contextlib.contextmanager
-def node_and_robot(playfusion_bin, root, checkpoint, tmp_path, domain, extra=(), before_node=None, **start_kw):
+def node_and_robot(
+    playfusion_bin,
+    root,
+    checkpoint,  # noqa: F811 (the imported fixture, by name)
+    tmp_path,
+    domain,
+    extra=(),
+    before_node=None,
+    **start_kw,
+):
     """A node process of its own (start_node's options) and the stand-in robot on `domain`, the node
     ready for an instruction; yields (node, robot, log) and closes both afterwards. `before_node(robot)`
     runs before the node starts (for example, to publish what it reads at start-up)."""
@@ -150,7 +163,11 @@ def test_bad_inputs_are_rejected_before_use_and_counted(system):
     twice.name = list(twice.name)
     twice.name[twice.name.index("fr3_joint1")] = "fr3_joint2"
     robot.joint_pub.publish(twice)
-    s = wait_for(lambda: (lambda s: s if s.rejected_joint_states > s0.rejected_joint_states else None)(robot.last_status()), 5, "duplicate names rejected")
+    s = wait_for(
+        lambda: (lambda s: s if s.rejected_joint_states > s0.rejected_joint_states else None)(robot.last_status()),
+        5,
+        "duplicate names rejected",
+    )
     assert "more than once" in s.last_error, s.last_error
     # A 20000 x 20000 header with 12 bytes of data: refused from the header, nothing allocated.
     robot.image_pub.publish(Image(height=20000, width=20000, encoding="rgb8", step=60000, data=bytes(12)))
@@ -201,6 +218,7 @@ def hostile_messages(robot, rng, n):
     from the far past to the far future; random Unicode, control characters and oversize instructions;
     raw CDR garbage. Yields (publisher, message)."""
     from builtin_interfaces.msg import Time
+
     encodings = ["rgb8", "bgr8", "mono8", "rgba8", "16UC1", "", "rgb8\x00", "yuv422"]
     for i in range(n):
         kind = i % 4
@@ -209,8 +227,13 @@ def hostile_messages(robot, rng, n):
             if rng.random() < 0.5:
                 h, w = int(rng.integers(0, 100)), int(rng.integers(0, 100))
             step = int(rng.integers(0, 2**32)) if rng.random() < 0.3 else w * 3
-            msg = Image(height=h % 2**32, width=w % 2**32, encoding=str(rng.choice(encodings)), step=step % 2**32,
-                        data=bytes(int(rng.integers(0, 4096))))
+            msg = Image(
+                height=h % 2**32,
+                width=w % 2**32,
+                encoding=str(rng.choice(encodings)),
+                step=step % 2**32,
+                data=bytes(int(rng.integers(0, 4096))),
+            )
             msg.header.stamp = Time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9)))
             yield robot.image_pub, msg
         elif kind == 1:
@@ -261,10 +284,18 @@ def test_ten_thousand_hostile_messages_while_streaming(system):
     assert node.poll() is None, "the node survived"
     rss_after = rss_mib(node.pid)
     s = robot.last_status()
-    rejected = (s.rejected_images - s0.rejected_images) + (s.rejected_joint_states - s0.rejected_joint_states) + (s.rejected_instructions - s0.rejected_instructions)
-    diag = robot.diagnostic_values(after=time.monotonic() - 0.5) or wait_for(lambda: robot.diagnostic_values(after=time.monotonic() - 1.5), 5, "diagnostics")
-    print(f"fuzzer: {sent} messages in {spent:.1f} s; rejected {rejected}, undecodable {diag.get('undecodable_messages')}, "
-          f"future stamps {diag.get('future_stamps')}; node RSS {rss_before:.0f} -> {rss_after:.0f} MiB")
+    rejected = (
+        (s.rejected_images - s0.rejected_images)
+        + (s.rejected_joint_states - s0.rejected_joint_states)
+        + (s.rejected_instructions - s0.rejected_instructions)
+    )
+    diag = robot.diagnostic_values(after=time.monotonic() - 0.5) or wait_for(
+        lambda: robot.diagnostic_values(after=time.monotonic() - 1.5), 5, "diagnostics"
+    )
+    print(
+        f"fuzzer: {sent} messages in {spent:.1f} s; rejected {rejected}, undecodable {diag.get('undecodable_messages')}, "
+        f"future stamps {diag.get('future_stamps')}; node RSS {rss_before:.0f} -> {rss_after:.0f} MiB"
+    )
     assert rejected > 2000, f"only {rejected} of {sent} hostile messages counted as rejected"
     assert rss_after < rss_before + 200, f"RSS grew from {rss_before:.0f} to {rss_after:.0f} MiB"
     assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t0], "under the fuzzer")

@@ -3,6 +3,7 @@ the chunks' stamps (ActionChunk header.stamp is the observation time t_obs). Wit
 the node plans once per new frame and never twice on the same one; with the lookahead off it plans again
 on the frame it has already planned from, as soon as each chunk is back (the behaviour the parameter
 replaces). The stand-in robot sends frames at 10 Hz; the demo policy plans in about 30 ms."""
+
 import os
 import time
 
@@ -13,10 +14,16 @@ from test_node_safety import node_and_robot, run_task
 
 
 def chunk_stamps(playfusion_bin, root, checkpoint, tmp_path, params, count=12):  # noqa: F811
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 1 + os.getpid() % 9, extra=["--ros-args", *ros_params(params)]) as (_, robot, _):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 1 + os.getpid() % 9, extra=["--ros-args", *ros_params(params)]) as (
+        _,
+        robot,
+        _,
+    ):
         started = time.monotonic()
         run_task(robot)
-        chunks = wait_for(lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= started]) and len(c) >= count and c, 40, f"{count} chunks")
+        chunks = wait_for(
+            lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= started]) and len(c) >= count and c, 40, f"{count} chunks"
+        )
         return [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in chunks]
 
 

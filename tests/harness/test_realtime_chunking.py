@@ -2,6 +2,7 @@
 (robot.py): with an injected 200 ms inference delay every chunk after the first is planned to continue the
 executing one (frozen steps reported in ActionChunk), its seam with the stream is no larger than the
 largest step within a chunk, and the command stream keeps the limits."""
+
 import os
 import time
 
@@ -16,7 +17,9 @@ def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, check
     with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20, extra=["--ros-args", *params]) as (_, robot, _):
         t_task = time.monotonic()
         run_task(robot)
-        chunks = wait_for(lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= t_task]) and len(c) >= 6 and c, 30, "six chunks")
+        chunks = wait_for(
+            lambda: (c := [m for t, m in robot.snapshot(robot.chunks) if t >= t_task]) and len(c) >= 6 and c, 30, "six chunks"
+        )
         later = chunks[1:]
         # 200 ms of delay plus inference at dt 0.1 s: at least 2 steps run before a chunk can take over.
         assert all(m.frozen_steps >= 2 and m.overlap_steps == 4 for m in later), [(m.frozen_steps, m.overlap_steps) for m in later]

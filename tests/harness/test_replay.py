@@ -10,6 +10,7 @@ the rest of the bundle (conftest.kitchen_policy). Everything crosses real DDS be
   replay process killed and started again; the node keeps running and reports each;
 - SIGINT (after the replay) and SIGTERM (while it streams) end the node cleanly;
 - the demo's robot half (demo_replay.py) writes its plot and summary."""
+
 import json
 import os
 import signal
@@ -18,7 +19,6 @@ import time
 import numpy as np
 import pytest
 import yaml
-
 from conftest import BUNDLE, ROOT
 from kitchen.world import PANDA_POS
 from observer import stamp_s, wait_for
@@ -42,7 +42,9 @@ def open_loop_errors(checkpoint, tmp_path, domain):
     """Replays the held-out bag on its own clock into a node serving `checkpoint`; returns the executed
     part's RMS error (rad) of every chunk planned inside a segment for that segment's instruction, and
     the chunks and the node's exit (code, seconds) on SIGINT once the replay has ended."""
-    session = ReplaySession(checkpoint, ROOT / "config" / "node" / "kitchen_sim.yaml", BAG, domain, tmp_path, annotations=BUNDLE / "annotations.yaml")
+    session = ReplaySession(
+        checkpoint, ROOT / "config" / "node" / "kitchen_sim.yaml", BAG, domain, tmp_path, annotations=BUNDLE / "annotations.yaml"
+    )
     try:
         session.start_node()
         wait_for(session.observer.last_status, 30, "the node's status")
@@ -52,7 +54,11 @@ def open_loop_errors(checkpoint, tmp_path, domain):
         chunks = [c for _, c in session.observer.snapshot(session.observer.chunks)]
         errors = chunk_errors(chunks, t_rec, q_rec)
         t_start = t_rec[0]
-        scored = [e for t, text, _, e in errors if any(s["instruction"] == text and t_start + s["start"] <= t <= t_start + s["end"] for s in segments())]
+        scored = [
+            e
+            for t, text, _, e in errors
+            if any(s["instruction"] == text and t_start + s["start"] <= t <= t_start + s["end"] for s in segments())
+        ]
         return scored, chunks, session.stop_node(signal.SIGINT)
     finally:
         print(session.node_log_tail())
@@ -67,7 +73,16 @@ def test_open_loop_plans_follow_the_held_out_recording(kitchen_policy, tmp_path)
     assert len(trained) >= 10 and len(untrained) >= 10, f"chunks planned inside the annotated segments: {len(trained)}, {len(untrained)}"
     assert all(list(c.joint_names) == ARM and c.action_dim == 8 and c.horizon == 16 for c in chunks)
     a, b = float(np.median(trained)), float(np.median(untrained))
-    print(json.dumps({"trained_median_executed_rmse_rad": a, "untrained_median_executed_rmse_rad": b, "ratio": a / b, "chunks": [len(trained), len(untrained)]}))
+    print(
+        json.dumps(
+            {
+                "trained_median_executed_rmse_rad": a,
+                "untrained_median_executed_rmse_rad": b,
+                "ratio": a / b,
+                "chunks": [len(trained), len(untrained)],
+            }
+        )
+    )
     # Measured on exactly this set-up (config/train/demo.yaml, 1200 steps, seed 0, replay at 4x): trained
     # 0.519 rad, untrained 1.451 rad, a ratio of 0.36 over 21 chunks each (0.37 at 2x). The bar, 0.6x,
     # sits between the two with room for the run-to-run spread of which observations each chunk saw.
@@ -78,10 +93,16 @@ def test_open_loop_plans_follow_the_held_out_recording(kitchen_policy, tmp_path)
 def live(kitchen_policy, tmp_path_factory):
     """The trained policy on wall time (config/node/panda.yaml, 100 Hz) fed by the held-out recording,
     restamped and looped; the test sends the instructions."""
-    session = ReplaySession(kitchen_policy.trained, ROOT / "config" / "node" / "panda.yaml", BAG, 30 + os.getpid() % 20, tmp_path_factory.mktemp("live"))
+    session = ReplaySession(
+        kitchen_policy.trained, ROOT / "config" / "node" / "panda.yaml", BAG, 30 + os.getpid() % 20, tmp_path_factory.mktemp("live")
+    )
     session.start_node()
     session.start_replay("--restamp", "--loop")
-    wait_for(lambda: (s := session.observer.last_status()) and s.state_name == "WAITING_FOR_INSTRUCTION", 30, "fresh observations from the replay")
+    wait_for(
+        lambda: (s := session.observer.last_status()) and s.state_name == "WAITING_FOR_INSTRUCTION",
+        30,
+        "fresh observations from the replay",
+    )
     yield session
     print(session.node_log_tail())
     session.close()
@@ -105,7 +126,9 @@ def test_stream_rate_limits_names_chunks_status_and_diagnostics(live):
     step = np.abs(np.diff(q, axis=0)).max(axis=0)
     assert np.all(step <= np.array(PANDA_VEL) * 3 / 100), f"per-message steps {step} (3 periods allowed for lost messages)"
     chunk = obs.snapshot(obs.chunks)[-1][1]
-    assert list(chunk.joint_names) == ARM and chunk.instruction == "slide the cabinet door to the right" and stamp_s(chunk.inference_time) > 0
+    assert (
+        list(chunk.joint_names) == ARM and chunk.instruction == "slide the cabinet door to the right" and stamp_s(chunk.inference_time) > 0
+    )
     traj = obs.snapshot(obs.trajectories)[-1][1]
     assert list(traj.joint_names) == ARM and traj.points
     status = obs.last_status()
@@ -117,10 +140,18 @@ def test_stream_rate_limits_names_chunks_status_and_diagnostics(live):
 def test_new_instruction_mid_replay_changes_the_plan_within_one_period_without_a_jump(live):
     obs = live.observer
     obs.say("push the light switch to the left")
-    wait_for(lambda: any(c.instruction == "push the light switch to the left" for _, c in obs.snapshot(obs.chunks)), 10, "a plan for the first instruction")
+    wait_for(
+        lambda: any(c.instruction == "push the light switch to the left" for _, c in obs.snapshot(obs.chunks)),
+        10,
+        "a plan for the first instruction",
+    )
     time.sleep(1.0)
     sent = obs.say("twist the knob of the upper burner")
-    first = wait_for(lambda: next((t for t, c in obs.snapshot(obs.chunks) if t >= sent and c.instruction == "twist the knob of the upper burner"), None), 10, "a plan for the new one")
+    first = wait_for(
+        lambda: next((t for t, c in obs.snapshot(obs.chunks) if t >= sent and c.instruction == "twist the knob of the upper burner"), None),
+        10,
+        "a plan for the new one",
+    )
     latency = first - sent
     print(f"instruction switch: first new chunk after {latency * 1e3:.0f} ms")
     assert latency < PERIOD_S, f"the plan changed {latency:.3f} s after the new instruction, more than one inference period ({PERIOD_S} s)"
@@ -132,7 +163,9 @@ def test_new_instruction_mid_replay_changes_the_plan_within_one_period_without_a
 
 def next_status(obs, after, state, timeout, what):
     """The first PolicyStatus in `state` that arrived after `after` (monotonic s): (arrival, status)."""
-    return wait_for(lambda: next(((t, s) for t, s in obs.snapshot(obs.statuses) if t > after and s.state_name == state), None), timeout, what)
+    return wait_for(
+        lambda: next(((t, s) for t, s in obs.snapshot(obs.statuses) if t > after and s.state_name == state), None), timeout, what
+    )
 
 
 def test_faults_are_reported_and_the_node_keeps_running(live):
@@ -148,7 +181,22 @@ def test_faults_are_reported_and_the_node_keeps_running(live):
     t, _ = next_status(obs, time.monotonic(), "STALE_INPUT", 10, "STALE_INPUT after the replay was killed")
     # A new replay process with faults: dropped and corrupt messages, joint states frozen for 1.5 s at
     # 2 s into the recording, and the publisher destroyed for 1.5 s at 6 s and created anew.
-    live.start_replay("--restamp", "--loop", "--drop-images", "0.25", "--corrupt", "0.1", "--freeze-joints", "2", "1.5", "--restart", "6", "1.5", "--seed", "3")
+    live.start_replay(
+        "--restamp",
+        "--loop",
+        "--drop-images",
+        "0.25",
+        "--corrupt",
+        "0.1",
+        "--freeze-joints",
+        "2",
+        "1.5",
+        "--restart",
+        "6",
+        "1.5",
+        "--seed",
+        "3",
+    )
     t, _ = next_status(obs, t, "RUNNING", 20, "RUNNING on the new replay process")
     t_frozen, frozen = next_status(obs, t, "STALE_INPUT", 10, "STALE_INPUT while joint states are frozen")
     assert frozen.watchdog_holds >= before.watchdog_holds + 2 and "joint state" in frozen.last_error, frozen.last_error
@@ -160,7 +208,9 @@ def test_faults_are_reported_and_the_node_keeps_running(live):
     assert gone.watchdog_holds >= frozen.watchdog_holds + 1
     t, _ = next_status(obs, t_gone, "RUNNING", 15, "RUNNING on the restarted publisher")
     s = obs.last_status()
-    assert s.rejected_images > before.rejected_images and s.rejected_joint_states > before.rejected_joint_states, "corrupt messages are counted"
+    assert s.rejected_images > before.rejected_images and s.rejected_joint_states > before.rejected_joint_states, (
+        "corrupt messages are counted"
+    )
     t_faulty = time.monotonic()
     rate = float(wait_for(lambda: obs.diagnostic_values(after=t_faulty + 1.1), 5, "diagnostics")["image_rate_hz/front"])
     assert rate < 0.85 * clean_rate, f"diagnostics show the dropped images: {rate} Hz accepted now, {clean_rate} Hz before"
@@ -179,8 +229,23 @@ def test_the_demo_replay_writes_its_plot_and_summary(kitchen_policy, tmp_path):
     import sys
 
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "harness" / "demo_replay.py"), "--checkpoint", str(kitchen_policy.trained), "--out", str(out),
-                           "--rate", "4", "--domain", str(50 + os.getpid() % 20)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "tests" / "harness" / "demo_replay.py"),
+            "--checkpoint",
+            str(kitchen_policy.trained),
+            "--out",
+            str(out),
+            "--rate",
+            "4",
+            "--domain",
+            str(50 + os.getpid() % 20),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "-> instruction at" in proc.stdout and "RUNNING" in proc.stdout, "the live summary shows instructions and the node's state"
     assert (out / "commanded_vs_recorded.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -5,6 +5,7 @@ received, and says at start-up where it narrowed the built-in FR3 table. A descr
 of the arm's joints stops start-up with a message naming it. The same URDF published on the
 `robot_description` topic (transient local, as robot_state_publisher does) narrows the limits the same
 way, and waiting for it with nothing published stops start-up with what to do."""
+
 import os
 import re
 import time
@@ -13,7 +14,6 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
-
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 from test_node_safety import node_and_robot, run_task
 
@@ -49,7 +49,11 @@ def test_a_urdf_velocity_limit_narrows_what_the_node_commands(playfusion_bin, ro
         extra, before = ["--ros-args", "--params-file", str(slow_fr3(tmp_path))], None
     else:
         extra, before = ["--ros-args", "-p", "robot_description_wait_s:=20"], publish_description
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 170 + os.getpid() % 20, extra=extra, before_node=before) as (_, robot, log):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 170 + os.getpid() % 20, extra=extra, before_node=before) as (
+        _,
+        robot,
+        log,
+    ):
         t0 = time.monotonic()
         run_task(robot)
         time.sleep(3.0)
@@ -65,12 +69,34 @@ def test_a_urdf_velocity_limit_narrows_what_the_node_commands(playfusion_bin, ro
 
 def test_a_description_without_an_arm_joint_stops_start_up(run, checkpoint, tmp_path):  # noqa: F811
     params = slow_fr3(tmp_path, drop="fr3_joint4")
-    p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5", "--ros-args", "--params-file", str(params))
+    p = run(
+        "serve",
+        "--config",
+        "config/node/franka_fr3.yaml",
+        "--checkpoint",
+        str(checkpoint),
+        "--run-for-s",
+        "5",
+        "--ros-args",
+        "--params-file",
+        str(params),
+    )
     assert p.returncode != 0 and "no joint fr3_joint4" in p.stderr and "arm_joint_names" in p.stderr, p.stderr[-2000:]
     assert "up on ROS domain" not in p.stderr, "it stops before any ROS entity exists"
 
 
 def test_waiting_for_a_description_that_never_comes_stops_start_up(run, checkpoint):  # noqa: F811
-    p = run("serve", "--config", "config/node/franka_fr3.yaml", "--checkpoint", str(checkpoint), "--run-for-s", "5", "--ros-args", "-p", "robot_description_wait_s:=1")
+    p = run(
+        "serve",
+        "--config",
+        "config/node/franka_fr3.yaml",
+        "--checkpoint",
+        str(checkpoint),
+        "--run-for-s",
+        "5",
+        "--ros-args",
+        "-p",
+        "robot_description_wait_s:=1",
+    )
     assert p.returncode != 0 and "no URDF on /robot_description within robot_description_wait_s 1" in p.stderr, p.stderr[-2000:]
     assert "robot_state_publisher" in p.stderr and "up on ROS domain" not in p.stderr, p.stderr[-2000:]

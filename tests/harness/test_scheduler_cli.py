@@ -1,4 +1,5 @@
 """`playfusion inspect-scheduler --json` against Python diffusers, computed live in this run."""
+
 import json
 
 import pytest
@@ -9,8 +10,9 @@ from diffusers import DDIMScheduler, DDPMScheduler
 @pytest.mark.parametrize("schedule", ["squaredcos_cap_v2", "linear"])
 @pytest.mark.parametrize("n,k", [(50, 10), (100, 16), (25, 5)])
 def test_schedule_and_timesteps_match_diffusers(run, schedule, n, k):
-    out = run("inspect-scheduler", "--schedule", schedule, "--train-steps", str(n),
-              "--sampler", "ddim", "--inference-steps", str(k), "--json")
+    out = run(
+        "inspect-scheduler", "--schedule", schedule, "--train-steps", str(n), "--sampler", "ddim", "--inference-steps", str(k), "--json"
+    )
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout)
     ref = DDPMScheduler(num_train_timesteps=n, beta_schedule=schedule)
@@ -28,6 +30,9 @@ def test_invalid_arguments_are_explained(run):
 
 
 def test_the_schedule_takes_the_diffusers_spelling_and_the_kebab_one(run):
-    outs = [run("inspect-scheduler", "--schedule", s, "--train-steps", "20", "--inference-steps", "5", "--json") for s in ("squaredcos_cap_v2", "squaredcos-cap-v2")]
+    outs = [
+        run("inspect-scheduler", "--schedule", s, "--train-steps", "20", "--inference-steps", "5", "--json")
+        for s in ("squaredcos_cap_v2", "squaredcos-cap-v2")
+    ]
     assert all(o.returncode == 0 for o in outs), [o.stderr for o in outs]
     assert outs[0].stdout == outs[1].stdout

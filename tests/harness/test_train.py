@@ -3,15 +3,15 @@ held-out open-loop error well below the untrained model's and `playfusion codebo
 on play bags written with `rosbags` (synthetic_play.py) and imported with `playfusion dataset import`, a
 resumed run repeats an uninterrupted one, the GCBC baseline and the ablations train from the same
 config, and bad set-ups are refused with messages that name the problem."""
+
 import json
 import pathlib
 
 import numpy as np
 import pytest
+import synthetic_play
 import yaml
 from safetensors.numpy import load_file
-
-import synthetic_play
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 TINY = ROOT / "tests" / "data" / "tiny_play_model.yaml"
@@ -27,9 +27,19 @@ def play_cache(tmp_path_factory, run):
 
 
 def train_config(path, cache, out_dir, **overrides):
-    cfg = {"model": str(TINY), "dataset": str(cache), "out_dir": str(out_dir), "steps": 40, "batch_size": 32, "seed": 3,
-           "optimizer": {"learning_rate": 2e-3, "warmup_steps": 30}, "validation": {"fraction": 0.25, "every_steps": 20, "windows": 32},
-           "augmentation": {"random_shift_px": 1}, "checkpoint_every_steps": 20, "log_every_steps": 5}
+    cfg = {
+        "model": str(TINY),
+        "dataset": str(cache),
+        "out_dir": str(out_dir),
+        "steps": 40,
+        "batch_size": 32,
+        "seed": 3,
+        "optimizer": {"learning_rate": 2e-3, "warmup_steps": 30},
+        "validation": {"fraction": 0.25, "every_steps": 20, "windows": 32},
+        "augmentation": {"random_shift_px": 1},
+        "checkpoint_every_steps": 20,
+        "log_every_steps": 5,
+    }
     for k, v in overrides.items():
         cfg[k] = v
     path.write_text(yaml.safe_dump(cfg))
@@ -64,7 +74,17 @@ def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, kitchen_pol
     proc = run("inspect-checkpoint", str(run_dir / "checkpoints" / "best.safetensors"))
     assert proc.returncode == 0 and "PlayFusion policy" in proc.stdout, proc.stderr
     # The codebook figure: one row per training instruction, each with its language code.
-    proc = run("codebook", "--checkpoint", str(kitchen_policy.trained), "--data", str(kitchen_policy.cache), "--out", str(tmp_path / "codebook.png"), "--windows", "4")
+    proc = run(
+        "codebook",
+        "--checkpoint",
+        str(kitchen_policy.trained),
+        "--data",
+        str(kitchen_policy.cache),
+        "--out",
+        str(tmp_path / "codebook.png"),
+        "--windows",
+        "4",
+    )
     assert proc.returncode == 0, proc.stderr
     codes = json.loads((tmp_path / "codebook.json").read_text())
     segments = yaml.safe_load((ROOT / "tests" / "data" / "kitchen_play" / "annotations.yaml").read_text())["segments"]
@@ -92,7 +112,10 @@ def test_resume_repeats_the_uninterrupted_run(run, tmp_path, play_cache):
                 assert rb[key] is None
             else:
                 assert rb[key] == pytest.approx(ra[key], rel=1e-5, abs=1e-7), (ra["step"], key)
-    wa, wb = load_file(str(tmp_path / "whole" / "checkpoints" / "last.safetensors")), load_file(str(tmp_path / "split" / "checkpoints" / "last.safetensors"))
+    wa, wb = (
+        load_file(str(tmp_path / "whole" / "checkpoints" / "last.safetensors")),
+        load_file(str(tmp_path / "split" / "checkpoints" / "last.safetensors")),
+    )
     assert wa.keys() == wb.keys()
     assert max(float(np.abs(wa[k] - wb[k]).max()) for k in wa) < 1e-5
 
@@ -104,11 +127,18 @@ def test_sigterm_saves_the_state_and_the_run_resumes(playfusion_bin, run, tmp_pa
     import signal
     import subprocess
     import time
+
     cfg = train_config(tmp_path / "t.yaml", play_cache, tmp_path / "t", steps=100000)
     env = dict(os.environ)
     env.pop("LD_LIBRARY_PATH", None)
-    proc = subprocess.Popen([str(playfusion_bin), "train", "--config", str(cfg), "--threads", "1"], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [str(playfusion_bin), "train", "--config", str(cfg), "--threads", "1"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     csv = tmp_path / "t" / "metrics.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (csv.exists() and len(csv.read_text().splitlines()) > 4):
@@ -131,6 +161,7 @@ def test_a_run_with_relative_paths_resumes_from_anywhere_and_extends(playfusion_
     total, so the learning rate rises again), and shortening it below the step reached is refused."""
     import os
     import subprocess
+
     cfg_dir = tmp_path / "cfg"
     cfg_dir.mkdir()
     rel = lambda p: os.path.relpath(p, cfg_dir)
@@ -141,7 +172,9 @@ def test_a_run_with_relative_paths_resumes_from_anywhere_and_extends(playfusion_
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
-    resume = lambda *a: subprocess.run([str(playfusion_bin), "train", "--resume", "../run", *a], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600)
+    resume = lambda *a: subprocess.run(
+        [str(playfusion_bin), "train", "--resume", "../run", *a], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600
+    )
     extended = resume("--steps", "30")
     assert extended.returncode == 0, extended.stderr[-2000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -155,6 +188,7 @@ def test_a_run_with_relative_paths_resumes_from_anywhere_and_extends(playfusion_
 
 def test_a_failed_import_leaves_the_existing_cache_as_it_was(run, tmp_path, play_cache):
     import shutil
+
     cache = tmp_path / "cache"
     shutil.copytree(play_cache, cache)
     before = sorted(str(p.relative_to(cache)) for p in cache.rglob("*"))
@@ -176,8 +210,13 @@ def test_gcbc_and_ablations_train_from_the_same_config(run, tmp_path, play_cache
     assert proc.returncode == 0, proc.stderr
     rows = [r for r in metrics(tmp_path / "gcbc") if r["loss"] is not None]
     assert rows and all(r["unet_perplexity"] is None and r["loss"] == pytest.approx(r["action_loss"]) for r in rows)
-    ablated = train_config(tmp_path / "abl.yaml", play_cache, tmp_path / "abl", steps=10,
-                           ablation={"unet_vq": False, "language_codebook_size": 8, "diffusion_train_steps": 20})
+    ablated = train_config(
+        tmp_path / "abl.yaml",
+        play_cache,
+        tmp_path / "abl",
+        steps=10,
+        ablation={"unet_vq": False, "language_codebook_size": 8, "diffusion_train_steps": 20},
+    )
     proc = run("train", "--config", str(ablated))
     assert proc.returncode == 0, proc.stderr
     out = run("inspect-checkpoint", str(tmp_path / "abl" / "checkpoints" / "last.safetensors")).stdout
@@ -197,7 +236,9 @@ def test_bad_setups_are_refused_with_what_to_do(run, tmp_path, play_cache):
     assert proc.returncode != 0 and "16x16 in the dataset, 24x24 in the model" in proc.stderr
     proc = run("train", "--config", str(train_config(tmp_path / "c.yaml", play_cache, tmp_path / "c", batch_size=0)))
     assert proc.returncode != 0 and "batch_size" in proc.stderr
-    proc = run("train", "--config", str(train_config(tmp_path / "d.yaml", play_cache, tmp_path / "d", validation={"recordings": ["play_999"]})))
+    proc = run(
+        "train", "--config", str(train_config(tmp_path / "d.yaml", play_cache, tmp_path / "d", validation={"recordings": ["play_999"]}))
+    )
     assert proc.returncode != 0 and "play_999" in proc.stderr
     proc = run("train", "--resume", str(tmp_path / "never_trained"))
     assert proc.returncode != 0 and "never_trained" in proc.stderr

@@ -1,15 +1,16 @@
 """python -m kitchen {experts,generate,sim,eval} (run from tests/harness, or with it on PYTHONPATH).
 
-  experts   --resets N               success rate of each scripted expert over N randomised resets
-  generate  --episodes N --out DIR   language-annotated play as MCAP bags + annotations [--image-size 96]
-  sim                                the simulator as an rclpy robot node (see sim_node.py)
-  eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
-  bundle    --checkpoint FILE ...    a checkpoint as config/policies/kitchen.safetensors with its provenance
-  bundle-detector --detector FILE ... a completion detector as config/policies/kitchen.completion.safetensors
-  curve     --point METHOD STEP DIR  closed-loop success against training steps (PNG)
-  table     --row METHOD SINGLE SEQ  the comparison as a Markdown table
-  similarity --checkpoint FILE       where min_instruction_similarity separates paraphrases from other requests
+experts   --resets N               success rate of each scripted expert over N randomised resets
+generate  --episodes N --out DIR   language-annotated play as MCAP bags + annotations [--image-size 96]
+sim                                the simulator as an rclpy robot node (see sim_node.py)
+eval      --checkpoint FILE ...    closed-loop evaluation through ROS 2 (see evaluate.py)
+bundle    --checkpoint FILE ...    a checkpoint as config/policies/kitchen.safetensors with its provenance
+bundle-detector --detector FILE ... a completion detector as config/policies/kitchen.completion.safetensors
+curve     --point METHOD STEP DIR  closed-loop success against training steps (PNG)
+table     --row METHOD SINGLE SEQ  the comparison as a Markdown table
+similarity --checkpoint FILE       where min_instruction_similarity separates paraphrases from other requests
 """
+
 import argparse
 import json
 import multiprocessing
@@ -46,6 +47,7 @@ def cmd_experts(args):
 
 def _one(job):
     from .play import generate_one
+
     return generate_one(*job)
 
 
@@ -58,16 +60,33 @@ def cmd_generate(args):
     jobs = [(args.out, i, args.seed, args.image_size, not args.no_compress, args.msaa) for i in range(args.episodes)]
     with multiprocessing.get_context("fork").Pool(args.workers, maxtasksperchild=8) as pool:
         episodes = list(tqdm(pool.imap(_one, jobs), total=len(jobs), desc="play episodes", unit="ep"))
-    write_sidecars(args.out, episodes, args.image_size, world={"image_size": args.image_size, "msaa": args.msaa, "seed": args.seed, "episodes": args.episodes})
+    write_sidecars(
+        args.out,
+        episodes,
+        args.image_size,
+        world={"image_size": args.image_size, "msaa": args.msaa, "seed": args.seed, "episodes": args.episodes},
+    )
     wall = time.perf_counter() - t0
     play_s = sum(e["duration_s"] for e in episodes)
     n_seg = sum(len(e["segments"]) for e in episodes)
-    print(json.dumps({"episodes": len(episodes), "play_s": play_s, "segments": n_seg, "wall_s": wall, "workers": args.workers,
-                      "completions": sum(len(e["completions"]) for e in episodes)}, indent=1))
+    print(
+        json.dumps(
+            {
+                "episodes": len(episodes),
+                "play_s": play_s,
+                "segments": n_seg,
+                "wall_s": wall,
+                "workers": args.workers,
+                "completions": sum(len(e["completions"]) for e in episodes),
+            },
+            indent=1,
+        )
+    )
 
 
 def main():
     from .world import DEFAULT_MSAA
+
     ap = argparse.ArgumentParser(prog="python -m kitchen", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     e = sub.add_parser("experts", help="success rate of each scripted expert")
@@ -108,11 +127,16 @@ def main():
     v.add_argument("--image-size", type=int, default=96)
     v.add_argument("--msaa", type=int, default=DEFAULT_MSAA, help="camera anti-aliasing samples: as the policy's play was rendered")
     v.add_argument("--seed", type=int, default=1000, help="resets are seeded seed + episode")
-    v.add_argument("--blend", choices=["none", "linear", "ensemble", "inpaint"], help="the scheduler's blend mode (default: the node config's)")
+    v.add_argument(
+        "--blend", choices=["none", "linear", "ensemble", "inpaint"], help="the scheduler's blend mode (default: the node config's)"
+    )
     v.add_argument("--completion-detector", help="serve with this completion detector: compound instructions run step by step")
     v.add_argument("--inference-delay-ms", type=float, help="hold each chunk this long before use (node clock): a slower robot computer")
-    v.add_argument("--instruction-grounding", choices=["embedding", "nearest_training_instruction"],
-                   help="condition on the instruction's own embedding or its nearest training instruction's (default: the node config's)")
+    v.add_argument(
+        "--instruction-grounding",
+        choices=["embedding", "nearest_training_instruction"],
+        help="condition on the instruction's own embedding or its nearest training instruction's (default: the node config's)",
+    )
     v.add_argument("--node-config", default=str(pathlib.Path(__file__).resolve().parents[3] / "config" / "node" / "kitchen_sim.yaml"))
     m = sub.add_parser("similarity", help="nearest-training-instruction similarity of held-out and unrelated instructions")
     m.add_argument("--checkpoint", required=True)
@@ -127,13 +151,19 @@ def main():
     b.add_argument("--eval-sequence", help="kitchen eval --mode sequence output folder")
     b.add_argument("--name", default="kitchen")
     b.add_argument("--guard-timeout-s", type=float, default=30.0)
-    bd = sub.add_parser("bundle-detector", help="a completion detector beside the bundled policy, with its training report and sequence results")
+    bd = sub.add_parser(
+        "bundle-detector", help="a completion detector beside the bundled policy, with its training report and sequence results"
+    )
     bd.add_argument("--detector", required=True, help="playfusion train-completion output")
     bd.add_argument("--eval-sequence", required=True, help="kitchen eval --mode sequence --completion-detector output folder")
     bd.add_argument("--train-command", required=True, help="the train-completion command that made it (recorded in the card)")
     bd.add_argument("--name", default="kitchen")
-    bd.add_argument("--guard-evals", nargs="*", default=[],
-                    help="more sequence eval folders of the same policy and detector whose episodes also count when choosing the guard's first task")
+    bd.add_argument(
+        "--guard-evals",
+        nargs="*",
+        default=[],
+        help="more sequence eval folders of the same policy and detector whose episodes also count when choosing the guard's first task",
+    )
     c = sub.add_parser("curve", help="closed-loop success against training steps (PNG + JSON)")
     c.add_argument("--point", nargs=3, action="append", required=True, metavar=("METHOD", "STEP", "EVAL_DIR"))
     c.add_argument("--title", default="Franka Kitchen, single tasks from held-out instructions")
@@ -145,13 +175,27 @@ def main():
     r2.add_argument("--dir", required=True)
     r2.add_argument("--out")
     w = sub.add_parser("seams", help="the commanded stream around chunk seams, one panel per blend mode (PNG)")
-    w.add_argument("--run", nargs=2, action="append", required=True, metavar=("MODE", "DEMO_DIR"), help="a demo_closed_loop.py output folder (its streams.npz)")
+    w.add_argument(
+        "--run",
+        nargs=2,
+        action="append",
+        required=True,
+        metavar=("MODE", "DEMO_DIR"),
+        help="a demo_closed_loop.py output folder (its streams.npz)",
+    )
     w.add_argument("--start-s", type=float, default=3.0, help="window start, sim seconds after the first command")
     w.add_argument("--window-s", type=float, default=4.0)
     w.add_argument("--joints", type=int, nargs="*", default=[0, 1, 3], help="arm joints to draw (0-based)")
     w.add_argument("--out", default="seams.png")
     t = sub.add_parser("table", help="the skills comparison as a Markdown table")
-    t.add_argument("--row", nargs=3, action="append", required=True, metavar=("METHOD", "SINGLE_DIR", "SEQUENCE_DIR"), help="'-' for a mode not measured")
+    t.add_argument(
+        "--row",
+        nargs=3,
+        action="append",
+        required=True,
+        metavar=("METHOD", "SINGLE_DIR", "SEQUENCE_DIR"),
+        help="'-' for a mode not measured",
+    )
     t.add_argument("--out")
     args, rest = ap.parse_known_args()
     if args.command == "experts":
@@ -160,10 +204,14 @@ def main():
         cmd_generate(args)
     else:  # the other commands live in their own modules, imported only when used
         import importlib
-        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table", "bundle-detector": "bundle"}.get(args.command, args.command)
+
+        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table", "bundle-detector": "bundle"}.get(
+            args.command, args.command
+        )
         mod = importlib.import_module(f".{module}", __package__)
         entry = {"merge": "merge", "bundle-detector": "run_detector"}.get(args.command, "run")
         getattr(mod, entry)(args)
+
 
 if __name__ == "__main__":
     main()

@@ -3,15 +3,15 @@ with provenance in its safetensors metadata (`playfusion_training_config`, `play
 `playfusion_evaluation`: the training config, the play data's generator command and seed, and the
 closed-loop results), and writes the same as a readable card, config/policies/<name>.json, with the
 guard task (the most reliable task, which tests/harness/test_bundled_policy.py requires to keep working)."""
+
 import json
 import pathlib
 
+import node_params
 import numpy as np
 import yaml
 from safetensors import safe_open
 from safetensors.numpy import save_file
-
-import node_params
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 
@@ -24,22 +24,48 @@ def run(args):
     for mode, folder in (("single", args.eval_single), ("sequence", args.eval_sequence)):
         if folder:
             r = json.loads((pathlib.Path(folder) / "results.json").read_text())["summary"]
-            evaluation[mode] = {"episodes": r["episodes"], "successes": r["successes"], "rate": r["rate"], "ci95": r["ci95"],
-                                "wrong_task_rate": r["wrong_task_rate"], "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in r["per_task"]}}
+            evaluation[mode] = {
+                "episodes": r["episodes"],
+                "successes": r["successes"],
+                "rate": r["rate"],
+                "ci95": r["ci95"],
+                "wrong_task_rate": r["wrong_task_rate"],
+                "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in r["per_task"]},
+            }
     per_task = json.loads((pathlib.Path(args.eval_single) / "results.json").read_text())["summary"]["per_task"]
     guard = max(per_task, key=lambda t: (t["rate"], t["episodes"]))["task"]
-    data = {"generator": f"python -m kitchen generate --episodes {world['episodes']} --image-size {world['image_size']} --seed {world['seed']} --msaa {world['msaa']}",
-            "seed": world["seed"], "episodes": world["episodes"], "image_size": world["image_size"], "msaa": world["msaa"],
-            "eval_instructions": "tests/data/kitchen_play/eval_instructions.yaml"}
+    data = {
+        "generator": f"python -m kitchen generate --episodes {world['episodes']} --image-size {world['image_size']} --seed {world['seed']} --msaa {world['msaa']}",
+        "seed": world["seed"],
+        "episodes": world["episodes"],
+        "image_size": world["image_size"],
+        "msaa": world["msaa"],
+        "eval_instructions": "tests/data/kitchen_play/eval_instructions.yaml",
+    }
     preset = node_params.preset(ROOT / "config" / "node" / "kitchen_sim.yaml")
-    serving = {"node_config": "config/node/kitchen_sim.yaml", "blend": preset["scheduler"]["blend"], "instruction_grounding": preset.get("instruction_grounding", "embedding")}
-    card = {"checkpoint": f"config/policies/{args.name}.safetensors", "source": str(ckpt), "train_config": str(args.train_config),
-            "train_config_contents": train_cfg, "data": data, "evaluation": evaluation, "guard_task": guard,
-            "guard_timeout_s": args.guard_timeout_s, "node_config": "config/node/kitchen_sim.yaml", "serving": serving}
+    serving = {
+        "node_config": "config/node/kitchen_sim.yaml",
+        "blend": preset["scheduler"]["blend"],
+        "instruction_grounding": preset.get("instruction_grounding", "embedding"),
+    }
+    card = {
+        "checkpoint": f"config/policies/{args.name}.safetensors",
+        "source": str(ckpt),
+        "train_config": str(args.train_config),
+        "train_config_contents": train_cfg,
+        "data": data,
+        "evaluation": evaluation,
+        "guard_task": guard,
+        "guard_timeout_s": args.guard_timeout_s,
+        "node_config": "config/node/kitchen_sim.yaml",
+        "serving": serving,
+    }
     with safe_open(str(ckpt), framework="numpy") as f:
         meta = dict(f.metadata())
         tensors = {k: np.ascontiguousarray(f.get_tensor(k)) for k in f.keys()}
-    meta.update(playfusion_training_config=json.dumps(train_cfg), playfusion_data=json.dumps(data), playfusion_evaluation=json.dumps(evaluation))
+    meta.update(
+        playfusion_training_config=json.dumps(train_cfg), playfusion_data=json.dumps(data), playfusion_evaluation=json.dumps(evaluation)
+    )
     out = ROOT / "config" / "policies"
     out.mkdir(parents=True, exist_ok=True)
     save_file(tensors, str(out / f"{args.name}.safetensors"), metadata=meta)
@@ -66,10 +92,22 @@ def run_detector(args):
     guard = max(sorted(by_first), key=lambda t: sum(by_first[t]) / len(by_first[t]))
     s = r["summary"]
     card["completion_detector"] = {
-        "file": f"config/policies/{args.name}.completion.safetensors", "command": args.train_command,
-        "held_out_pairs": report["held_out_pairs"], "held_out_segments": report["held_out_segments"], "steps": report["steps"], "wall_s": report["wall_s"],
-        "evaluation": {"sequence": {"episodes": s["episodes"], "successes": s["successes"], "rate": s["rate"], "ci95": s["ci95"],
-                                    "wrong_task_rate": s["wrong_task_rate"], "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in s["per_task"]}}},
+        "file": f"config/policies/{args.name}.completion.safetensors",
+        "command": args.train_command,
+        "held_out_pairs": report["held_out_pairs"],
+        "held_out_segments": report["held_out_segments"],
+        "steps": report["steps"],
+        "wall_s": report["wall_s"],
+        "evaluation": {
+            "sequence": {
+                "episodes": s["episodes"],
+                "successes": s["successes"],
+                "rate": s["rate"],
+                "ci95": s["ci95"],
+                "wrong_task_rate": s["wrong_task_rate"],
+                "per_task": {t["task"]: f"{t['successes']}/{t['episodes']}" for t in s["per_task"]},
+            }
+        },
         "guard_first_task": guard,
         "guard_first_task_record": {t: f"{sum(v)}/{len(v)}" for t, v in sorted(by_first.items())},
     }

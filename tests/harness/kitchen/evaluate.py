@@ -7,6 +7,7 @@ runs out. Kitchen-A-like (`single`: one task from an unseen instruction) and Kit
 scripted experts answer through the same sim path instead of the node. Writes results.json and
 results.md: success rate per task with a 95 % Wilson interval, how often another task was done, and
 the mean time to success."""
+
 import json
 import math
 import os
@@ -18,11 +19,10 @@ import time
 
 import rclpy
 import yaml
-from std_msgs.msg import String
-
 from node_params import ros_params
 from node_topics import NodeTopics
 from observer import stamp_s
+from std_msgs.msg import String
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 
@@ -88,9 +88,20 @@ class Listener:
     def _chunk(self, m):
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
         stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        self.chunks.append({"latency_sim_ms": 1e3 * (self.sim_time_s - stamp), "inference_ms": 1e3 * stamp_s(m.inference_time), "language_code": m.language_code,
-                            "frozen_steps": m.frozen_steps, "seam_rad": m.seam_discontinuity_rad, "within_rad": m.within_chunk_step_rad,
-                            "t_obs_s": stamp, "step": m.step, "steps": m.steps, "done_probability": m.done_probability})
+        self.chunks.append(
+            {
+                "latency_sim_ms": 1e3 * (self.sim_time_s - stamp),
+                "inference_ms": 1e3 * stamp_s(m.inference_time),
+                "language_code": m.language_code,
+                "frozen_steps": m.frozen_steps,
+                "seam_rad": m.seam_discontinuity_rad,
+                "within_rad": m.within_chunk_step_rad,
+                "t_obs_s": stamp,
+                "step": m.step,
+                "steps": m.steps,
+                "done_probability": m.done_probability,
+            }
+        )
 
     def reset(self):
         self.completed.clear()
@@ -121,7 +132,9 @@ class Listener:
         t0 = time.monotonic()
         self.say(text)
         if not self.spin_until(lambda: self.node_instruction == text, timeout_s):
-            raise RuntimeError(f"the node did not report the instruction {text!r} within {timeout_s} s (its status says {self.node_instruction!r})")
+            raise RuntimeError(
+                f"the node did not report the instruction {text!r} within {timeout_s} s (its status says {self.node_instruction!r})"
+            )
         return 1e3 * (time.monotonic() - t0)
 
 
@@ -143,11 +156,33 @@ def _median(xs):
 def start_processes(index, args, out):
     """The simulator (lockstep, at most --real-time-factor) and, for `--policy node`, the policy node."""
     env = dict(os.environ)
-    sim_cmd = [sys.executable, "-m", "kitchen", "sim", "--seed", str(args.seed + index), "--real-time-factor", str(args.real_time_factor),
-               "--clock-start-s", str(1000.0 * (index + 1)), "--image-size", str(args.image_size), "--msaa", str(args.msaa), "--status-json", str(out / f"sim_{index:03d}.json")]
+    sim_cmd = [
+        sys.executable,
+        "-m",
+        "kitchen",
+        "sim",
+        "--seed",
+        str(args.seed + index),
+        "--real-time-factor",
+        str(args.real_time_factor),
+        "--clock-start-s",
+        str(1000.0 * (index + 1)),
+        "--image-size",
+        str(args.image_size),
+        "--msaa",
+        str(args.msaa),
+        "--status-json",
+        str(out / f"sim_{index:03d}.json"),
+    ]
     sim_cmd += ["--lockstep"] if args.lockstep else []
     sim_cmd += ["--drive-expert"] if args.policy == "expert" else []
-    sim = subprocess.Popen(sim_cmd, cwd=pathlib.Path(__file__).resolve().parents[1], env=env, stdout=subprocess.DEVNULL, stderr=open(out / f"sim_{index:03d}.log", "w"))
+    sim = subprocess.Popen(
+        sim_cmd,
+        cwd=pathlib.Path(__file__).resolve().parents[1],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=open(out / f"sim_{index:03d}.log", "w"),
+    )
     node = None
     if args.policy == "node":
         node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
@@ -156,8 +191,7 @@ def start_processes(index, args, out):
         serve += ["--completion-detector", str(args.completion_detector)] if args.completion_detector else []
         params = ros_params(node_overrides(args))
         serve += ["--ros-args", *params] if params else []
-        node = subprocess.Popen(serve, cwd=ROOT, env=node_env,
-                                stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
+        node = subprocess.Popen(serve, cwd=ROOT, env=node_env, stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
     return sim, node
 
 
@@ -169,8 +203,13 @@ def run_episode(ep, index, args, listener, out):
         start = listener.joint_states
         listener.spin_until(lambda: listener.joint_states >= start + 25, 60)
         if args.policy == "node":  # the node has fresh observations and waits for an instruction
-            if not listener.spin_until(lambda: listener.node_state == "WAITING_FOR_INSTRUCTION" or node.poll() is not None, 60) or node.poll() is not None:
-                raise RuntimeError(f"episode {index}: the node never reported WAITING_FOR_INSTRUCTION (log: {out / f'node_{index:03d}.log'})")
+            if (
+                not listener.spin_until(lambda: listener.node_state == "WAITING_FOR_INSTRUCTION" or node.poll() is not None, 60)
+                or node.poll() is not None
+            ):
+                raise RuntimeError(
+                    f"episode {index}: the node never reported WAITING_FOR_INSTRUCTION (log: {out / f'node_{index:03d}.log'})"
+                )
         else:
             listener.spin(1.0)
         listener.reset()
@@ -198,19 +237,36 @@ def run_episode(ep, index, args, listener, out):
     codes = [c["language_code"] for c in chunks]
     later = chunks[1:]  # the first chunk of an episode meets a hold, not another chunk
     # With a completion detector: when the node moved to each later step (the first chunk planned for it).
-    switches = [{"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)} for a, c in zip(chunks, chunks[1:]) if c["step"] != a["step"]]
-    return {"index": index, "instruction": ep["instruction"], "tasks": ep["tasks"], "completed": names, "success": success,
-            "other_tasks": [t for t in names if t not in ep["tasks"]], "time_to_success_s": t_success,
-            "instruction_delivery_ms": round(delivery_ms, 1) if delivery_ms is not None else None, "episode_sim_s": round(sim_s, 3), "episode_wall_s": round(wall_s, 3), "total_wall_s": round(time.monotonic() - t_start, 3),
-            "real_time_factor": round(sim_s / wall_s, 3) if wall_s > 0 else None,
-            "latency_sim_ms_median": _median([c["latency_sim_ms"] for c in chunks]), "inference_ms_median": _median([c["inference_ms"] for c in chunks]),
-            "chunks": len(chunks), "language_code": max(set(codes), key=codes.count) if codes else None,
-            "seam_rad_max": max((c["seam_rad"] for c in later), default=None), "seam_rad_median": _median([c["seam_rad"] for c in later]),
-            "within_chunk_step_rad_max": max((c["within_rad"] for c in later), default=None),
-            "frozen_steps_median": _median([c["frozen_steps"] for c in later]),
-            "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"), "sim_counts": sim_status.get("counts"),
-            "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done], "step_switches": switches,
-            "steps": max((c["steps"] for c in chunks), default=None)}
+    switches = [
+        {"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)} for a, c in zip(chunks, chunks[1:]) if c["step"] != a["step"]
+    ]
+    return {
+        "index": index,
+        "instruction": ep["instruction"],
+        "tasks": ep["tasks"],
+        "completed": names,
+        "success": success,
+        "other_tasks": [t for t in names if t not in ep["tasks"]],
+        "time_to_success_s": t_success,
+        "instruction_delivery_ms": round(delivery_ms, 1) if delivery_ms is not None else None,
+        "episode_sim_s": round(sim_s, 3),
+        "episode_wall_s": round(wall_s, 3),
+        "total_wall_s": round(time.monotonic() - t_start, 3),
+        "real_time_factor": round(sim_s / wall_s, 3) if wall_s > 0 else None,
+        "latency_sim_ms_median": _median([c["latency_sim_ms"] for c in chunks]),
+        "inference_ms_median": _median([c["inference_ms"] for c in chunks]),
+        "chunks": len(chunks),
+        "language_code": max(set(codes), key=codes.count) if codes else None,
+        "seam_rad_max": max((c["seam_rad"] for c in later), default=None),
+        "seam_rad_median": _median([c["seam_rad"] for c in later]),
+        "within_chunk_step_rad_max": max((c["within_rad"] for c in later), default=None),
+        "frozen_steps_median": _median([c["frozen_steps"] for c in later]),
+        "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"),
+        "sim_counts": sim_status.get("counts"),
+        "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
+        "step_switches": switches,
+        "steps": max((c["steps"] for c in chunks), default=None),
+    }
 
 
 def confusion(results):
@@ -252,40 +308,82 @@ def summarise(results, mode):
     for key, rs in sorted(rows.items()):
         k, n = sum(r["success"] for r in rs), len(rs)
         times = [r["time_to_success_s"] for r in rs if r["success"]]
-        table.append({"task": key, "episodes": n, "successes": k, "rate": k / n, "ci95": wilson(k, n),
-                      "other_task_rate": sum(bool(r["other_tasks"]) for r in rs) / n, "mean_time_to_success_s": sum(times) / len(times) if times else None})
+        table.append(
+            {
+                "task": key,
+                "episodes": n,
+                "successes": k,
+                "rate": k / n,
+                "ci95": wilson(k, n),
+                "other_task_rate": sum(bool(r["other_tasks"]) for r in rs) / n,
+                "mean_time_to_success_s": sum(times) / len(times) if times else None,
+            }
+        )
     k, n = sum(r["success"] for r in results), len(results)
     wrong = sum(bool(r["other_tasks"]) and not r["success"] for r in results)
     pick = lambda key: [r[key] for r in results if r.get(key) is not None]
-    return {"mode": mode, "episodes": n, "successes": k, "rate": k / n if n else 0.0, "ci95": wilson(k, n), "per_task": table,
-            "wrong_task_rate": wrong / n if n else 0.0, "confusion": confusion(results), "language_code_purity": code_purity(results),
-            "real_time_factor_median": _median(pick("real_time_factor")), "latency_sim_ms_median": _median(pick("latency_sim_ms_median")),
-            "inference_ms_median": _median(pick("inference_ms_median")), "command_mean_abs_jerk_median": _median(pick("command_mean_abs_jerk")),
-            "seam_rad_max": max(pick("seam_rad_max"), default=None), "seam_rad_median": _median(pick("seam_rad_median")),
-            "within_chunk_step_rad_max": max(pick("within_chunk_step_rad_max"), default=None), "frozen_steps_median": _median(pick("frozen_steps_median")),
-            "wall_s": sum(pick("total_wall_s"))}
+    return {
+        "mode": mode,
+        "episodes": n,
+        "successes": k,
+        "rate": k / n if n else 0.0,
+        "ci95": wilson(k, n),
+        "per_task": table,
+        "wrong_task_rate": wrong / n if n else 0.0,
+        "confusion": confusion(results),
+        "language_code_purity": code_purity(results),
+        "real_time_factor_median": _median(pick("real_time_factor")),
+        "latency_sim_ms_median": _median(pick("latency_sim_ms_median")),
+        "inference_ms_median": _median(pick("inference_ms_median")),
+        "command_mean_abs_jerk_median": _median(pick("command_mean_abs_jerk")),
+        "seam_rad_max": max(pick("seam_rad_max"), default=None),
+        "seam_rad_median": _median(pick("seam_rad_median")),
+        "within_chunk_step_rad_max": max(pick("within_chunk_step_rad_max"), default=None),
+        "frozen_steps_median": _median(pick("frozen_steps_median")),
+        "wall_s": sum(pick("total_wall_s")),
+    }
 
 
 def markdown(summary, label):
-    lines = [f"Kitchen eval ({summary['mode']}, {label}): {summary['successes']}/{summary['episodes']} = {100 * summary['rate']:.0f} % "
-             f"(95 % CI {100 * summary['ci95'][0]:.0f}-{100 * summary['ci95'][1]:.0f} %)", "",
-             "| task | episodes | success | 95 % CI | other task done | mean time to success |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"Kitchen eval ({summary['mode']}, {label}): {summary['successes']}/{summary['episodes']} = {100 * summary['rate']:.0f} % "
+        f"(95 % CI {100 * summary['ci95'][0]:.0f}-{100 * summary['ci95'][1]:.0f} %)",
+        "",
+        "| task | episodes | success | 95 % CI | other task done | mean time to success |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in summary["per_task"]:
         t = f"{r['mean_time_to_success_s']:.1f} s" if r["mean_time_to_success_s"] is not None else "-"
-        lines.append(f"| {r['task']} | {r['episodes']} | {100 * r['rate']:.0f} % | {100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f} % | {100 * r['other_task_rate']:.0f} % | {t} |")
+        lines.append(
+            f"| {r['task']} | {r['episodes']} | {100 * r['rate']:.0f} % | {100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f} % | {100 * r['other_task_rate']:.0f} % | {t} |"
+        )
     fmt = lambda v, spec: "-" if v is None else format(v, spec)
-    lines += ["", f"Wrong task (another task done, the asked one not): {100 * summary['wrong_task_rate']:.0f} %. "
-              f"Real-time factor (median): {fmt(summary['real_time_factor_median'], '.2f')}x; observation-to-chunk latency in sim time "
-              f"{fmt(summary['latency_sim_ms_median'], '.0f')} ms (inference {fmt(summary['inference_ms_median'], '.1f')} ms wall); "
-              f"mean |jerk| of the commands {fmt(summary['command_mean_abs_jerk_median'], '.1f')} rad/s^3; wall time {summary['wall_s']:.0f} s.", "",
-              f"Seams (chunk switches after the first): discontinuity median {fmt(summary.get('seam_rad_median'), '.4f')} rad, max "
-              f"{fmt(summary.get('seam_rad_max'), '.4f')} rad; largest step within a chunk {fmt(summary.get('within_chunk_step_rad_max'), '.4f')} rad per tick; "
-              f"frozen steps (median) {fmt(summary.get('frozen_steps_median'), '.0f')}.", ""]
+    lines += [
+        "",
+        f"Wrong task (another task done, the asked one not): {100 * summary['wrong_task_rate']:.0f} %. "
+        f"Real-time factor (median): {fmt(summary['real_time_factor_median'], '.2f')}x; observation-to-chunk latency in sim time "
+        f"{fmt(summary['latency_sim_ms_median'], '.0f')} ms (inference {fmt(summary['inference_ms_median'], '.1f')} ms wall); "
+        f"mean |jerk| of the commands {fmt(summary['command_mean_abs_jerk_median'], '.1f')} rad/s^3; wall time {summary['wall_s']:.0f} s.",
+        "",
+        f"Seams (chunk switches after the first): discontinuity median {fmt(summary.get('seam_rad_median'), '.4f')} rad, max "
+        f"{fmt(summary.get('seam_rad_max'), '.4f')} rad; largest step within a chunk {fmt(summary.get('within_chunk_step_rad_max'), '.4f')} rad per tick; "
+        f"frozen steps (median) {fmt(summary.get('frozen_steps_median'), '.0f')}.",
+        "",
+    ]
     done = sorted({c for row in summary["confusion"].values() for c in row} - {"none"}) + ["none"]
-    lines += ["Confusion (rows: asked; columns: first task completed):", "", "| asked | " + " | ".join(done) + " |", "|---" * (len(done) + 1) + "|"]
+    lines += [
+        "Confusion (rows: asked; columns: first task completed):",
+        "",
+        "| asked | " + " | ".join(done) + " |",
+        "|---" * (len(done) + 1) + "|",
+    ]
     lines += [f"| {asked} | " + " | ".join(str(row.get(c, 0)) for c in done) + " |" for asked, row in sorted(summary["confusion"].items())]
     if summary["language_code_purity"]:
-        lines += ["", "Language-code purity per task: " + ", ".join(f"{t} {100 * v:.0f} %" for t, v in sorted(summary["language_code_purity"].items()))]
+        lines += [
+            "",
+            "Language-code purity per task: "
+            + ", ".join(f"{t} {100 * v:.0f} %" for t, v in sorted(summary["language_code_purity"].items())),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -307,8 +405,12 @@ def merge(args):
 
 
 # Each blend mode's parameters when chosen with --blend (config/node/kitchen_sim.yaml documents them).
-BLENDS = {"none": {"mode": "none"}, "linear": {"mode": "linear", "window_s": 0.2}, "ensemble": {"mode": "ensemble", "decay": 0.5},
-          "inpaint": {"mode": "inpaint", "overlap_s": 0.4}}
+BLENDS = {
+    "none": {"mode": "none"},
+    "linear": {"mode": "linear", "window_s": 0.2},
+    "ensemble": {"mode": "ensemble", "decay": 0.5},
+    "inpaint": {"mode": "inpaint", "overlap_s": 0.4},
+}
 
 
 def node_overrides(args):
@@ -344,7 +446,10 @@ def run(args):
         for i, ep in enumerate(episodes):
             r = run_episode(ep, i, args, listener, out)
             results.append(r)
-            print(f"episode {i + 1}/{len(episodes)}: {ep['instruction']!r} -> completed {r['completed']} {'SUCCESS' if r['success'] else 'failure'}", file=sys.stderr)
+            print(
+                f"episode {i + 1}/{len(episodes)}: {ep['instruction']!r} -> completed {r['completed']} {'SUCCESS' if r['success'] else 'failure'}",
+                file=sys.stderr,
+            )
     finally:
         listener.node.destroy_node()
         rclpy.shutdown()

@@ -5,6 +5,7 @@ generator `expert(world, hand, style)` of (arm joint targets, gripper width) per
 that starts from the current command, and reads the world as it goes, so it adapts
 to where the reset put things. A `style` draws the play-like variation: approach offsets, speeds and
 pauses (several distinct ways to do each task)."""
+
 import numpy as np
 
 from .ik import Ik
@@ -82,10 +83,10 @@ def _joint_frame(world, joint):
     return j.xanchor.copy(), j.xaxis.copy(), float(world.data.qpos[world.model.joint(joint).qposadr[0]])
 
 
-def _arc(world, hand, site, joint, target_angle, n=8, grasp_offset=np.zeros(3)):
+def _arc(world, hand, site, joint, target_angle, n=8, grasp_offset=None):
     """Hand poses that carry `site` around `joint` from its angle now to `target_angle`."""
     anchor, axis, angle = _joint_frame(world, joint)
-    p0 = world.site(site) + grasp_offset
+    p0 = world.site(site) + (np.zeros(3) if grasp_offset is None else grasp_offset)
     points, rots = [], []
     for k in range(1, n + 1):
         a = (target_angle - angle) * k / n
@@ -165,6 +166,7 @@ def _knob(site):
         yield from hand.grip(OPEN)
         hand.pos, hand.rot = hand.ik.pose(world.data, hand.q)
         yield from hand.to(hand.pos + np.array([0.0, -0.12, 0.0]), duration_s=style.speed(0.8))
+
     return expert
 
 

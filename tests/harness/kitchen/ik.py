@@ -1,5 +1,6 @@
 """Inverse kinematics on MuJoCo's Jacobians: damped least squares for the end-effector site's position
 and orientation, solved on a scratch copy of the state so the world is not disturbed."""
+
 import mujoco
 import numpy as np
 
@@ -31,7 +32,9 @@ class Ik:
             mujoco.mj_comPos(m, d)
             pos, rot = d.site_xpos[self.site], d.site_xmat[self.site].reshape(3, 3)
             e_pos = target_pos - pos
-            e_rot = 0.5 * (np.cross(rot[:, 0], target_rot[:, 0]) + np.cross(rot[:, 1], target_rot[:, 1]) + np.cross(rot[:, 2], target_rot[:, 2]))
+            e_rot = 0.5 * (
+                np.cross(rot[:, 0], target_rot[:, 0]) + np.cross(rot[:, 1], target_rot[:, 1]) + np.cross(rot[:, 2], target_rot[:, 2])
+            )
             if np.linalg.norm(e_pos) < tol and np.linalg.norm(e_rot) < 10 * tol:
                 break
             mujoco.mj_jacSite(m, d, jacp, jacr, self.site)

@@ -8,6 +8,7 @@ several distinct ways. Recorded with the `rosbags` library as MCAP on the topics
 the executed targets on `/playfusion/joint_command` and `/playfusion/gripper_command`, `/clock`).
 Labelled in hindsight: a segment per task completed by its own attempt, from the attempt's start to
 just after the completion, plus compound segments over two consecutive completed tasks."""
+
 import json
 import pathlib
 
@@ -63,13 +64,28 @@ class Recorder:
         q, v = world.data.qpos[:9].copy(), world.data.qvel[:9].copy()
         js = _msg("sensor_msgs/msg/JointState", header=header, name=ARM_JOINTS + FINGER_JOINTS, position=q, velocity=v, effort=np.zeros(0))
         w.write(self.js, t, ser(js, "sensor_msgs/msg/JointState"))
-        w.write(self.cmd, t, ser(_msg("std_msgs/msg/Float64MultiArray", layout=self.layout, data=np.asarray(q_cmd, np.float64)), "std_msgs/msg/Float64MultiArray"))
+        w.write(
+            self.cmd,
+            t,
+            ser(
+                _msg("std_msgs/msg/Float64MultiArray", layout=self.layout, data=np.asarray(q_cmd, np.float64)),
+                "std_msgs/msg/Float64MultiArray",
+            ),
+        )
         w.write(self.grip, t, ser(_msg("std_msgs/msg/Float64", data=float(width_cmd)), "std_msgs/msg/Float64"))
         if self.ticks % CAMERA_EVERY == 0:
             px = world.image()
             n = self.image_size
-            img = _msg("sensor_msgs/msg/Image", header=_msg("std_msgs/msg/Header", stamp=_stamp(t), frame_id="camera"), height=n, width=n,
-                       encoding="rgb8", is_bigendian=0, step=3 * n, data=px.ravel())
+            img = _msg(
+                "sensor_msgs/msg/Image",
+                header=_msg("std_msgs/msg/Header", stamp=_stamp(t), frame_id="camera"),
+                height=n,
+                width=n,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=3 * n,
+                data=px.ravel(),
+            )
             w.write(self.cam, t, ser(img, "sensor_msgs/msg/Image"))
         self.ticks += 1
 
@@ -156,9 +172,18 @@ def annotate(bag, completions, end_s, rng):
     """Hindsight segments: one per task its own attempt completed, and compounds of consecutive ones."""
     own = [(task, start, t) for task, t, start in completions if start is not None]
     phrase = lambda task: language.TRAIN[task][rng.integers(len(language.TRAIN[task]))]
-    segs = [{"bag": bag, "start": round(start, 3), "end": round(min(t + 0.3, end_s), 3), "instruction": phrase(task)} for task, start, t in own]
+    segs = [
+        {"bag": bag, "start": round(start, 3), "end": round(min(t + 0.3, end_s), 3), "instruction": phrase(task)} for task, start, t in own
+    ]
     for (a, sa, _), (b, _, tb) in zip(own[:-1], own[1:]):
-        segs.append({"bag": bag, "start": round(sa, 3), "end": round(min(tb + 0.3, end_s), 3), "instruction": language.compound(phrase(a), phrase(b), rng)})
+        segs.append(
+            {
+                "bag": bag,
+                "start": round(sa, 3),
+                "end": round(min(tb + 0.3, end_s), 3),
+                "instruction": language.compound(phrase(a), phrase(b), rng),
+            }
+        )
     return segs
 
 
@@ -175,8 +200,12 @@ def generate_one(out, index, seed, image_size, compress=True, msaa=DEFAULT_MSAA)
     finally:
         rec.close()
         world.close()
-    return {"bag": name, "duration_s": end_s, "completions": [{"task": t, "time_s": round(ts, 3), "attempt_start_s": s} for t, ts, s in completions],
-            "segments": annotate(name, completions, end_s, rng)}
+    return {
+        "bag": name,
+        "duration_s": end_s,
+        "completions": [{"task": t, "time_s": round(ts, 3), "attempt_start_s": s} for t, ts, s in completions],
+        "segments": annotate(name, completions, end_s, rng),
+    }
 
 
 def write_sidecars(out, episodes, image_size, world=None):
@@ -188,13 +217,24 @@ def write_sidecars(out, episodes, image_size, world=None):
     rng = np.random.default_rng(0)
     single = [{"task": t, "instruction": p} for t in TASKS for p in language.HELD_OUT[t]]
     pairs = [(a, b) for a in TASKS for b in TASKS if a != b]
-    sequence = [{"tasks": [a, b], "instruction": language.compound(language.HELD_OUT[a][rng.integers(3)], language.HELD_OUT[b][rng.integers(3)], rng)} for a, b in pairs]
+    sequence = [
+        {
+            "tasks": [a, b],
+            "instruction": language.compound(language.HELD_OUT[a][rng.integers(3)], language.HELD_OUT[b][rng.integers(3)], rng),
+        }
+        for a, b in pairs
+    ]
     (out / "eval_instructions.yaml").write_text(yaml.safe_dump({"single": single, "sequence": sequence}, sort_keys=False))
     config = {
-        "bags": [e["bag"] for e in episodes], "annotations": "annotations.yaml",
+        "bags": [e["bag"] for e in episodes],
+        "annotations": "annotations.yaml",
         "cameras": {"front": {"topic": "/camera/image_raw", "height": image_size, "width": image_size}},
-        "joint_states_topic": "/joint_states", "command_topic": "/playfusion/joint_command",
-        "gripper_command_topic": "/playfusion/gripper_command", "arm_joint_names": ARM_JOINTS, "gripper_joint_names": FINGER_JOINTS, "dt_s": 0.1,
+        "joint_states_topic": "/joint_states",
+        "command_topic": "/playfusion/joint_command",
+        "gripper_command_topic": "/playfusion/gripper_command",
+        "arm_joint_names": ARM_JOINTS,
+        "gripper_joint_names": FINGER_JOINTS,
+        "dt_s": 0.1,
     }
     (out / "dataset.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     if world is not None:  # how the sim rendered this play: evaluate its policies with the same settings

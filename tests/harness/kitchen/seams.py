@@ -4,6 +4,7 @@ commanded arm joints over a window of sim time with every chunk's arrival (its s
 
     python -m kitchen seams --run linear DIR --run inpaint DIR ... --window-s 4 --out seams.png
 """
+
 import pathlib
 
 import numpy as np
@@ -11,6 +12,7 @@ import numpy as np
 
 def run(args):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -21,6 +21,7 @@ With `drive_expert`, an expert driver inside the process answers instructions it
 phrase to its task, runs the scripted expert and publishes one target per tick on the command topic, so
 they travel the same ROS path as a policy's (the evaluation's stand-in policy, and a test of this node).
 `--video FILE.gif` records a separate 256 px video camera at 10 Hz of sim time."""
+
 import json
 import signal
 import time
@@ -28,6 +29,7 @@ from collections import deque
 
 import numpy as np
 import rclpy
+from node_topics import NodeTopics
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -35,8 +37,6 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
-
-from node_topics import NodeTopics
 
 from . import language
 from .experts import EXPERTS, Hand, Style
@@ -72,13 +72,25 @@ def _time(t_s):
     """A ROS Time from seconds, rounded to the nanosecond. (Rounding the fraction alone once turned
     1004.99999999 into 1004 s + 0 ns: every whole second, /clock and the stamps went back by 1 s.)"""
     from builtin_interfaces.msg import Time
+
     sec, nanosec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)
 
 
 class KitchenSim(Node):
-    def __init__(self, seed=0, image_size=96, real_time_factor=1.0, clock_start_s=0.0, drive_expert=False, lockstep=False,
-                 lockstep_timeout_s=0.2, video_size=None, msaa=0, name="kitchen_sim"):
+    def __init__(
+        self,
+        seed=0,
+        image_size=96,
+        real_time_factor=1.0,
+        clock_start_s=0.0,
+        drive_expert=False,
+        lockstep=False,
+        lockstep_timeout_s=0.2,
+        video_size=None,
+        msaa=0,
+        name="kitchen_sim",
+    ):
         super().__init__(name)
         self.world = KitchenWorld(image_size=image_size, video_size=video_size, msaa=msaa)
         self.video = [] if video_size else None  # (sim time, frame) of the video camera
@@ -89,9 +101,17 @@ class KitchenSim(Node):
         self.ticks, self.wall_s = 0, 0.0
         self.targets = []  # the arm target in force at each tick while a command stream runs (for jerk)
         self.target_q, self.target_width = self.world.arm_q(), self.world.gripper_width()
-        self.counts = {"commands": 0, "rejected_wrong_length": 0, "rejected_not_finite": 0, "rejected_out_of_limits": 0,
-                       "trajectories": 0, "rejected_trajectories": 0, "gripper_rejected": 0, "lockstep_timeouts": 0,
-                       "superseded_commands": 0}
+        self.counts = {
+            "commands": 0,
+            "rejected_wrong_length": 0,
+            "rejected_not_finite": 0,
+            "rejected_out_of_limits": 0,
+            "trajectories": 0,
+            "rejected_trajectories": 0,
+            "gripper_rejected": 0,
+            "lockstep_timeouts": 0,
+            "superseded_commands": 0,
+        }
         # Arm commands received and not yet applied. In lockstep they are applied in order, one a tick, so
         # a command that arrives a tick late (the node and the sim start a tick apart) still runs in
         # its place instead of being overwritten; beyond PENDING_MAX waiting, the oldest is dropped (superseded).
@@ -116,7 +136,9 @@ class KitchenSim(Node):
 
     def _reject(self, key, why):
         self.counts[key] += 1
-        self.get_logger().warning(f"rejected command ({why}); holding the last good target [{key}: {self.counts[key]}]", throttle_duration_sec=2.0)
+        self.get_logger().warning(
+            f"rejected command ({why}); holding the last good target [{key}: {self.counts[key]}]", throttle_duration_sec=2.0
+        )
 
     def check_arm(self, values):
         q = np.asarray(values, float)
@@ -155,7 +177,9 @@ class KitchenSim(Node):
             self.counts["rejected_trajectories"] += 1
             return
         order = [list(msg.joint_names).index(j) for j in ARM_JOINTS]
-        q, key, why = self.check_arm([msg.points[0].positions[i] for i in order] if len(msg.points[0].positions) == 7 else msg.points[0].positions)
+        q, key, why = self.check_arm(
+            [msg.points[0].positions[i] for i in order] if len(msg.points[0].positions) == 7 else msg.points[0].positions
+        )
         if q is None:
             self.counts["rejected_trajectories"] += 1
             return
@@ -165,7 +189,9 @@ class KitchenSim(Node):
     def publish_state(self):
         t = _time(self.sim_time_s())
         self.clock_pub.publish(Clock(clock=t))
-        js = JointState(name=ARM_JOINTS + FINGER_JOINTS, position=self.world.data.qpos[:9].tolist(), velocity=self.world.data.qvel[:9].tolist())
+        js = JointState(
+            name=ARM_JOINTS + FINGER_JOINTS, position=self.world.data.qpos[:9].tolist(), velocity=self.world.data.qvel[:9].tolist()
+        )
         js.header.stamp = t
         self.js_pub.publish(js)
 
@@ -226,10 +252,16 @@ class KitchenSim(Node):
 
     def status(self):
         sim_s = self.ticks * TICK_S
-        return {"sim_time_s": round(self.sim_time_s(), 3), "wall_s": round(self.wall_s, 3), "ticks": self.ticks,
-                "real_time_factor": round(sim_s / self.wall_s, 3) if self.wall_s > 0 else None, "lockstep": self.lockstep,
-                "command_mean_abs_jerk": self.mean_abs_jerk(), "counts": dict(self.counts) | limit_audit(self.targets),
-                "completions": list(self.completions)}
+        return {
+            "sim_time_s": round(self.sim_time_s(), 3),
+            "wall_s": round(self.wall_s, 3),
+            "ticks": self.ticks,
+            "real_time_factor": round(sim_s / self.wall_s, 3) if self.wall_s > 0 else None,
+            "lockstep": self.lockstep,
+            "command_mean_abs_jerk": self.mean_abs_jerk(),
+            "counts": dict(self.counts) | limit_audit(self.targets),
+            "completions": list(self.completions),
+        }
 
     def mean_abs_jerk(self):
         """Mean absolute jerk (rad/s^3) of the commanded arm targets, per joint and tick, in sim time."""
@@ -288,13 +320,22 @@ def run(args):
     """One thread does everything (physics, rendering, publishing, rclpy callbacks): with no GIL
     hand-overs between threads the sim runs several times faster than real time on 2 cores."""
     rclpy.init()
-    sim = KitchenSim(seed=args.seed, image_size=args.image_size, real_time_factor=args.real_time_factor, clock_start_s=args.clock_start_s,
-                     drive_expert=args.drive_expert, lockstep=args.lockstep, video_size=args.video_size if args.video else None, msaa=args.msaa)
+    sim = KitchenSim(
+        seed=args.seed,
+        image_size=args.image_size,
+        real_time_factor=args.real_time_factor,
+        clock_start_s=args.clock_start_s,
+        drive_expert=args.drive_expert,
+        lockstep=args.lockstep,
+        video_size=args.video_size if args.video else None,
+        msaa=args.msaa,
+    )
     executor = SingleThreadedExecutor()
     executor.add_node(sim)
 
     def stop(*_):
         sim.running = False
+
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     if args.run_for_s:
@@ -317,7 +358,8 @@ def run(args):
 def write_gif(path, frames, completions, fps=10):
     """The video camera's frames as an animated GIF (Pillow), each stamped with its sim time and the
     tasks completed so far."""
-    from PIL import Image as PILImage, ImageDraw
+    from PIL import Image as PILImage
+    from PIL import ImageDraw
 
     images = []
     for t, px in frames:

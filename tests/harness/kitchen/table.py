@@ -4,6 +4,7 @@ counts, the wrong-task rate, and what the sim measured (real-time factor, latenc
 
     python -m kitchen table --row PlayFusion SINGLE_DIR SEQUENCE_DIR --row GCBC SINGLE_DIR - ...
 """
+
 import json
 import pathlib
 
@@ -21,8 +22,10 @@ def _rate(s):
 
 
 def run(args):
-    lines = ["| method | single task (Kitchen-A-like) | wrong task | two tasks in order (Kitchen-B-like) | real-time factor | obs-to-chunk latency (sim) | command jerk |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| method | single task (Kitchen-A-like) | wrong task | two tasks in order (Kitchen-B-like) | real-time factor | obs-to-chunk latency (sim) | command jerk |",
+        "|---|---|---|---|---|---|---|",
+    ]
     per_task = {}
     for method, single, sequence in args.row:
         a, b = _summary(single), _summary(sequence)
@@ -31,7 +34,9 @@ def run(args):
         lat = a["latency_sim_ms_median"] if a else None
         jerk = a["command_mean_abs_jerk_median"] if a else None
         fmt = lambda v, spec, unit: "-" if v is None else f"{format(v, spec)}{unit}"
-        lines.append(f"| {method} | {_rate(a)} | {wrong} | {_rate(b)} | {fmt(rtf, '.2f', 'x')} | {fmt(lat, '.0f', ' ms')} | {fmt(jerk, '.0f', ' rad/s^3')} |")
+        lines.append(
+            f"| {method} | {_rate(a)} | {wrong} | {_rate(b)} | {fmt(rtf, '.2f', 'x')} | {fmt(lat, '.0f', ' ms')} | {fmt(jerk, '.0f', ' rad/s^3')} |"
+        )
         if a:
             per_task[method] = {t["task"]: f"{t['successes']}/{t['episodes']}" for t in a["per_task"]}
     tasks = sorted({t for v in per_task.values() for t in v})

@@ -4,6 +4,7 @@ position actuators, stepped in control ticks. Resets are randomised (arm pose an
 completion uses the environment's own goals and threshold, and the camera renders with shadows and
 reflections off (measured ~10x cheaper, same geometry and colours) into an offscreen buffer of the
 image's own size."""
+
 import os
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -23,7 +24,9 @@ PHYSICS_DT = 0.002
 TICK_S = 0.02  # control tick: joint states and commands at 50 Hz
 # Panda joint position limits (rad, Franka's published Panda limits): the policy node's preset and the sim enforce them,
 # so the experts stay within them too (the kitchen model's own ranges are wider on some joints).
-PANDA_POS = np.array([(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)])
+PANDA_POS = np.array(
+    [(-2.8973, 2.8973), (-1.7628, 1.7628), (-2.8973, 2.8973), (-3.0718, -0.0698), (-2.8973, 2.8973), (-0.0175, 3.7525), (-2.8973, 2.8973)]
+)
 # Multisample anti-aliasing of the policy's camera. The environment asks for 8 samples; with OSMesa that
 # costs ~3x the frame (87 ms against 29 ms for 32x32 here, measured while 2 generator workers ran), and
 # rendering bounds both play generation and the simulator's speed. Play and the sim that evaluates a
