@@ -34,6 +34,9 @@ enum Command {
     /// the options: `--ros-args -r __node:=NAME -r __ns:=/NS -r FROM:=TO -p NAME:=VALUE --params-file FILE`.
     /// Topics are relative (`joint_states`, `camera/image_raw`, `~/instruction`, ...; README "Topics").
     Serve(cli::serve::Args),
+    /// Print the node's resolved configuration as JSON: its name, topics, parameters and joint limits,
+    /// from the same preset, params files, -p overrides and remaps `serve` takes.
+    Config(cli::config::Args),
     /// Play-data tools.
     Dataset {
         #[command(subcommand)]
@@ -67,6 +70,7 @@ fn main() -> anyhow::Result<()> {
         Command::BenchLanguage(a) => cli::bench_language::run(a),
         Command::Embed(a) => cli::embed::run(a),
         Command::Serve(a) => cli::serve::run(a),
+        Command::Config(a) => cli::config::run(a),
         Command::Dataset { command } => cli::dataset::run(command),
         Command::Train(a) => cli::train::run(a),
         Command::TrainCompletion(a) => cli::train_completion::run(a),

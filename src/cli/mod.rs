@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod bench_language;
 pub mod codebook;
+pub mod config;
 pub mod dataset;
 pub mod demo;
 pub mod embed;

@@ -13,7 +13,7 @@ use super::loop_stats::LoopStats;
 use super::node_clock::{NodeClock, Pacer, Tick};
 use super::outputs::Outputs;
 use super::reports::{NodeState, Reporter, Snapshot};
-use super::shared_state::Shared;
+use super::shared_state::{Shared, WarningKind};
 use crate::control::limits::ArmLimits;
 use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
 use crate::control::stop_words::StopWords;
@@ -212,7 +212,7 @@ impl<'a> ControlLoop<'a> {
                 s.refused_version = Some(s.instruction_version);
                 s.nearest = Some(r.nearest);
                 s.counters.refused_instructions += 1;
-                s.warn.warn("refused", &msg);
+                s.warn.warn(WarningKind::RefusedInstruction, &msg);
                 s.last_error = msg;
             }
             Ok(Outcome::Planned(plan)) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
@@ -227,7 +227,7 @@ impl<'a> ControlLoop<'a> {
             Err(e) => {
                 s.counters.plan_errors += 1;
                 let msg = format!("inference failed: {e}");
-                s.warn.warn("inference", &msg);
+                s.warn.warn(WarningKind::Inference, &msg);
                 s.last_error = msg;
             }
         }
@@ -262,7 +262,7 @@ impl<'a> ControlLoop<'a> {
             Err(e @ ChunkError::Expired { .. }) => {
                 s.counters.stale_chunks += 1;
                 let msg = format!("{e}");
-                s.warn.warn("stale_chunk", &msg);
+                s.warn.warn(WarningKind::StaleChunk, &msg);
                 s.last_error = msg;
             }
             Err(e) => {
@@ -315,7 +315,7 @@ impl<'a> ControlLoop<'a> {
             if let Some(sch) = self.scheduler.as_mut() {
                 if !sch.is_holding() {
                     s.counters.watchdog_holds += 1;
-                    s.warn.warn("watchdog", &format!("watchdog: {e}; holding"));
+                    s.warn.warn(WarningKind::Watchdog, &format!("watchdog: {e}; holding"));
                 }
                 sch.hold();
             }
@@ -356,7 +356,7 @@ impl<'a> ControlLoop<'a> {
         if let Err(fault) = self.monitor.measured(j.stamp_s, &j.state[..j.state.len() - 1]) {
             s.counters.tracking_errors += 1;
             let msg = fault.to_string();
-            s.warn.warn("tracking", &msg);
+            s.warn.warn(WarningKind::Tracking, &msg);
             s.last_error = msg;
             sch.hold();
             self.tracking_fault_version = Some(s.instruction_version);
@@ -423,7 +423,7 @@ impl<'a> ControlLoop<'a> {
                     self.submitted_at = now;
                 }
                 Err(e) => {
-                    s.warn.warn("window", &format!("cannot assemble observations: {e}"));
+                    s.warn.warn(WarningKind::Window, &format!("cannot assemble observations: {e}"));
                     let since = *self.window_failing_since.get_or_insert(now);
                     if (now - since) * 1e3 > self.cfg.window_grace_ms {
                         s.last_error = format!(

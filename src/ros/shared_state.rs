@@ -9,10 +9,31 @@ use crate::model::instruction_index::Nearest;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+/// What a rate-limited warning is about: each kind has its own interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum WarningKind {
+    /// A message refused at the input (bad shape, values, size or stamp).
+    Rejected(Input),
+    /// A sample the middleware could not deserialise.
+    Undecodable,
+    /// The planner refused the instruction (too far from every training instruction).
+    RefusedInstruction,
+    /// Inference failed for one chunk.
+    Inference,
+    /// A chunk arrived too late to use.
+    StaleChunk,
+    /// The observation watchdog holds the arm.
+    Watchdog,
+    /// Commanded and measured joints drifted apart.
+    Tracking,
+    /// The observation window could not be assembled.
+    Window,
+}
+
 /// Warnings of one kind at most once per interval, with the count of those suppressed.
 pub struct WarnLimiter {
     interval_s: f64,
-    last: HashMap<&'static str, (Instant, u64)>,
+    last: HashMap<WarningKind, (Instant, u64)>,
 }
 
 impl WarnLimiter {
@@ -20,7 +41,7 @@ impl WarnLimiter {
         Self { interval_s, last: HashMap::new() }
     }
 
-    pub fn warn(&mut self, kind: &'static str, msg: &str) {
+    pub fn warn(&mut self, kind: WarningKind, msg: &str) {
         let now = Instant::now();
         let e = self.last.entry(kind).or_insert((now - Duration::from_secs(3600), 0));
         if now.duration_since(e.0).as_secs_f64() >= self.interval_s {
@@ -33,7 +54,7 @@ impl WarnLimiter {
 }
 
 /// Which input a rejected message came in on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Input {
     Image,
     JointState,
@@ -41,10 +62,10 @@ pub enum Input {
 }
 
 impl Input {
-    fn key(self) -> &'static str {
+    fn name(self) -> &'static str {
         match self {
             Input::Image => "image",
-            Input::JointState => "joint_state",
+            Input::JointState => "joint state",
             Input::Instruction => "instruction",
         }
     }
@@ -91,7 +112,7 @@ impl Shared {
             Input::JointState => self.counters.rejected_joint_states += 1,
             Input::Instruction => self.counters.rejected_instructions += 1,
         }
-        self.warn.warn(input.key(), &msg);
+        self.warn.warn(WarningKind::Rejected(input), &msg);
         self.last_error = msg;
     }
 
@@ -102,7 +123,7 @@ impl Shared {
             input,
             format!(
                 "{source}: stamped {ahead_ms:.0} ms ahead of the node's clock (max_future_stamp_ms {max_ms}); {} dropped",
-                input.key().replace('_', " ")
+                input.name()
             ),
         );
     }
@@ -111,7 +132,7 @@ impl Shared {
     pub fn undecodable(&mut self, topic: &str, error: &str) {
         self.counters.undecodable_messages += 1;
         let msg = format!("{topic}: a message could not be decoded ({error}); dropped");
-        self.warn.warn("undecodable", &msg);
+        self.warn.warn(WarningKind::Undecodable, &msg);
         self.last_error = msg;
     }
 }

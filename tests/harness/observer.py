@@ -24,17 +24,15 @@ def stamp_s(t):
 
 
 def wait_for(pred, timeout, what):
-    """Polls `pred` every 50 ms until it returns something truthy, which it returns; fails the test
-    (pytest.fail) naming `what` after `timeout` seconds."""
-    import pytest
-
+    """Polls `pred` every 50 ms until it returns something truthy, which it returns; raises TimeoutError
+    naming `what` after `timeout` seconds (in a test, that fails it with the message)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = pred()
         if value:
             return value
         time.sleep(0.05)
-    pytest.fail(f"timed out after {timeout} s waiting for {what}")
+    raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Observer(Node):

@@ -1,5 +1,5 @@
-"""Small language-annotated play recordings for trainer tests and benchmarks (until the Franka Kitchen
-play world, tests/harness/kitchen/, replaces them): an FR3-shaped arm wanders, pauses and performs reaching tasks in
+"""Small language-annotated play recordings for the trainer's tests and its benchmark, where the Franka
+Kitchen play (tests/harness/kitchen/) would cost minutes to render: an FR3-shaped arm wanders, pauses and performs reaching tasks in
 random order; each task's joint targets depend on its instruction, so a policy must read the language.
 Written as real rosbag2 MCAP bags with the `rosbags` library, on the topics a Franka gives:
 camera `sensor_msgs/Image` (10 Hz, a rendering of the arm's pose), `/joint_states` (50 Hz, the arm
