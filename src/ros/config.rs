@@ -2,7 +2,7 @@
 //! scheduler. Every field is a ROS 2 parameter of the node, set from params files (`config/node/*.yaml`)
 //! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
-use super::parameter_descriptors::BOUNDS;
+use super::parameter_bounds::BOUNDS;
 use crate::control::limits::ArmLimits;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;

@@ -4,7 +4,7 @@
 //! the next chunk on. Every other parameter is read once at start-up, and setting one is refused with
 //! the reason.
 
-use super::parameter_descriptors::bound;
+use super::parameter_bounds::bound;
 use crate::control::scheduler::Blend;
 use ros2_client::ParameterValue;
 

@@ -12,6 +12,7 @@ pub mod loop_stats;
 pub mod node;
 pub mod node_clock;
 pub mod outputs;
+pub mod parameter_bounds;
 pub mod parameter_descriptors;
 pub mod parameter_services;
 pub mod parameters;
