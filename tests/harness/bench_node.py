@@ -13,6 +13,7 @@ import sys
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
+import node_process  # noqa: E402
 from node_params import ros_params  # noqa: E402
 from robot import RobotRunner  # noqa: E402
 
@@ -58,24 +59,8 @@ def main():
                 )
             )
             stats = OUT / f"node_{rate}_{sampler}_{lookahead}.json"
-            env = dict(os.environ, RUST_LOG="warn")
-            node = subprocess.Popen(
-                [
-                    str(EXE),
-                    "serve",
-                    "--config",
-                    str(ROOT / "config/node/franka_fr3.yaml"),
-                    "--checkpoint",
-                    str(ckpt),
-                    "--run-for-s",
-                    "25",
-                    "--stats-json",
-                    str(stats),
-                    "--ros-args",
-                    *params,
-                ],
-                cwd=ROOT,
-                env=env,
+            node = node_process.start_node(
+                ckpt, ROOT / "config/node/franka_fr3.yaml", "--run-for-s", 25, "--stats-json", stats, ros_args=params, rust_log="warn"
             )
             time.sleep(4)
             runner.robot.say("open the microwave")

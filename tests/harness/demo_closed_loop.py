@@ -20,13 +20,13 @@ import argparse
 import json
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import threading
 import time
 
 import joint_figure
+import node_process
 import numpy as np
 import rclpy
 from node_topics import NodeTopics
@@ -136,27 +136,12 @@ def start(args, out, env):
         stdout=subprocess.DEVNULL,
         stderr=open(out / "sim.log", "w"),
     )
-    node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
-    node_env.pop("LD_LIBRARY_PATH", None)
-    node = subprocess.Popen(
-        ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)],
-        cwd=ROOT,
-        env=node_env,
-        stdout=subprocess.DEVNULL,
-        stderr=open(out / "node.log", "w"),
-    )
+    node = node_process.start_node(args.checkpoint, args.node_config, log=open(out / "node.log", "w"))
     return sim, node
 
 
 def stop(proc, timeout=60):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            return proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
-    return proc.returncode
+    return node_process.stop_node(proc, timeout=timeout)[0]
 
 
 def run_instructions(obs, instructions, timeout_s):

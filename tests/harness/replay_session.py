@@ -8,8 +8,8 @@ import pathlib
 import signal
 import subprocess
 import sys
-import time
 
+import node_process
 from node_params import ros_params
 from node_topics import NodeTopics
 from observer import Observer, Spinner
@@ -42,10 +42,9 @@ class ReplaySession:
 
     def start_node(self, *ros_args):
         self.node_log = open(self.log_dir / "node.log", "w+")
-        cmd = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(self.checkpoint), str(self.node_config)]
-        if ros_args or self.node_params:
-            cmd += ["--ros-args", *self.node_params, *ros_args]
-        self.node = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=self.node_log, stderr=subprocess.STDOUT)
+        self.node = node_process.start_node(
+            self.checkpoint, self.node_config, ros_args=[*self.node_params, *ros_args], log=self.node_log, domain=self.domain
+        )
         return self.node
 
     def start_replay(self, *args):
@@ -74,10 +73,7 @@ class ReplaySession:
 
     def stop_node(self, sig=signal.SIGINT, timeout=15):
         """Sends `sig` and returns (exit code, seconds to exit)."""
-        t0 = time.monotonic()
-        self.node.send_signal(sig)
-        code = self.node.wait(timeout=timeout)
-        return code, time.monotonic() - t0
+        return node_process.stop_node(self.node, sig, timeout)
 
     def node_log_tail(self, n=3000):
         self.node_log.flush()
@@ -85,10 +81,6 @@ class ReplaySession:
 
     def close(self):
         self.kill_replay()
-        if self.node and self.node.poll() is None:
-            self.node.send_signal(signal.SIGINT)
-            try:
-                self.node.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.node.kill()
+        if self.node:
+            node_process.stop_node(self.node)
         self.spinner.close()

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import time
 
+import node_process
 import numpy as np
 import pytest
 from node_topics import NodeTopics
@@ -37,15 +38,12 @@ def checkpoint(run, tmp_path_factory):
 
 
 def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, config="config/node/franka_fr3.yaml", env_extra=None):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), RUST_LOG="info,rustdds=warn,ros2_client=warn", **(env_extra or {}))
-    env.pop("LD_LIBRARY_PATH", None)
-    return subprocess.Popen(
-        [str(playfusion_bin), "serve", "--config", str(config), "--checkpoint", str(checkpoint), *extra],
-        cwd=root,
-        env=env,
-        stdout=log or subprocess.DEVNULL,
-        stderr=subprocess.STDOUT,
-    )
+    """node_process.start_node with this file's defaults: `extra` is serve options and `--ros-args ...`."""
+    del playfusion_bin  # serve.sh runs the same release build (conftest.playfusion_bin checks it exists)
+    args = list(map(str, extra))
+    ros = args[args.index("--ros-args") + 1 :] if "--ros-args" in args else []
+    serve = args[: args.index("--ros-args")] if "--ros-args" in args else args
+    return node_process.start_node(checkpoint, root / config, *serve, ros_args=ros, domain=domain, log=log, env_extra=env_extra)
 
 
 @pytest.fixture(scope="module")
@@ -62,9 +60,7 @@ def system(playfusion_bin, root, checkpoint, tmp_path_factory):
 
 def stop_node(node, log):
     """SIGINT (if still running), then the tail of its log for a failing test's report."""
-    if node.poll() is None:
-        node.send_signal(signal.SIGINT)
-        node.wait(timeout=10)
+    node_process.stop_node(node, timeout=10)
     log.seek(0)
     print(log.read()[-4000:])
 
@@ -203,12 +199,15 @@ def test_stop_holds_position(system):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_clean_shutdown_on_signals(playfusion_bin, root, checkpoint, sig):
-    node = start_node(playfusion_bin, root, checkpoint, 90 + int(sig))
-    time.sleep(3)
-    assert node.poll() is None
+def test_clean_shutdown_on_signals(playfusion_bin, root, checkpoint, sig, tmp_path):
+    log = open(tmp_path / "node.log", "w+")
+    node = start_node(playfusion_bin, root, checkpoint, 90 + int(sig), log=log)
+    # The signal handlers are installed once the node is up (a signal before that ends start-up at once).
+    wait_for(lambda: "up on ROS domain" in (tmp_path / "node.log").read_text() or node.poll() is not None, 60, "the node to come up")
+    time.sleep(1)
+    assert node.poll() is None, (tmp_path / "node.log").read_text()[-2000:]
     node.send_signal(sig)
-    assert node.wait(timeout=10) == 0
+    assert node.wait(timeout=10) == 0, (tmp_path / "node.log").read_text()[-2000:]
 
 
 def test_bad_checkpoint_or_config_stops_before_ros(run, tmp_path, checkpoint):

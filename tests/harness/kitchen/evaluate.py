@@ -12,11 +12,11 @@ import json
 import math
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import time
 
+import node_process
 import rclpy
 import yaml
 from node_params import ros_params
@@ -139,13 +139,8 @@ class Listener:
 
 
 def _stop(proc):
-    if proc and proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    if proc:
+        node_process.stop_node(proc)
 
 
 def _median(xs):
@@ -185,13 +180,14 @@ def start_processes(index, args, out):
     )
     node = None
     if args.policy == "node":
-        node_env = dict(env, RUST_LOG="info,rustdds=warn,ros2_client=warn")
-        node_env.pop("LD_LIBRARY_PATH", None)
-        serve = ["bash", str(ROOT / "launch_scripts" / "serve.sh"), str(args.checkpoint), str(args.node_config)]
-        serve += ["--completion-detector", str(args.completion_detector)] if args.completion_detector else []
-        params = ros_params(node_overrides(args))
-        serve += ["--ros-args", *params] if params else []
-        node = subprocess.Popen(serve, cwd=ROOT, env=node_env, stdout=subprocess.DEVNULL, stderr=open(out / f"node_{index:03d}.log", "w"))
+        serve = ["--completion-detector", args.completion_detector] if args.completion_detector else []
+        node = node_process.start_node(
+            args.checkpoint,
+            args.node_config,
+            *serve,
+            ros_args=ros_params(node_overrides(args)),
+            log=open(out / f"node_{index:03d}.log", "w"),
+        )
     return sim, node
 
 

@@ -1,0 +1,42 @@
+"""The policy node as its own process, the one way the harness, the demos and the benchmarks start and
+stop it: `launch_scripts/serve.sh CHECKPOINT PRESET [serve options] [--ros-args ...]`, as a user starts it,
+on a chosen ROS domain, logging to a file."""
+
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SERVE = ROOT / "launch_scripts" / "serve.sh"
+DEFAULT_PRESET = ROOT / "config" / "node" / "franka_fr3.yaml"
+RUST_LOG = "info,rustdds=warn,ros2_client=warn"
+
+
+def start_node(checkpoint, preset=DEFAULT_PRESET, *serve_args, ros_args=(), domain=None, log=None, rust_log=RUST_LOG, env_extra=None):
+    """Starts the node; returns its Popen. `serve_args` are `serve` options (`--run-for-s 5`,
+    `--completion-detector FILE`, ...), `ros_args` what follows `--ros-args`. With `log` (an open file)
+    its output goes there, else nowhere; without `domain` it inherits ROS_DOMAIN_ID."""
+    env = dict(os.environ, RUST_LOG=rust_log, **(env_extra or {}))
+    if domain is not None:
+        env["ROS_DOMAIN_ID"] = str(domain)
+    env.pop("LD_LIBRARY_PATH", None)  # the binary finds libtorch through its rpath; the venv's ROS libraries must not shadow it
+    cmd = ["bash", str(SERVE), str(checkpoint), str(preset), *map(str, serve_args)]
+    cmd += ["--ros-args", *map(str, ros_args)] if ros_args else []
+    out = log if log is not None else subprocess.DEVNULL
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+
+
+def stop_node(proc, sig=signal.SIGINT, timeout=15):
+    """Sends `sig` (SIGINT: Ctrl-C) unless it has exited; kills it after `timeout` s. Returns (exit code,
+    seconds it took to exit)."""
+    t0 = time.monotonic()
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, time.monotonic() - t0
