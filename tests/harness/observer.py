@@ -60,9 +60,15 @@ class Observer(Node):
         with self.lock:
             store.append((time.monotonic(), msg))
 
-    def _command(self, msg):
+    def _command(self, msg, info):
+        # The arrival time is when this participant's DDS layer received the sample (MessageInfo's
+        # received_timestamp, moved onto the monotonic clock), not when the Python executor got round to
+        # the callback: executor stalls here would otherwise read as bursts in the node's stream.
+        now_mono, now_wall_ns = time.monotonic(), time.time_ns()
+        received_ns = info.get("received_timestamp") or now_wall_ns
+        arrival = now_mono - max(0, now_wall_ns - received_ns) * 1e-9
         with self.lock:
-            self.commands.append((time.monotonic(), msg))
+            self.commands.append((arrival, msg))
             self.command_sim_s.append(self.sim_s)
 
     def say(self, text):
