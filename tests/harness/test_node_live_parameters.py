@@ -41,7 +41,10 @@ def set_parameter(robot, name, v):
 
 
 def test_the_watchdog_age_and_the_blend_change_while_running(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    params = ["--ros-args", "-p", "inference_delay_ms:=200"]  # inpaint then freezes >= 2 steps of every later chunk
+    # inference_delay_ms: inpaint then freezes >= 2 steps of every later chunk. The tracking monitor is off:
+    # this test is about the live parameters, and a stand-in robot lagging its command on a loaded machine
+    # would end the stream (TRACKING_ERROR) just when the test waits for the watchdog's hold.
+    params = ["--ros-args", "-p", "inference_delay_ms:=200", "-p", "tracking.enabled:=false"]
     with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 190 + os.getpid() % 20, extra=params) as (_, robot, _):
         events = []
         robot.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
