@@ -212,8 +212,14 @@ def test_faults_are_reported_and_the_node_keeps_running(live):
         "corrupt messages are counted"
     )
     t_faulty = time.monotonic()
-    rate = float(wait_for(lambda: obs.diagnostic_values(after=t_faulty + 1.1), 5, "diagnostics")["image_rate_hz/front"])
-    assert rate < 0.85 * clean_rate, f"diagnostics show the dropped images: {rate} Hz accepted now, {clean_rate} Hz before"
+    # One diagnostics interval counts about 10 frames, too few to tell a quarter dropped from none reliably
+    # (binomial noise of about 15 %; a CI run read 8.9 against 9.9 Hz): average four intervals.
+    rates = []
+    for k in range(4):
+        after = t_faulty + 1.1 + k
+        rates.append(float(wait_for(lambda a=after: obs.diagnostic_values(after=a), 5, "diagnostics")["image_rate_hz/front"]))
+    rate = sum(rates) / len(rates)
+    assert rate < 0.85 * clean_rate, f"diagnostics show the dropped images: {rates} Hz accepted now, {clean_rate} Hz before"
     assert live.node.poll() is None, "the node kept running through every fault"
 
 
