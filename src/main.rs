@@ -42,8 +42,9 @@ enum Command {
         #[command(subcommand)]
         command: cli::dataset::Command,
     },
-    /// Train PlayFusion (or the GCBC baseline) on an imported play dataset: progress bar, metrics CSV,
-    /// PNG plots, checkpoints (EMA weights) every N steps plus last and best. Ctrl-C saves and stops.
+    /// Train PlayFusion or one of the paper's baselines on an imported play dataset (`policy:` in the
+    /// config: playfusion | gcbc | cbet | play_lmp): progress bar, metrics CSV, PNG plots, checkpoints
+    /// (EMA weights) every N steps plus last and best. Ctrl-C saves and stops.
     Train(cli::train::Args),
     /// Train the completion detector beside a policy: p(done | images, joint state, instruction), from
     /// the dataset's hindsight annotations. The node (`completion_detector` parameter) uses it to run

@@ -150,21 +150,40 @@ fn corrupt_foreign_and_mismatched_files_are_refused_with_reasons() {
 }
 
 #[test]
-fn a_gcbc_checkpoint_is_served_with_identical_predictions_and_a_playfusion_one_as_playfusion() {
+fn every_baseline_checkpoint_is_served_as_its_kind_with_identical_predictions_and_a_playfusion_one_as_playfusion() {
     use playfusion::checkpoint::Served;
-    use playfusion::model::baselines::GcbcPolicy;
+    use playfusion::model::baselines::{BaselineKind, BaselineSettings};
     let (policy, play) = trained();
     let dir = tempfile::tempdir().unwrap();
-    let mut gcbc = GcbcPolicy::new(&policy.config, 24, Device::Cpu);
+    let mut settings = BaselineSettings::default();
+    settings.gcbc.hidden_dim = 24;
+    (settings.cbet.bins, settings.cbet.width, settings.play_lmp.hidden_dim) = (8, 32, 32);
     let obs = play.batch(4).0;
-    let before = Vec::<f32>::try_from(&gcbc.predict(&obs).flatten(0, -1)).unwrap();
-    checkpoint::save_gcbc(&gcbc, &dir.path().join("gcbc.safetensors")).unwrap();
-    match checkpoint::load_served(&dir.path().join("gcbc.safetensors"), Device::Cpu).unwrap() {
-        Served::Gcbc(mut p) => {
-            assert_eq!(p.hidden_dim, 24);
-            assert_eq!(Vec::<f32>::try_from(&p.predict(&obs).flatten(0, -1)).unwrap(), before);
+    for kind in BaselineKind::ALL {
+        let mut baseline = kind.build(&policy.config, &settings, Device::Cpu);
+        baseline.fit_data(&play.all_actions(), &play.all_states());
+        baseline.core_mut().training_instructions = vec!["open the microwave".into()];
+        let before = Vec::<f32>::try_from(&baseline.predict(&obs, Some(3)).flatten(0, -1)).unwrap();
+        let file = dir.path().join(format!("{}.safetensors", kind.format()));
+        checkpoint::save_baseline(baseline.as_ref(), &file).unwrap();
+        match checkpoint::load_served(&file, Device::Cpu).unwrap() {
+            Served::Baseline(mut p) => {
+                assert_eq!(p.kind(), kind);
+                let saved = p.settings();
+                assert_eq!(
+                    (saved.gcbc == settings.gcbc, saved.cbet == settings.cbet, saved.play_lmp == settings.play_lmp),
+                    match kind {
+                        BaselineKind::Gcbc => (true, false, false),
+                        BaselineKind::Cbet => (false, true, false),
+                        BaselineKind::PlayLmp => (false, false, true),
+                    }
+                );
+                assert_eq!(p.core().training_instructions, ["open the microwave"]);
+                let after = Vec::<f32>::try_from(&p.predict(&obs, Some(3)).flatten(0, -1)).unwrap();
+                assert_eq!(after, before, "{} predicts the same chunk after a save and load", kind.name());
+            }
+            Served::PlayFusion(_) => panic!("a {} checkpoint loaded as PlayFusion", kind.name()),
         }
-        Served::PlayFusion(_) => panic!("a GCBC checkpoint loaded as PlayFusion"),
     }
     checkpoint::save(&policy, &dir.path().join("pf.safetensors")).unwrap();
     assert!(matches!(checkpoint::load_served(&dir.path().join("pf.safetensors"), Device::Cpu).unwrap(), Served::PlayFusion(_)));

@@ -1,6 +1,7 @@
 //! Multimodal play: one instruction whose data holds two distinct ways to do the task. PlayFusion's
 //! samples land near one way or the other and cover both; a deterministic MSE regressor (the GCBC
-//! baseline, same inputs) predicts their average, which is near neither. With the first steps of a chunk
+//! baseline, same inputs) predicts their average, which is near neither. C-BeT's binned samples cover
+//! both ways too; Play-LMP's plan recognition tells them apart, and its prior draws are reported. With the first steps of a chunk
 //! inpainted from one mode (real-time chunking), PlayFusion's samples continue that mode; so do those of a
 //! policy trained with training-time prefix conditioning.
 
@@ -8,7 +9,7 @@ mod common;
 
 use playfusion::control::prefix::weights;
 use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
-use playfusion::model::baselines::GcbcPolicy;
+use playfusion::model::baselines::{Baseline, BaselineKind, BaselineSettings, PlayLmpPolicy};
 use playfusion::model::config::SamplerKind;
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
@@ -23,6 +24,35 @@ fn samples_continuing(policy: &mut PlayFusionPolicy, play: &SyntheticPlay, mode:
     let prefix = Inpainting::from_rows(&rows, weights, Device::Cpu);
     let chunk = policy.sample_inpainted(&play.observation(0, 32), SamplerKind::Ddim, 10, Some(6), Some(&prefix)).unwrap();
     (0..32).filter(|&i| chunk_rms(&chunk.actions.get(i), mode) < threshold).count()
+}
+
+/// `policy` trained on `play` with the settings PlayFusion gets here (normalisers and bins fitted first).
+fn train_baseline(policy: &mut dyn Baseline, play: &SyntheticPlay) {
+    let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
+    policy.fit_data(&play.all_actions(), &play.all_states());
+    let mut opt = Optimizer::new(&policy.core().vs, &settings, steps()).unwrap();
+    let mut last = 0.0;
+    for _ in 0..steps() {
+        let (obs, actions) = play.batch(64);
+        let loss = policy.loss(&obs, &actions, true).unwrap();
+        last = loss.action_loss;
+        opt.step(&loss.total);
+    }
+    eprintln!("{} trained {} steps: final action loss {last:.4}", policy.kind().name(), steps());
+}
+
+/// Of the chunks [N, H, A]: how many lie within `threshold` of mode a, of mode b, and of neither.
+fn mode_counts(chunks: &tch::Tensor, a: &tch::Tensor, b: &tch::Tensor, threshold: f64) -> (usize, usize, usize) {
+    let (mut near_a, mut near_b, mut on_neither) = (0, 0, 0);
+    for i in 0..chunks.size()[0] {
+        let s = chunks.get(i);
+        match (chunk_rms(&s, a) < threshold, chunk_rms(&s, b) < threshold) {
+            (true, _) => near_a += 1,
+            (_, true) => near_b += 1,
+            _ => on_neither += 1,
+        }
+    }
+    (near_a, near_b, on_neither)
 }
 
 fn steps() -> i64 {
@@ -70,20 +100,14 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
         assert!(kept >= 24, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
     }
 
-    let mut gcbc = GcbcPolicy::new(&config, 256, Device::Cpu);
-    gcbc.fit_normalizers(&play.all_actions(), &play.all_states());
-    let mut opt = Optimizer::new(&gcbc.vs, &settings, steps()).unwrap();
-    let mut last = 0.0;
-    for _ in 0..steps() {
-        let (obs, actions) = play.batch(64);
-        let loss = gcbc.loss(&obs, &actions).unwrap();
-        last = loss.double_value(&[]);
-        opt.step(&loss);
-    }
-    let pred = gcbc.predict(&play.observation(0, 4)).get(0);
+    let mut settings = BaselineSettings::default();
+    settings.gcbc.hidden_dim = 256;
+    let mut gcbc = BaselineKind::Gcbc.build(&config, &settings, Device::Cpu);
+    train_baseline(gcbc.as_mut(), &play);
+    let pred = gcbc.predict(&play.observation(0, 4), None).get(0);
     let mean = (a + b) / 2.0;
     let (da, db, dm) = (chunk_rms(&pred, a), chunk_rms(&pred, b), chunk_rms(&pred, &mean));
-    eprintln!("GCBC (final loss {last:.4}): {da:.4} from A, {db:.4} from B, {dm:.4} from their average");
+    eprintln!("GCBC: {da:.4} from A, {db:.4} from B, {dm:.4} from their average");
     assert!(dm < threshold, "the regressor converged to the average of the modes");
     assert!(da.min(db) > threshold, "and therefore lies on neither mode: {da:.4} / {db:.4}");
 }
@@ -108,4 +132,50 @@ fn training_time_prefix_conditioning_continues_the_committed_mode() {
         eprintln!("trained with prefix conditioning, committed to mode {name}: {kept} of 32 samples continue it");
         assert!(kept >= 24, "prefix conditioning keeps mode {name}: only {kept} of 32 samples continue it");
     }
+}
+
+#[test]
+fn cbet_bins_keep_both_modes() {
+    // C-BeT draws each step's bin from its softmax and feeds the action back, so a chunk follows one
+    // mode; over 32 draws both modes appear (PlayFusion's bar, with 6 outliers allowed: a temperature-1 draw can pick a stray bin; measured 4).
+    tch::set_num_threads(2);
+    tch::manual_seed(1);
+    let config = common::tiny_config();
+    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
+    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
+    let threshold = 0.25 * chunk_rms(a, b);
+    let mut settings = BaselineSettings::default();
+    (settings.cbet.bins, settings.cbet.width) = (16, 64);
+    let mut cbet = BaselineKind::Cbet.build(&config, &settings, Device::Cpu);
+    train_baseline(cbet.as_mut(), &play);
+    let (near_a, near_b, on_neither) = mode_counts(&cbet.predict(&play.observation(0, 32), Some(5)), a, b, threshold);
+    eprintln!("C-BeT: {near_a} near A, {near_b} near B, {on_neither} on neither of 32 draws (threshold {threshold:.4})");
+    assert!(on_neither <= 6, "{on_neither} of 32 C-BeT draws lie on neither mode");
+    assert!(near_a >= 5 && near_b >= 5, "both modes covered: {near_a} near A, {near_b} near B of 32");
+}
+
+#[test]
+fn play_lmp_recognises_each_mode_as_its_own_plan() {
+    // Plan recognition encodes which way the chunk went: decoding the posterior mean of mode A's chunk
+    // gives A, of B's gives B. Draws from the plan proposal are reported: a unimodal Gaussian prior can
+    // cover both modes only if the decoder splits its latent space between them.
+    tch::set_num_threads(2);
+    tch::manual_seed(2);
+    let config = common::tiny_config();
+    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
+    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
+    let threshold = 0.25 * chunk_rms(a, b);
+    let mut settings = BaselineSettings::default();
+    (settings.play_lmp.hidden_dim, settings.play_lmp.recognition_dim) = (256, 64);
+    let mut lmp = PlayLmpPolicy::new(&config, &settings.play_lmp, Device::Cpu);
+    train_baseline(&mut lmp, &play);
+    let obs = play.observation(0, 1);
+    for (mode, other, name) in [(a, b, "A"), (b, a, "B")] {
+        let decoded = lmp.reconstruct(&obs, &mode.unsqueeze(0)).unwrap().get(0);
+        let (own, away) = (chunk_rms(&decoded, mode), chunk_rms(&decoded, other));
+        eprintln!("Play-LMP, mode {name}'s plan decoded: {own:.4} from {name}, {away:.4} from the other");
+        assert!(own < threshold && away > threshold, "mode {name}'s recognised plan decodes to {name}: {own:.4} / {away:.4}");
+    }
+    let (near_a, near_b, on_neither) = mode_counts(&lmp.predict(&play.observation(0, 32), Some(5)), a, b, threshold);
+    eprintln!("Play-LMP prior draws: {near_a} near A, {near_b} near B, {on_neither} on neither of 32");
 }

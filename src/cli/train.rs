@@ -7,7 +7,11 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Train config (YAML), e.g. config/train/cpu.yaml.
+    /// Train config (YAML), e.g. config/train/cpu.yaml. Its `policy` picks the method, all on the same
+    /// condition g (language goal, vision, state) and action chunk: `playfusion` (the paper, eq. 5),
+    /// `gcbc` (goal-conditioned BC, an MSE head), `cbet` (C-BeT, Cui et al. 2022: k-means bins, causal
+    /// transformer, focal loss + offsets; section `cbet:`), `play_lmp` (Play-LMP, Lynch et al. 2019:
+    /// latent plan with recognition, proposal and beta-KL; section `play_lmp:`).
     #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
     config: Option<PathBuf>,
     /// Continue the run in this folder exactly where it stopped (its train_config.yaml and

@@ -31,7 +31,7 @@ pub struct VqStats {
 }
 
 impl VqStats {
-    fn of(q: &Quantised) -> Self {
+    pub(crate) fn of(q: &Quantised) -> Self {
         Self {
             codebook_loss: q.codebook_loss.double_value(&[]),
             commitment_loss: q.commitment_loss.double_value(&[]),

@@ -126,7 +126,7 @@ impl RequestSlot {
 }
 
 pub struct Planner {
-    /// PlayFusion, or the GCBC baseline (served the same way, for the comparison).
+    /// PlayFusion, or a baseline (served the same way, for the comparison).
     pub policy: Served,
     pub encoder: SentenceEncoder,
     pub sampler: SamplerKind,
@@ -171,7 +171,7 @@ impl Planner {
                     s.unet_codes.map_or_else(Vec::new, |v| v[0].iter().map(|&x| x as i32).collect()),
                 )
             }
-            Served::Gcbc(p) => (p.predict(&obs), -1, Vec::new()), // one regression: nothing to inpaint
+            Served::Baseline(p) => (p.predict(&obs, None), -1, Vec::new()), // no sampler to inpaint
         };
         let (frozen_steps, overlap_steps) = match (&self.policy, &r.prefix) {
             (Served::PlayFusion(_), Some(p)) => (p.frozen_steps, p.overlap_steps),

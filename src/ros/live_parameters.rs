@@ -20,7 +20,7 @@ pub struct LiveParameters {
     pub window_s: f64,
     pub overlap_s: f64,
     pub decay: f64,
-    /// False for a GCBC checkpoint: a regressor has nothing to inpaint.
+    /// False for a baseline checkpoint: only a diffusion policy can inpaint.
     pub inpaint_allowed: bool,
     /// Counts applied changes, so the control loop notices one.
     pub version: u64,
@@ -96,7 +96,8 @@ impl LiveParameters {
             }
             "scheduler.blend.mode" => match value {
                 ParameterValue::String(m) if m == "inpaint" && !self.inpaint_allowed => {
-                    Err("scheduler.blend.mode inpaint needs a diffusion policy; this checkpoint is GCBC".into())
+                    Err("scheduler.blend.mode inpaint needs a diffusion policy; this checkpoint is a baseline (GCBC, C-BeT or Play-LMP)"
+                        .into())
                 }
                 ParameterValue::String(m) if ["none", "linear", "ensemble", "inpaint"].contains(&m.as_str()) => Ok(()),
                 _ => Err("scheduler.blend.mode must be none, linear, ensemble or inpaint".into()),

@@ -111,18 +111,20 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // The limits fail here if a description given as a parameter or file is bad; from the topic, below.
     let (mut limits, mut disagreements) = cfg.limits()?;
     let loaded = load_policy(&opts, &cfg)?;
-    let (model, gcbc) = (loaded.model.clone(), matches!(loaded.policy, Served::Gcbc(_)));
+    let (model, diffusion, method) = (loaded.model.clone(), loaded.policy.is_diffusion(), loaded.policy.name());
     let checkpoint_name = opts.checkpoint.display().to_string();
-    if matches!(cfg.scheduler.blend, Blend::Inpaint { .. }) && gcbc {
+    if matches!(cfg.scheduler.blend, Blend::Inpaint { .. }) && !diffusion {
         // A regressor has no sampler to inpaint: without a cross-fade its chunks would meet with jumps.
         cfg.scheduler.blend = Blend::Linear { window_s: 0.2 };
-        tracing::warn!("scheduler.blend inpaint needs a diffusion policy; {checkpoint_name} is GCBC: blending linearly over 0.2 s instead");
+        tracing::warn!(
+            "scheduler.blend inpaint needs a diffusion policy; {checkpoint_name} is {method}: blending linearly over 0.2 s instead"
+        );
     }
 
     // ROS entities.
     let domain_id = domain_id()?;
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id))?;
-    let live = Arc::new(Mutex::new(LiveParameters::new(cfg.max_obs_age_ms, cfg.scheduler.blend, !gcbc)));
+    let live = Arc::new(Mutex::new(LiveParameters::new(cfg.max_obs_age_ms, cfg.scheduler.blend, diffusion)));
     let mut node = create_node(&context, &opts.ros_args, &cfg, &live)?;
     let ros_args = &opts.ros_args;
     if cfg.robot_description.trim().is_empty() && cfg.robot_description_wait_s > 0.0 {

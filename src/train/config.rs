@@ -1,6 +1,8 @@
 //! `config/train/*.yaml`: what to train, on which imported dataset, for how long, and the paper's
 //! ablations and baseline as switches. Paths are relative to the config file. Validated once at load.
 
+use crate::model::baselines::settings::{CbetSettings, GcbcSettings, PlayLmpSettings};
+use crate::model::baselines::{BaselineKind, BaselineSettings};
 use crate::model::config::{ConfigError, ModelConfig};
 use crate::optimizer::OptimizerSettings;
 use serde::{Deserialize, Serialize};
@@ -14,6 +16,22 @@ pub enum PolicyKind {
     Playfusion,
     /// Goal-conditioned behaviour cloning: the same encoders, a deterministic MSE head.
     Gcbc,
+    /// C-BeT: k-means action bins, a causal transformer, focal loss and residual offsets.
+    Cbet,
+    /// Play-LMP: a latent plan (recognition, proposal, KL) decoded into the chunk.
+    PlayLmp,
+}
+
+impl PolicyKind {
+    /// The baseline this names, or None for PlayFusion.
+    pub fn baseline(self) -> Option<BaselineKind> {
+        match self {
+            Self::Playfusion => None,
+            Self::Gcbc => Some(BaselineKind::Gcbc),
+            Self::Cbet => Some(BaselineKind::Cbet),
+            Self::PlayLmp => Some(BaselineKind::PlayLmp),
+        }
+    }
 }
 
 /// The paper's ablations, applied on top of the model config (null keeps the model's value).
@@ -94,6 +112,12 @@ pub struct TrainConfig {
     /// Hidden width of the GCBC head.
     #[serde(default = "default_gcbc_hidden")]
     pub gcbc_hidden_dim: i64,
+    /// C-BeT's bins, transformer and loss weights (model/baselines/settings.rs; `policy: cbet`).
+    #[serde(default)]
+    pub cbet: CbetSettings,
+    /// Play-LMP's latent plan, networks and beta (model/baselines/settings.rs; `policy: play_lmp`).
+    #[serde(default)]
+    pub play_lmp: PlayLmpSettings,
     pub steps: i64,
     pub batch_size: i64,
     #[serde(default)]
@@ -202,6 +226,9 @@ impl TrainConfig {
                 return Err(invalid(origin, field, v, "must be at least 1"));
             }
         }
+        if let Some((field, value, allowed)) = self.baseline_settings().check() {
+            return Err(invalid(origin, field, value, allowed));
+        }
         if !(0.0..1.0).contains(&self.validation.fraction) {
             return Err(invalid(origin, "validation.fraction", self.validation.fraction, "must be in [0, 1)"));
         }
@@ -226,6 +253,15 @@ impl TrainConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The baselines' settings as the checkpoints store them.
+    pub fn baseline_settings(&self) -> BaselineSettings {
+        BaselineSettings {
+            gcbc: GcbcSettings { hidden_dim: self.gcbc_hidden_dim },
+            cbet: self.cbet.clone(),
+            play_lmp: self.play_lmp.clone(),
+        }
     }
 
     /// The model config with the ablation switches applied, validated.

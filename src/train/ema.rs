@@ -63,8 +63,10 @@ mod tests {
     #[test]
     fn decay_follows_the_schedule() {
         let cfg = crate::model::config::ModelConfig::default();
-        let live = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, 8, tch::Device::Cpu);
-        let mut shadow = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, 8, tch::Device::Cpu);
+        let mut settings = crate::model::baselines::BaselineSettings::default();
+        settings.gcbc.hidden_dim = 8;
+        let live = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, &settings, tch::Device::Cpu);
+        let mut shadow = Learner::new(super::super::config::PolicyKind::Gcbc, &cfg, &settings, tch::Device::Cpu);
         let ema = Ema::new(&EmaSettings::default(), &live, &mut shadow);
         assert_eq!(ema.decay_at(0), 0.0);
         assert!((ema.decay_at(15) - (1.0 - 16f64.powf(-0.75))).abs() < 1e-12);

@@ -1,9 +1,10 @@
-//! What the trainer fits: PlayFusion or the GCBC baseline behind one interface, so both see the same
-//! data, optimiser, schedule, EMA and validation (paper section 4's comparison).
+//! What the trainer fits: PlayFusion or one of the baselines (GCBC, C-BeT, Play-LMP) behind one
+//! interface, so all see the same data, optimiser, schedule, EMA and validation (paper section 4's
+//! comparison).
 
 use super::config::PolicyKind;
 use crate::checkpoint::{self, CheckpointError};
-use crate::model::baselines::GcbcPolicy;
+use crate::model::baselines::{Baseline, BaselineSettings};
 use crate::model::conditioning::Observation;
 use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::policy::{PlayFusionPolicy, ShapeError, VqStats};
@@ -15,45 +16,46 @@ use tch::{nn, Device, Tensor};
 #[allow(clippy::large_enum_variant)]
 pub enum Learner {
     PlayFusion(PlayFusionPolicy),
-    Gcbc(GcbcPolicy),
+    Baseline(Box<dyn Baseline>),
 }
 
 /// One training batch's loss.
 pub struct StepLoss {
     /// What is minimised, with its graph.
     pub total: Tensor,
-    /// PlayFusion: the diffusion loss ||eps - eps_theta||^2; GCBC: the chunk regression MSE.
+    /// PlayFusion: the diffusion loss ||eps - eps_theta||^2; a baseline: its action term (baselines/mod.rs).
     pub action_loss: f64,
     pub unet_vq: Option<VqStats>,
     pub language_vq: Option<VqStats>,
 }
 
 impl Learner {
-    pub fn new(kind: PolicyKind, config: &ModelConfig, gcbc_hidden_dim: i64, device: Device) -> Self {
-        match kind {
-            PolicyKind::Playfusion => Self::PlayFusion(PlayFusionPolicy::new(config, device)),
-            PolicyKind::Gcbc => Self::Gcbc(GcbcPolicy::new(config, gcbc_hidden_dim, device)),
+    pub fn new(kind: PolicyKind, config: &ModelConfig, settings: &BaselineSettings, device: Device) -> Self {
+        match kind.baseline() {
+            None => Self::PlayFusion(PlayFusionPolicy::new(config, device)),
+            Some(b) => Self::Baseline(b.build(config, settings, device)),
         }
     }
 
     pub fn vs(&self) -> &nn::VarStore {
         match self {
             Self::PlayFusion(p) => &p.vs,
-            Self::Gcbc(p) => &p.vs,
+            Self::Baseline(p) => &p.core().vs,
         }
     }
 
     pub fn config(&self) -> &ModelConfig {
         match self {
             Self::PlayFusion(p) => &p.config,
-            Self::Gcbc(p) => &p.config,
+            Self::Baseline(p) => &p.core().config,
         }
     }
 
+    /// The normalisers (and what else a policy derives from its training data: C-BeT's action bins).
     pub fn fit_normalizers(&mut self, actions: &Tensor, states: &Tensor) {
         match self {
             Self::PlayFusion(p) => p.fit_normalizers(actions, states),
-            Self::Gcbc(p) => p.fit_normalizers(actions, states),
+            Self::Baseline(p) => p.fit_data(actions, states),
         }
     }
 
@@ -65,17 +67,20 @@ impl Learner {
                 a.conditioning.state_normalizer = b.conditioning.state_normalizer.clone();
                 a.training_instructions = b.training_instructions.clone();
             }
-            (Self::Gcbc(a), Self::Gcbc(b)) => {
+            (Self::Baseline(a), Self::Baseline(b)) => {
+                let (a, b) = (a.core_mut(), b.core());
                 a.action_normalizer = b.action_normalizer.clone();
                 a.conditioning.state_normalizer = b.conditioning.state_normalizer.clone();
+                a.training_instructions = b.training_instructions.clone();
             }
             _ => unreachable!("the EMA model is built with the live model's kind"),
         }
     }
 
     pub fn set_training_instructions(&mut self, instructions: Vec<String>) {
-        if let Self::PlayFusion(p) = self {
-            p.training_instructions = instructions;
+        match self {
+            Self::PlayFusion(p) => p.training_instructions = instructions,
+            Self::Baseline(p) => p.core_mut().training_instructions = instructions,
         }
     }
 
@@ -85,9 +90,9 @@ impl Learner {
                 let t = p.loss(obs, actions)?;
                 Ok(StepLoss { total: t.total, action_loss: t.diffusion, unet_vq: t.unet_vq, language_vq: t.language_vq })
             }
-            Self::Gcbc(p) => {
-                let total = p.loss(obs, actions)?;
-                Ok(StepLoss { action_loss: total.double_value(&[]), total, unet_vq: None, language_vq: None })
+            Self::Baseline(p) => {
+                let l = p.loss(obs, actions, true)?;
+                Ok(StepLoss { total: l.total, action_loss: l.action_loss, unet_vq: None, language_vq: l.language_vq })
             }
         }
     }
@@ -96,7 +101,7 @@ impl Learner {
     pub fn validation_loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<f64, ShapeError> {
         match self {
             Self::PlayFusion(p) => Ok(p.validation_loss(obs, actions)?.diffusion),
-            Self::Gcbc(p) => tch::no_grad(|| p.loss(obs, actions).map(|l| l.double_value(&[]))),
+            Self::Baseline(p) => tch::no_grad(|| p.loss(obs, actions, false).map(|l| l.action_loss)),
         }
     }
 
@@ -108,21 +113,21 @@ impl Learner {
                 let steps = if sampler == SamplerKind::Ddpm { p.config.diffusion.train_steps } else { steps };
                 Ok(p.sample(obs, sampler, steps, Some(seed))?.actions)
             }
-            Self::Gcbc(p) => Ok(p.predict(obs)),
+            Self::Baseline(p) => Ok(p.predict(obs, Some(seed))),
         }
     }
 
     pub fn quantisers(&mut self) -> Vec<(&'static str, &mut VectorQuantiser)> {
         match self {
             Self::PlayFusion(p) => p.quantisers(),
-            Self::Gcbc(_) => Vec::new(),
+            Self::Baseline(p) => p.quantisers(),
         }
     }
 
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
         match self {
             Self::PlayFusion(p) => checkpoint::save(p, path),
-            Self::Gcbc(p) => checkpoint::save_gcbc(p, path),
+            Self::Baseline(p) => checkpoint::save_baseline(p.as_ref(), path),
         }
     }
 }

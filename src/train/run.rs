@@ -187,13 +187,13 @@ impl<'a> Run<'a> {
     fn start(o: &'a TrainOptions, model: &'a ModelConfig, set: &PlaySet, state_path: PathBuf) -> Result<Self, anyhow::Error> {
         let c = &o.config;
         tch::manual_seed(c.seed as i64 & i64::MAX);
-        let mut live = Learner::new(c.policy, model, c.gcbc_hidden_dim, o.device);
+        let mut live = Learner::new(c.policy, model, &c.baseline_settings(), o.device);
         let (actions, states) = training_rows(set);
         live.fit_normalizers(&actions.to_device(o.device), &states.to_device(o.device));
         let training_instructions = set.training_instructions();
         let instruction_count = training_instructions.len();
         live.set_training_instructions(training_instructions);
-        let mut shadow = Learner::new(c.policy, model, c.gcbc_hidden_dim, o.device);
+        let mut shadow = Learner::new(c.policy, model, &c.baseline_settings(), o.device);
         let ema = Ema::new(&c.ema, &live, &mut shadow);
         let mut opt = Optimizer::new(live.vs(), &c.optimizer, c.steps)?;
         let mut progress = Progress { step: 0, best_val_action_rmse_rad: None, best_step: None, quantisers: Vec::new() };

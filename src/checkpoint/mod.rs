@@ -4,7 +4,6 @@
 //! of it and names what differs. The file is written to a temporary name and renamed, so a crash never
 //! leaves half a checkpoint under the real name.
 
-use crate::model::baselines::GcbcPolicy;
 use crate::model::completion::CompletionDetector;
 use crate::model::config::{ConfigError, ModelConfig};
 use crate::model::normalizer::LimitsNormalizer;
@@ -13,6 +12,11 @@ use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
+
+mod baseline;
+mod served;
+pub use baseline::{load_baseline, save_baseline};
+pub use served::{load_served, Served};
 
 pub const FORMAT: &str = "playfusion-policy";
 pub const FORMAT_VERSION: u32 = 1;
@@ -67,23 +71,6 @@ pub fn save(policy: &PlayFusionPolicy, path: &Path) -> Result<(), CheckpointErro
     metadata.insert("action_horizon".to_string(), c.action_horizon.to_string());
     metadata.insert("language_model".to_string(), LANGUAGE_MODEL.to_string());
     metadata.insert("training_instructions".to_string(), meta_json(&policy.training_instructions));
-    let variables: BTreeMap<String, Tensor> = policy.vs.variables().into_iter().collect();
-    write_tensors(&variables, metadata, path)
-}
-
-/// Format of the GCBC baseline's checkpoints.
-pub const GCBC_FORMAT: &str = "playfusion-gcbc";
-
-/// Writes the GCBC baseline (format `playfusion-gcbc`: its weights, model config, normalisers and head
-/// width). The node serves it like a PlayFusion checkpoint (`load_served`), for the comparison.
-pub fn save_gcbc(policy: &crate::model::baselines::GcbcPolicy, path: &Path) -> Result<(), CheckpointError> {
-    let mut metadata = HashMap::new();
-    metadata.insert("format".to_string(), GCBC_FORMAT.to_string());
-    metadata.insert("gcbc_hidden_dim".to_string(), policy.hidden_dim.to_string());
-    metadata.insert("format_version".to_string(), FORMAT_VERSION.to_string());
-    metadata.insert("model_config".to_string(), meta_json(&policy.config));
-    metadata.insert("action_normalizer".to_string(), meta_json(&policy.action_normalizer));
-    metadata.insert("state_normalizer".to_string(), meta_json(&policy.conditioning.state_normalizer));
     let variables: BTreeMap<String, Tensor> = policy.vs.variables().into_iter().collect();
     write_tensors(&variables, metadata, path)
 }
@@ -203,76 +190,6 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
     for vq in [policy.unet.vq.as_mut(), policy.conditioning.language.vq.as_mut()].into_iter().flatten() {
         vq.mark_initialised();
     }
-    Ok(policy)
-}
-
-/// A checkpoint the node can serve: PlayFusion, or the GCBC baseline (for the comparison).
-// One value per process, moved once: the size difference between the variants costs nothing.
-#[allow(clippy::large_enum_variant)]
-pub enum Served {
-    PlayFusion(PlayFusionPolicy),
-    Gcbc(GcbcPolicy),
-}
-
-impl Served {
-    pub fn config(&self) -> &ModelConfig {
-        match self {
-            Self::PlayFusion(p) => &p.config,
-            Self::Gcbc(p) => &p.config,
-        }
-    }
-
-    /// Serving: encode each camera frame once, keeping the features of the last `frames` frames.
-    pub fn cache_frames(&mut self, frames: usize) {
-        match self {
-            Self::PlayFusion(p) => p.conditioning.cache_frames(frames),
-            Self::Gcbc(p) => p.conditioning.cache_frames(frames),
-        }
-    }
-
-    /// The training instructions the checkpoint lists (none for GCBC).
-    pub fn training_instructions(&self) -> &[String] {
-        match self {
-            Self::PlayFusion(p) => &p.training_instructions,
-            Self::Gcbc(_) => &[],
-        }
-    }
-}
-
-/// Loads a PlayFusion or GCBC checkpoint, whichever `path` holds, with all of `load`'s checks.
-pub fn load_served(path: &Path, device: Device) -> Result<Served, CheckpointError> {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
-    let (_, header) =
-        SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
-    if header.metadata().as_ref().and_then(|m| m.get("format")).map(String::as_str) == Some(GCBC_FORMAT) {
-        return load_gcbc(&bytes, path, device).map(Served::Gcbc);
-    }
-    load(path, device).map(Served::PlayFusion)
-}
-
-fn load_gcbc(bytes: &[u8], path: &Path, device: Device) -> Result<GcbcPolicy, CheckpointError> {
-    let meta = read_metadata_of(bytes, path, GCBC_FORMAT)?;
-    let config: ModelConfig = parse_json(&meta, path, "model_config")?;
-    config.validate(&path.display().to_string()).map_err(|source| CheckpointError::Config { path: path.into(), source })?;
-    let tensors = SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
-    // The head width: from the metadata, or (older files) from the first head layer's shape.
-    let hidden_dim = match meta.get("gcbc_hidden_dim") {
-        Some(v) => v.parse().map_err(|_| CheckpointError::Metadata {
-            path: path.into(),
-            key: "gcbc_hidden_dim".into(),
-            reason: format!("{v:?}, not an integer"),
-        })?,
-        None => tensors
-            .tensor("head.0.weight")
-            .map_err(|_| CheckpointError::MissingTensor { path: path.into(), name: "head.0.weight".into() })?
-            .shape()[0] as i64,
-    };
-    let mut policy = GcbcPolicy::new(&config, hidden_dim, device);
-    policy.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
-    policy.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
-    check_normalizer(&policy.action_normalizer, config.action_dim, path, "action_normalizer")?;
-    check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
-    fill_variables(&policy.vs.variables(), &tensors, path, device)?;
     Ok(policy)
 }
 

@@ -1,0 +1,69 @@
+//! What every baseline holds: its variables, the shared condition g (conditioning.rs), the action
+//! normaliser and the training instructions (for the node's instruction grounding), with the shape
+//! checks of a training batch.
+
+use crate::model::conditioning::{Conditioning, Observation};
+use crate::model::config::ModelConfig;
+use crate::model::normalizer::LimitsNormalizer;
+use crate::model::policy::ShapeError;
+use tch::{nn, Device, Tensor};
+
+pub struct BaselineCore {
+    pub config: ModelConfig,
+    pub vs: nn::VarStore,
+    pub conditioning: Conditioning,
+    pub action_normalizer: LimitsNormalizer,
+    /// The distinct instructions of the training annotations (saved in the checkpoint).
+    pub training_instructions: Vec<String>,
+}
+
+impl BaselineCore {
+    /// Variables under `cond` for g; `language_vq` false drops the language quantiser (GCBC).
+    pub fn new(config: &ModelConfig, language_vq: bool, device: Device) -> Self {
+        let mut config = config.clone();
+        config.language.vq.enabled &= language_vq;
+        let vs = nn::VarStore::new(device);
+        let conditioning = Conditioning::new(vs.root() / "cond", &config);
+        Self {
+            action_normalizer: LimitsNormalizer::identity(config.action_dim as usize),
+            config,
+            vs,
+            conditioning,
+            training_instructions: Vec::new(),
+        }
+    }
+
+    pub fn fit_normalizers(&mut self, actions: &Tensor, states: &Tensor) {
+        self.action_normalizer = LimitsNormalizer::fit(actions);
+        self.conditioning.state_normalizer = LimitsNormalizer::fit(states);
+    }
+
+    /// The chunk size H * action_dim.
+    pub fn chunk_len(&self) -> i64 {
+        self.config.horizon * self.config.action_dim
+    }
+
+    /// Checks a batch's actions against [B, H, action_dim] and returns them normalised.
+    pub fn normalized_target(&self, obs: &Observation, actions: &Tensor) -> Result<Tensor, ShapeError> {
+        let want = [obs.batch_size(), self.config.horizon, self.config.action_dim];
+        if actions.size() != want {
+            return Err(ShapeError { what: "actions".into(), got: actions.size(), expected: format!("{want:?}") });
+        }
+        Ok(self.action_normalizer.normalize(actions))
+    }
+}
+
+/// Standard normal draws of `shape`: from a private generator seeded with `seed`, else libtorch's.
+pub fn standard_normal(shape: &[i64], seed: Option<i64>, device: Device) -> Tensor {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    match seed {
+        Some(s) => {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(s as u64);
+            let n: i64 = shape.iter().product();
+            let v: Vec<f32> = (0..n).map(|_| rand_distr::StandardNormal.sample(&mut rng)).collect();
+            Tensor::from_slice(&v).view(shape).to_device(device)
+        }
+        None => Tensor::randn(shape, (tch::Kind::Float, device)),
+    }
+}
