@@ -44,6 +44,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "  one chunk, DDIM {} with inpainting: median {:.1} ms against {:.1} ms plain, interleaved ({:.2}x)",
         r.ddim_steps, r.ddim_inpainted_chunk_ms_median, r.ddim_plain_interleaved_ms_median, r.inpainting_overhead_ratio
     );
+    for b in &r.baselines {
+        println!(
+            "  {}: {} parameters, train step median {:.1} ms, one chunk median {:.1} ms",
+            b.policy, b.parameters, b.train_step_ms_median, b.chunk_ms_median
+        );
+    }
     println!("  peak resident memory {:.0} MiB", r.peak_rss_mib);
     Ok(())
 }
@@ -79,6 +85,8 @@ pub struct BenchReport {
     pub ddim_plain_interleaved_ms_median: f64,
     /// inpainted / plain, medians of the interleaved runs.
     pub inpainting_overhead_ratio: f64,
+    /// GCBC, C-BeT and Play-LMP at the same preset and batch (bench_baselines.rs).
+    pub baselines: Vec<super::bench_baselines::BaselineBench>,
     pub peak_rss_mib: f64,
 }
 
@@ -187,7 +195,9 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
     });
     let streaming = streaming_chunks(&mut policy, &obs, sample_iters);
+    let baselines = super::bench_baselines::measure(&play, config, batch, train_iters, sample_iters);
     BenchReport {
+        baselines,
         preset: preset.to_string(),
         parameters: policy.parameter_count(),
         threads: tch::get_num_threads(),

@@ -2,6 +2,7 @@
 //! main.rs only parses and dispatches.
 
 pub mod bench;
+pub mod bench_baselines;
 pub mod bench_language;
 pub mod codebook;
 pub mod config;

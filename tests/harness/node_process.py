@@ -2,6 +2,7 @@
 stop it: `launch_scripts/serve.sh CHECKPOINT PRESET [serve options] [--ros-args ...]`, as a user starts it,
 on a chosen ROS domain, logging to a file."""
 
+import itertools
 import os
 import pathlib
 import signal
@@ -12,6 +13,18 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 SERVE = ROOT / "launch_scripts" / "serve.sh"
 DEFAULT_PRESET = ROOT / "config" / "node" / "franka_fr3.yaml"
 RUST_LOG = "info,rustdds=warn,ros2_client=warn"
+
+
+_ISSUED = itertools.count()
+
+
+def fresh_domain() -> int:
+    """A ROS domain id (1-230) no earlier call in this process returned, from a start that differs between
+    processes, also set as this process's ROS_DOMAIN_ID (for the rclpy contexts a test creates next):
+    one per node under test, so a node left over from another test is never on the new one's domain."""
+    domain = 1 + (os.getpid() * 37 + next(_ISSUED)) % 230
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    return domain
 
 
 def start_node(checkpoint, preset=DEFAULT_PRESET, *serve_args, ros_args=(), domain=None, log=None, rust_log=RUST_LOG, env_extra=None):

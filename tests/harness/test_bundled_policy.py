@@ -10,6 +10,7 @@ import pathlib
 import subprocess
 import sys
 
+import node_process
 import pytest
 import yaml
 
@@ -31,7 +32,7 @@ def test_the_bundled_policy_checkpoint_loads_and_names_its_provenance(run):
 def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path):
     card = json.loads(CARD.read_text())
     task = card["guard_task"]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(60 + os.getpid() % 20))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     proc = subprocess.run(
         [
             sys.executable,
@@ -86,7 +87,7 @@ def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp
     card = json.loads(CARD.read_text())
     first = card["completion_detector"]["guard_first_task"]
     items = [it for it in yaml.safe_load((ROOT / card["data"]["eval_instructions"]).read_text())["sequence"] if it["tasks"][0] == first]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
 
     def episode(i):
         instructions = tmp_path / f"sequence_{i}.yaml"
@@ -148,7 +149,7 @@ def test_the_closed_loop_demo_writes_its_video_plot_and_summary(tmp_path):
     from PIL import Image
 
     card = json.loads(CARD.read_text())
-    env = dict(os.environ, ROS_DOMAIN_ID=str(80 + os.getpid() % 15))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     text = {
         "kettle": "nudge the kettle toward the back",
         "top burner": "fire up the top burner",

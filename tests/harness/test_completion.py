@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 
+import node_process
 import pytest
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained tiny policy)
 
@@ -130,7 +131,7 @@ def test_bad_detector_setups_are_refused_with_what_to_do(run, playfusion_bin, ro
         "train-completion", "--checkpoint", str(kitchen_policy.trained), "--dataset", str(kitchen_policy.cache), "--threshold", "1.5"
     )
     assert proc.returncode != 0 and "--threshold 1.5" in proc.stderr, proc.stderr
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 50))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     env.pop("LD_LIBRARY_PATH", None)
     serve = [str(playfusion_bin), "serve", "--run-for-s", "5"]
     proc = subprocess.run(

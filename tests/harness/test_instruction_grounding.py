@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import node_process
 import pytest
 import yaml
 from test_bundled_policy import HARNESS, POLICY
@@ -29,7 +30,7 @@ def served_code(tmp_path, grounding):
     instructions = tmp_path / "instructions.yaml"
     instructions.write_text(yaml.safe_dump({"single": [{"task": "light switch", "instruction": PHRASE}]}))
     out = tmp_path / grounding
-    env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     proc = subprocess.run(
         [
             sys.executable,

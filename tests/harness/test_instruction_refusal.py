@@ -8,6 +8,7 @@ import subprocess
 import time
 
 import node_params
+import node_process
 import numpy as np
 from observer import wait_for
 from robot import HOME, RobotRunner
@@ -21,8 +22,7 @@ def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusio
     preset = root / "config" / "node" / "franka_fr3.yaml"
     threshold = node_params.preset(preset)["min_instruction_similarity"]
     assert threshold > 0.3, "the preset refuses unrelated requests"
-    domain = 10 + os.getpid() % 30
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    node_process.fresh_domain()
     env = dict(os.environ, RUST_LOG="info,rustdds=warn,ros2_client=warn")
     env.pop("LD_LIBRARY_PATH", None)
     node = subprocess.Popen(

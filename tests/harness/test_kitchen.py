@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import node_process
 import numpy as np
 import pytest
 import rclpy
@@ -113,7 +114,7 @@ def test_generated_play_reads_back_with_matching_annotations(run, play, tmp_path
 
 @pytest.fixture(params=[[]], ids=["free-running"])
 def sim(request, tmp_path):
-    domain = 60 + os.getpid() % 30
+    domain = node_process.fresh_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     status = tmp_path / "status.json"
     proc = subprocess.Popen(
@@ -208,7 +209,7 @@ def test_lockstep_applies_a_late_command_in_its_place_instead_of_skipping_it(sim
 
 
 def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(20 + os.getpid() % 20))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     proc = subprocess.run(
         [
             sys.executable,
@@ -239,7 +240,7 @@ def test_eval_with_the_scripted_experts_through_ros(play, tmp_path):
 
 
 def test_eval_drives_the_policy_node_in_closed_loop(kitchen_policy, play, tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(40 + os.getpid() % 20))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
     proc = subprocess.run(
         [
             sys.executable,

@@ -3,7 +3,6 @@ Checks what a user relies on: nothing is sent before an instruction, then the co
 rate within the FR3 limits, chunks, trajectories, status and diagnostics with the right names and types;
 bad messages are counted, not fatal; the watchdog holds on frozen joint states; clean shutdown."""
 
-import os
 import signal
 import subprocess
 import time
@@ -48,8 +47,7 @@ def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, confi
 
 @pytest.fixture(scope="module")
 def system(playfusion_bin, root, checkpoint, tmp_path_factory):
-    domain = 40 + os.getpid() % 50
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
     node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_under_test", log=log)
     runner = RobotRunner(topics=NodeTopics(node="pf_under_test"))

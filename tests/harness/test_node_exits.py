@@ -3,11 +3,11 @@ node process of its own: every exit (SIGINT, SIGTERM) brakes the stream to rest 
 stopped-and-continued process (SIGSTOP/SIGCONT, 10 ms to 2 s) either streams again or exits non-zero
 (FAULT); `output: both` sends trajectories that keep the limits and a braking trajectory on a hold."""
 
-import os
 import re
 import signal
 import time
 
+import node_process
 import numpy as np
 from observer import wait_for
 from robot import RobotRunner
@@ -20,8 +20,7 @@ from test_node_safety import assert_within_velocity_limits, node_and_robot, run_
 
 
 def test_every_exit_brakes_to_rest(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    domain = 170 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     runner = RobotRunner()
     robot = runner.robot
     try:
@@ -59,7 +58,7 @@ def test_a_dead_inference_thread_is_a_fault_that_brakes_and_exits_non_zero(playf
     sampler would): the node reports FAULT with the reason, brakes the stream to rest within the limits
     (measured at the robot) and exits non-zero for a supervisor to restart it."""
     failpoint = {"PLAYFUSION_FAILPOINT": "inference_panic_after=3"}
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 150 + os.getpid() % 20, env_extra=failpoint) as (node, robot, log):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain(), env_extra=failpoint) as (node, robot, log):
         t_task = time.monotonic()
         robot.say("open the microwave")
         assert node.wait(timeout=20) != 0, "a dead inference thread must end the node with a non-zero status"
@@ -79,8 +78,7 @@ def test_a_dead_inference_thread_is_a_fault_that_brakes_and_exits_non_zero(playf
 def test_a_stopped_and_continued_node_keeps_working_or_exits_non_zero(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
     """SIGSTOP/SIGCONT of 10 ms to 2 s while streaming (Ctrl-Z then fg): afterwards the node either
     streams again, with its status fresh, or exits non-zero within the liveness timeout (FAULT)."""
-    domain = 190 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     runner = RobotRunner()
     robot = runner.robot
     outcomes = []
@@ -126,8 +124,7 @@ def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, r
     """output: both. Each JointTrajectory is the limit-filtered stream the node would command: it starts
     at the current command, its points' positions, velocities and time_from_start agree with the
     velocity limits, and a stop is followed by a braking trajectory that ends at rest."""
-    domain = 210 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     started = time.monotonic()
     node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-p", "output:=both")
     runner = RobotRunner()

@@ -6,9 +6,9 @@ refused with the reason and changes nothing. `ros2 param describe`, `list` and `
 services, called as ros2cli calls them) show each parameter's type, description, range and read-only
 flag."""
 
-import os
 import time
 
+import node_process
 from observer import wait_for
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters, SetParametersAtomically
@@ -45,7 +45,7 @@ def test_the_watchdog_age_and_the_blend_change_while_running(playfusion_bin, roo
     # this test is about the live parameters, and a stand-in robot lagging its command on a loaded machine
     # would end the stream (TRACKING_ERROR) just when the test waits for the watchdog's hold.
     params = ["--ros-args", "-p", "inference_delay_ms:=200", "-p", "tracking.enabled:=false"]
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 190 + os.getpid() % 20, extra=params) as (_, robot, _):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain(), extra=params) as (_, robot, _):
         events = []
         robot.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
         run_task(robot)
@@ -73,7 +73,7 @@ def test_the_watchdog_age_and_the_blend_change_while_running(playfusion_bin, roo
 
 
 def test_describe_list_and_get_show_types_ranges_descriptions_and_read_only(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20) as (_, robot, _):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain()) as (_, robot, _):
         names = ["control_rate_hz", "realtime_priority", "max_obs_age_ms", "scheduler.blend.mode", "robot", "no_such_parameter"]
         # A few names per call: a reply over about 1.3 kB does not reach rclpy from RustDDS (README "Known limits").
         d = {

@@ -3,10 +3,10 @@ one domain, each with its own stand-in robot on relative topics, each following 
 instruction topic; a params file entry for one node's full name, and `-p` overrides, reach that node's
 parameters (read back through the standard parameter service)."""
 
-import os
 import signal
 import time
 
+import node_process
 from node_topics import NodeTopics
 from observer import Spinner, wait_for
 from rcl_interfaces.srv import GetParameters
@@ -26,8 +26,7 @@ def get_parameters(client_node, fqn, names):
 
 
 def test_two_namespaced_nodes_each_follow_their_own_instruction_topic(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    domain = 100 + os.getpid() % 30
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     params = tmp_path / "arm2.yaml"
     params.write_text(
         "/arm2/playfusion:\n  ros__parameters:\n    status_rate_hz: 5.0\n    control_rate_hz: 200\n/arm1/playfusion:\n"

@@ -1,10 +1,10 @@
 """ROS conventions of the node: parameters readable through the standard parameter services, and
 use_sim_time (the node follows /clock: with simulated stamps it runs only if it uses simulated time)."""
 
-import os
 import signal
 import time
 
+import node_process
 import pytest
 from node_topics import NodeTopics
 from rcl_interfaces.srv import GetParameters
@@ -14,8 +14,7 @@ from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture r
 
 @pytest.fixture(scope="module")
 def sim_system(playfusion_bin, root, checkpoint):  # noqa: F811
-    domain = 140 + os.getpid() % 50
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     node = start_node(
         playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_sim", "-r", "__ns:=/lab", "-p", "use_sim_time:=true"
     )

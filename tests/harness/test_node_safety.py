@@ -10,6 +10,7 @@ import os
 import struct
 import time
 
+import node_process
 import numpy as np
 import pytest
 from observer import wait_for
@@ -78,8 +79,7 @@ def moved(robot, t0, t1):
 
 @pytest.fixture(scope="module")
 def system(playfusion_bin, root, checkpoint, tmp_path_factory):  # noqa: F811
-    domain = 150 + os.getpid() % 20
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    domain = node_process.fresh_domain()
     log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
     node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
     runner = RobotRunner()

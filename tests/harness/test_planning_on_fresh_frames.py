@@ -4,9 +4,9 @@ the node plans once per new frame and never twice on the same one; with the look
 on the frame it has already planned from, as soon as each chunk is back (the behaviour the parameter
 replaces). The stand-in robot sends frames at 10 Hz; the demo policy plans in about 30 ms."""
 
-import os
 import time
 
+import node_process
 from node_params import ros_params
 from observer import wait_for
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
@@ -14,7 +14,9 @@ from test_node_safety import node_and_robot, run_task
 
 
 def chunk_stamps(playfusion_bin, root, checkpoint, tmp_path, params, count=12):  # noqa: F811
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 1 + os.getpid() % 9, extra=["--ros-args", *ros_params(params)]) as (
+    with node_and_robot(
+        playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain(), extra=["--ros-args", *ros_params(params)]
+    ) as (
         _,
         robot,
         _,

@@ -3,9 +3,9 @@
 executing one (frozen steps reported in ActionChunk), its seam with the stream is no larger than the
 largest step within a chunk, and the command stream keeps the limits."""
 
-import os
 import time
 
+import node_process
 from node_params import ros_params
 from observer import wait_for
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
@@ -14,7 +14,11 @@ from test_node_safety import assert_within_velocity_limits, node_and_robot, run_
 
 def test_inpainted_chunks_continue_the_executing_one(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
     params = ros_params({"scheduler": {"blend": {"mode": "inpaint", "overlap_s": 0.4}}, "inference_delay_ms": 200})
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 130 + os.getpid() % 20, extra=["--ros-args", *params]) as (_, robot, _):
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain(), extra=["--ros-args", *params]) as (
+        _,
+        robot,
+        _,
+    ):
         t_task = time.monotonic()
         run_task(robot)
         chunks = wait_for(

@@ -12,10 +12,10 @@ the rest of the bundle (conftest.kitchen_policy). Everything crosses real DDS be
 - the demo's robot half (demo_replay.py) writes its plot and summary."""
 
 import json
-import os
 import signal
 import time
 
+import node_process
 import numpy as np
 import pytest
 import yaml
@@ -66,7 +66,7 @@ def open_loop_errors(checkpoint, tmp_path, domain):
 
 
 def test_open_loop_plans_follow_the_held_out_recording(kitchen_policy, tmp_path):
-    domain = 10 + os.getpid() % 20
+    domain = node_process.fresh_domain()
     trained, chunks, exit_trained = open_loop_errors(kitchen_policy.trained, tmp_path / "trained", domain)
     untrained, _, exit_untrained = open_loop_errors(kitchen_policy.untrained, tmp_path / "untrained", domain)
     assert exit_trained[0] == 0 and exit_untrained[0] == 0 and max(exit_trained[1], exit_untrained[1]) < 10, "SIGINT ends the node cleanly"
@@ -94,7 +94,7 @@ def live(kitchen_policy, tmp_path_factory):
     """The trained policy on wall time (config/node/panda.yaml, 100 Hz) fed by the held-out recording,
     restamped and looped; the test sends the instructions."""
     session = ReplaySession(
-        kitchen_policy.trained, ROOT / "config" / "node" / "panda.yaml", BAG, 30 + os.getpid() % 20, tmp_path_factory.mktemp("live")
+        kitchen_policy.trained, ROOT / "config" / "node" / "panda.yaml", BAG, node_process.fresh_domain(), tmp_path_factory.mktemp("live")
     )
     session.start_node()
     session.start_replay("--restamp", "--loop")
@@ -246,7 +246,7 @@ def test_the_demo_replay_writes_its_plot_and_summary(kitchen_policy, tmp_path):
             "--rate",
             "4",
             "--domain",
-            str(50 + os.getpid() % 20),
+            str(node_process.fresh_domain()),
         ],
         capture_output=True,
         text=True,

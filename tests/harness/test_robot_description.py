@@ -6,10 +6,10 @@ of the arm's joints stops start-up with a message naming it. The same URDF publi
 `robot_description` topic (transient local, as robot_state_publisher does) narrows the limits the same
 way, and waiting for it with nothing published stops start-up with what to do."""
 
-import os
 import re
 import time
 
+import node_process
 import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -49,7 +49,7 @@ def test_a_urdf_velocity_limit_narrows_what_the_node_commands(playfusion_bin, ro
         extra, before = ["--ros-args", "--params-file", str(slow_fr3(tmp_path))], None
     else:
         extra, before = ["--ros-args", "-p", "robot_description_wait_s:=20"], publish_description
-    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, 170 + os.getpid() % 20, extra=extra, before_node=before) as (
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain(), extra=extra, before_node=before) as (
         _,
         robot,
         log,
