@@ -13,8 +13,8 @@ use playfusion::model::baselines::{Baseline, BaselineKind, BaselineSettings, Pla
 use playfusion::model::config::SamplerKind;
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
-use playfusion::optimizer::{Optimizer, OptimizerSettings};
-use playfusion::train::fit::fit;
+use playfusion::optimizer::OptimizerSettings;
+use playfusion::train::fit::{fit, fit_baseline};
 use tch::Device;
 
 /// Of 32 samples with `mode` as the committed prefix (per-step `weights`), how many stay on `mode`.
@@ -29,15 +29,8 @@ fn samples_continuing(policy: &mut PlayFusionPolicy, play: &SyntheticPlay, mode:
 /// `policy` trained on `play` with the settings PlayFusion gets here (normalisers and bins fitted first).
 fn train_baseline(policy: &mut dyn Baseline, play: &SyntheticPlay) {
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
-    policy.fit_data(&play.all_actions(), &play.all_states());
-    let mut opt = Optimizer::new(&policy.core().vs, &settings, steps()).unwrap();
     let mut last = 0.0;
-    for _ in 0..steps() {
-        let (obs, actions) = play.batch(64);
-        let loss = policy.loss(&obs, &actions, true).unwrap();
-        last = loss.action_loss;
-        opt.step(&loss.total);
-    }
+    fit_baseline(policy, play, steps(), |_| play.batch(64), &settings, |_, loss, _| last = loss.action_loss).unwrap();
     eprintln!("{} trained {} steps: final action loss {last:.4}", policy.kind().name(), steps());
 }
 

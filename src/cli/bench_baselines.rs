@@ -4,8 +4,10 @@
 use crate::data::synthetic::SyntheticPlay;
 use crate::model::baselines::{BaselineKind, BaselineSettings};
 use crate::model::config::ModelConfig;
-use crate::optimizer::{Optimizer, OptimizerSettings};
+use crate::optimizer::OptimizerSettings;
+use crate::train::fit::fit_baseline;
 use crate::util::stats::{median, time_ms};
+use std::time::Instant;
 use tch::Device;
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -25,19 +27,17 @@ pub fn measure(play: &SyntheticPlay, config: &ModelConfig, batch: i64, train_ite
         .into_iter()
         .map(|kind| {
             let mut policy = kind.build(config, &BaselineSettings::default(), Device::Cpu);
-            policy.fit_data(&play.all_actions(), &play.all_states());
+            // Batches drawn beforehand, so each timed update is the loss, backward and AdamW step alone.
             let batches: Vec<_> = (0..=train_iters).map(|_| play.batch(batch)).collect();
-            let mut opt = Optimizer::new(&policy.core().vs, &OptimizerSettings::default(), batches.len() as i64).expect("default settings");
-            let mut steps: Vec<f64> = batches
-                .iter()
-                .map(|(o, a)| {
-                    time_ms(|| {
-                        let loss = policy.loss(o, a, true).expect("synthetic batches match the config");
-                        opt.step(&loss.total);
-                    })
-                })
-                .collect();
-            steps.remove(0); // the warm-up
+            let (mut steps, mut last) = (Vec::new(), Instant::now());
+            let next = |i: i64| (batches[i as usize].0.shallow_clone(), batches[i as usize].1.shallow_clone());
+            fit_baseline(policy.as_mut(), play, batches.len() as i64, next, &OptimizerSettings::default(), |i, _, _| {
+                if i > 0 {
+                    steps.push(last.elapsed().as_secs_f64() * 1e3); // the first update is the warm-up
+                }
+                last = Instant::now();
+            })
+            .expect("synthetic batches match the config");
             let obs = play.observation(0, 1);
             let chunks: Vec<f64> = (0..=sample_iters).map(|i| time_ms(|| drop(policy.predict(&obs, Some(i as i64))))).skip(1).collect();
             let parameters = policy.core().vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();

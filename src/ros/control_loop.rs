@@ -12,7 +12,7 @@ use super::live_parameters::LiveParameters;
 use super::loop_stats::LoopStats;
 use super::node_clock::{NodeClock, Pacer, Tick};
 use super::outputs::Outputs;
-use super::reports::{NodeState, Reporter, Snapshot};
+use super::reports::{NodeState, Reporter, SharedReport};
 use super::shared_state::{Shared, WarningKind};
 use crate::control::limits::ArmLimits;
 use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
@@ -138,25 +138,13 @@ impl<'a> ControlLoop<'a> {
         } else {
             self.state = NodeState::WaitingForClock;
         }
-        let report = self
-            .reporter
-            .due()
-            .then(|| (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone()));
+        let report = self.reporter.due().then(|| SharedReport::of(s));
         drop(guard);
         if control_tick && self.io.clock.started() {
             self.command(now);
         }
-        if let Some((counters, last_error, instruction, nearest, progress)) = report {
-            let snap = Snapshot {
-                now,
-                state: self.state,
-                instruction: instruction.as_deref(),
-                nearest: nearest.as_ref(),
-                progress: progress.as_ref(),
-                counters: &counters,
-                last_error: &last_error,
-                last_inference_ms: self.last_inference_ms,
-            };
+        if let Some(report) = report {
+            let snap = report.snapshot(now, self.state, self.last_inference_ms);
             if self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap) {
                 shared.lock().expect("state lock").statuses_without_loopback += 1;
             }
@@ -499,21 +487,9 @@ impl<'a> ControlLoop<'a> {
         if self.fault.is_none() && self.state != NodeState::WaitingForObservations {
             self.state = NodeState::Holding;
         }
-        let s = self.io.shared.lock().expect("state lock");
-        let (counters, last_error, instruction, nearest, progress) =
-            (s.counters.clone(), s.last_error.clone(), s.instruction.clone(), s.nearest.clone(), s.progress.clone());
-        drop(s);
+        let report = SharedReport::of(&self.io.shared.lock().expect("state lock"));
         self.reporter.force_due();
-        let snap = Snapshot {
-            now: self.io.clock.now_s(),
-            state: self.state,
-            instruction: instruction.as_deref(),
-            nearest: nearest.as_ref(),
-            progress: progress.as_ref(),
-            counters: &counters,
-            last_error: &last_error,
-            last_inference_ms: self.last_inference_ms,
-        };
+        let snap = report.snapshot(self.io.clock.now_s(), self.state, self.last_inference_ms);
         self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap);
     }
 }

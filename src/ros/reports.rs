@@ -50,6 +50,40 @@ pub struct Snapshot<'a> {
     pub last_inference_ms: f64,
 }
 
+/// What a report copies out of the shared state under its lock, so the publishing happens without it.
+pub struct SharedReport {
+    counters: Counters,
+    last_error: String,
+    instruction: Option<String>,
+    nearest: Option<crate::model::instruction_index::Nearest>,
+    progress: Option<super::inference::StepProgress>,
+}
+
+impl SharedReport {
+    pub fn of(s: &super::shared_state::Shared) -> Self {
+        Self {
+            counters: s.counters.clone(),
+            last_error: s.last_error.clone(),
+            instruction: s.instruction.clone(),
+            nearest: s.nearest.clone(),
+            progress: s.progress.clone(),
+        }
+    }
+
+    pub fn snapshot(&self, now: f64, state: NodeState, last_inference_ms: f64) -> Snapshot<'_> {
+        Snapshot {
+            now,
+            state,
+            instruction: self.instruction.as_deref(),
+            nearest: self.nearest.as_ref(),
+            progress: self.progress.as_ref(),
+            counters: &self.counters,
+            last_error: &self.last_error,
+            last_inference_ms,
+        }
+    }
+}
+
 /// Publishes status and diagnostics when each is due (wall-clock periods, whatever the node's clock).
 pub struct Reporter {
     status_period: Duration,

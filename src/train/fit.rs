@@ -1,7 +1,8 @@
-//! The plain training loop: AdamW over a policy, one batch per update, for the demo, the benchmark and
-//! the tests. The trainer (run.rs) adds checkpoints, validation, EMA and resume around the same steps.
+//! The plain training loop: AdamW over a policy (PlayFusion, or a baseline), one batch per update, for
+//! the demo, the benchmark and the tests. The trainer (run.rs) adds checkpoints, validation, EMA and resume around the same steps.
 
 use crate::data::synthetic::SyntheticPlay;
+use crate::model::baselines::{Baseline, BaselineLoss};
 use crate::model::conditioning::Observation;
 use crate::model::policy::{LossTerms, PlayFusionPolicy};
 use crate::optimizer::{Optimizer, OptimizerSettings};
@@ -35,6 +36,27 @@ pub fn fit_batches(
         let terms = policy.loss(&obs, &actions)?;
         let lr = opt.step(&terms.total);
         on_step(step, &terms, lr);
+    }
+    Ok(())
+}
+
+/// `fit` for a baseline (GCBC, C-BeT, Play-LMP): its data-derived parts fitted to `play` first, then
+/// `steps` updates; calls `on_step(step, loss, lr)` after each.
+pub fn fit_baseline(
+    policy: &mut dyn Baseline,
+    play: &SyntheticPlay,
+    steps: i64,
+    batches: impl Fn(i64) -> (Observation, Tensor),
+    settings: &OptimizerSettings,
+    mut on_step: impl FnMut(i64, &BaselineLoss, f64),
+) -> Result<(), anyhow::Error> {
+    policy.fit_data(&play.all_actions(), &play.all_states());
+    let mut opt = Optimizer::new(&policy.core().vs, settings, steps)?;
+    for step in 0..steps {
+        let (obs, actions) = batches(step);
+        let loss = policy.loss(&obs, &actions, true)?;
+        let lr = opt.step(&loss.total);
+        on_step(step, &loss, lr);
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
-"""Small language-annotated play recordings for the trainer's tests and its benchmark, where the Franka
-Kitchen play (tests/harness/kitchen/) would cost minutes to render: an FR3-shaped arm wanders, pauses and performs reaching tasks in
+"""Small language-annotated play recordings for the trainer's tests and the import benchmark, where the
+Franka Kitchen play (tests/harness/kitchen/) would cost minutes to render and has Panda joints only: an FR3-shaped arm wanders, pauses and performs reaching tasks in
 random order; each task's joint targets depend on its instruction, so a policy must read the language.
-Written as real rosbag2 MCAP bags with the `rosbags` library, on the topics a Franka gives:
+Written as real rosbag2 MCAP bags (play_bag.py), on the topics a Franka gives:
 camera `sensor_msgs/Image` (10 Hz, a rendering of the arm's pose), `/joint_states` (50 Hz, the arm
 tracking its command with a lag), the command stream `std_msgs/Float64MultiArray` and the gripper
 command `std_msgs/Float64` (50 Hz). Hindsight annotations (one segment per completed task) and an import
@@ -15,10 +15,8 @@ import pathlib
 
 import numpy as np
 import yaml
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from play_bag import PlayBag
 
-TS = get_typestore(Stores.ROS2_KILTED)
 ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 FINGERS = ["fr3_finger_joint1", "fr3_finger_joint2"]
 HOME = np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.6, 0.8])
@@ -29,16 +27,6 @@ TASKS = {
     "up": (np.array([0.0, -0.9, 0.0, -1.0, 0.0, 1.0, 0.8]), 0.0, ["raise the arm and close the gripper", "lift up with the gripper shut"]),
 }
 CONTROL_HZ, CAMERA_HZ, LAG_S = 50, 10, 0.06
-
-
-def _msg(type_name, **kw):
-    return TS.types[type_name](**kw)
-
-
-def _header(t_ns):
-    return _msg(
-        "std_msgs/msg/Header", stamp=_msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="camera"
-    )
 
 
 def _min_jerk(a, b, n):
@@ -86,47 +74,17 @@ def render(q, size):
 
 
 def write_episode(path, commands, size, t0_ns):
-    layout = _msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0)
     state = commands[0].copy()
     alpha = 1.0 - np.exp(-1.0 / (CONTROL_HZ * LAG_S))
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        cam = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
-        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
-        cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
-        grip = w.add_connection("/playfusion/gripper_command", "std_msgs/msg/Float64", typestore=TS)
+    with PlayBag(path, topics=("camera", "joint_states", "joint_command", "gripper_command")) as bag:
         for k, c in enumerate(commands):
             t = t0_ns + k * (10**9 // CONTROL_HZ)
             state = state + alpha * (c - state)
-            m = _msg(
-                "sensor_msgs/msg/JointState",
-                header=_header(t),
-                name=ARM + FINGERS,
-                position=np.append(state[:7], [state[7] / 2] * 2),
-                velocity=np.zeros(0),
-                effort=np.zeros(0),
-            )
-            w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
-            w.write(
-                cmd,
-                t,
-                TS.serialize_cdr(
-                    _msg("std_msgs/msg/Float64MultiArray", layout=layout, data=c[:7].astype(np.float64)), "std_msgs/msg/Float64MultiArray"
-                ),
-            )
-            w.write(grip, t, TS.serialize_cdr(_msg("std_msgs/msg/Float64", data=float(c[7])), "std_msgs/msg/Float64"))
+            bag.joint_state(t, ARM + FINGERS, np.append(state[:7], [state[7] / 2] * 2))
+            bag.joint_command(t, c[:7])
+            bag.gripper_command(t, c[7])
             if k % (CONTROL_HZ // CAMERA_HZ) == 0:
-                px = render(state, size)
-                m = _msg(
-                    "sensor_msgs/msg/Image",
-                    header=_header(t),
-                    height=size,
-                    width=size,
-                    encoding="rgb8",
-                    is_bigendian=0,
-                    step=size * 3,
-                    data=px.ravel(),
-                )
-                w.write(cam, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
+                bag.image(t, render(state, size))
 
 
 def generate(out, episodes, image_size=16, seed=0):

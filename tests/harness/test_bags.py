@@ -2,69 +2,28 @@
 images, joint states, commands) are read by `playfusion dataset inspect` with the right topics, types,
 counts, rates, spans and contents; a truncated or foreign file is refused with a message naming it."""
 
-import io
 import json
 
 import numpy as np
 import pytest
-from PIL import Image as PILImage
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from play_bag import PlayBag
+from rosbags.rosbag2 import StoragePlugin
 
-TS = get_typestore(Stores.ROS2_KILTED)
 T0 = 1_700_000_000 * 10**9
 ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 
 
-def msg(type_name, **kw):
-    return TS.types[type_name](**kw)
-
-
-def header(t_ns):
-    return msg("std_msgs/msg/Header", stamp=msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="")
-
-
 def write_bag(path, plugin):
     """3 s of play: 30 raw images (10 Hz), 30 PNG images, 150 joint states (50 Hz), 30 commands."""
-    with Writer(path, version=9, storage_plugin=plugin) as w:
-        img = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
-        png = w.add_connection("/camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage", typestore=TS)
-        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
-        cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
-        layout = msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0)
+    with PlayBag(path, topics=("camera", "camera_png", "joint_states", "joint_command"), storage=plugin) as bag:
         for k in range(150):
             t = T0 + k * 20_000_000
-            q = np.array([0.01 * k] + [0.0] * 6 + [0.02, 0.02], dtype=np.float64)
-            m = msg(
-                "sensor_msgs/msg/JointState",
-                header=header(t),
-                name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"],
-                position=q,
-                velocity=np.zeros(0),
-                effort=np.zeros(0),
-            )
-            w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
+            bag.joint_state(t, ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], [0.01 * k] + [0.0] * 6 + [0.02, 0.02])
             if k % 5 == 0:
                 pixels = np.full((24, 32, 3), k, dtype=np.uint8)
-                m = msg(
-                    "sensor_msgs/msg/Image",
-                    header=header(t),
-                    height=24,
-                    width=32,
-                    encoding="rgb8",
-                    is_bigendian=0,
-                    step=96,
-                    data=pixels.ravel(),
-                )
-                w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
-                buf = io.BytesIO()
-                PILImage.fromarray(pixels).save(buf, format="PNG")
-                m = msg(
-                    "sensor_msgs/msg/CompressedImage", header=header(t), format="png", data=np.frombuffer(buf.getvalue(), dtype=np.uint8)
-                )
-                w.write(png, t, TS.serialize_cdr(m, "sensor_msgs/msg/CompressedImage"))
-                m = msg("std_msgs/msg/Float64MultiArray", layout=layout, data=np.arange(7, dtype=np.float64))
-                w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))
+                bag.image(t, pixels, frame_id="")
+                bag.png(t, pixels, frame_id="")
+                bag.joint_command(t, np.arange(7))
 
 
 @pytest.mark.parametrize("plugin", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
@@ -196,36 +155,12 @@ def test_import_refuses_bad_inputs_with_bag_topic_and_time(run, tmp_path):
     assert proc.returncode != 0 and "annotations.yaml segment 0: ends at 31.2 s, after the end of bag 'play_0' at 3.0 s" in proc.stderr
     # An image whose size changes mid-recording.
     bag = tmp_path / "resized"
-    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        img = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=TS)
+    with PlayBag(bag, topics=("camera", "joint_states", "joint_command")) as w:
         for k, (h, wd) in enumerate([(24, 32), (24, 32), (48, 64)]):
-            t = T0 + k * 100_000_000
-            m = msg(
-                "sensor_msgs/msg/Image",
-                header=header(t),
-                height=h,
-                width=wd,
-                encoding="rgb8",
-                is_bigendian=0,
-                step=wd * 3,
-                data=np.zeros(h * wd * 3, dtype=np.uint8),
-            )
-            w.write(img, t, TS.serialize_cdr(m, "sensor_msgs/msg/Image"))
-        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TS)
-        cmd = w.add_connection("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray", typestore=TS)
+            w.image(T0 + k * 100_000_000, np.zeros((h, wd, 3), dtype=np.uint8), frame_id="")
         for k in range(3):
-            t = T0 + k * 100_000_000
-            m = msg(
-                "sensor_msgs/msg/JointState",
-                header=header(t),
-                name=ARM + ["fr3_finger_joint1", "fr3_finger_joint2"],
-                position=np.zeros(9),
-                velocity=np.zeros(0),
-                effort=np.zeros(0),
-            )
-            w.write(js, t, TS.serialize_cdr(m, "sensor_msgs/msg/JointState"))
-            m = msg("std_msgs/msg/Float64MultiArray", layout=msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0), data=np.zeros(7))
-            w.write(cmd, t, TS.serialize_cdr(m, "std_msgs/msg/Float64MultiArray"))
+            w.joint_state(T0 + k * 100_000_000, ARM + ["fr3_finger_joint1", "fr3_finger_joint2"], np.zeros(9))
+            w.joint_command(T0 + k * 100_000_000, np.zeros(7))
     cfg = dataset_config(tmp_path, bag_name="resized", bags=["resized"])
     (tmp_path / "annotations.yaml").write_text("segments:\n  - {bag: resized, start: 0.0, end: 0.1, instruction: x}\n")
     proc = run("dataset", "import", "--config", str(cfg), "--out", str(out))
