@@ -3,7 +3,7 @@
 An episode chains 2-4 tasks in random order with play-like behaviour between and inside them:
 wandering reaches, pauses, hesitations mid-motion, occasional aborted attempts, and varied approach
 paths and speeds (a random via-point before each attempt, the experts' styles), so the same task is done
-several distinct ways. Recorded with the `rosbags` library as MCAP on the topics and types a Franka gives
+several distinct ways. Recorded as MCAP (play_bag.py, the `rosbags` library) on the topics and types a Franka gives
 (`/camera/image_raw` sensor_msgs/Image rgb8 at 10 Hz, `/joint_states` at 50 Hz with Panda joint names,
 the executed targets on `/playfusion/joint_command` and `/playfusion/gripper_command`, `/clock`).
 Labelled in hindsight: a segment per task completed by its own attempt, from the attempt's start to
@@ -14,83 +14,40 @@ import pathlib
 
 import numpy as np
 import yaml
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from play_bag import PlayBag
 
 from . import language
 from .experts import EXPERTS, OPEN, Hand, Style
 from .world import ARM_JOINTS, DEFAULT_MSAA, FINGER_JOINTS, TASKS, TICK_S, KitchenWorld
 
-TS = get_typestore(Stores.ROS2_KILTED)
 CAMERA_EVERY = 5  # ticks: 10 Hz
 T0_NS = 1_700_000_000 * 10**9
 WORKSPACE = (np.array([-0.62, 0.18, 1.95]), np.array([-0.15, 0.42, 2.35]))
 
 
-def _msg(type_name, **kw):
-    return TS.types[type_name](**kw)
-
-
-def _stamp(t_ns):
-    return _msg("builtin_interfaces/msg/Time", sec=t_ns // 10**9, nanosec=t_ns % 10**9)
-
-
 class Recorder:
-    """Writes one episode's topics to an MCAP bag, one control tick at a time."""
+    """Writes one episode's topics to an MCAP bag (play_bag.py), one control tick at a time."""
 
     def __init__(self, path, t0_ns, image_size, compress=True):
-        self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-        if compress:  # zstd MCAP chunks, as `ros2 bag record --storage-preset-profile zstd_fast` writes: ~4x smaller
-            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-        self.writer.open()
-        add = lambda topic, t: self.writer.add_connection(topic, t, typestore=TS)
-        self.cam = add("/camera/image_raw", "sensor_msgs/msg/Image")
-        self.js = add("/joint_states", "sensor_msgs/msg/JointState")
-        self.cmd = add("/playfusion/joint_command", "std_msgs/msg/Float64MultiArray")
-        self.grip = add("/playfusion/gripper_command", "std_msgs/msg/Float64")
-        self.clock = add("/clock", "rosgraph_msgs/msg/Clock")
+        # zstd MCAP chunks, as `ros2 bag record --storage-preset-profile zstd_fast` writes: ~4x smaller
+        self.bag = PlayBag(path, topics=("camera", "joint_states", "joint_command", "gripper_command", "clock"), zstd=compress)
         self.t0, self.ticks, self.image_size = t0_ns, 0, image_size
-        self.layout = _msg("std_msgs/msg/MultiArrayLayout", dim=[], data_offset=0)
 
     def now_ns(self):
         return self.t0 + int(round(self.ticks * TICK_S * 1e9))
 
     def record(self, world, q_cmd, width_cmd):
-        t = self.now_ns()
-        w = self.writer
-        ser = TS.serialize_cdr
-        w.write(self.clock, t, ser(_msg("rosgraph_msgs/msg/Clock", clock=_stamp(t)), "rosgraph_msgs/msg/Clock"))
-        header = _msg("std_msgs/msg/Header", stamp=_stamp(t), frame_id="")
-        q, v = world.data.qpos[:9].copy(), world.data.qvel[:9].copy()
-        js = _msg("sensor_msgs/msg/JointState", header=header, name=ARM_JOINTS + FINGER_JOINTS, position=q, velocity=v, effort=np.zeros(0))
-        w.write(self.js, t, ser(js, "sensor_msgs/msg/JointState"))
-        w.write(
-            self.cmd,
-            t,
-            ser(
-                _msg("std_msgs/msg/Float64MultiArray", layout=self.layout, data=np.asarray(q_cmd, np.float64)),
-                "std_msgs/msg/Float64MultiArray",
-            ),
-        )
-        w.write(self.grip, t, ser(_msg("std_msgs/msg/Float64", data=float(width_cmd)), "std_msgs/msg/Float64"))
+        t, bag = self.now_ns(), self.bag
+        bag.clock(t)
+        bag.joint_state(t, ARM_JOINTS + FINGER_JOINTS, world.data.qpos[:9].copy(), world.data.qvel[:9].copy())
+        bag.joint_command(t, q_cmd)
+        bag.gripper_command(t, width_cmd)
         if self.ticks % CAMERA_EVERY == 0:
-            px = world.image()
-            n = self.image_size
-            img = _msg(
-                "sensor_msgs/msg/Image",
-                header=_msg("std_msgs/msg/Header", stamp=_stamp(t), frame_id="camera"),
-                height=n,
-                width=n,
-                encoding="rgb8",
-                is_bigendian=0,
-                step=3 * n,
-                data=px.ravel(),
-            )
-            w.write(self.cam, t, ser(img, "sensor_msgs/msg/Image"))
+            bag.image(t, world.image(), frame_id="camera")
         self.ticks += 1
 
     def close(self):
-        self.writer.close()
+        self.bag.close()
 
 
 class Episode:
