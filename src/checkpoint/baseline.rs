@@ -3,8 +3,7 @@
 //! action bins are a tensor, `bins.centers`). The node serves them like PlayFusion (served.rs).
 
 use super::{
-    check_normalizer, fill_variables, meta_json, parse_json, read_metadata_of, write_tensors, CheckpointError, FORMAT_VERSION,
-    LANGUAGE_MODEL,
+    fill_variables, meta_json, parse_json, read_metadata_of, write_tensors, CheckpointError, DataFit, FORMAT_VERSION, LANGUAGE_MODEL,
 };
 use crate::model::baselines::settings::GcbcSettings;
 use crate::model::baselines::{Baseline, BaselineKind, BaselineSettings};
@@ -55,13 +54,8 @@ pub fn load_baseline(kind: BaselineKind, bytes: &[u8], path: &Path, device: Devi
     }
     let mut policy = kind.build(&config, &settings, device);
     let core = policy.core_mut();
-    core.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
-    core.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
-    if meta.contains_key("training_instructions") {
-        core.training_instructions = parse_json(&meta, path, "training_instructions")?;
-    }
-    check_normalizer(&core.action_normalizer, config.action_dim, path, "action_normalizer")?;
-    check_normalizer(&core.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
+    let data = DataFit::read(&meta, path, &config)?;
+    (core.action_normalizer, core.conditioning.state_normalizer, core.training_instructions) = (data.action, data.state, data.instructions);
     fill_variables(&core.vs.variables(), &tensors, path, device)?;
     for (_, q) in policy.quantisers() {
         q.mark_initialised();

@@ -179,13 +179,9 @@ pub fn load(path: &Path, device: Device) -> Result<PlayFusionPolicy, CheckpointE
     config.validate(&path.display().to_string()).map_err(|source| CheckpointError::Config { path: path.into(), source })?;
     let tensors = SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Corrupt { path: path.into(), reason: e.to_string() })?;
     let mut policy = PlayFusionPolicy::new(&config, device);
-    policy.action_normalizer = parse_json(&meta, path, "action_normalizer")?;
-    policy.conditioning.state_normalizer = parse_json(&meta, path, "state_normalizer")?;
-    if meta.contains_key("training_instructions") {
-        policy.training_instructions = parse_json(&meta, path, "training_instructions")?;
-    }
-    check_normalizer(&policy.action_normalizer, config.action_dim, path, "action_normalizer")?;
-    check_normalizer(&policy.conditioning.state_normalizer, config.state_dim, path, "state_normalizer")?;
+    let data = DataFit::read(&meta, path, &config)?;
+    (policy.action_normalizer, policy.conditioning.state_normalizer, policy.training_instructions) =
+        (data.action, data.state, data.instructions);
     fill_variables(&policy.vs.variables(), &tensors, path, device)?;
     for vq in [policy.unet.vq.as_mut(), policy.conditioning.language.vq.as_mut()].into_iter().flatten() {
         vq.mark_initialised();
@@ -257,6 +253,26 @@ fn fill_variables(variables: &HashMap<String, Tensor>, tensors: &SafeTensors, pa
         });
     }
     Ok(())
+}
+
+/// What a policy file keeps of its training data: both normalisers (checked against the config) and the
+/// training instructions (absent in older files).
+struct DataFit {
+    action: LimitsNormalizer,
+    state: LimitsNormalizer,
+    instructions: Vec<String>,
+}
+
+impl DataFit {
+    fn read(meta: &HashMap<String, String>, path: &Path, config: &ModelConfig) -> Result<Self, CheckpointError> {
+        let action = parse_json(meta, path, "action_normalizer")?;
+        let state = parse_json(meta, path, "state_normalizer")?;
+        check_normalizer(&action, config.action_dim, path, "action_normalizer")?;
+        check_normalizer(&state, config.state_dim, path, "state_normalizer")?;
+        let instructions =
+            if meta.contains_key("training_instructions") { parse_json(meta, path, "training_instructions")? } else { Vec::new() };
+        Ok(Self { action, state, instructions })
+    }
 }
 
 fn check_normalizer(n: &LimitsNormalizer, dim: i64, path: &Path, key: &str) -> Result<(), CheckpointError> {

@@ -12,7 +12,7 @@ use super::settings::{BaselineSettings, CbetSettings};
 use super::{Baseline, BaselineKind, BaselineLoss};
 use crate::model::conditioning::Observation;
 use crate::model::config::ModelConfig;
-use crate::model::policy::{ShapeError, VqStats};
+use crate::model::policy::ShapeError;
 use tch::{nn, nn::Module, Device, Kind, Tensor};
 
 pub struct CbetPolicy {
@@ -112,16 +112,8 @@ impl Baseline for CbetPolicy {
         let residual = &x - self.bins.centers.index_select(0, &bin.flatten(0, 1)).view_as(&x);
         let offset = offset_of(&offsets, &bin).mse_loss(&residual, tch::Reduction::Mean);
         let action = &focal + &offset * self.settings.offset_loss_weight;
-        let mut total = action.shallow_clone();
-        if let Some(q) = &cond.language {
-            total = &total + (&q.codebook_loss + &q.commitment_loss) * self.core.config.language.vq.beta;
-        }
-        Ok(BaselineLoss {
-            action_loss: action.double_value(&[]),
-            terms: vec![("focal", focal.double_value(&[])), ("offset", offset.double_value(&[]))],
-            language_vq: cond.language.as_ref().map(VqStats::of),
-            total,
-        })
+        let terms = vec![("focal", focal.double_value(&[])), ("offset", offset.double_value(&[]))];
+        Ok(self.core.loss(action, cond.language.as_ref(), terms))
     }
 
     fn predict(&mut self, obs: &Observation, seed: Option<i64>) -> Tensor {

@@ -2,10 +2,12 @@
 //! normaliser and the training instructions (for the node's instruction grounding), with the shape
 //! checks of a training batch.
 
+use super::BaselineLoss;
 use crate::model::conditioning::{Conditioning, Observation};
 use crate::model::config::ModelConfig;
 use crate::model::normalizer::LimitsNormalizer;
-use crate::model::policy::ShapeError;
+use crate::model::policy::{ShapeError, VqStats};
+use crate::model::vq::Quantised;
 use tch::{nn, Device, Tensor};
 
 pub struct BaselineCore {
@@ -36,6 +38,17 @@ impl BaselineCore {
     pub fn fit_normalizers(&mut self, actions: &Tensor, states: &Tensor) {
         self.action_normalizer = LimitsNormalizer::fit(actions);
         self.conditioning.state_normalizer = LimitsNormalizer::fit(states);
+    }
+
+    /// A baseline's loss: its action term plus, where g went through the language VQ, that quantiser's
+    /// codebook and commitment terms weighted by its beta (as in L_PlayFusion); `terms` are the policy's
+    /// own parts, for the log.
+    pub fn loss(&self, action: Tensor, language: Option<&Quantised>, terms: Vec<(&'static str, f64)>) -> BaselineLoss {
+        let mut total = action.shallow_clone();
+        if let Some(q) = language {
+            total = &total + (&q.codebook_loss + &q.commitment_loss) * self.config.language.vq.beta;
+        }
+        BaselineLoss { action_loss: action.double_value(&[]), terms, language_vq: language.map(VqStats::of), total }
     }
 
     /// The chunk size H * action_dim.

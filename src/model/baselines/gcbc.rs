@@ -51,8 +51,8 @@ impl Baseline for GcbcPolicy {
     /// MSE between the predicted and the recorded normalised chunk.
     fn loss(&mut self, obs: &Observation, actions: &Tensor, train: bool) -> Result<BaselineLoss, ShapeError> {
         let target = self.core.normalized_target(obs, actions)?;
-        let total = self.predict_normalized(obs, train).mse_loss(&target, tch::Reduction::Mean);
-        Ok(BaselineLoss { action_loss: total.double_value(&[]), total, terms: Vec::new(), language_vq: None })
+        let mse = self.predict_normalized(obs, train).mse_loss(&target, tch::Reduction::Mean);
+        Ok(self.core.loss(mse, None, Vec::new()))
     }
 
     /// The regressed chunk (deterministic: `seed` is not used).

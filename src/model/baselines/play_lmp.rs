@@ -15,7 +15,7 @@ use super::settings::{BaselineSettings, PlayLmpSettings};
 use super::{Baseline, BaselineKind, BaselineLoss};
 use crate::model::conditioning::Observation;
 use crate::model::config::ModelConfig;
-use crate::model::policy::{ShapeError, VqStats};
+use crate::model::policy::ShapeError;
 use tch::nn::{Module, RNN};
 use tch::{nn, Device, Kind, Tensor};
 
@@ -124,16 +124,10 @@ impl Baseline for PlayLmpPolicy {
         let z = posterior.draw(&posterior.mean.randn_like());
         let reconstruction = self.decode(&cond.g, &z).mse_loss(&x, tch::Reduction::Mean);
         let kl = posterior.kl(&prior);
-        let mut total = &reconstruction + &kl * self.settings.beta;
-        if let Some(q) = &cond.language {
-            total = &total + (&q.codebook_loss + &q.commitment_loss) * self.core.config.language.vq.beta;
-        }
-        Ok(BaselineLoss {
-            action_loss: reconstruction.double_value(&[]),
-            terms: vec![("reconstruction", reconstruction.double_value(&[])), ("kl", kl.double_value(&[]))],
-            language_vq: cond.language.as_ref().map(VqStats::of),
-            total,
-        })
+        let terms = vec![("reconstruction", reconstruction.double_value(&[])), ("kl", kl.double_value(&[]))];
+        let mut loss = self.core.loss(&reconstruction + &kl * self.settings.beta, cond.language.as_ref(), terms);
+        loss.action_loss = reconstruction.double_value(&[]);
+        Ok(loss)
     }
 
     /// Decodes a plan drawn from the prior p(z | g).
