@@ -89,3 +89,11 @@ def kitchen_policy(run, tmp_path_factory):
         trained=ckpt / "last.safetensors",
         untrained=ckpt / "step_0000000.safetensors",
     )
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """A ROS domain of this test's own (node_process.fresh_domain), also this process's ROS_DOMAIN_ID."""
+    import node_process
+
+    return node_process.fresh_domain()

@@ -54,12 +54,11 @@ def test_bad_baseline_settings_are_refused_with_the_field(run, tmp_path, play_ca
 
 
 @pytest.mark.parametrize("policy", list(BASELINES))
-def test_the_node_serves_a_baseline_from_its_checkpoint_alone(baselines, policy, tmp_path):
-    domain = node_process.fresh_domain()
+def test_the_node_serves_a_baseline_from_its_checkpoint_alone(baselines, policy, tmp_path, ros_domain):
     node_name = f"pf_{policy}"
     log = open(tmp_path / "node.log", "w+")
     node = node_process.start_node(
-        baselines[policy] / "checkpoints" / "last.safetensors", ros_args=["-r", f"__node:={node_name}"], domain=domain, log=log
+        baselines[policy] / "checkpoints" / "last.safetensors", ros_args=["-r", f"__node:={node_name}"], domain=ros_domain, log=log
     )
     runner = RobotRunner(topics=NodeTopics(node=node_name))
     robot = runner.robot
