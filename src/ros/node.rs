@@ -114,7 +114,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let (model, diffusion, method) = (loaded.model.clone(), loaded.policy.is_diffusion(), loaded.policy.name());
     let checkpoint_name = opts.checkpoint.display().to_string();
     if matches!(cfg.scheduler.blend, Blend::Inpaint { .. }) && !diffusion {
-        // A regressor has no sampler to inpaint: without a cross-fade its chunks would meet with jumps.
+        // A baseline has no sampler to inpaint: without a cross-fade its chunks would meet with jumps.
         cfg.scheduler.blend = Blend::Linear { window_s: 0.2 };
         tracing::warn!(
             "scheduler.blend inpaint needs a diffusion policy; {checkpoint_name} is {method}: blending linearly over 0.2 s instead"
