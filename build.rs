@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 fn main() {
     if let Ok(lib) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
         println!("cargo:rustc-link-arg=-Wl,-rpath={lib}");
+        c10d_shim(std::path::Path::new(&lib));
     }
     println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
     node_states("msg/msg/PolicyStatus.msg");
@@ -17,6 +18,29 @@ fn main() {
         ("src/control/tracking_monitor.rs", "TrackingConfig", "tracking."),
         ("src/model/completion.rs", "CompletionRule", "completion."),
     ]);
+}
+
+/// src/distributed/c10d_shim.cpp against the headers of the torch wheel whose libraries tch links
+/// (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d and Gloo themselves are in libtorch_cpu.
+/// The wheel ships c10d's headers but not Gloo's, which ProcessGroupGloo.hpp includes: those come from
+/// Debian's libgloo-dev (bootstrap.sh), used for declarations only (the code is the wheel's).
+fn c10d_shim(lib: &std::path::Path) {
+    let shim = "src/distributed/c10d_shim.cpp";
+    println!("cargo:rerun-if-changed={shim}");
+    let include = lib.parent().expect("libtorch's lib folder has a parent").join("include");
+    cc::Build::new()
+        .cpp(true)
+        .file(shim)
+        .include(&include)
+        .include(include.join("torch/csrc/api/include"))
+        .define("USE_C10D_GLOO", None)
+        .define("_GLIBCXX_USE_CXX11_ABI", "1")
+        .flag("-std=c++20")
+        .flag("-w")
+        .opt_level(2)
+        .compile("playfusion_c10d");
+    println!("cargo:rustc-link-lib=dylib=torch_cpu");
+    println!("cargo:rustc-link-lib=dylib=c10");
 }
 
 /// The `///` lines above each `pub field:` of the named structs -> `PARAMETER_DOCS: &[(name, doc)]`,

@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod control;
 pub mod data;
+pub mod distributed;
 pub mod model;
 pub mod msgs;
 pub mod optimizer;

@@ -74,10 +74,21 @@ impl Optimizer {
 
     /// One update from `loss`; returns the learning rate used.
     pub fn step(&mut self, loss: &Tensor) -> f64 {
+        match self.step_with(loss, |_| Ok::<(), std::convert::Infallible>(())) {
+            Ok(lr) => lr,
+            Err(never) => match never {},
+        }
+    }
+
+    /// One update from `loss`, with `sync` given the gradients (in place) after the backward pass and
+    /// before clipping and AdamW: data-parallel training averages them over the ranks there.
+    pub fn step_with<E>(&mut self, loss: &Tensor, sync: impl FnOnce(&[Tensor]) -> Result<(), E>) -> Result<f64, E> {
         for s in &mut self.slots {
             s.param.zero_grad();
         }
         loss.backward();
+        let defined: Vec<Tensor> = self.slots.iter().map(|s| s.param.grad()).filter(|g| g.defined()).collect();
+        sync(&defined)?;
         let lr = self.learning_rate_at(self.step);
         self.step += 1;
         let (b1, b2, wd) = (self.settings.beta1, self.settings.beta2, self.settings.weight_decay);
@@ -97,7 +108,7 @@ impl Optimizer {
                 let _ = s.param.addcdiv_(&(&s.m * (-lr / c1)), &denom);
             }
         });
-        lr
+        Ok(lr)
     }
 
     fn clip_coefficient(&self, grads: &[Tensor]) -> f64 {

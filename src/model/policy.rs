@@ -101,6 +101,27 @@ pub struct PlayFusionPolicy {
     /// convolutions, bare code lookup). False runs the plain pass, the reference the golden test holds
     /// the optimised one to.
     pub fast_sampling: bool,
+    /// In data-parallel training, which rows of the global batch this process's batch is: the training
+    /// noise, timesteps and prefix masks are drawn for the whole global batch and this slice kept, so
+    /// N ranks on B/N windows each draw what one process on B would (train/data_parallel.rs).
+    pub batch_shard: Option<BatchShard>,
+}
+
+/// Rows `start..start + len` of a global batch of `global` (`len` being the local batch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BatchShard {
+    pub start: i64,
+    pub global: i64,
+}
+
+impl BatchShard {
+    /// `draw(rows)` for the global batch, narrowed to the `b` local rows (no shard: `draw(b)`).
+    fn draw(shard: Option<Self>, b: i64, draw: impl FnOnce(i64) -> Tensor) -> Tensor {
+        match shard {
+            Some(s) => draw(s.global).narrow(0, s.start, b),
+            None => draw(b),
+        }
+    }
 }
 
 impl PlayFusionPolicy {
@@ -119,6 +140,7 @@ impl PlayFusionPolicy {
             vs,
             training_instructions: Vec::new(),
             fast_sampling: true,
+            batch_shard: None,
         }
     }
 
@@ -181,10 +203,11 @@ impl PlayFusionPolicy {
         let (beta_u, beta_l) = (c.unet.vq.beta, c.language.vq.beta);
         let cond = self.conditioning.forward(obs, train);
         let x0 = self.action_normalizer.normalize(actions);
-        let noise = x0.randn_like();
-        let k = Tensor::randint(self.scheduler.train_steps as i64, [b], (Kind::Int64, x0.device()));
+        let (shard, dev, (h, a)) = (self.batch_shard.filter(|_| train), x0.device(), (c.horizon, c.action_dim));
+        let noise = BatchShard::draw(shard, b, |n| Tensor::randn([n, h, a], (Kind::Float, dev)));
+        let k = BatchShard::draw(shard, b, |n| Tensor::randint(self.scheduler.train_steps as i64, [n], (Kind::Int64, dev)));
         let mut noisy = self.scheduler.add_noise(&x0, &noise, &k);
-        let committed = (train && c.diffusion.prefix_conditioning > 0.0).then(|| self.committed_prefix_mask(b));
+        let committed = (train && c.diffusion.prefix_conditioning > 0.0).then(|| self.committed_prefix_mask(b, shard));
         if let Some(m) = &committed {
             noisy = &x0 * m + &noisy * (m.ones_like() - m);
         }
@@ -215,10 +238,10 @@ impl PlayFusionPolicy {
 
     /// [B, H, 1] mask of committed (clean) steps for training-time prefix conditioning: for a fraction
     /// `diffusion.prefix_conditioning` of the chunks, the first d steps, d uniform in 1..=H/2.
-    fn committed_prefix_mask(&self, b: i64) -> Tensor {
+    fn committed_prefix_mask(&self, b: i64, shard: Option<BatchShard>) -> Tensor {
         let (h, dev) = (self.config.horizon, self.device());
-        let d = Tensor::randint_low(1, (h / 2).max(1) + 1, [b, 1], (Kind::Int64, dev));
-        let on = Tensor::rand([b, 1], (Kind::Float, dev)).lt(self.config.diffusion.prefix_conditioning);
+        let d = BatchShard::draw(shard, b, |n| Tensor::randint_low(1, (h / 2).max(1) + 1, [n, 1], (Kind::Int64, dev)));
+        let on = BatchShard::draw(shard, b, |n| Tensor::rand([n, 1], (Kind::Float, dev))).lt(self.config.diffusion.prefix_conditioning);
         let d = d * on.to_kind(Kind::Int64);
         Tensor::arange(h, (Kind::Int64, dev)).unsqueeze(0).lt_tensor(&d).to_kind(Kind::Float).unsqueeze(-1)
     }

@@ -1,6 +1,7 @@
 //! `config/train/*.yaml`: what to train, on which imported dataset, for how long, and the paper's
 //! ablations and baseline as switches. Paths are relative to the config file. Validated once at load.
 
+use super::data_parallel::DistributedSettings;
 use crate::model::baselines::settings::{CbetSettings, GcbcSettings, PlayLmpSettings};
 use crate::model::baselines::{BaselineKind, BaselineSettings};
 use crate::model::config::{ConfigError, ModelConfig};
@@ -140,6 +141,10 @@ pub struct TrainConfig {
     /// Batches prepared ahead on a loader thread.
     #[serde(default = "default_prefetch")]
     pub prefetch_batches: usize,
+    /// Data-parallel runs under torchrun (train/data_parallel.rs): rendezvous and collective timeout,
+    /// and how often the ranks check their weights are identical. Ignored by a single process.
+    #[serde(default)]
+    pub distributed: DistributedSettings,
 }
 
 fn default_policy() -> PolicyKind {

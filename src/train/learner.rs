@@ -7,7 +7,7 @@ use crate::checkpoint::{self, CheckpointError};
 use crate::model::baselines::{Baseline, BaselineSettings};
 use crate::model::conditioning::Observation;
 use crate::model::config::{ModelConfig, SamplerKind};
-use crate::model::policy::{PlayFusionPolicy, ShapeError, VqStats};
+use crate::model::policy::{BatchShard, PlayFusionPolicy, ShapeError, VqStats};
 use crate::model::vq::VectorQuantiser;
 use std::path::Path;
 use tch::{nn, Device, Tensor};
@@ -74,6 +74,14 @@ impl Learner {
                 a.training_instructions = b.training_instructions.clone();
             }
             _ => unreachable!("the EMA model is built with the live model's kind"),
+        }
+    }
+
+    /// Data-parallel training: this process's rows of the global batch (PlayFusion draws its training
+    /// noise for the global batch; a baseline draws its own, from a rank-specific seed).
+    pub fn set_batch_shard(&mut self, shard: BatchShard) {
+        if let Self::PlayFusion(p) = self {
+            p.batch_shard = Some(shard);
         }
     }
 

@@ -6,6 +6,7 @@
 
 pub mod completion;
 pub mod config;
+pub mod data_parallel;
 pub mod ema;
 pub mod fit;
 pub mod learner;

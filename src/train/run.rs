@@ -6,6 +6,7 @@
 //! `last` and `best` (lowest held-out open-loop error) are kept up to date. SIGINT and SIGTERM save and stop.
 
 use super::config::{PolicyKind, TrainConfig};
+use super::data_parallel::{DataParallel, DistributedReport};
 use super::ema::Ema;
 use super::learner::{Learner, StepLoss};
 use super::metrics::{MetricsLog, Row};
@@ -13,8 +14,10 @@ use super::state::{self, Progress};
 use super::validation::{Scores, ValidationSet};
 use crate::data::batch::{BatchBuilder, RawBatch};
 use crate::data::play_set::PlaySet;
+use crate::distributed::World;
 use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::policy::BatchShard;
 use crate::model::sentence_encoder::SentenceEncoder;
 use crate::optimizer::Optimizer;
 use anyhow::Context;
@@ -53,6 +56,8 @@ pub struct TrainSummary {
     pub best_val_action_rmse_rad: Option<f64>,
     pub last_checkpoint: PathBuf,
     pub best_checkpoint: Option<PathBuf>,
+    /// Data-parallel runs: the world size, this rank, and the last update the ranks were checked identical.
+    pub distributed: Option<DistributedReport>,
 }
 
 /// The seed of update `step`: splitmix64 of (seed, step).
@@ -61,6 +66,12 @@ fn step_seed(seed: u64, step: i64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// The seed of rank `rank`'s own draws (augmentation, a baseline's noise) at update `step`; rank 0's is
+/// the single-process seed.
+fn rank_seed(seed: u64, step: i64, rank: usize) -> u64 {
+    step_seed(seed ^ (rank as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93), step)
 }
 
 fn val_row(step: i64, s: &Scores) -> Row {
@@ -115,6 +126,8 @@ pub fn checkpoint_dir(out_dir: &Path) -> PathBuf {
 
 pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
     let c = &o.config;
+    let dp = join_world(c)?;
+    let leader = dp.as_ref().is_none_or(|d| d.world().is_leader());
     let model = c.model_config()?;
     let set = PlaySet::open(&c.dataset, &model, &c.validation.recordings, c.validation.fraction, c.seed)?;
     let state_path = c.out_dir.join("train_state.safetensors");
@@ -126,12 +139,14 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         );
     }
     std::fs::create_dir_all(checkpoint_dir(&c.out_dir)).with_context(|| format!("creating {}", c.out_dir.display()))?;
-    c.save_in_run()?;
+    if leader {
+        c.save_in_run()?;
+    }
     let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
     let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
     drop(encoder);
 
-    let mut run = Run::start(o, &model, &set, state_path)?;
+    let mut run = Run::start(o, &model, &set, state_path, dp)?;
     let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
     let valset = ValidationSet::new(&builder, &set.held_out, c.validation.windows, c.batch_size as usize, o.device);
     if valset.is_none() {
@@ -141,6 +156,9 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         );
     }
     let untrained = run.score_untrained(valset.as_ref())?;
+    if let Some(d) = &run.dp {
+        d.barrier("waiting for every rank before the first update")?;
+    }
     let interrupted = Arc::new(AtomicBool::new(false));
     let _ = signal_hook::flag::register(signal_hook::consts::SIGINT, interrupted.clone());
     let _ = signal_hook::flag::register(signal_hook::consts::SIGTERM, interrupted.clone());
@@ -155,8 +173,33 @@ pub fn train(o: &TrainOptions) -> Result<TrainSummary, anyhow::Error> {
         );
     }
     let summary = run.summary(&set, untrained, started.elapsed().as_secs_f64());
-    crate::util::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    if leader {
+        crate::util::durable::write(&c.out_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    }
     Ok(summary)
+}
+
+/// The process group when a launcher set RANK and WORLD_SIZE (None: a plain single-process run).
+fn join_world(c: &TrainConfig) -> Result<Option<DataParallel>, anyhow::Error> {
+    let Some(world) = World::from_env()? else { return Ok(None) };
+    if c.batch_size % world.size as i64 != 0 {
+        anyhow::bail!(
+            "batch_size {} does not split over WORLD_SIZE {} ranks: set batch_size to a multiple of {} (it is the global batch)",
+            c.batch_size,
+            world.size,
+            world.size
+        );
+    }
+    eprintln!("rank {} of {}: joining the rendezvous at {}:{}", world.rank, world.size, world.master_addr, world.master_port);
+    let dp = DataParallel::join(&world, &c.distributed)?;
+    eprintln!(
+        "rank {} of {}: joined; each rank trains on {} of the {} windows of a batch",
+        world.rank,
+        world.size,
+        c.batch_size / world.size as i64,
+        c.batch_size
+    );
+    Ok(Some(dp))
 }
 
 /// A training run's state between its named steps: the live and EMA learners, the optimiser, progress,
@@ -172,8 +215,10 @@ struct Run<'a> {
     ema: Ema,
     opt: Optimizer,
     progress: Progress,
-    metrics: MetricsLog,
+    /// Rank 0's (and a single process's) metrics; other ranks write nothing.
+    metrics: Option<MetricsLog>,
     bar: ProgressBar,
+    dp: Option<DataParallel>,
     parameters: i64,
     rates: Vec<f64>,
     last_scores: Option<Scores>,
@@ -184,7 +229,13 @@ struct Run<'a> {
 
 impl<'a> Run<'a> {
     /// Fresh learners with normalisers fitted to the training recordings, or the saved state (--resume).
-    fn start(o: &'a TrainOptions, model: &'a ModelConfig, set: &PlaySet, state_path: PathBuf) -> Result<Self, anyhow::Error> {
+    fn start(
+        o: &'a TrainOptions,
+        model: &'a ModelConfig,
+        set: &PlaySet,
+        state_path: PathBuf,
+        dp: Option<DataParallel>,
+    ) -> Result<Self, anyhow::Error> {
         let c = &o.config;
         tch::manual_seed(c.seed as i64 & i64::MAX);
         let mut live = Learner::new(c.policy, model, &c.baseline_settings(), o.device);
@@ -198,7 +249,10 @@ impl<'a> Run<'a> {
         let mut opt = Optimizer::new(live.vs(), &c.optimizer, c.steps)?;
         let mut progress = Progress { step: 0, best_val_action_rmse_rad: None, best_step: None, quantisers: Vec::new() };
         if o.resume {
-            progress = state::load(&state_path, &mut live, &mut shadow, &mut opt)?;
+            progress = state::load(&state_path, &mut live, &mut shadow, &mut opt).with_context(|| match &dp {
+                Some(_) => "every rank reads the training state: keep out_dir on a filesystem all nodes share",
+                None => "reading the training state",
+            })?;
             if progress.step > c.steps {
                 anyhow::bail!(
                     "{} is at step {}, past the {} steps asked: pass `--steps` of at least {}",
@@ -210,6 +264,11 @@ impl<'a> Run<'a> {
             }
             println!("resumed {} at step {} of {}", c.out_dir.display(), progress.step, c.steps);
         }
+        if let Some(d) = &dp {
+            live.set_batch_shard(BatchShard { start: d.shard(c.batch_size).0, global: c.batch_size });
+            d.start(&mut live, &mut shadow, &opt)?;
+        }
+        let leader = dp.as_ref().is_none_or(|d| d.world().is_leader());
         let parameters: i64 = live.vs().trainable_variables().iter().map(|t| t.numel() as i64).sum();
         println!(
             "{:?}: {parameters} parameters; {} training windows from {} recordings, {} held-out windows from {:?}; {} instructions",
@@ -220,8 +279,8 @@ impl<'a> Run<'a> {
             set.held_out_recordings,
             instruction_count
         );
-        let metrics = MetricsLog::open(&c.out_dir, o.resume.then_some(progress.step))?;
-        let bar = ProgressBar::new(c.steps as u64);
+        let metrics = if leader { Some(MetricsLog::open(&c.out_dir, o.resume.then_some(progress.step))?) } else { None };
+        let bar = if leader { ProgressBar::new(c.steps as u64) } else { ProgressBar::hidden() };
         bar.set_style(ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {per_sec} {msg}")?);
         bar.set_position(progress.step as u64);
         let dir = checkpoint_dir(&c.out_dir);
@@ -238,6 +297,7 @@ impl<'a> Run<'a> {
             progress,
             metrics,
             bar,
+            dp,
             parameters,
             rates: Vec::new(),
             last_scores: None,
@@ -250,13 +310,11 @@ impl<'a> Run<'a> {
     /// A fresh run saves its untrained weights (servable: the baseline any trained checkpoint is compared
     /// with) and scores them on the held-out windows.
     fn score_untrained(&mut self, valset: Option<&ValidationSet>) -> Result<Option<Scores>, anyhow::Error> {
-        if self.resume {
-            return Ok(None);
-        }
+        let Some(metrics) = self.metrics.as_mut().filter(|_| !self.resume) else { return Ok(None) };
         self.shadow.save(&checkpoint_dir(&self.c.out_dir).join(format!("step_{:07}.safetensors", 0)))?;
         let Some(v) = valset else { return Ok(None) };
         let s = v.score(&mut self.shadow)?;
-        self.metrics.push(val_row(0, &s))?;
+        metrics.push(val_row(0, &s))?;
         println!(
             "untrained: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed part {:.4})",
             s.action_loss, s.action_rmse_rad, s.executed_rmse_rad
@@ -269,14 +327,23 @@ impl<'a> Run<'a> {
         let c = self.c;
         let end = self.end();
         let first = self.progress.step;
+        let (rank, (start, local)) = match &self.dp {
+            Some(d) => (d.world().rank, d.shard(c.batch_size)),
+            None => (0, (0, c.batch_size)),
+        };
         std::thread::scope(|scope| -> Result<(), anyhow::Error> {
             let (tx, rx) = std::sync::mpsc::sync_channel::<RawBatch>(c.prefetch_batches.max(1));
             scope.spawn(move || {
                 for step in first..end {
+                    // The global batch's windows come from (seed, step); each rank builds its own slice.
                     let mut rng = rand::rngs::StdRng::seed_from_u64(step_seed(c.seed, step));
                     let picked: Vec<_> =
                         (0..c.batch_size).map(|_| &builder.set.train[rng.random_range(0..builder.set.train.len())]).collect();
-                    if tx.send(builder.build(&picked, c.augmentation.random_shift_px, &mut rng)).is_err() {
+                    let mine = &picked[start as usize..(start + local) as usize];
+                    if rank != 0 {
+                        rng = rand::rngs::StdRng::seed_from_u64(rank_seed(c.seed, step, rank));
+                    }
+                    if tx.send(builder.build(mine, c.augmentation.random_shift_px, &mut rng)).is_err() {
                         return;
                     }
                 }
@@ -285,7 +352,14 @@ impl<'a> Run<'a> {
             for step in first..end {
                 let raw = rx.recv().context("the batch loader thread stopped")?;
                 self.update(step, raw, first, &mut window_start)?;
-                let stop = self.progress.step == end || interrupted.load(Ordering::Relaxed);
+                let asked = match &self.dp {
+                    Some(d) => d.any(interrupted.load(Ordering::Relaxed), step)?,
+                    None => interrupted.load(Ordering::Relaxed),
+                };
+                if asked {
+                    interrupted.store(true, Ordering::Relaxed);
+                }
+                let stop = self.progress.step == end || asked;
                 if let Some(v) = valset.filter(|_| self.progress.step % c.validation.every_steps == 0 || self.progress.step == c.steps) {
                     self.validate(v)?;
                 }
@@ -307,23 +381,38 @@ impl<'a> Run<'a> {
     /// One optimiser update (and the EMA's), logged every `log_every_steps`.
     fn update(&mut self, step: i64, raw: RawBatch, first: i64, window_start: &mut Instant) -> Result<(), anyhow::Error> {
         let c = self.c;
-        tch::manual_seed(step_seed(c.seed, step) as i64 & i64::MAX);
+        // PlayFusion draws its noise for the global batch (BatchShard), so every rank seeds alike.
+        let rank = self.dp.as_ref().map_or(0, |d| d.world().rank);
+        let seed = if matches!(self.live, Learner::PlayFusion(_)) { step_seed(c.seed, step) } else { rank_seed(c.seed, step, rank) };
+        tch::manual_seed(seed as i64 & i64::MAX);
         let (obs, actions) = raw.to_tensors(self.model, self.device);
-        let loss = self.live.train_loss(&obs, &actions)?;
-        let lr = self.opt.step(&loss.total);
+        let mut loss = self.live.train_loss(&obs, &actions)?;
+        let lr = match &mut self.dp {
+            Some(d) => {
+                let lr = self.opt.step_with(&loss.total, |grads| d.average_gradients(grads, step))?;
+                d.after_update(&mut self.live, step)?;
+                lr
+            }
+            None => self.opt.step(&loss.total),
+        };
         self.ema.update(step);
         self.progress.step = step + 1;
-        let total = loss.total.double_value(&[]);
+        let mut total = loss.total.double_value(&[]);
+        let logs = self.progress.step % c.log_every_steps == 0 || self.progress.step == self.end();
+        if let Some(d) = self.dp.as_ref().filter(|_| logs) {
+            let means = d.mean(&[total, loss.action_loss], &format!("averaging the logged loss of step {}", step + 1))?;
+            (total, loss.action_loss) = (means[0], means[1]);
+        }
         if !total.is_finite() {
             anyhow::bail!("loss became {total} at step {}: lower optimizer.learning_rate or check the dataset's normalisation", step + 1);
         }
         self.bar.set_position(self.progress.step as u64);
-        if self.progress.step % c.log_every_steps == 0 || self.progress.step == self.end() {
+        if let Some(metrics) = self.metrics.as_mut().filter(|_| logs) {
             let rate = (c.log_every_steps.min(self.progress.step - first) * c.batch_size) as f64 / window_start.elapsed().as_secs_f64();
             self.rates.push(rate);
             *window_start = Instant::now();
             self.bar.set_message(format!("loss {total:.4} {rate:.0} samples/s"));
-            self.metrics.push(train_row(self.progress.step, lr, total, &loss, rate))?;
+            metrics.push(train_row(self.progress.step, lr, total, &loss, rate))?;
         }
         Ok(())
     }
@@ -331,8 +420,9 @@ impl<'a> Run<'a> {
     /// Scores the EMA weights on the held-out windows; a new best is saved as best.safetensors.
     fn validate(&mut self, v: &ValidationSet) -> Result<(), anyhow::Error> {
         let step = self.progress.step;
+        let Some(metrics) = self.metrics.as_mut() else { return Ok(()) }; // rank 0 validates for all
         let s = v.score(&mut self.shadow)?;
-        self.metrics.push(val_row(step, &s))?;
+        metrics.push(val_row(step, &s))?;
         let line = format!(
             "step {step}: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed {:.4})",
             s.action_loss, s.action_rmse_rad, s.executed_rmse_rad
@@ -355,6 +445,7 @@ impl<'a> Run<'a> {
     /// the training state for --resume, and the metrics plot.
     fn save(&mut self, best_follows_last: bool) -> Result<(), anyhow::Error> {
         let step = self.progress.step;
+        let Some(metrics) = self.metrics.as_ref() else { return Ok(()) }; // only rank 0 writes
         if step % self.c.checkpoint_every_steps == 0 {
             self.shadow.save(&checkpoint_dir(&self.c.out_dir).join(format!("step_{step:07}.safetensors")))?;
         }
@@ -363,7 +454,7 @@ impl<'a> Run<'a> {
             self.shadow.save(&self.best_ckpt)?;
         }
         state::save(&self.state_path, &mut self.live, &self.shadow, &self.opt, &mut self.progress)?;
-        self.metrics.plot()?;
+        metrics.plot()?;
         Ok(())
     }
 
@@ -387,6 +478,7 @@ impl<'a> Run<'a> {
             best_val_action_rmse_rad: self.progress.best_val_action_rmse_rad,
             best_checkpoint: self.best_ckpt.exists().then_some(self.best_ckpt),
             last_checkpoint: self.last_ckpt,
+            distributed: self.dp.as_ref().map(DataParallel::report),
         }
     }
 }
