@@ -56,6 +56,8 @@ pub const BUCKET_BYTES: usize = 25 << 20;
 pub struct ProcessGroup {
     raw: *mut c_void,
     pub world: World,
+    /// The largest flat bucket a collective sends (BUCKET_BYTES; a tensor larger than it goes alone).
+    pub bucket_bytes: usize,
 }
 
 // The group is used from the training thread only; c10d's Gloo backend is itself thread-safe.
@@ -88,14 +90,14 @@ impl ProcessGroup {
                 err,
             )
         })?;
-        Ok(Self { raw, world: world.clone() })
+        Ok(Self { raw, world: world.clone(), bucket_bytes: BUCKET_BYTES })
     }
 
     /// Replaces each tensor (in place) with its mean over the ranks.
     pub fn all_reduce_mean(&self, tensors: &[Tensor], what: &str) -> Result<(), DistributedError> {
         let ptrs = Self::pointers(tensors);
         Self::check(&self.world, what, LOST_PEER, |err| unsafe {
-            pf_c10d_all_reduce_mean(self.raw, ptrs.as_ptr(), ptrs.len(), BUCKET_BYTES, err)
+            pf_c10d_all_reduce_mean(self.raw, ptrs.as_ptr(), ptrs.len(), self.bucket_bytes, err)
         })
     }
 
@@ -103,7 +105,7 @@ impl ProcessGroup {
     pub fn broadcast(&self, tensors: &[Tensor], root: usize, what: &str) -> Result<(), DistributedError> {
         let ptrs = Self::pointers(tensors);
         Self::check(&self.world, what, LOST_PEER, |err| unsafe {
-            pf_c10d_broadcast(self.raw, ptrs.as_ptr(), ptrs.len(), root as i32, BUCKET_BYTES, err)
+            pf_c10d_broadcast(self.raw, ptrs.as_ptr(), ptrs.len(), root as i32, self.bucket_bytes, err)
         })
     }
 
