@@ -14,4 +14,6 @@ cargo clippy --release --locked --all-targets -- -D warnings
 ruff check .
 ruff format --check .
 cargo test --release --locked
-python -m pytest -q --durations=12 tests/harness
+# A hung test fails after 25 min (pytest-timeout) and the whole suite stops at 55 min, so a hang is a
+# report, not a CI run killed at its limit.
+python -m pytest -q --durations=15 --timeout=1500 --session-timeout=3300 tests/harness

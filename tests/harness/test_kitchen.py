@@ -61,8 +61,42 @@ def play():
     return BUNDLE
 
 
+def recorded(bag_dir):
+    """(topic, stamp, message type, CDR bytes) of every message of a rosbag2 folder, in log order."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag_dir) as r:
+        return [(c.topic, t, c.msgtype, bytes(raw)) for c, t, raw in r.messages()]
+
+
+def differences(fresh, bundled, tolerance=1e-6):
+    """What differs between two recordings beyond `tolerance` in any float field: the same topics and
+    stamps in the same order, images byte for byte. (The physics' last bits depend on the CPU: the same
+    episode on two x86 machines differed by up to 1e-8 rad in joint positions and 2e-7 rad/s in
+    velocities, with every image identical.)"""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    if [m[:3] for m in fresh] != [m[:3] for m in bundled]:
+        return ["the topics, stamps or message types differ"]
+    found = []
+    for (topic, stamp, kind, a), (_, _, _, b) in zip(fresh, bundled):
+        if a == b:
+            continue
+        ma, mb = store.deserialize_cdr(a, kind), store.deserialize_cdr(b, kind)
+        fields = [f for f in ("data", "position", "velocity", "effort") if hasattr(ma, f)]
+        if topic.endswith("image_raw") or not fields:
+            found.append(f"{topic} at {stamp}: bytes differ")
+        for f in fields:
+            worst = float(np.abs(np.asarray(getattr(ma, f), float) - np.asarray(getattr(mb, f), float)).max(initial=0.0))
+            if worst > tolerance:
+                found.append(f"{topic}.{f} at {stamp}: {worst:.2e} apart")
+    return found
+
+
 def test_the_bundled_play_is_what_the_generator_writes(tmp_path):
-    # Its shortest episode, generated again: byte for byte the bundled bag, and the same segments.
+    # Its shortest episode, generated again: the bundled bag's messages (images byte for byte, joint values
+    # to 1e-6) and the same segments.
     code = (
         f"import json, sys; from kitchen.play import generate_one; json.dump(generate_one({str(tmp_path)!r}, 5, 0, 32, msaa=8), sys.stdout)"
     )
@@ -70,9 +104,9 @@ def test_the_bundled_play_is_what_the_generator_writes(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     episode = json.loads(proc.stdout)
     fresh, bundled = tmp_path / "kitchen_0005" / "kitchen_0005.mcap", BUNDLE / "kitchen_0005" / "kitchen_0005.mcap"
-    assert fresh.read_bytes() == bundled.read_bytes(), (
-        f"the generator changed: regenerate the bundle with `{BUNDLE_COMMAND}` in tests/harness"
-    )
+    # Never `read_bytes() ==` here: on a mismatch pytest's diff of two 340 kB byte strings runs for hours.
+    changed = differences(recorded(fresh.parent), recorded(bundled.parent))
+    assert not changed, f"the generator changed ({changed[:5]}): regenerate the bundle with `{BUNDLE_COMMAND}` in tests/harness"
     segments = yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"]
     assert episode["segments"] == [x for x in segments if x["bag"] == "kitchen_0005"]
 
