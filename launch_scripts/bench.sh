@@ -30,6 +30,7 @@ done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
 python tests/harness/bench_train.py > .cache/bench/train.txt
+python tests/harness/bench_distributed.py > .cache/bench/distributed.md
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
 python - <<'PY'
 import json

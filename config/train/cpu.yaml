@@ -6,7 +6,7 @@ out_dir: ../../runs/cpu              # checkpoints/, train_state.safetensors, me
 policy: playfusion                   # playfusion | gcbc (the baseline: same encoders, MSE regression)
 gcbc_hidden_dim: 512                 # GCBC head width
 steps: 20000
-batch_size: 32                       # paper: 32 (Franka Kitchen, CALVIN)
+batch_size: 32                       # paper: 32 (Franka Kitchen, CALVIN); under torchrun the global batch
 seed: 0                              # model init, split, batches, noise, augmentation
 optimizer:
   learning_rate: 2.5e-4              # paper: 2.5e-4 Franka Kitchen / real world, 1e-4 CALVIN
@@ -32,3 +32,6 @@ ablation:                            # paper Table 3 and appendix; null keeps th
 checkpoint_every_steps: 1000         # plus checkpoints/last and checkpoints/best (lowest held-out RMS)
 log_every_steps: 10                  # one metrics.csv row
 prefetch_batches: 2                  # batches assembled ahead on the loader thread
+distributed:                         # only under torchrun (RANK, WORLD_SIZE set); README "Training on several processes"
+  timeout_s: 300                     # a rank stops with an error after waiting this long for the others
+  verify_every_steps: 500            # ranks compare every variable's bits with rank 0's (0: never)

@@ -46,7 +46,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         anyhow::ensure!(n >= 1, "--steps {n}: a run needs at least 1 step");
         config.steps = n;
     }
-    let device = tch::Device::cuda_if_available();
+    // Under torchrun each rank of a node takes its own GPU (LOCAL_RANK), as PyTorch DDP does.
+    let device = match (tch::Device::cuda_if_available(), crate::distributed::World::from_env()?) {
+        (tch::Device::Cuda(_), Some(w)) => tch::Device::Cuda(w.local_rank),
+        (d, _) => d,
+    };
     let s = train(&TrainOptions { config, resume, stop_after: a.stop_after, language_model_dir: a.model_dir, device })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);

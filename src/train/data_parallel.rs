@@ -15,6 +15,7 @@ use tch::{Kind, Tensor};
 pub struct DistributedSettings {
     /// Seconds a rank waits for the others at the rendezvous and in each collective before it stops
     /// with an error (a peer that crashed is usually reported at once; one that hangs, after this).
+    /// Keep it above a validation's duration: the other ranks wait while rank 0 validates.
     pub timeout_s: f64,
     /// Compare every variable's bits with rank 0's every this many updates (0: never).
     pub verify_every_steps: i64,

@@ -1,6 +1,7 @@
 """Data-parallel training throughput: `playfusion train` on one process against two ranks (RANK and
 WORLD_SIZE set by hand, as torchrun sets them; Gloo over loopback), 1 thread per rank, the same global
-batch, alternating the two for `--rounds` rounds. Prints a Markdown table of the median samples/s.
+batch, and for reference one process with 2 threads, alternating the three for `--rounds` rounds.
+Prints a Markdown table of the median samples/s.
 
     python tests/harness/bench_distributed.py [--model config/model/kitchen.yaml] [--steps 60] [--rounds 3]
 """
@@ -27,14 +28,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def train(cfg: pathlib.Path, world: int) -> float:
-    """Median samples/s (global batch) of one run with `world` ranks."""
+def train(cfg: pathlib.Path, world: int, threads: int = 1) -> float:
+    """Median samples/s (global batch) of one run with `world` ranks of `threads` threads each."""
     env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}
     port = str(free_port())
     procs = []
     for rank in range(world):
         e = dict(env, RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=port) if world > 1 else env
-        cmd = [str(BIN), "--threads", "1", "train", "--config", str(cfg), "--json"]
+        cmd = [str(BIN), "--threads", str(threads), "train", "--config", str(cfg), "--json"]
         procs.append(subprocess.Popen(cmd, env=e, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
     outs = [p.communicate(timeout=1800)[0] for p in procs]
     assert all(p.returncode == 0 for p in procs), "a rank failed"
@@ -55,9 +56,9 @@ def main():
             check=True,
             capture_output=True,
         )
-        rates = {1: [], 2: []}
+        rates = {1: [], 2: [], "1x2": []}
         for r in range(a.rounds):
-            for world in (1, 2):
+            for world in (1, 2, "1x2"):
                 cfg = tmp / f"w{world}_r{r}.yaml"
                 cfg.write_text(
                     yaml.safe_dump(
@@ -74,11 +75,16 @@ def main():
                         }
                     )
                 )
-                rates[world].append(train(cfg, world))
-    one, two = statistics.median(rates[1]), statistics.median(rates[2])
-    print("| model | global batch | world 1 (1 thread) | world 2 (1 thread per rank) | speed-up | rounds |")
-    print("|---|---|---|---|---|---|")
-    print(f"| {pathlib.Path(a.model).name} | {a.batch} | {one:.0f} samples/s | {two:.0f} samples/s | {two / one:.2f}x | {a.rounds} |")
+                rates[world].append(train(cfg, 1, 2) if world == "1x2" else train(cfg, world))
+    one, two, threaded = (statistics.median(rates[k]) for k in (1, 2, "1x2"))
+    print(
+        "| model | global batch | world 1 (1 thread) | world 2 (1 thread per rank) | speed-up | world 1 with 2 threads (reference) | rounds |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    print(
+        f"| {pathlib.Path(a.model).name} | {a.batch} | {one:.0f} samples/s | {two:.0f} samples/s | {two / one:.2f}x | "
+        f"{threaded:.0f} samples/s ({threaded / one:.2f}x) | {a.rounds} |"
+    )
     print("raw:", json.dumps(rates))
 
 
