@@ -29,17 +29,31 @@ if command -v rustup >/dev/null && ! { cargo fmt --version && cargo clippy --ver
 fi
 
 # 2. Python venv from the lock file (re-installed only when the lock changes).
+#    A new checkout links .venv to a venv this machine already built from the same lock, if there is
+#    one (PLAYFUSION_VENV_CACHE, default ~/.cache/playfusion/venvs/<lock hash>): installing the ~6 GB of
+#    wheels takes many minutes, a link none. PLAYFUSION_VENV_CACHE=off gives the checkout its own venv.
 PY="${PYTHON:-python3.11}"; command -v "$PY" >/dev/null || PY=python3
-if [ ! -x .venv/bin/python ]; then
-  log "creating .venv with $($PY --version)"
-  "$PY" -m venv .venv
-fi
 lock_sum="$(sha256sum launch_scripts/requirements.lock | cut -d' ' -f1)"
-if [ "$(cat .venv/.lock.sha256 2>/dev/null)" != "$lock_sum" ]; then
-  log "installing Python packages from launch_scripts/requirements.lock (torch brings ~4.7 GB)"
-  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -r launch_scripts/requirements.lock
-  echo "$lock_sum" > .venv/.lock.sha256
+install_venv() { # install_venv DIR: a venv with every locked package, stamped with the lock's hash
+  if [ ! -x "$1/bin/python" ]; then
+    log "creating $1 with $($PY --version)"
+    "$PY" -m venv "$1"
+  fi
+  if [ "$(cat "$1/.lock.sha256" 2>/dev/null)" != "$lock_sum" ]; then
+    log "installing Python packages from launch_scripts/requirements.lock into $1 (torch brings ~4.7 GB)"
+    "$1/bin/python" -m pip install -q --disable-pip-version-check --no-deps -r launch_scripts/requirements.lock
+    echo "$lock_sum" > "$1/.lock.sha256"
+  fi
+}
+cache_root="${PLAYFUSION_VENV_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/playfusion/venvs}"
+if [ ! -e .venv ] && [ "$cache_root" != off ]; then
+  shared="$cache_root/${lock_sum:0:16}"
+  mkdir -p "$cache_root"
+  (flock 9; install_venv "$shared") 9>"$cache_root/.lock"
+  ln -s "$shared" .venv
+  log "linked .venv -> $shared (built from this lock)"
 fi
+install_venv .venv
 
 # 3. The wheels' CMake exports name their builder's paths; point those at this venv.
 py_include="$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"

@@ -4,6 +4,8 @@
 //! `checkpoint_every_steps` a servable checkpoint (EMA weights) and the training state are written (and
 //! `step_0000000`, the untrained weights, when a run starts);
 //! `last` and `best` (lowest held-out open-loop error) are kept up to date. SIGINT and SIGTERM save and stop.
+//! Under torchrun the same loop runs on every rank (data_parallel.rs): each builds its slice of the global
+//! batch, gradients are averaged before the step, and only rank 0 validates and writes.
 
 use super::config::{PolicyKind, TrainConfig};
 use super::data_parallel::{DataParallel, DistributedReport};

@@ -125,11 +125,19 @@ impl Baseline for CbetPolicy {
         tch::no_grad(|| {
             let cond = self.core.conditioning.forward(obs, false);
             let condition = self.condition_in.forward(&cond.g);
-            let (b, a, dev) = (obs.batch_size(), self.core.config.action_dim, condition.device());
-            let mut chunk = Tensor::zeros([b, 0, a], (Kind::Float, dev));
-            for _ in 0..self.core.config.horizon {
-                let out = self.outputs(&condition, &chunk);
-                let (logits, offsets) = self.heads(&out.narrow(1, out.size()[1] - 1, 1));
+            let (b, dev) = (obs.batch_size(), condition.device());
+            let mut steps: Vec<Tensor> = Vec::new();
+            // Token t is the previous action (the start token at t = 0) plus g and position t, as in
+            // `outputs`; the cache keeps each block's keys and values so every step costs one token.
+            let mut cache = self.transformer.empty_cache();
+            for t in 0..self.core.config.horizon {
+                let fed = match steps.last() {
+                    Some(prev) => self.action_in.forward(prev),
+                    None => self.start.view([1, 1, -1]).expand([b, 1, -1], false),
+                };
+                let token = fed + condition.unsqueeze(1) + self.position.narrow(0, t, 1).unsqueeze(0);
+                let out = self.transformer.step(&token, &mut cache);
+                let (logits, offsets) = self.heads(&out);
                 let probs = (logits.squeeze_dim(1) / self.settings.temperature).softmax(-1, Kind::Double);
                 let drawn: Vec<i64> = (0..b)
                     .map(|i| {
@@ -139,9 +147,9 @@ impl Baseline for CbetPolicy {
                     .collect();
                 let bin = Tensor::from_slice(&drawn).to_device(dev).unsqueeze(1); // [B, 1]
                 let step = self.bins.centers.index_select(0, &bin.squeeze_dim(1)).unsqueeze(1) + offset_of(&offsets, &bin);
-                chunk = Tensor::cat(&[chunk, step], 1);
+                steps.push(step);
             }
-            self.core.action_normalizer.unnormalize(&chunk)
+            self.core.action_normalizer.unnormalize(&Tensor::cat(&steps, 1))
         })
     }
 
@@ -160,4 +168,32 @@ fn pick(p: &[f64], u: f64) -> i64 {
         }
     }
     p.len().saturating_sub(1) as i64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::synthetic::SyntheticPlay;
+
+    /// The cached autoregressive draw is what the teacher-forced full pass says of the drawn chunk:
+    /// every step is some bin's centre plus that bin's offset at that step, to 1e-5.
+    #[test]
+    fn a_cached_draw_agrees_with_the_full_pass_over_it() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/tiny_model.yaml");
+        let config = ModelConfig::from_yaml_file(&path).unwrap();
+        let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
+        let settings = CbetSettings { bins: 8, width: 32, ..Default::default() };
+        let mut policy = CbetPolicy::new(&config, &settings, Device::Cpu);
+        let obs = play.observation(0, 3);
+        let drawn = policy.predict(&obs, Some(7));
+        tch::no_grad(|| {
+            let chunk = policy.core.action_normalizer.normalize(&drawn);
+            let condition = policy.condition_in.forward(&policy.core.conditioning.forward(&obs, false).g);
+            let h = config.horizon;
+            let (_, offsets) = policy.heads(&policy.outputs(&condition, &chunk.narrow(1, 0, h - 1)));
+            let candidates = policy.bins.centers.view([1, 1, settings.bins, -1]) + offsets; // [B, H, k, A]
+            let gap = (candidates - chunk.unsqueeze(2)).abs().amax([-1], false).amin([-1], false).max().double_value(&[]);
+            assert!(gap < 1e-5, "a drawn step is no bin's centre plus offset under the full pass: {gap}");
+        });
+    }
 }
