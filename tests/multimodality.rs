@@ -50,6 +50,15 @@ fn mode_counts(chunks: &tch::Tensor, a: &tch::Tensor, b: &tch::Tensor, threshold
     (near_a, near_b, on_neither)
 }
 
+/// The two-mode task every test here trains on: its play, its two modes and the distance within which
+/// a chunk "lands on a mode" (a quarter of the modes' distance; their average is half of it from each).
+fn two_mode_play(config: &playfusion::model::config::ModelConfig) -> (SyntheticPlay, tch::Tensor, tch::Tensor, f64) {
+    let play = SyntheticPlay::new(config, &["move the kettle"], &[2], 11, Device::Cpu);
+    let (a, b) = (play.tasks[0].modes[0].shallow_clone(), play.tasks[0].modes[1].shallow_clone());
+    let threshold = 0.25 * chunk_rms(&a, &b);
+    (play, a, b, threshold)
+}
+
 fn steps() -> i64 {
     std::env::var("PF_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(1200)
 }
@@ -58,12 +67,8 @@ fn steps() -> i64 {
 fn diffusion_covers_both_modes_and_regression_averages_them() {
     tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
     let config = common::tiny_config();
-    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
-    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
-    let apart = chunk_rms(a, b);
-    // A sample "lands on a mode" within a quarter of the modes' distance; the average of the two
-    // modes is half of it from each.
-    let threshold = 0.25 * apart;
+    let (play, a, b, threshold) = two_mode_play(&config);
+    let (a, b, apart) = (&a, &b, 4.0 * threshold);
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
 
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
@@ -115,9 +120,8 @@ fn training_time_prefix_conditioning_continues_the_committed_mode() {
     tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
     let mut config = common::tiny_config();
     config.diffusion.prefix_conditioning = 0.5;
-    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
-    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
-    let threshold = 0.25 * chunk_rms(a, b);
+    let (play, a, b, threshold) = two_mode_play(&config);
+    let (a, b) = (&a, &b);
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     fit(&mut policy, &play, steps(), 64, &settings, |_, _, _| {}).unwrap();
@@ -137,9 +141,8 @@ fn cbet_bins_keep_both_modes() {
     tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
     tch::manual_seed(1);
     let config = common::tiny_config();
-    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
-    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
-    let threshold = 0.25 * chunk_rms(a, b);
+    let (play, a, b, threshold) = two_mode_play(&config);
+    let (a, b) = (&a, &b);
     let mut settings = BaselineSettings::default();
     // Drawn at temperature 0.5: at 1 a stray bin at any of the 16 steps takes a draw off its mode
     // (measured 4 and 12 of 32 across runs; libtorch's global RNG is shared by the parallel tests).
@@ -160,9 +163,8 @@ fn play_lmp_recognises_each_mode_as_its_own_plan() {
     tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
     tch::manual_seed(2);
     let config = common::tiny_config();
-    let play = SyntheticPlay::new(&config, &["move the kettle"], &[2], 11, Device::Cpu);
-    let (a, b) = (&play.tasks[0].modes[0], &play.tasks[0].modes[1]);
-    let threshold = 0.25 * chunk_rms(a, b);
+    let (play, a, b, threshold) = two_mode_play(&config);
+    let (a, b) = (&a, &b);
     let mut settings = BaselineSettings::default();
     (settings.play_lmp.hidden_dim, settings.play_lmp.recognition_dim) = (128, 32);
     let mut lmp = PlayLmpPolicy::new(&config, &settings.play_lmp, Device::Cpu);
