@@ -56,6 +56,14 @@ def config(tmp_path, cache, name, **overrides):
     return train_config(tmp_path / f"{name}.yaml", cache, tmp_path / name, **base)
 
 
+def two_ranks(playfusion_bin, *train_args, stdout=subprocess.PIPE) -> list:
+    """`playfusion --threads 1 train ARGS` as ranks 0 and 1 of 2, launched by hand as torchrun would."""
+    port = free_port()
+    args = [str(playfusion_bin), "--threads", "1", "train", *map(str, train_args)]
+    launch = dict(WORLD_SIZE=2, MASTER_ADDR="127.0.0.1", MASTER_PORT=port)
+    return [subprocess.Popen(args, env=env(RANK=r, **launch), stdout=stdout, stderr=subprocess.PIPE, text=True) for r in (0, 1)]
+
+
 def summary(stdout: str) -> dict:
     return json.loads(stdout[stdout.index("{") :])
 
@@ -88,18 +96,7 @@ def test_with_its_codebooks_a_two_rank_run_stays_bit_identical_and_resumes(playf
     # The tiny model with both VQs: re-seeding follows rank 0 (its codebooks are broadcast), checked
     # bit for bit after every update; a run stopped at step 4 and resumed ends where an unbroken one does.
     def ranks(*train_args):
-        port = free_port()
-        args = [str(playfusion_bin), "--threads", "1", "train", "--json", *map(str, train_args)]
-        procs = [
-            subprocess.Popen(
-                args,
-                env=env(RANK=r, WORLD_SIZE=2, MASTER_ADDR="127.0.0.1", MASTER_PORT=port),
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-            for r in (0, 1)
-        ]
+        procs = two_ranks(playfusion_bin, "--json", *train_args)
         outs = [p.communicate(timeout=300) for p in procs]
         for p, (_, err) in zip(procs, outs):
             assert p.returncode == 0, err[-3000:]
@@ -117,18 +114,7 @@ def test_with_its_codebooks_a_two_rank_run_stays_bit_identical_and_resumes(playf
 
 def test_a_lost_rank_stops_the_other_with_an_error_not_a_hang(playfusion_bin, play_cache, tmp_path):  # noqa: F811
     cfg = config(tmp_path, play_cache, "lost", steps=100000, log_every_steps=10, distributed={"timeout_s": 60})
-    port = free_port()
-    args = [str(playfusion_bin), "--threads", "1", "train", "--config", str(cfg)]
-    procs = [
-        subprocess.Popen(
-            args,
-            env=env(RANK=r, WORLD_SIZE=2, MASTER_ADDR="127.0.0.1", MASTER_PORT=port),
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for r in (0, 1)
-    ]
+    procs = two_ranks(playfusion_bin, "--config", cfg, stdout=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while not (tmp_path / "lost" / "metrics.csv").exists() or len((tmp_path / "lost" / "metrics.csv").read_text().splitlines()) < 3:
