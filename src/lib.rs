@@ -5,6 +5,7 @@
 //! - `model`: the policy network, its configuration and the samplers; `checkpoint`: self-describing files;
 //! - `data`: play from rosbag2 into the training cache; `optimizer` and `train`: the trainer;
 //! - `control`: the chunk scheduler and limit filter (no ROS, no tensors);
+//! - `security`: SROS2 keystores: certificates, governance and permissions, signed (no ROS);
 //! - `ros`: the ROS 2 node;
 //! - `cli`: one file per `playfusion` command.
 
@@ -17,5 +18,6 @@ pub mod model;
 pub mod msgs;
 pub mod optimizer;
 pub mod ros;
+pub mod security;
 pub mod train;
 pub mod util;

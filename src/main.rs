@@ -52,6 +52,12 @@ enum Command {
     TrainCompletion(cli::train_completion::Args),
     /// Which language and U-Net codes each instruction uses (the paper's codebook figure), as PNG and JSON.
     Codebook(cli::codebook::Args),
+    /// SROS2 DDS security without a ROS install: make a keystore and enclaves whose permissions allow
+    /// exactly the node's topics (README "Running securely").
+    Security {
+        #[command(subcommand)]
+        command: cli::security::Command,
+    },
     /// Print what a checkpoint holds (config, horizons, joints) after fully validating it.
     InspectCheckpoint(cli::inspect_checkpoint::Args),
 }
@@ -77,5 +83,6 @@ fn main() -> anyhow::Result<()> {
         Command::TrainCompletion(a) => cli::train_completion::run(a),
         Command::Codebook(a) => cli::codebook::run(a),
         Command::InspectCheckpoint(a) => cli::inspect_checkpoint::run(a),
+        Command::Security { command } => cli::security::run(command),
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::ros::parameters::node_config;
 use crate::ros::ros_args::RosArgs;
-use crate::ros::topics;
+use crate::ros::topics::NodeTopics;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -29,23 +29,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let files: Vec<PathBuf> = a.config.into_iter().collect();
     let cfg = node_config(&files, &ros_args)?;
     let (limits, disagreements) = cfg.limits()?;
-    let r = |t: &str| ros_args.resolve(t);
+    let t = NodeTopics::resolve(&ros_args, cfg.robot, &a.cameras);
     let cameras: serde_json::Map<String, serde_json::Value> =
-        a.cameras.iter().map(|c| (c.clone(), r(&topics::camera(c, a.cameras.len())).into())).collect();
+        a.cameras.iter().cloned().zip(t.cameras.iter().map(|c| c.as_str().into())).collect();
     let v = serde_json::json!({
-        "node": ros_args.fully_qualified_name(),
+        "node": t.node,
         "topics": {
-            "joint_states": r(topics::JOINT_STATES),
+            "joint_states": t.joint_states,
             "cameras": cameras,
-            "instruction": r(topics::INSTRUCTION),
-            "joint_command": r(topics::JOINT_COMMAND),
-            "gripper_command": r(topics::GRIPPER_COMMAND),
-            "action_chunk": r(topics::ACTION_CHUNK),
-            "status": r(topics::STATUS),
-            "joint_trajectory": r(topics::joint_trajectory(cfg.robot)),
-            "diagnostics": r(topics::DIAGNOSTICS),
-            "clock": r(topics::CLOCK),
-            "robot_description": r(topics::ROBOT_DESCRIPTION),
+            "instruction": t.instruction,
+            "joint_command": t.joint_command,
+            "gripper_command": t.gripper_command,
+            "action_chunk": t.action_chunk,
+            "status": t.status,
+            "joint_trajectory": t.joint_trajectory,
+            "diagnostics": t.diagnostics,
+            "clock": t.clock,
+            "robot_description": t.robot_description,
         },
         "limits": limits,
         "limit_notes": disagreements,

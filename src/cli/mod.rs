@@ -11,6 +11,7 @@ pub mod demo;
 pub mod embed;
 pub mod inspect_checkpoint;
 pub mod inspect_scheduler;
+pub mod security;
 pub mod serve;
 pub mod train;
 pub mod train_completion;

@@ -39,6 +39,9 @@ pub struct LoopIo<'a> {
     pub live: &'a Mutex<LiveParameters>,
 }
 
+/// The name (as /proc shows it, 15 bytes) of RustDDS's participant event loop thread.
+const DDS_EVENT_LOOP_THREAD: &str = "RustDDS Partici";
+
 pub struct ControlLoop<'a> {
     cfg: &'a NodeConfig,
     model: &'a ModelConfig,
@@ -70,6 +73,11 @@ pub struct ControlLoop<'a> {
     /// The instruction version during which the tracking monitor stopped the arm.
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
+    /// The participant is secured: its own status cannot come back (RustDDS 0.15 does not deliver
+    /// between a secured participant's own writer and reader), so liveness watches its event loop thread.
+    pub secured_dds: bool,
+    /// statuses_without_loopback when the event loop thread was last looked for.
+    thread_checked_at: u64,
     /// Plans received and not yet released (inference_delay_ms), with their release time.
     delayed: std::collections::VecDeque<(f64, anyhow::Result<Outcome>)>,
 }
@@ -103,6 +111,8 @@ impl<'a> ControlLoop<'a> {
             hold_trajectory_sent: false,
             tracking_fault_version: None,
             fault: None,
+            secured_dds: false,
+            thread_checked_at: 0,
             delayed: std::collections::VecDeque::new(),
         }
     }
@@ -263,12 +273,29 @@ impl<'a> ControlLoop<'a> {
     /// A participant whose DDS event loop died publishes into the void and hears nothing: the node's
     /// own status stops coming back.
     fn check_liveness(&mut self, s: &mut Shared) {
+        if self.secured_dds {
+            return self.check_event_loop_thread(s);
+        }
         let allowed = (self.cfg.dds_liveness_timeout_s * self.cfg.status_rate_hz).ceil() as u64;
         if self.cfg.dds_liveness_timeout_s > 0.0 && s.statuses_without_loopback > allowed.max(3) {
             let msg = format!(
                 "DDS stopped delivering: {} statuses published without receiving one back (dds_liveness_timeout_s {}); the middleware's event loop has died (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node",
                 s.statuses_without_loopback, self.cfg.dds_liveness_timeout_s
             );
+            s.last_error = msg.clone();
+            self.fault = Some(msg);
+        }
+    }
+
+    /// RustDDS's event loop ends its thread on EINTR (FACTS.md), so its absence is the dead middleware;
+    /// looked for once per published status, not per tick.
+    fn check_event_loop_thread(&mut self, s: &mut Shared) {
+        if self.cfg.dds_liveness_timeout_s <= 0.0 || s.statuses_without_loopback == self.thread_checked_at {
+            return;
+        }
+        self.thread_checked_at = s.statuses_without_loopback;
+        if crate::util::threads::count_named(DDS_EVENT_LOOP_THREAD) == 0 {
+            let msg = "DDS stopped: the RustDDS participant's event loop thread has ended (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node".to_string();
             s.last_error = msg.clone();
             self.fault = Some(msg);
         }

@@ -5,7 +5,7 @@ use super::config::NodeConfig;
 use super::input::{Subscriptions, TopicNames};
 use super::outputs::Outputs;
 use super::ros_args::RosArgs;
-use super::topics;
+use super::topics::{self, NodeTopics};
 use crate::model::config::ModelConfig;
 use crate::msgs::messages::*;
 use ros2_client::{MessageTypeName, Node, QosProfile};
@@ -24,48 +24,42 @@ pub fn create(node: &mut Node, ros_args: &RosArgs, cfg: &NodeConfig, model: &Mod
     let command_qos = reliable.clone().history(ros2_client::qos::History::KeepLast { depth: 1 });
     macro_rules! topic {
         ($t:expr, $pkg:expr, $ty:expr, $qos:expr) => {
-            node.create_topic(&topics::name(&ros_args.resolve($t))?, MessageTypeName::new($pkg, $ty), &$qos)?
+            node.create_topic(&topics::name(&$t)?, MessageTypeName::new($pkg, $ty), &$qos)?
         };
     }
+    let camera_names: Vec<String> = model.cameras.iter().map(|c| c.name.clone()).collect();
+    let names = NodeTopics::resolve(ros_args, cfg.robot, &camera_names);
     let mut camera_subs = Vec::new();
-    let camera_topics: Vec<String> =
-        model.cameras.iter().map(|c| ros_args.resolve(&topics::camera(&c.name, model.cameras.len()))).collect();
-    for full in &camera_topics {
+    for full in &names.cameras {
         let t = topic!(full, "sensor_msgs", "Image", sensor_qos);
         camera_subs.push(node.create_subscription::<Image>(&t, Some(sensor_qos.clone()))?);
     }
-    let t = topic!(topics::JOINT_STATES, "sensor_msgs", "JointState", sensor_qos);
+    let t = topic!(names.joint_states, "sensor_msgs", "JointState", sensor_qos);
     let joint_sub = node.create_subscription::<JointState>(&t, Some(sensor_qos.clone()))?;
-    let t = topic!(topics::INSTRUCTION, "std_msgs", "String", reliable);
+    let t = topic!(names.instruction, "std_msgs", "String", reliable);
     let instruction_sub = node.create_subscription::<StringMsg>(&t, Some(reliable.clone()))?;
     let clock_sub = if cfg.use_sim_time {
-        let t = topic!(topics::CLOCK, "rosgraph_msgs", "Clock", sensor_qos);
+        let t = topic!(names.clock, "rosgraph_msgs", "Clock", sensor_qos);
         Some(node.create_subscription::<Clock>(&t, Some(sensor_qos.clone()))?)
     } else {
         None
     };
-    let status_topic = topic!(topics::STATUS, "playfusion_msgs", "PolicyStatus", reliable);
+    let status_topic = topic!(names.status, "playfusion_msgs", "PolicyStatus", reliable);
     let out = Outputs {
         command: node
-            .create_publisher(&topic!(topics::JOINT_COMMAND, "std_msgs", "Float64MultiArray", command_qos), Some(command_qos.clone()))?,
-        gripper: node.create_publisher(&topic!(topics::GRIPPER_COMMAND, "std_msgs", "Float64", reliable), Some(reliable.clone()))?,
-        trajectory: node.create_publisher(
-            &topic!(topics::joint_trajectory(cfg.robot), "trajectory_msgs", "JointTrajectory", reliable),
-            Some(reliable.clone()),
-        )?,
-        chunk: node.create_publisher(&topic!(topics::ACTION_CHUNK, "playfusion_msgs", "ActionChunk", reliable), Some(reliable.clone()))?,
+            .create_publisher(&topic!(names.joint_command, "std_msgs", "Float64MultiArray", command_qos), Some(command_qos.clone()))?,
+        gripper: node.create_publisher(&topic!(names.gripper_command, "std_msgs", "Float64", reliable), Some(reliable.clone()))?,
+        trajectory: node
+            .create_publisher(&topic!(names.joint_trajectory, "trajectory_msgs", "JointTrajectory", reliable), Some(reliable.clone()))?,
+        chunk: node.create_publisher(&topic!(names.action_chunk, "playfusion_msgs", "ActionChunk", reliable), Some(reliable.clone()))?,
         status: node.create_publisher(&status_topic, Some(reliable.clone()))?,
         diagnostics: node
-            .create_publisher(&topic!(topics::DIAGNOSTICS, "diagnostic_msgs", "DiagnosticArray", reliable), Some(reliable.clone()))?,
+            .create_publisher(&topic!(names.diagnostics, "diagnostic_msgs", "DiagnosticArray", reliable), Some(reliable.clone()))?,
     };
     // The node's own status, received back: proof that its DDS participant still delivers.
     let status_loopback = node.create_subscription::<PolicyStatus>(&status_topic, Some(reliable.clone()))?;
     let subs =
         Subscriptions { cameras: camera_subs, joint_states: joint_sub, instructions: instruction_sub, clock: clock_sub, status_loopback };
-    let names = TopicNames {
-        cameras: camera_topics,
-        joint_states: ros_args.resolve(topics::JOINT_STATES),
-        instruction: ros_args.resolve(topics::INSTRUCTION),
-    };
+    let names = TopicNames { cameras: names.cameras, joint_states: names.joint_states, instruction: names.instruction };
     Ok(Endpoints { out, subs, names })
 }

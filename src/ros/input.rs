@@ -169,6 +169,7 @@ fn on_instruction(s: &mut Shared, data: &str, max_bytes: usize, topic: &str) {
             tracing::info!("instruction: {text:?}");
             s.instruction = Some(text);
             s.instruction_version += 1;
+            s.counters.instructions_accepted += 1;
             s.nearest = None;
             s.progress = None;
         }

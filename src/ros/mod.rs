@@ -4,6 +4,8 @@
 
 pub mod config;
 pub mod control_loop;
+pub mod dds_security;
+pub mod enclave_grants;
 pub mod endpoints;
 pub mod inference;
 pub mod input;

@@ -7,6 +7,7 @@
 
 use super::config::NodeConfig;
 use super::control_loop::{ControlLoop, LoopIo};
+use super::dds_security::{self, Security};
 use super::endpoints::{self, Endpoints};
 use super::inference::{self, Planner, RequestSlot};
 use super::input;
@@ -25,7 +26,7 @@ use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
-use ros2_client::{Context, ContextOptions, Node, NodeName, NodeOptions, ParameterValue};
+use ros2_client::{Context, Node, NodeName, NodeOptions, ParameterValue};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
@@ -107,6 +108,8 @@ fn load_completion(
 }
 
 pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
+    // Before anything slow: a node that must not start unsecured says so at once.
+    let security = dds_security::decide(&opts.ros_args, |k| std::env::var(k).ok())?;
     let mut cfg = opts.config.clone();
     // The limits fail here if a description given as a parameter or file is bad; from the topic, below.
     let (mut limits, mut disagreements) = cfg.limits()?;
@@ -123,7 +126,14 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
 
     // ROS entities.
     let domain_id = domain_id()?;
-    let context = Context::with_options(ContextOptions::new().domain_id(domain_id))?;
+    let context = Context::with_options(dds_security::context_options(&security, domain_id)).map_err(|e| match &security {
+        Security::Enclave { enclave, dir } => anyhow::anyhow!(
+            "DDS security refused enclave {enclave} ({}): {e:?}. A file was changed after signing, or signed by another CA, \
+             or the certificate has expired: make the enclave again with `playfusion security create-enclave`",
+            dir.display()
+        ),
+        Security::Off => anyhow::anyhow!("creating the DDS participant on domain {domain_id}: {e:?}"),
+    })?;
     let live = Arc::new(Mutex::new(LiveParameters::new(cfg.max_obs_age_ms, cfg.scheduler.blend, diffusion)));
     let mut node = create_node(&context, &opts.ros_args, &cfg, &live)?;
     let ros_args = &opts.ros_args;
@@ -169,10 +179,16 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop, live: &live };
     let node_fqn = node.fully_qualified_name();
     let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
+    control.secured_dds = matches!(security, Security::Enclave { .. });
     let result = control.run(opts.run_for_s);
     slot.close();
     if let Some(path) = &opts.stats_json {
-        std::fs::write(path, serde_json::to_string_pretty(&control.stats.summary(cfg.control_rate_hz))?)?;
+        let mut summary = control.stats.summary(cfg.control_rate_hz);
+        let c = &shared.lock().expect("state lock").counters;
+        summary["instructions_accepted"] = c.instructions_accepted.into();
+        summary["rejected_instructions"] = c.rejected_instructions.into();
+        summary["dds_security"] = matches!(security, Security::Enclave { .. }).into();
+        std::fs::write(path, serde_json::to_string_pretty(&summary)?)?;
     }
     let worker_result = worker.join();
     // Tear down in dependency order: dropping the node stops its spinner, whose parameter services

@@ -14,6 +14,8 @@ include!(concat!(env!("OUT_DIR"), "/node_state.rs"));
 /// Counters reported in PolicyStatus and diagnostics.
 #[derive(Default, Clone)]
 pub struct Counters {
+    /// Instructions taken as the new task (a repeat of the current one is not counted).
+    pub instructions_accepted: u64,
     pub rejected_images: u64,
     pub rejected_joint_states: u64,
     pub rejected_instructions: u64,

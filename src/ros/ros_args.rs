@@ -2,7 +2,8 @@
 //! `-r FROM:=TO` remaps a topic (both sides resolved against the namespace and node name, so
 //! `-r joint_states:=/franka/joint_states` and `-r /ns/joint_states:=...` are the same rule),
 //! `-p NAME:=VALUE` sets any parameter (the value is YAML: `50`, `true`, `inpaint`, `[a, b]`), and
-//! `--params-file FILE` reads a standard ROS 2 params file (parameters.rs).
+//! `--params-file FILE` reads a standard ROS 2 params file (parameters.rs), and `--enclave /NAME` (`-e`)
+//! names the SROS2 enclave the node's DDS participant takes its identity from (dds_security.rs).
 
 use std::path::PathBuf;
 
@@ -18,6 +19,8 @@ pub struct RosArgs {
     pub params: Vec<(String, String)>,
     /// `--params-file FILE`, in the order given (later ones win).
     pub params_files: Vec<PathBuf>,
+    /// `--enclave /NAME`: the keystore's enclave for DDS security.
+    pub enclave: Option<String>,
 }
 
 impl RosArgs {
@@ -34,13 +37,17 @@ impl RosArgs {
                 out.params_files.push(value.into());
                 continue;
             }
+            if flag == "--enclave" || flag == "-e" {
+                out.enclave = Some(value.clone());
+                continue;
+            }
             let (k, v) = value.split_once(":=").ok_or_else(|| anyhow::anyhow!("--ros-args {flag} {value}: expected NAME:=VALUE"))?;
             match (flag.as_str(), k) {
                 ("-r" | "--remap", "__node" | "__name") => out.node_name = Some(v.into()),
                 ("-r" | "--remap", "__ns") => out.namespace = Some(v.into()),
                 ("-r" | "--remap", _) => out.remaps.push((k.into(), v.into())),
                 ("-p" | "--param", _) => out.params.push((k.into(), v.into())),
-                _ => anyhow::bail!("--ros-args {flag} {value}: supported are -r __node:=NAME, -r __ns:=/NS, -r FROM:=TO, -p NAME:=VALUE and --params-file FILE"),
+                _ => anyhow::bail!("--ros-args {flag} {value}: supported are -r __node:=NAME, -r __ns:=/NS, -r FROM:=TO, -p NAME:=VALUE, --params-file FILE and --enclave /NAME"),
             }
         }
         Ok(out)
@@ -125,5 +132,7 @@ mod tests {
         assert_eq!(a.params_files, vec![PathBuf::from("a.yaml"), PathBuf::from("b.yaml")]);
         assert!(RosArgs::parse(&["--ros-args".into(), "-x".into(), "a:=b".into()]).is_err());
         assert!(RosArgs::parse(&["--ros-args".into(), "-p".into(), "novalue".into()]).is_err());
+        assert_eq!(args("--ros-args --enclave /lab/arm -r __ns:=/x").enclave.as_deref(), Some("/lab/arm"));
+        assert_eq!(args("--ros-args -e /playfusion").enclave.as_deref(), Some("/playfusion"));
     }
 }

@@ -44,3 +44,43 @@ pub fn joint_trajectory(robot: Robot) -> &'static str {
         Robot::Panda => "panda_arm_controller/joint_trajectory",
     }
 }
+
+/// Every topic of the node, fully qualified for its namespace, name and remaps: what endpoints.rs opens,
+/// what `playfusion config` prints and what the node's SROS2 permissions allow (enclave_grants.rs).
+#[derive(Debug, Clone)]
+pub struct NodeTopics {
+    /// The node's fully qualified name (its parameter services live under it).
+    pub node: String,
+    /// One per model camera, in model order.
+    pub cameras: Vec<String>,
+    pub joint_states: String,
+    pub instruction: String,
+    pub clock: String,
+    pub robot_description: String,
+    pub joint_command: String,
+    pub gripper_command: String,
+    pub joint_trajectory: String,
+    pub action_chunk: String,
+    pub status: String,
+    pub diagnostics: String,
+}
+
+impl NodeTopics {
+    pub fn resolve(ros_args: &super::ros_args::RosArgs, robot: Robot, cameras: &[String]) -> Self {
+        let r = |t: &str| ros_args.resolve(t);
+        Self {
+            node: ros_args.fully_qualified_name(),
+            cameras: cameras.iter().map(|c| r(&camera(c, cameras.len()))).collect(),
+            joint_states: r(JOINT_STATES),
+            instruction: r(INSTRUCTION),
+            clock: r(CLOCK),
+            robot_description: r(ROBOT_DESCRIPTION),
+            joint_command: r(JOINT_COMMAND),
+            gripper_command: r(GRIPPER_COMMAND),
+            joint_trajectory: r(joint_trajectory(robot)),
+            action_chunk: r(ACTION_CHUNK),
+            status: r(STATUS),
+            diagnostics: r(DIAGNOSTICS),
+        }
+    }
+}
