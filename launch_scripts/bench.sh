@@ -32,6 +32,7 @@ python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/b
 python tests/harness/bench_train.py > .cache/bench/train.txt
 python tests/harness/bench_distributed.py > .cache/bench/distributed.md
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
+cargo bench --locked --bench dds_security 2>/dev/null > .cache/bench/dds_security.md
 python - <<'PY'
 import json
 r = {k: json.load(open(f".cache/bench/{k}.json")) for k in ["policy_cpu", "policy_paper", "language", "reference_pytorch"]}

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent set-up of everything playfusion needs on a fresh Debian 12 machine:
 #   Debian packages (C toolchain, OSMesa for MuJoCo rendering, DejaVu fonts for plots, Gloo's headers
-#   for the c10d binding: build.rs),
+#   for the c10d binding: build.rs, OpenSSL's headers for DDS security and the keystore tooling),
 #   a project-local Python venv (.venv) from launch_scripts/requirements.lock,
 #   the playfusion_msgs ROS 2 interface package (msg/) built with colcon from PyPI wheels.
 # A second run checks stamps and finishes in seconds without changing anything.
@@ -12,7 +12,7 @@ log() { printf '[bootstrap] %s\n' "$*"; }
 
 # 1. Debian packages, only when missing.
 need=()
-for pkg in build-essential libosmesa6 fonts-dejavu-core libgloo-dev; do
+for pkg in build-essential pkg-config libssl-dev libosmesa6 fonts-dejavu-core libgloo-dev; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

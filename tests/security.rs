@@ -9,169 +9,14 @@
 //!   identity is from another CA;
 //! - a tampered permissions document, or an enclave that is missing, stops start-up.
 
-use playfusion::msgs::messages::{Float64MultiArray, Header, Image, JointState, PolicyStatus, StringMsg};
-use playfusion::ros::config::Robot;
+#[path = "common/secure_peers.rs"]
+mod secure_peers;
+
+use playfusion::msgs::messages::{Float64MultiArray, PolicyStatus, StringMsg};
 use playfusion::ros::enclave_grants::{grant, Role};
-use playfusion::ros::ros_args::RosArgs;
-use playfusion::ros::topics::NodeTopics;
 use playfusion::security::Keystore;
-use ros2_client::builtin_interfaces::Time;
-use ros2_client::{Context, ContextOptions, MessageTypeName, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription};
+use secure_peers::*;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-const BIN: &str = env!("CARGO_BIN_EXE_playfusion");
-const PRESET: &str = "config/node/kitchen_sim.yaml";
-const CHECKPOINT: &str = "config/policies/kitchen.safetensors";
-const HOME: [f64; 7] = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
-const WAITING_FOR_INSTRUCTION: u8 = 1;
-const RUNNING: u8 = 2;
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A domain per test, away from the Python harness's and other runs' (it picks 1-230 from its pid).
-fn domain(k: u16) -> u16 {
-    200 + (std::process::id() as u16 % 8) * 4 + k
-}
-
-fn topics() -> NodeTopics {
-    NodeTopics::resolve(&RosArgs::default(), Robot::Panda, &["front".into()])
-}
-
-/// A keystore with the four roles' enclaves, made by the CLI as a user makes them.
-fn keystore(dir: &Path) {
-    let run = |args: &[&str]| {
-        let out = Command::new(BIN).args(args).current_dir(root()).output().expect("playfusion runs");
-        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    };
-    run(&["security", "create-keystore", dir.to_str().unwrap()]);
-    for (enclave, role) in [("/playfusion", "node"), ("/operator", "operator"), ("/monitor", "monitor"), ("/robot", "robot")] {
-        run(&["security", "create-enclave", dir.to_str().unwrap(), enclave, "--role", role, "--config", PRESET, "--camera", "front"]);
-    }
-}
-
-/// The node, secured with `keystore`'s enclave /playfusion (Enforce), for `run_for_s`.
-fn start_node(domain: u16, keystore: &Path, run_for_s: f64, stats: &Path, log: &Path) -> Child {
-    Command::new(BIN)
-        .args(["serve", "--config", PRESET, "--checkpoint", CHECKPOINT, "--run-for-s", &run_for_s.to_string()])
-        .args(["--stats-json", stats.to_str().unwrap(), "--ros-args", "--enclave", "/playfusion"])
-        .args(["-p", "use_sim_time:=false", "-p", "min_instruction_similarity:=-1", "-p", "realtime_priority:=0"])
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("ROS_SECURITY_ENABLE", "true")
-        .env("ROS_SECURITY_STRATEGY", "Enforce")
-        .env("ROS_SECURITY_KEYSTORE", keystore)
-        .env("RUST_LOG", "info,rustdds=off,ros2_client=warn")
-        .env_remove("LD_LIBRARY_PATH")
-        .current_dir(root())
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(log).unwrap())
-        .spawn()
-        .expect("the node starts")
-}
-
-fn finish(mut node: Child, log: &Path, stats: &Path) -> serde_json::Value {
-    let status = node.wait().unwrap();
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    assert!(status.success(), "the node failed ({status}):\n{text}");
-    serde_json::from_str(&std::fs::read_to_string(stats).unwrap()).unwrap()
-}
-
-/// A participant: secured with `enclave_dir`'s files, or unauthenticated.
-fn participant(domain: u16, enclave_dir: Option<&Path>, name: &str) -> Result<Node, String> {
-    let mut options = ContextOptions::new().domain_id(domain);
-    if let Some(dir) = enclave_dir {
-        options = options.enable_security(dir, String::new());
-    }
-    let context = Context::with_options(options).map_err(|e| format!("{e:?}"))?;
-    context.new_node(NodeName::new("/", name).unwrap(), NodeOptions::new().enable_rosout(false)).map_err(|e| format!("{e:?}"))
-}
-
-fn reliable() -> QosProfile {
-    QosProfile::publisher_default()
-}
-
-fn sensor() -> QosProfile {
-    QosProfile::subscription_default()
-}
-
-fn name(full: &str) -> ros2_client::Name {
-    playfusion::ros::topics::name(full).unwrap()
-}
-
-fn publisher<M: serde::Serialize>(node: &mut Node, topic: &str, ty: (&str, &str), qos: QosProfile) -> Result<Publisher<M>, String> {
-    let t = node.create_topic(&name(topic), MessageTypeName::new(ty.0, ty.1), &qos).map_err(|e| format!("{e:?}"))?;
-    node.create_publisher(&t, Some(qos)).map_err(|e| format!("{e:?}"))
-}
-
-fn subscription<M: 'static + serde::de::DeserializeOwned>(
-    node: &mut Node,
-    topic: &str,
-    ty: (&str, &str),
-    qos: QosProfile,
-) -> Subscription<M> {
-    let t = node.create_topic(&name(topic), MessageTypeName::new(ty.0, ty.1), &qos).unwrap();
-    node.create_subscription(&t, Some(qos)).unwrap()
-}
-
-fn drain<M: 'static + serde::de::DeserializeOwned>(sub: &Subscription<M>) -> Vec<M> {
-    std::iter::from_fn(|| sub.take().ok().flatten().map(|(m, _)| m)).collect()
-}
-
-/// The arm's side: joint states at 50 Hz and camera frames at 10 Hz; it records the commands.
-struct Arm {
-    joints: Publisher<JointState>,
-    camera: Publisher<Image>,
-    commands: Subscription<Float64MultiArray>,
-    ticks: u64,
-}
-
-impl Arm {
-    fn new(node: &mut Node, t: &NodeTopics) -> Self {
-        Self {
-            joints: publisher(node, &t.joint_states, ("sensor_msgs", "JointState"), reliable()).unwrap(),
-            camera: publisher(node, &t.cameras[0], ("sensor_msgs", "Image"), reliable()).unwrap(),
-            commands: subscription(node, &t.joint_command, ("std_msgs", "Float64MultiArray"), reliable()),
-            ticks: 0,
-        }
-    }
-
-    /// One 20 ms tick; returns the commands received since the last one.
-    fn tick(&mut self) -> Vec<Float64MultiArray> {
-        let header = Header::at(Time::now());
-        let mut name: Vec<String> = (1..=7).map(|j| format!("panda_joint{j}")).collect();
-        name.extend(["panda_finger_joint1".into(), "panda_finger_joint2".into()]);
-        let mut position = HOME.to_vec();
-        position.extend([0.02, 0.02]);
-        let state = JointState { header: header.clone(), name, velocity: vec![0.0; 9], effort: vec![], position };
-        let _ = self.joints.publish(state);
-        if self.ticks % 5 == 0 {
-            let data = (0..32 * 32 * 3).map(|i| (i * 7 % 251) as u8).collect();
-            let image = Image { header, height: 32, width: 32, encoding: "rgb8".into(), is_bigendian: 0, step: 96, data };
-            let _ = self.camera.publish(image);
-        }
-        self.ticks += 1;
-        drain(&self.commands)
-    }
-}
-
-/// Runs `robot` (if any) every 20 ms for `seconds` while `each` sees the time.
-fn run_for(seconds: f64, mut robot: Option<&mut Arm>, mut each: impl FnMut(f64, Vec<Float64MultiArray>) -> bool) {
-    let start = Instant::now();
-    while start.elapsed().as_secs_f64() < seconds {
-        let commands = robot.as_mut().map_or(vec![], |r| r.tick());
-        if each(start.elapsed().as_secs_f64(), commands) {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn instruction(text: &str) -> StringMsg {
-    StringMsg { data: text.into() }
-}
 
 #[test]
 fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_participant_gets_nothing_through() {
@@ -180,7 +25,7 @@ fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_partic
     keystore(&ks);
     let (t, d) = (topics(), domain(0));
     let (stats, log) = (tmp.path().join("stats.json"), tmp.path().join("node.log"));
-    let node = start_node(d, &ks, 40.0, &stats, &log);
+    let node = start_node(d, Some(&ks), 40.0, &stats, &log, &[]);
     let enclave = |e: &str| ks.join("enclaves").join(e);
 
     let mut robot_node = participant(d, Some(&enclave("robot")), "robot").unwrap();
@@ -256,7 +101,7 @@ fn a_peer_without_the_instruction_topic_in_its_permissions_is_refused() {
     keystore(&ks);
     let (t, d) = (topics(), domain(1));
     let (stats, log) = (tmp.path().join("stats.json"), tmp.path().join("node.log"));
-    let node = start_node(d, &ks, 40.0, &stats, &log);
+    let node = start_node(d, Some(&ks), 40.0, &stats, &log, &[]);
     let enclave = |e: &str| ks.join("enclaves").join(e);
 
     // The monitor's own participant refuses to create the writer its permissions do not grant.
@@ -324,7 +169,7 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
     keystore(&ks);
     let refusal = |keystore: &Path, tag: &str| -> String {
         let (stats, log) = (tmp.path().join(format!("{tag}.json")), tmp.path().join(format!("{tag}.log")));
-        let status = start_node(domain(2), keystore, 5.0, &stats, &log).wait().unwrap();
+        let status = start_node(domain(2), Some(keystore), 5.0, &stats, &log, &[]).wait().unwrap();
         let text = std::fs::read_to_string(&log).unwrap();
         assert!(!status.success(), "{tag}: the node started:\n{text}");
         assert!(!stats.exists(), "{tag}: the node ran");
@@ -341,10 +186,4 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
     std::fs::create_dir_all(&missing).unwrap();
     let text = refusal(&missing, "missing");
     assert!(text.contains("enclave /playfusion") && text.contains("lacks identity_ca.cert.pem, cert.pem, key.pem"), "{text}");
-}
-
-/// Ctrl-C: the node brakes, writes its statistics and exits 0.
-fn sigint(child: &Child) {
-    // SAFETY: kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
 }
