@@ -17,6 +17,8 @@ use playfusion::ros::enclave_grants::{grant, Role};
 use playfusion::security::Keystore;
 use secure_peers::*;
 use std::path::Path;
+use std::process::Child;
+use std::time::Duration;
 
 #[test]
 fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_participant_gets_nothing_through() {
@@ -186,4 +188,68 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
     std::fs::create_dir_all(&missing).unwrap();
     let text = refusal(&missing, "missing");
     assert!(text.contains("enclave /playfusion") && text.contains("lacks identity_ca.cert.pem, cert.pem, key.pem"), "{text}");
+}
+
+#[test]
+fn a_secured_node_stopped_and_continued_streams_again_or_exits_non_zero() {
+    // Secured, the node cannot hear its own status (RustDDS 0.15), so liveness watches RustDDS's
+    // threads: after SIGSTOP/SIGCONT (Ctrl-Z, fg) it must never stay up deaf.
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks);
+    let (t, d) = (topics(), domain(3));
+    let enclave = |e: &str| ks.join("enclaves").join(e);
+    let mut robot_node = participant(d, Some(&enclave("robot")), "robot").unwrap();
+    let mut robot = Arm::new(&mut robot_node, &t);
+    let mut operator_node = participant(d, Some(&enclave("operator")), "operator").unwrap();
+    let operator = publisher::<StringMsg>(&mut operator_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
+    let status = subscription::<PolicyStatus>(&mut operator_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
+    let mut outcomes = Vec::new();
+    let (mut node, mut node_log): (Option<Child>, std::path::PathBuf) = (None, Default::default());
+    for (i, pause_s) in [0.06, 0.3, 1.0, 2.0].into_iter().enumerate() {
+        let (stats, log) = (tmp.path().join(format!("stats{i}.json")), tmp.path().join(format!("node{i}.log")));
+        if node.as_mut().is_none_or(|n| n.try_wait().unwrap().is_some()) {
+            node = Some(start_node(d, Some(&ks), 120.0, &stats, &log, &[]));
+            node_log = log.clone();
+            let mut running = false;
+            run_for(40.0, Some(&mut robot), |_, _| {
+                let _ = operator.publish(instruction(["open the microwave", "move the kettle"][i % 2]));
+                running |= drain(&status).iter().any(|s| s.state == RUNNING);
+                running
+            });
+            assert!(running, "the node never ran:\n{}", std::fs::read_to_string(&log).unwrap());
+        }
+        let n = node.as_mut().unwrap();
+        signal(n, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs_f64(pause_s));
+        signal(n, libc::SIGCONT);
+        drain(&status);
+        let (mut fresh, mut exited) = (0, None);
+        run_for(15.0, Some(&mut robot), |elapsed, _| {
+            if let Some(code) = n.try_wait().unwrap() {
+                exited = Some(code);
+                return true;
+            }
+            fresh += drain(&status).iter().filter(|s| s.state == RUNNING && elapsed > 0.5).count();
+            fresh >= 3
+        });
+        let outcome = match exited {
+            Some(code) => {
+                assert!(!code.success(), "a node that stops working exits non-zero");
+                let text = std::fs::read_to_string(&node_log).unwrap();
+                assert!(text.contains("DDS stopped delivering"), "{text}");
+                "exited"
+            }
+            None => {
+                assert!(fresh >= 3, "after a {pause_s} s stop the node is up but its status no longer arrives (deaf)");
+                "running"
+            }
+        };
+        outcomes.push((pause_s, outcome));
+    }
+    println!("secured SIGSTOP/SIGCONT outcomes: {outcomes:?}");
+    if let Some(mut n) = node {
+        sigint(&n);
+        n.wait().unwrap();
+    }
 }

@@ -39,8 +39,8 @@ pub struct LoopIo<'a> {
     pub live: &'a Mutex<LiveParameters>,
 }
 
-/// The name (as /proc shows it, 15 bytes) of RustDDS's participant event loop thread.
-const DDS_EVENT_LOOP_THREAD: &str = "RustDDS Partici";
+/// RustDDS's threads, by the names /proc shows (15 bytes), and what they are.
+const DDS_THREADS: [(&str, &str); 2] = [("RustDDS Partici", "participant event loop"), ("RustDDS discove", "discovery")];
 
 pub struct ControlLoop<'a> {
     cfg: &'a NodeConfig,
@@ -287,15 +287,15 @@ impl<'a> ControlLoop<'a> {
         }
     }
 
-    /// RustDDS's event loop ends its thread on EINTR (FACTS.md), so its absence is the dead middleware;
-    /// looked for once per published status, not per tick.
+    /// RustDDS's event loop and discovery end their threads on EINTR (FACTS.md), so a missing one is the
+    /// dead middleware; looked for once per published status, not per tick.
     fn check_event_loop_thread(&mut self, s: &mut Shared) {
         if self.cfg.dds_liveness_timeout_s <= 0.0 || s.statuses_without_loopback == self.thread_checked_at {
             return;
         }
         self.thread_checked_at = s.statuses_without_loopback;
-        if crate::util::threads::count_named(DDS_EVENT_LOOP_THREAD) == 0 {
-            let msg = "DDS stopped: the RustDDS participant's event loop thread has ended (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node".to_string();
+        if let Some(gone) = DDS_THREADS.iter().find(|(name, _)| crate::util::threads::count_named(name) == 0) {
+            let msg = format!("DDS stopped delivering: the RustDDS {} thread has ended (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node", gone.1);
             s.last_error = msg.clone();
             self.fault = Some(msg);
         }

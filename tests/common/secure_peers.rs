@@ -170,6 +170,10 @@ pub fn instruction(text: &str) -> StringMsg {
 
 /// Ctrl-C: the node brakes, writes its statistics and exits 0.
 pub fn sigint(child: &Child) {
+    signal(child, libc::SIGINT);
+}
+
+pub fn signal(child: &Child, sig: i32) {
     // SAFETY: kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    unsafe { libc::kill(child.id() as i32, sig) };
 }
