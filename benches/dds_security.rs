@@ -11,7 +11,7 @@
 #[path = "../tests/common/secure_peers.rs"]
 mod secure_peers;
 
-use playfusion::msgs::messages::{Float64MultiArray, PolicyStatus, StringMsg};
+use playfusion::msgs::messages::Float64MultiArray;
 use playfusion::util::stats::median;
 use secure_peers::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -57,26 +57,15 @@ struct Round {
 }
 
 fn round(secured: bool, k: u16) -> Round {
-    let tmp = tempfile::tempdir().unwrap();
-    let ks = tmp.path().join("keystore");
-    keystore(&ks);
-    let enclave = |e: &str| secured.then(|| ks.join("enclaves").join(e));
-    let (t, d) = (topics(), domain(k));
-    let (stats, log) = (tmp.path().join("stats.json"), tmp.path().join("node.log"));
-    let node = start_node(d, secured.then_some(ks.as_path()), 60.0, &stats, &log, &["control_rate_hz:=500", "output:=stream"]);
-    let mut robot_node = participant(d, enclave("robot").as_deref(), "robot").unwrap();
-    let mut robot = Arm::new(&mut robot_node, &t);
-    let mut operator_node = participant(d, enclave("operator").as_deref(), "operator").unwrap();
-    let operator = publisher::<StringMsg>(&mut operator_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
-    let status = subscription::<PolicyStatus>(&mut operator_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
+    let sd = SecuredDomain::new(k);
+    let enclave = |e: &'static str| secured.then_some(e);
+    let (node, stats, log) = sd.node("node", secured, 60.0, &["control_rate_hz:=500", "output:=stream"]);
+    let mut robot_node = sd.participant(enclave("robot"), "robot");
+    let mut robot = Arm::new(&mut robot_node, &sd.topics);
+    let mut operator = Operator::new(sd.participant(enclave("operator"), "operator"), &sd.topics);
     let (on, stop) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
-    let listen = listener(d, enclave("robot"), on.clone(), stop.clone());
-    let mut running = false;
-    run_for(40.0, Some(&mut robot), |_, _| {
-        let _ = operator.publish(instruction("open the microwave"));
-        running |= drain(&status).iter().any(|s| s.state == RUNNING);
-        running
-    });
+    let listen = listener(sd.domain, secured.then(|| sd.enclave("robot")), on.clone(), stop.clone());
+    let running = operator.instruct_until_running("open the microwave", Some(&mut robot), 40.0);
     assert!(running, "the node never ran:\n{}", std::fs::read_to_string(&log).unwrap());
     on.store(true, Ordering::Relaxed);
     run_for(MEASURE_S, Some(&mut robot), |_, _| false);

@@ -16,51 +16,41 @@ use playfusion::msgs::messages::{Float64MultiArray, PolicyStatus, StringMsg};
 use playfusion::ros::enclave_grants::{grant, Role};
 use playfusion::security::Keystore;
 use secure_peers::*;
-use std::path::Path;
-use std::process::Child;
 use std::time::Duration;
+
+/// How far the commands are from the pose the arm reports (rad).
+fn distance_from_home(commands: &[Float64MultiArray]) -> f64 {
+    commands.iter().flat_map(|c| c.data.iter().zip(HOME).map(|(a, b)| (a - b).abs())).fold(0.0, f64::max)
+}
 
 #[test]
 fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_participant_gets_nothing_through() {
-    let tmp = tempfile::tempdir().unwrap();
-    let ks = tmp.path().join("keystore");
-    keystore(&ks);
-    let (t, d) = (topics(), domain(0));
-    let (stats, log) = (tmp.path().join("stats.json"), tmp.path().join("node.log"));
-    let node = start_node(d, Some(&ks), 40.0, &stats, &log, &[]);
-    let enclave = |e: &str| ks.join("enclaves").join(e);
-
-    let mut robot_node = participant(d, Some(&enclave("robot")), "robot").unwrap();
-    let mut robot = Arm::new(&mut robot_node, &t);
-    let mut operator_node = participant(d, Some(&enclave("operator")), "operator").unwrap();
-    let operator = publisher::<StringMsg>(&mut operator_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
-    let status = subscription::<PolicyStatus>(&mut operator_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
-    let mut intruder_node = participant(d, None, "intruder").unwrap();
+    let sd = SecuredDomain::new(0);
+    let t = &sd.topics;
+    let (node, stats, log) = sd.node("node", true, 40.0, &[]);
+    let mut robot_node = sd.participant(Some("robot"), "robot");
+    let mut robot = Arm::new(&mut robot_node, t);
+    let mut operator = Operator::new(sd.participant(Some("operator"), "operator"), t);
+    let mut intruder_node = sd.participant(None, "intruder");
     let intruder = publisher::<StringMsg>(&mut intruder_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
     let intruder_commands =
         subscription::<Float64MultiArray>(&mut intruder_node, &t.joint_command, ("std_msgs", "Float64MultiArray"), reliable());
     let intruder_status = subscription::<PolicyStatus>(&mut intruder_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
-    let mut last: Option<PolicyStatus> = None;
 
     // 1. The node is up and heard by the operator, waiting for an instruction; meanwhile the intruder
-    //    keeps instructing it, and the arm is not moved.
-    let mut moved = 0.0f64;
-    run_for(30.0, Some(&mut robot), |_, cmds| {
+    //    keeps instructing it (3 s more once it waits), and the arm is not moved.
+    let (mut moved, mut waiting_since) = (0.0f64, None);
+    run_for(33.0, Some(&mut robot), |now, cmds| {
         let _ = intruder.publish(instruction("open the microwave"));
-        moved = cmds.iter().flat_map(|c| c.data.iter().zip(HOME).map(|(a, b)| (a - b).abs())).fold(moved, f64::max);
-        last = drain(&status).pop().or(last.take());
-        last.as_ref().is_some_and(|s| s.state == WAITING_FOR_INSTRUCTION)
+        moved = moved.max(distance_from_home(&cmds));
+        if operator.poll().is_some_and(|s| s.state == WAITING_FOR_INSTRUCTION) {
+            waiting_since.get_or_insert(now);
+        }
+        waiting_since.is_some_and(|w| now > w + 3.0)
     });
-    let waiting =
-        last.clone().unwrap_or_else(|| panic!("no status reached the operator in 30 s:\n{}", std::fs::read_to_string(&log).unwrap()));
-    assert_eq!(waiting.state, WAITING_FOR_INSTRUCTION, "{waiting:?}\n{}", std::fs::read_to_string(&log).unwrap());
-    run_for(3.0, Some(&mut robot), |_, cmds| {
-        let _ = intruder.publish(instruction("open the microwave"));
-        moved = cmds.iter().flat_map(|c| c.data.iter().zip(HOME).map(|(a, b)| (a - b).abs())).fold(moved, f64::max);
-        last = drain(&status).pop().or(last.take());
-        false
-    });
-    let before = last.clone().unwrap();
+    let log_text = || std::fs::read_to_string(&log).unwrap();
+    let before = operator.last.clone().unwrap_or_else(|| panic!("no status reached the operator:\n{}", log_text()));
+    assert!(waiting_since.is_some(), "the node never waited for an instruction: {before:?}\n{}", log_text());
     assert_eq!(
         (before.state, before.instruction.as_str()),
         (WAITING_FOR_INSTRUCTION, ""),
@@ -71,22 +61,21 @@ fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_partic
     // 2. The operator's instruction is taken, and the command stream reaches the authorised robot.
     let mut commands = 0;
     run_for(20.0, Some(&mut robot), |_, cmds| {
-        let _ = operator.publish(instruction("open the microwave"));
+        operator.send("open the microwave");
         commands += cmds.len();
-        last = drain(&status).pop().or(last.take());
-        commands > 25 && last.as_ref().is_some_and(|s| s.state == RUNNING)
+        commands > 25 && operator.poll().is_some_and(|s| s.state == RUNNING)
     });
-    let running = last.clone().unwrap();
+    let running = operator.last.clone().unwrap();
     assert_eq!((running.state, running.instruction.as_str()), (RUNNING, "open the microwave"), "{running:?}");
     assert!(commands > 25, "the robot received {commands} commands in 20 s of RUNNING");
 
     // 3. The intruder still cannot change the task; it never saw a command or a status.
     run_for(2.0, Some(&mut robot), |_, _| {
         let _ = intruder.publish(instruction("slide the cabinet door"));
-        last = drain(&status).pop().or(last.take());
+        operator.poll();
         false
     });
-    assert_eq!(last.unwrap().instruction, "open the microwave");
+    assert_eq!(operator.last.as_ref().unwrap().instruction, "open the microwave");
     let (leaked_commands, leaked_statuses) = (drain(&intruder_commands).len(), drain(&intruder_status).len());
     assert_eq!((leaked_commands, leaked_statuses), (0, 0), "an unauthenticated participant received the node's traffic");
 
@@ -96,69 +85,60 @@ fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_partic
     assert_eq!(summary["instructions_accepted"], 1, "only the operator's instruction counts: {summary}");
 }
 
+/// An enclave directory with the monitor's real identity, but permissions that grant the instruction
+/// topic and a governance, both signed by another CA (whose certificate it names as permissions CA).
+fn forged_monitor(sd: &SecuredDomain, rogue_monitor: &std::path::Path) -> std::path::PathBuf {
+    let forged = sd.path("forged");
+    std::fs::create_dir_all(&forged).unwrap();
+    for file in ["cert.pem", "key.pem", "identity_ca.cert.pem"] {
+        std::fs::copy(sd.enclave("monitor").join(file), forged.join(file)).unwrap();
+    }
+    for file in ["permissions.p7s", "permissions_ca.cert.pem", "governance.p7s"] {
+        std::fs::copy(rogue_monitor.join(file), forged.join(file)).unwrap();
+    }
+    forged
+}
+
 #[test]
 fn a_peer_without_the_instruction_topic_in_its_permissions_is_refused() {
-    let tmp = tempfile::tempdir().unwrap();
-    let ks = tmp.path().join("keystore");
-    keystore(&ks);
-    let (t, d) = (topics(), domain(1));
-    let (stats, log) = (tmp.path().join("stats.json"), tmp.path().join("node.log"));
-    let node = start_node(d, Some(&ks), 40.0, &stats, &log, &[]);
-    let enclave = |e: &str| ks.join("enclaves").join(e);
+    let sd = SecuredDomain::new(1);
+    let t = &sd.topics;
+    let (node, stats, log) = sd.node("node", true, 40.0, &[]);
 
     // The monitor's own participant refuses to create the writer its permissions do not grant.
-    let mut monitor = participant(d, Some(&enclave("monitor")), "monitor").unwrap();
-    let refused = publisher::<StringMsg>(&mut monitor, &t.instruction, ("std_msgs", "String"), reliable());
+    let mut monitor_node = sd.participant(Some("monitor"), "monitor");
+    let refused = publisher::<StringMsg>(&mut monitor_node, &t.instruction, ("std_msgs", "String"), reliable());
     let err = refused.err().expect("a monitor created an instruction writer");
     assert!(err.to_lowercase().contains("security"), "{err}");
-    let status = subscription::<PolicyStatus>(&mut monitor, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
+    let status = subscription::<PolicyStatus>(&mut monitor_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
 
-    // A participant with the monitor's identity but permissions granting the instruction topic, signed
-    // (with the governance) by another CA: its own participant accepts them, the node must not.
-    let rogue = Keystore::create(&tmp.path().join("rogue")).unwrap();
-    let rogue_monitor = rogue.create_enclave("/monitor", &grant(Role::Operator, &t)).unwrap();
-    let forged = tmp.path().join("forged");
-    std::fs::create_dir_all(&forged).unwrap();
-    for (file, from) in [
-        ("cert.pem", enclave("monitor")),
-        ("key.pem", enclave("monitor")),
-        ("identity_ca.cert.pem", enclave("monitor")),
-        ("permissions.p7s", rogue_monitor.clone()),
-        ("permissions_ca.cert.pem", rogue_monitor.clone()),
-        ("governance.p7s", rogue_monitor.clone()),
-    ] {
-        std::fs::copy(from.join(file), forged.join(file)).unwrap();
-    }
-    let mut forger = participant(d, Some(&forged), "forger").unwrap();
+    // Forged permissions on the monitor's identity: its own participant accepts them, the node must
+    // not. And a participant whose identity itself comes from another CA.
+    let rogue = Keystore::create(&sd.path("rogue")).unwrap();
+    let rogue_monitor = rogue.create_enclave("/monitor", &grant(Role::Operator, t)).unwrap();
+    let mut forger = participant(sd.domain, Some(&forged_monitor(&sd, &rogue_monitor)), "forger").unwrap();
     let forger_pub = publisher::<StringMsg>(&mut forger, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
-    // A participant whose identity itself comes from another CA.
-    let mut stranger = participant(d, Some(&rogue_monitor), "stranger").unwrap();
+    let mut stranger = participant(sd.domain, Some(&rogue_monitor), "stranger").unwrap();
     let stranger_pub = publisher::<StringMsg>(&mut stranger, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
 
-    let mut last: Option<PolicyStatus> = None;
-    let mut seen = 0;
+    let mut seen: Vec<PolicyStatus> = Vec::new();
     run_for(30.0, None, |_, _| {
         let _ = forger_pub.publish(instruction("open the microwave"));
         let _ = stranger_pub.publish(instruction("open the microwave"));
-        let got = drain(&status);
-        seen += got.len();
-        last = got.into_iter().last().or(last.take());
-        seen >= 40
+        seen.extend(drain(&status));
+        seen.len() >= 40
     });
-    let last = last.unwrap_or_else(|| panic!("no status reached the monitor in 30 s:\n{}", std::fs::read_to_string(&log).unwrap()));
-    assert!(seen >= 40, "only {seen} statuses in 30 s");
-    assert_eq!(last.instruction, "", "a forged or foreign participant's instruction was taken: {last:?}");
+    assert!(seen.len() >= 40, "only {} statuses reached the monitor in 30 s:\n{}", seen.len(), std::fs::read_to_string(&log).unwrap());
+    let taken: Vec<&str> = seen.iter().map(|s| s.instruction.as_str()).filter(|i| !i.is_empty()).collect();
+    assert!(taken.is_empty(), "a forged or foreign participant's instruction was taken: {taken:?}");
 
     // The node was listening all along: the operator's instruction is taken at once.
-    let mut operator_node = participant(d, Some(&enclave("operator")), "operator").unwrap();
-    let operator = publisher::<StringMsg>(&mut operator_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
-    let mut last = Some(last);
+    let mut operator = Operator::new(sd.participant(Some("operator"), "operator"), t);
     run_for(20.0, None, |_, _| {
-        let _ = operator.publish(instruction("slide the cabinet door"));
-        last = drain(&status).pop().or(last.take());
-        last.as_ref().is_some_and(|s| s.instruction == "slide the cabinet door")
+        operator.send("slide the cabinet door");
+        operator.poll().is_some_and(|s| s.instruction == "slide the cabinet door")
     });
-    assert_eq!(last.unwrap().instruction, "slide the cabinet door", "the operator was not heard either");
+    assert_eq!(operator.last.unwrap().instruction, "slide the cabinet door", "the operator was not heard either");
     sigint(&node);
     let summary = finish(node, &log, &stats);
     assert_eq!(summary["instructions_accepted"], 1, "{summary}");
@@ -166,25 +146,23 @@ fn a_peer_without_the_instruction_topic_in_its_permissions_is_refused() {
 
 #[test]
 fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
-    let tmp = tempfile::tempdir().unwrap();
-    let ks = tmp.path().join("keystore");
-    keystore(&ks);
-    let refusal = |keystore: &Path, tag: &str| -> String {
-        let (stats, log) = (tmp.path().join(format!("{tag}.json")), tmp.path().join(format!("{tag}.log")));
-        let status = start_node(domain(2), Some(keystore), 5.0, &stats, &log, &[]).wait().unwrap();
+    let sd = SecuredDomain::new(2);
+    let refusal = |keystore: &std::path::Path, tag: &str| -> String {
+        let (stats, log) = (sd.path(&format!("{tag}.json")), sd.path(&format!("{tag}.log")));
+        let status = start_node(sd.domain, Some(keystore), 5.0, &stats, &log, &[]).wait().unwrap();
         let text = std::fs::read_to_string(&log).unwrap();
         assert!(!status.success(), "{tag}: the node started:\n{text}");
         assert!(!stats.exists(), "{tag}: the node ran");
         text
     };
     // One topic renamed inside the signed text: the signature no longer holds.
-    let p7s = ks.join("enclaves/playfusion/permissions.p7s");
+    let p7s = sd.enclave("playfusion").join("permissions.p7s");
     let signed = std::fs::read_to_string(&p7s).unwrap();
     assert!(signed.contains("<topic>rt/playfusion/instruction</topic>"));
     std::fs::write(&p7s, signed.replace("<topic>rt/playfusion/instruction</topic>", "<topic>rt/playfusion/instructiom</topic>")).unwrap();
-    let text = refusal(&ks, "tampered");
+    let text = refusal(&sd.keystore, "tampered");
     assert!(text.contains("DDS security refused enclave /playfusion"), "{text}");
-    let missing = tmp.path().join("empty");
+    let missing = sd.path("empty");
     std::fs::create_dir_all(&missing).unwrap();
     let text = refusal(&missing, "missing");
     assert!(text.contains("enclave /playfusion") && text.contains("lacks identity_ca.cert.pem, cert.pem, key.pem"), "{text}");
@@ -194,61 +172,53 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
 fn a_secured_node_stopped_and_continued_streams_again_or_exits_non_zero() {
     // Secured, the node cannot hear its own status (RustDDS 0.15), so liveness watches RustDDS's
     // threads: after SIGSTOP/SIGCONT (Ctrl-Z, fg) it must never stay up deaf.
-    let tmp = tempfile::tempdir().unwrap();
-    let ks = tmp.path().join("keystore");
-    keystore(&ks);
-    let (t, d) = (topics(), domain(3));
-    let enclave = |e: &str| ks.join("enclaves").join(e);
-    let mut robot_node = participant(d, Some(&enclave("robot")), "robot").unwrap();
-    let mut robot = Arm::new(&mut robot_node, &t);
-    let mut operator_node = participant(d, Some(&enclave("operator")), "operator").unwrap();
-    let operator = publisher::<StringMsg>(&mut operator_node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
-    let status = subscription::<PolicyStatus>(&mut operator_node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
+    let sd = SecuredDomain::new(3);
+    let mut robot_node = sd.participant(Some("robot"), "robot");
+    let mut robot = Arm::new(&mut robot_node, &sd.topics);
+    let mut operator = Operator::new(sd.participant(Some("operator"), "operator"), &sd.topics);
     let mut outcomes = Vec::new();
-    let (mut node, mut node_log): (Option<Child>, std::path::PathBuf) = (None, Default::default());
+    let mut node: Option<(std::process::Child, std::path::PathBuf)> = None;
     for (i, pause_s) in [0.06, 0.3, 1.0, 2.0].into_iter().enumerate() {
-        let (stats, log) = (tmp.path().join(format!("stats{i}.json")), tmp.path().join(format!("node{i}.log")));
-        if node.as_mut().is_none_or(|n| n.try_wait().unwrap().is_some()) {
-            node = Some(start_node(d, Some(&ks), 120.0, &stats, &log, &[]));
-            node_log = log.clone();
-            let mut running = false;
-            run_for(40.0, Some(&mut robot), |_, _| {
-                let _ = operator.publish(instruction(["open the microwave", "move the kettle"][i % 2]));
-                running |= drain(&status).iter().any(|s| s.state == RUNNING);
-                running
-            });
-            assert!(running, "the node never ran:\n{}", std::fs::read_to_string(&log).unwrap());
+        if node.as_mut().is_none_or(|(n, _)| n.try_wait().unwrap().is_some()) {
+            let (child, _, log) = sd.node(&format!("node{i}"), true, 120.0, &[]);
+            node = Some((child, log.clone()));
+            let text = ["open the microwave", "move the kettle"][i % 2];
+            assert!(
+                operator.instruct_until_running(text, Some(&mut robot), 40.0),
+                "never ran:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            );
         }
-        let n = node.as_mut().unwrap();
+        let (n, log) = node.as_mut().unwrap();
         signal(n, libc::SIGSTOP);
         std::thread::sleep(Duration::from_secs_f64(pause_s));
         signal(n, libc::SIGCONT);
-        drain(&status);
-        let (mut fresh, mut exited) = (0, None);
-        run_for(15.0, Some(&mut robot), |elapsed, _| {
-            if let Some(code) = n.try_wait().unwrap() {
-                exited = Some(code);
-                return true;
-            }
-            fresh += drain(&status).iter().filter(|s| s.state == RUNNING && elapsed > 0.5).count();
-            fresh >= 3
+        operator.poll();
+        let (statuses_before, mut exited) = (operator.statuses, None);
+        run_for(15.0, Some(&mut robot), |_, _| {
+            exited = n.try_wait().unwrap();
+            operator.poll();
+            exited.is_some() || operator.statuses >= statuses_before + 5
         });
         let outcome = match exited {
             Some(code) => {
                 assert!(!code.success(), "a node that stops working exits non-zero");
-                let text = std::fs::read_to_string(&node_log).unwrap();
+                let text = std::fs::read_to_string(&log).unwrap();
                 assert!(text.contains("DDS stopped delivering"), "{text}");
                 "exited"
             }
             None => {
-                assert!(fresh >= 3, "after a {pause_s} s stop the node is up but its status no longer arrives (deaf)");
+                assert!(
+                    operator.statuses >= statuses_before + 5,
+                    "after a {pause_s} s stop the node is up but its status no longer arrives"
+                );
                 "running"
             }
         };
         outcomes.push((pause_s, outcome));
     }
     println!("secured SIGSTOP/SIGCONT outcomes: {outcomes:?}");
-    if let Some(mut n) = node {
+    if let Some((mut n, _)) = node {
         sigint(&n);
         n.wait().unwrap();
     }

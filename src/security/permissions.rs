@@ -12,8 +12,8 @@ pub struct Grant {
     pub subscribe: Vec<String>,
 }
 
-/// ROS domain ids are 0-232 (REP 2005 and the DDS port arithmetic); a grant holds on all of them.
-const DOMAIN_MAX: u32 = 232;
+/// ROS domain ids are 0-232 (the DDS port arithmetic); the governance and every grant hold on all.
+const DOMAINS: &str = "<domains><id_range><min>0</min><max>232</max></id_range></domains>";
 
 fn topics(names: &[String]) -> String {
     let mut sorted: Vec<&String> = names.iter().collect();
@@ -41,12 +41,7 @@ pub fn document(enclave: &str, subject: &str, grant: &Grant, days: u32) -> Strin
         <not_after>{not_after}</not_after>
       </validity>
       <allow_rule>
-        <domains>
-          <id_range>
-            <min>0</min>
-            <max>{DOMAIN_MAX}</max>
-          </id_range>
-        </domains>
+        {domains}
         <publish>
           <topics>
 {publish}          </topics>
@@ -61,6 +56,7 @@ pub fn document(enclave: &str, subject: &str, grant: &Grant, days: u32) -> Strin
   </permissions>
 </dds>
 "#,
+        domains = DOMAINS,
         name = xml_escape(enclave),
         subject = xml_escape(subject),
         publish = topics(&grant.publish),
@@ -80,12 +76,7 @@ pub fn governance() -> String {
 <dds xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://www.omg.org/spec/DDS-SECURITY/20170901/omg_shared_ca_governance.xsd">
   <domain_access_rules>
     <domain_rule>
-      <domains>
-        <id_range>
-          <min>0</min>
-          <max>{DOMAIN_MAX}</max>
-        </id_range>
-      </domains>
+      {DOMAINS}
       <allow_unauthenticated_participants>false</allow_unauthenticated_participants>
       <enable_join_access_control>true</enable_join_access_control>
       <discovery_protection_kind>ENCRYPT</discovery_protection_kind>

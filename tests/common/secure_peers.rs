@@ -1,15 +1,15 @@
-//! Shared by tests/security.rs and benches/dds_security.rs: a keystore made with the CLI, the node
-//! started secured (or not), and peers that are RustDDS participants: the arm's side (`Arm`), and
-//! plain publishers and subscriptions.
+//! Shared by tests/security.rs and benches/dds_security.rs: a keystore made with the CLI on a domain
+//! of its own (`SecuredDomain`), the node started secured (or not), and peers that are RustDDS
+//! participants: the arm's side (`Arm`), an operator (`Operator`), plain publishers and subscriptions.
 #![allow(dead_code)]
 
-use playfusion::msgs::messages::{Float64MultiArray, Header, Image, JointState, StringMsg};
+use playfusion::msgs::messages::{Float64MultiArray, Header, Image, JointState, PolicyStatus, StringMsg};
 use playfusion::ros::config::Robot;
 use playfusion::ros::ros_args::RosArgs;
 use playfusion::ros::topics::NodeTopics;
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::{Context, ContextOptions, MessageTypeName, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -176,4 +176,83 @@ pub fn sigint(child: &Child) {
 pub fn signal(child: &Child, sig: i32) {
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+/// A keystore with every role's enclave, in a temporary directory, for one ROS domain.
+pub struct SecuredDomain {
+    pub dir: tempfile::TempDir,
+    pub keystore: PathBuf,
+    pub topics: NodeTopics,
+    pub domain: u16,
+}
+
+impl SecuredDomain {
+    pub fn new(k: u16) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let keystore_dir = dir.path().join("keystore");
+        keystore(&keystore_dir);
+        Self { dir, keystore: keystore_dir, topics: topics(), domain: domain(k) }
+    }
+
+    pub fn enclave(&self, name: &str) -> PathBuf {
+        self.keystore.join("enclaves").join(name)
+    }
+
+    pub fn path(&self, file: &str) -> PathBuf {
+        self.dir.path().join(file)
+    }
+
+    /// A participant of enclave `enclave` (None: unauthenticated).
+    pub fn participant(&self, enclave: Option<&str>, name: &str) -> Node {
+        participant(self.domain, enclave.map(|e| self.enclave(e)).as_deref(), name).unwrap()
+    }
+
+    /// The node, secured (or not) for `run_for_s`; returns it with its stats and log files.
+    pub fn node(&self, tag: &str, secured: bool, run_for_s: f64, params: &[&str]) -> (Child, PathBuf, PathBuf) {
+        let (stats, log) = (self.path(&format!("{tag}.json")), self.path(&format!("{tag}.log")));
+        let node = start_node(self.domain, secured.then_some(self.keystore.as_path()), run_for_s, &stats, &log, params);
+        (node, stats, log)
+    }
+}
+
+/// Sends instructions and keeps the newest status it has received.
+pub struct Operator {
+    _node: Node,
+    instructions: Publisher<StringMsg>,
+    status: Subscription<PolicyStatus>,
+    pub last: Option<PolicyStatus>,
+    pub statuses: usize,
+}
+
+impl Operator {
+    pub fn new(mut node: Node, t: &NodeTopics) -> Self {
+        let instructions = publisher(&mut node, &t.instruction, ("std_msgs", "String"), reliable()).unwrap();
+        let status = subscription(&mut node, &t.status, ("playfusion_msgs", "PolicyStatus"), reliable());
+        Self { _node: node, instructions, status, last: None, statuses: 0 }
+    }
+
+    pub fn send(&self, text: &str) {
+        let _ = self.instructions.publish(instruction(text));
+    }
+
+    /// Takes what has arrived; the newest status so far.
+    pub fn poll(&mut self) -> Option<&PolicyStatus> {
+        let got = drain(&self.status);
+        self.statuses += got.len();
+        if let Some(newest) = got.into_iter().last() {
+            self.last = Some(newest);
+        }
+        self.last.as_ref()
+    }
+
+    /// Sends `text` until the node reports RUNNING (the arm's side kept alive meanwhile).
+    pub fn instruct_until_running(&mut self, text: &str, robot: Option<&mut Arm>, timeout_s: f64) -> bool {
+        let mut running = false;
+        run_for(timeout_s, robot, |_, _| {
+            self.send(text);
+            running = self.poll().is_some_and(|s| s.state == RUNNING);
+            running
+        });
+        running
+    }
 }
