@@ -136,3 +136,30 @@ fn cached_frame_features_give_the_chunk_fresh_encoding_gives() {
     let err = (&cached - &uncached).abs().max().double_value(&[]);
     assert!(err < 1e-4, "cached and freshly encoded frames give chunks {err:.2e} rad apart");
 }
+
+#[test]
+fn sampling_under_inference_mode_gives_the_chunk_no_grad_gives() {
+    // The node's inference thread samples under c10::InferenceMode with the frame cache on; the cache
+    // and the matrix-product weights made there are inference tensors, reused on later chunks.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/policies/kitchen.safetensors");
+    let mut policy = playfusion::checkpoint::load(&path, Device::Cpu).expect("the bundled policy loads");
+    let play = SyntheticPlay::new(&policy.config.clone(), &["open the microwave"], &[1], 0, Device::Cpu);
+    let obs = play.observation(0, 1);
+    let steps = policy.config.diffusion.inference_steps;
+    let mut served = playfusion::checkpoint::load(&path, Device::Cpu).unwrap();
+    served.conditioning.cache_frames(4);
+    for (i, sampler) in [SamplerKind::Ddim, SamplerKind::Ddim, SamplerKind::Ddpm].into_iter().enumerate() {
+        let plain = tch::no_grad(|| policy.sample(&obs, sampler, steps, Some(i as i64)).unwrap());
+        let fast = {
+            let _mode = playfusion::model::inference_mode::InferenceMode::enter();
+            served.sample(&obs, sampler, steps, Some(i as i64)).unwrap()
+        };
+        let err = (&plain.actions - &fast.actions).abs().max().double_value(&[]);
+        assert!(err < 1e-6, "chunk {i} ({sampler:?}): inference mode and no_grad differ by {err:.2e} rad");
+        assert_eq!(plain.language_codes, fast.language_codes);
+    }
+    // The policy that served can still be trained: its loss has gradients.
+    let (o, a) = play.batch(4);
+    let loss = served.loss(&o, &a).expect("batch matches").total;
+    loss.backward();
+}

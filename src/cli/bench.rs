@@ -4,6 +4,7 @@
 use crate::data::synthetic::SyntheticPlay;
 use crate::model::conditioning::Observation;
 use crate::model::config::{ModelConfig, SamplerKind};
+use crate::model::inference_mode::InferenceMode;
 use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::optimizer::OptimizerSettings;
@@ -44,6 +45,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         "  one chunk, DDIM {} with inpainting: median {:.1} ms against {:.1} ms plain, interleaved ({:.2}x)",
         r.ddim_steps, r.ddim_inpainted_chunk_ms_median, r.ddim_plain_interleaved_ms_median, r.inpainting_overhead_ratio
     );
+    println!(
+        "  one chunk, DDIM {} under inference mode: median {:.1} ms against {:.1} ms under no_grad, interleaved ({:.2}x faster)",
+        r.ddim_steps, r.ddim_inference_mode_ms_median, r.ddim_no_grad_interleaved_ms_median, r.inference_mode_speedup
+    );
     for b in &r.baselines {
         println!(
             "  {}: {} parameters, train step median {:.1} ms, one chunk median {:.1} ms",
@@ -74,6 +79,11 @@ pub struct BenchReport {
     pub ddim_fast_interleaved_ms_median: f64,
     /// plain pass / optimised pass, medians of the interleaved runs.
     pub fast_sampling_speedup: f64,
+    /// DDIM under no_grad and under c10::InferenceMode (model/inference_mode.rs), timed alternately.
+    pub ddim_no_grad_interleaved_ms_median: f64,
+    pub ddim_inference_mode_ms_median: f64,
+    /// no_grad / inference mode, medians of the interleaved runs.
+    pub inference_mode_speedup: f64,
     /// Serving on a camera stream: each chunk's observation shares T_o - 1 frames with the one before,
     /// whose features the frame cache keeps (model/frame_cache.rs), DDIM.
     pub ddim_streaming_chunk_ms_median: f64,
@@ -131,6 +141,25 @@ fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iter
         }
     }
     (median(&plain), median(&fast))
+}
+
+/// Medians of DDIM under no_grad (what training-time code uses) and under c10::InferenceMode (what the
+/// node's inference thread uses), alternating one of each per iteration.
+fn interleaved_inference_mode(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let steps = policy.config.diffusion.inference_steps;
+    let (mut no_grad, mut inference) = (Vec::new(), Vec::new());
+    for i in 0..=iters {
+        for (mode, out) in [(false, &mut no_grad), (true, &mut inference)] {
+            let ms = time_ms(|| {
+                let _guard = mode.then(InferenceMode::enter);
+                policy.sample(obs, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
+            });
+            if i > 0 {
+                out.push(ms);
+            }
+        }
+    }
+    (median(&no_grad), median(&inference))
 }
 
 /// Median DDIM chunk time when each observation brings one new frame per camera (frame cache on).
@@ -191,6 +220,7 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         tch::no_grad(|| policy.conditioning.forward(&obs, false));
     });
     let (plain_pass, fast_pass) = interleaved_plain_pass(&mut policy, &obs, sample_iters);
+    let (no_grad_pass, inference_mode_pass) = interleaved_inference_mode(&mut policy, &obs, sample_iters);
     let batch4 = median_ms(sample_iters, |i| {
         policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
     });
@@ -212,6 +242,9 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         ddim_plain_pass_ms_median: plain_pass,
         ddim_fast_interleaved_ms_median: fast_pass,
         fast_sampling_speedup: plain_pass / fast_pass,
+        ddim_no_grad_interleaved_ms_median: no_grad_pass,
+        ddim_inference_mode_ms_median: inference_mode_pass,
+        inference_mode_speedup: no_grad_pass / inference_mode_pass,
         ddim_batch4_ms_median: batch4,
         ddim_streaming_chunk_ms_median: streaming,
         ddim_inpainted_chunk_ms_median: inpainted,

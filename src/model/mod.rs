@@ -10,6 +10,7 @@ pub mod conv1d;
 pub mod diffusion;
 pub mod embedding_cache;
 pub mod frame_cache;
+pub mod inference_mode;
 pub mod inpainting;
 pub mod instruction_index;
 pub mod instruction_plan;

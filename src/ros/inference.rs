@@ -14,6 +14,7 @@ use crate::model::completion::{CompletionDetector, CompletionRule};
 use crate::model::conditioning::Observation;
 use crate::model::config::SamplerKind;
 use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::inference_mode::InferenceMode;
 use crate::model::inpainting::Inpainting;
 use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
 use crate::model::instruction_plan::StepPlan;
@@ -264,6 +265,8 @@ pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<any
     std::thread::Builder::new()
         .name("playfusion-inference".into())
         .spawn(move || {
+            // Serving only: no autograd bookkeeping on this thread (1.05-1.2x per chunk, README Benchmarks).
+            let _inference_mode = InferenceMode::enter();
             let mut cache = EmbeddingCache::new(4096);
             let mut served = 0;
             while let Some(r) = slot.take() {
