@@ -63,9 +63,14 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    use tracing_subscriber::layer::{Layer as _, SubscriberExt as _};
+    use tracing_subscriber::util::SubscriberInitExt as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=warn,ros2_client=warn"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    // RustDDS logs one line per rejected packet: one line per message and 5 s, the rest counted.
+    let limiter = playfusion::util::log_limiter::RepeatLimiter::new("rustdds", std::time::Duration::from_secs(5));
+    let layer = tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_filter(filter).with_filter(limiter);
+    tracing_subscriber::registry().with(layer).init();
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         tch::set_num_threads(n);

@@ -83,6 +83,13 @@ fn an_authorised_operator_instructs_a_secured_node_and_an_unauthenticated_partic
     let summary = finish(node, &log, &stats);
     assert_eq!(summary["dds_security"], true);
     assert_eq!(summary["instructions_accepted"], 1, "only the operator's instruction counts: {summary}");
+    // The intruder's packets are refused by DDS security, one log line per kind and 5 s, the rest counted.
+    let text = log_text();
+    let unprotected = text.lines().filter(|l| l.contains("unprotected message")).count();
+    let suppressed = summary["dds_log_lines_suppressed"].as_u64().unwrap();
+    assert!(suppressed > 100, "the refused packets were not counted ({suppressed} suppressed)");
+    assert!(unprotected <= 200, "{unprotected} log lines for the intruder's packets in ~40 s: not rate-limited");
+    println!("intruder: {unprotected} log lines, {suppressed} suppressed");
 }
 
 /// An enclave directory with the monitor's real identity, but permissions that grant the instruction

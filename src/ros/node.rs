@@ -188,6 +188,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         summary["instructions_accepted"] = c.instructions_accepted.into();
         summary["rejected_instructions"] = c.rejected_instructions.into();
         summary["dds_security"] = matches!(security, Security::Enclave { .. }).into();
+        summary["dds_log_lines_suppressed"] = crate::util::log_limiter::suppressed().into();
         std::fs::write(path, serde_json::to_string_pretty(&summary)?)?;
     }
     let worker_result = worker.join();

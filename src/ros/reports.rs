@@ -194,6 +194,9 @@ impl Reporter {
                 kv("undecodable_messages", c.undecodable_messages.to_string()),
                 kv("stale_chunks", c.stale_chunks.to_string()),
                 kv("tracking_errors", c.tracking_errors.to_string()),
+                // RustDDS warnings held back by the log limit (one line per message and 5 s), e.g. the
+                // packets an unauthenticated participant sends to a secured domain.
+                kv("dds_log_lines_suppressed", crate::util::log_limiter::suppressed().to_string()),
                 kv("last_error", r.last_error.into()),
                 kv("checkpoint", self.checkpoint_name.clone()),
             ];

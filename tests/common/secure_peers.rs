@@ -54,7 +54,7 @@ pub fn start_node(domain: u16, keystore: Option<&Path>, run_for_s: f64, stats: &
         .args(["-p", "use_sim_time:=false", "-p", "min_instruction_similarity:=-1", "-p", "realtime_priority:=0"])
         .args(params.iter().flat_map(|p| ["-p", p]))
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .env("RUST_LOG", "info,rustdds=off,ros2_client=warn")
+        .env("RUST_LOG", "info,rustdds=warn,ros2_client=warn") // the node's default
         .env_remove("LD_LIBRARY_PATH")
         .current_dir(root())
         .stdout(Stdio::null())
