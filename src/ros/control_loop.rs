@@ -74,9 +74,9 @@ pub struct ControlLoop<'a> {
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
     /// The participant is secured: its own status cannot come back (RustDDS 0.15 does not deliver
-    /// between a secured participant's own writer and reader), so liveness watches its event loop thread.
+    /// between a secured participant's own writer and reader), so liveness watches RustDDS's threads.
     pub secured_dds: bool,
-    /// statuses_without_loopback when the event loop thread was last looked for.
+    /// statuses_without_loopback when RustDDS's threads were last looked for.
     thread_checked_at: u64,
     /// Plans received and not yet released (inference_delay_ms), with their release time.
     delayed: std::collections::VecDeque<(f64, anyhow::Result<Outcome>)>,
@@ -274,7 +274,7 @@ impl<'a> ControlLoop<'a> {
     /// own status stops coming back.
     fn check_liveness(&mut self, s: &mut Shared) {
         if self.secured_dds {
-            return self.check_event_loop_thread(s);
+            return self.check_dds_threads(s);
         }
         let allowed = (self.cfg.dds_liveness_timeout_s * self.cfg.status_rate_hz).ceil() as u64;
         if self.cfg.dds_liveness_timeout_s > 0.0 && s.statuses_without_loopback > allowed.max(3) {
@@ -289,7 +289,7 @@ impl<'a> ControlLoop<'a> {
 
     /// RustDDS's event loop and discovery end their threads on EINTR (FACTS.md), so a missing one is the
     /// dead middleware; looked for once per published status, not per tick.
-    fn check_event_loop_thread(&mut self, s: &mut Shared) {
+    fn check_dds_threads(&mut self, s: &mut Shared) {
         if self.cfg.dds_liveness_timeout_s <= 0.0 || s.statuses_without_loopback == self.thread_checked_at {
             return;
         }
