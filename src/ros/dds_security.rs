@@ -9,7 +9,7 @@
 use super::ros_args::RosArgs;
 use crate::security::{enclave_dir, missing_enclave_files, ENCLAVE_FILES};
 use ros2_client::ContextOptions;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// How the node's participant is secured, decided before it exists.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,6 +53,14 @@ pub fn decide(ros_args: &RosArgs, var: impl Fn(&str) -> Option<String>) -> Resul
     let dir = enclave_dir(keystore.as_ref(), &enclave);
     let missing = missing_enclave_files(&dir);
     if missing.is_empty() {
+        if let Some(kind) = payload_protection(&dir) {
+            tracing::warn!(
+                "{}/governance.p7s protects each payload ({kind}, as `ros2 security` writes it): RustDDS 0.15 cannot decode such a sample \
+                 once it is fragmented, so camera frames over about 1 kB will not arrive. Use the governance of `playfusion security \
+                 create-keystore`, or set data_protection_kind to NONE (metadata_protection_kind ENCRYPT still encrypts the data)",
+                dir.display()
+            );
+        }
         return Ok(Security::Enclave { enclave, dir });
     }
     if enforce {
@@ -64,6 +72,14 @@ pub fn decide(ros_args: &RosArgs, var: impl Fn(&str) -> Option<String>) -> Resul
         missing.join(", ")
     );
     Ok(Security::Off)
+}
+
+/// The governance's payload protection when it is not NONE (README "Running securely": RustDDS 0.15
+/// loses fragmented samples whose payload is encrypted or signed).
+fn payload_protection(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("governance.p7s")).ok()?;
+    let kinds: Vec<&str> = text.split("<data_protection_kind>").skip(1).filter_map(|r| r.split('<').next()).map(str::trim).collect();
+    kinds.into_iter().find(|k| *k != "NONE").map(String::from)
 }
 
 /// The participant's options: the domain, and the enclave's files when secured.
@@ -112,6 +128,20 @@ mod tests {
         assert_eq!(decide_with(&enforce[..1], "").unwrap(), Security::Off);
         assert_eq!(decide_with(&[enforce[0], enforce[2]], "--ros-args -e /playfusion").unwrap(), Security::Off);
         assert!(matches!(decide_with(&[enforce[0], ("ROS_SECURITY_STRATEGY", "enforce")], ""), Err(SecurityError::BadStrategy(_))));
+    }
+
+    #[test]
+    fn a_governance_that_encrypts_payloads_is_noticed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let ks = crate::security::Keystore::create(tmp.path()).unwrap();
+        let dir = ks.create_enclave("/a", &crate::security::Grant::default()).unwrap();
+        assert_eq!(payload_protection(&dir), None, "this tool's governance");
+        let sros2_like = std::fs::read_to_string(tmp.path().join("enclaves/governance.p7s"))
+            .unwrap()
+            .replace("<data_protection_kind>NONE", "<data_protection_kind>ENCRYPT");
+        std::fs::remove_file(dir.join("governance.p7s")).unwrap();
+        std::fs::write(dir.join("governance.p7s"), sros2_like).unwrap();
+        assert_eq!(payload_protection(&dir).as_deref(), Some("ENCRYPT"));
     }
 
     #[test]
