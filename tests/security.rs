@@ -169,6 +169,18 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
     std::fs::write(&p7s, signed.replace("<topic>rt/playfusion/instruction</topic>", "<topic>rt/playfusion/instructiom</topic>")).unwrap();
     let text = refusal(&sd.keystore, "tampered");
     assert!(text.contains("DDS security refused enclave /playfusion"), "{text}");
+    // `playfusion security check` names the file, offline, and passes an untouched enclave.
+    let check =
+        |enclave: &str| std::process::Command::new(BIN).args(["security", "check"]).arg(&sd.keystore).arg(enclave).output().unwrap();
+    let out = check("/playfusion");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("permissions.p7s") && err.contains("does not verify"), "{err}");
+    let out = check("/operator");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("may publish: ")
+            && String::from_utf8_lossy(&out.stdout).contains("rt/playfusion/instruction")
+    );
     let missing = sd.path("empty");
     std::fs::create_dir_all(&missing).unwrap();
     let text = refusal(&missing, "missing");

@@ -1,13 +1,14 @@
 //! `playfusion security`: SROS2 keystores without a ROS install. `create-keystore DIR` makes the CA and
 //! the signed governance; `create-enclave DIR /NAME --role R` makes one participant's identity and its
-//! permissions, for the node's topics as `serve` resolves them from the same preset and `--ros-args`.
+//! permissions, for the node's topics as `serve` resolves them from the same preset and `--ros-args`;
+//! `check DIR /NAME` checks an enclave offline, as a participant will.
 
 use crate::ros::config::Robot;
 use crate::ros::enclave_grants::{self, Role};
 use crate::ros::parameters::node_config;
 use crate::ros::ros_args::RosArgs;
 use crate::ros::topics::NodeTopics;
-use crate::security::Keystore;
+use crate::security::{check_enclave, enclave_dir, Keystore};
 use std::path::PathBuf;
 
 #[derive(clap::Subcommand)]
@@ -21,6 +22,14 @@ pub enum Command {
     /// Make (or remake) an enclave: an identity certificate and key, and permissions for exactly the
     /// topics of its role, signed by the keystore's CA.
     CreateEnclave(EnclaveArgs),
+    /// Check an enclave as a participant will at start-up (certificate, key, signatures, subject, dates)
+    /// and print what it may publish and subscribe; exits non-zero naming each problem.
+    Check {
+        /// The keystore directory (ROS_SECURITY_KEYSTORE).
+        keystore: PathBuf,
+        /// The enclave, e.g. /playfusion.
+        enclave: String,
+    },
 }
 
 #[derive(clap::Args)]
@@ -65,6 +74,18 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             for (what, list) in [("publish", &grant.publish), ("subscribe", &grant.subscribe)] {
                 println!("  may {what}: {}", list.join(", "));
             }
+        }
+        Command::Check { keystore, enclave } => {
+            let dir = enclave_dir(&keystore, &enclave);
+            let report = check_enclave(&dir);
+            println!("enclave {enclave} ({}): {}, valid until {}", dir.display(), report.subject, report.not_after);
+            for (what, list) in [("publish", &report.publish), ("subscribe", &report.subscribe)] {
+                println!("  may {what}: {}", list.join(", "));
+            }
+            if !report.problems.is_empty() {
+                anyhow::bail!("enclave {enclave} would be refused:\n  - {}", report.problems.join("\n  - "));
+            }
+            println!("  ok: a participant accepts this enclave");
         }
     }
     Ok(())

@@ -129,7 +129,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let context = Context::with_options(dds_security::context_options(&security, domain_id)).map_err(|e| match &security {
         Security::Enclave { enclave, dir } => anyhow::anyhow!(
             "DDS security refused enclave {enclave} ({}): {e:?}. A file was changed after signing, or signed by another CA, \
-             or the certificate has expired: make the enclave again with `playfusion security create-enclave`",
+             or the certificate has expired (`playfusion security check KEYSTORE {enclave}` says which): make the enclave again with \
+             `playfusion security create-enclave`",
             dir.display()
         ),
         Security::Off => anyhow::anyhow!("creating the DDS participant on domain {domain_id}: {e:?}"),

@@ -7,11 +7,12 @@
 //! In: a directory, an enclave name and the topics it may publish and subscribe ([`Grant`]). Out: files.
 //! What a grant holds for the node and its peers is ROS knowledge and lives in `ros::enclave_grants`.
 
+mod enclave_check;
 mod identity;
 mod keystore;
 mod permissions;
 mod signed_document;
 
+pub use enclave_check::{check_enclave, EnclaveReport};
 pub use keystore::{enclave_dir, missing_enclave_files, Keystore, KeystoreError, ENCLAVE_FILES};
 pub use permissions::Grant;
-pub use signed_document::verify as verify_signed_document;
