@@ -3,7 +3,6 @@
 //! permissions, for the node's topics as `serve` resolves them from the same preset and `--ros-args`;
 //! `check DIR /NAME` checks an enclave offline, as a participant will.
 
-use crate::ros::config::Robot;
 use crate::ros::enclave_grants::{self, Role};
 use crate::ros::parameters::node_config;
 use crate::ros::ros_args::RosArgs;
@@ -63,10 +62,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         }
         Command::CreateEnclave(a) => {
             let ros_args = RosArgs::parse(&a.ros_args)?;
-            let robot = match &a.config {
-                Some(file) => node_config(std::slice::from_ref(file), &ros_args)?.robot,
-                None => node_config(&[], &ros_args).map_or(Robot::Fr3, |c| c.robot),
-            };
+            let files: Vec<PathBuf> = a.config.into_iter().collect();
+            let robot = node_config(&files, &ros_args)?.robot;
             let topics = NodeTopics::resolve(&ros_args, robot, &a.cameras);
             let grant = enclave_grants::grant(a.role, &topics);
             let dir = Keystore::open(&a.keystore)?.create_enclave(&a.enclave, &grant)?;
@@ -78,9 +75,11 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Check { keystore, enclave } => {
             let dir = enclave_dir(&keystore, &enclave);
             let report = check_enclave(&dir);
-            println!("enclave {enclave} ({}): {}, valid until {}", dir.display(), report.subject, report.not_after);
-            for (what, list) in [("publish", &report.publish), ("subscribe", &report.subscribe)] {
-                println!("  may {what}: {}", list.join(", "));
+            if !report.subject.is_empty() {
+                println!("enclave {enclave} ({}): {}, valid until {}", dir.display(), report.subject, report.not_after);
+                for (what, list) in [("publish", &report.publish), ("subscribe", &report.subscribe)] {
+                    println!("  may {what}: {}", list.join(", "));
+                }
             }
             if !report.problems.is_empty() {
                 anyhow::bail!("enclave {enclave} would be refused:\n  - {}", report.problems.join("\n  - "));
