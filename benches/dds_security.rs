@@ -12,7 +12,7 @@
 mod secure_peers;
 
 use playfusion::msgs::messages::Float64MultiArray;
-use playfusion::util::stats::median;
+use playfusion::util::stats::{median, percentile};
 use secure_peers::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -20,11 +20,6 @@ use std::time::{Duration, Instant};
 
 const ROUNDS: usize = 3;
 const MEASURE_S: f64 = 12.0;
-
-fn percentile(xs: &mut [f64], q: f64) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs.get(((xs.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN)
-}
 
 /// Times every command received while `on` holds (its own participant and thread, polling at 5 kHz).
 fn listener(
@@ -74,11 +69,11 @@ fn round(secured: bool, k: u16) -> Round {
     let arrivals = listen.join().unwrap();
     sigint(&node);
     let summary = finish(node, &log, &stats);
-    let mut intervals: Vec<f64> = arrivals.windows(2).map(|w| w[1] - w[0]).collect();
+    let intervals: Vec<f64> = arrivals.windows(2).map(|w| w[1] - w[0]).collect();
     let f = |k: &str| summary[k].as_f64().unwrap_or(f64::NAN);
     Round {
         node_p99_ms: f("interval_ms_p99"),
-        received_p99_ms: percentile(&mut intervals, 0.99),
+        received_p99_ms: percentile(&intervals, 0.99),
         received_hz: arrivals.len() as f64 / MEASURE_S,
         cpu_percent: 100.0 * f("cpu_seconds") / f("streaming_seconds"),
     }

@@ -4,7 +4,7 @@
 
 use crate::control::scheduler::Seam;
 use crate::util::memory::peak_rss_mib;
-use crate::util::stats::median;
+use crate::util::stats::{median, percentile};
 use std::time::Instant;
 
 const KEEP: usize = 200_000;
@@ -26,15 +26,6 @@ pub struct LoopStats {
     started: Option<Instant>,
     /// Per accepted chunk after the first: its seam (scheduler::Seam) and frozen steps.
     seams: Vec<(Seam, usize)>,
-}
-
-fn percentile(v: &[f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    s[((s.len() - 1) as f64 * p).round() as usize]
 }
 
 /// User + system CPU seconds of this process.

@@ -180,7 +180,8 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop, live: &live };
     let node_fqn = node.fully_qualified_name();
     let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
-    control.secured_dds = matches!(security, Security::Enclave { .. });
+    let secured = matches!(security, Security::Enclave { .. });
+    control.secured_dds = secured;
     let result = control.run(opts.run_for_s);
     slot.close();
     if let Some(path) = &opts.stats_json {
@@ -188,7 +189,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         let c = &shared.lock().expect("state lock").counters;
         summary["instructions_accepted"] = c.instructions_accepted.into();
         summary["rejected_instructions"] = c.rejected_instructions.into();
-        summary["dds_security"] = matches!(security, Security::Enclave { .. }).into();
+        summary["dds_security"] = secured.into();
         summary["dds_log_lines_suppressed"] = crate::util::log_limiter::suppressed().into();
         std::fs::write(path, serde_json::to_string_pretty(&summary)?)?;
     }

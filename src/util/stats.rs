@@ -21,3 +21,13 @@ pub fn time_ms(f: impl FnOnce()) -> f64 {
     f();
     t.elapsed().as_secs_f64() * 1e3
 }
+
+/// The `p` quantile (0-1) of `v`, nearest rank; NaN for none.
+pub fn percentile(v: &[f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * p).round() as usize]
+}
