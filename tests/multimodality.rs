@@ -85,19 +85,23 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
             _ => on_neither += 1,
         }
     }
-    // At most 2 of 32 samples may be outliers; the average of the modes would put all 32 on neither.
-    assert!(on_neither <= 2, "{on_neither} of 32 samples lie on neither mode (threshold {threshold:.4})");
+    // At most a quarter of the samples may lie between the modes (measured 0-4 of 32: a few draws are
+    // still between them after DDIM's 10 steps, and how many varies with the training's noise, which
+    // the harness's concurrent tests share through libtorch's one generator); the average of the
+    // modes, which the regressor below predicts, would put all 32 on neither.
+    assert!(on_neither <= 8, "{on_neither} of 32 samples lie on neither mode (threshold {threshold:.4})");
     assert!(near_a >= 5 && near_b >= 5, "both modes covered: {near_a} near A, {near_b} near B of 32");
 
     // Real-time chunking: with half the chunk frozen to one mode (and a short guided overlap), the
     // samples continue that mode instead of jumping to the other one. Unconditioned, the samples split
-    // about evenly between the modes (above); at least 24 of 32 on one mode would have probability
-    // below 0.4 % under that even split. Measured: 24-32 of 32, varying with the training's noise.
+    // about evenly between the modes (above); at least 22 of 32 on one mode would have probability
+    // below 2.6 % under that even split (below 1 % with the outliers counted against it). Measured:
+    // 24-32 of 32, varying with the training's noise.
     for (mode, name) in [(a, "A"), (b, "B")] {
         let kept =
             samples_continuing(&mut policy, &play, mode, &weights(config.horizon as usize, config.horizon as usize / 2, 2), threshold);
         eprintln!("inpainted with mode {name}'s first half: {kept} of 32 samples continue mode {name}");
-        assert!(kept >= 24, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
+        assert!(kept >= 22, "inpainting keeps mode {name}: only {kept} of 32 samples continue it");
     }
 
     let mut settings = BaselineSettings::default();
