@@ -20,12 +20,12 @@ fn main() {
     ]);
 }
 
-/// src/distributed/c10d_shim.cpp (and src/model/inference_mode.cpp) against the headers of the torch wheel whose libraries tch links
+/// src/distributed/c10d_shim.cpp (and src/model/inference_mode.cpp, src/model/serving_kernels.cpp) against the headers of the torch wheel whose libraries tch links
 /// (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d and Gloo themselves are in libtorch_cpu.
 /// The wheel ships c10d's headers but not Gloo's, which ProcessGroupGloo.hpp includes: those come from
 /// Debian's libgloo-dev (bootstrap.sh), used for declarations only (the code is the wheel's).
 fn c10d_shim(lib: &std::path::Path) {
-    let shims = ["src/distributed/c10d_shim.cpp", "src/model/inference_mode.cpp"];
+    let shims = ["src/distributed/c10d_shim.cpp", "src/model/inference_mode.cpp", "src/model/serving_kernels.cpp"];
     for shim in shims {
         println!("cargo:rerun-if-changed={shim}");
     }

@@ -1,5 +1,5 @@
-//! The optimised sampling pass (`fast_sampling`: every step's FiLM in one product per block,
-//! matrix-product convolutions, bare code lookup; model/unet.rs, model/conv1d.rs) gives the chunk the
+//! The optimised sampling pass (`fast_sampling`: every step's FiLM in one product per block, the
+//! time-major serving kernels, bare code lookup; model/unet.rs, model/serving_kernels.rs) gives the chunk the
 //! plain pass gives for the same noise: on the bundled kitchen policy and on the cpu preset, with DDIM
 //! and DDPM, with and without an inpainted prefix.
 //!
@@ -38,7 +38,7 @@ fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation
         let (plain, fast) = tch::no_grad(|| {
             let plain = policy.unet.forward(&x, &k, &g, false);
             let film = policy.unet.film(&k, &g);
-            (plain, policy.unet.denoise(&x, &film, false, true))
+            (plain, policy.unet.denoise_serving(&x, &film))
         });
         let codes = |o: &playfusion::model::unet::UnetOutput| o.codes.as_ref().map(|c| Vec::<i64>::try_from(c).unwrap());
         let (pc, fc) = (codes(&plain), codes(&fast));

@@ -331,7 +331,7 @@ impl PlayFusionPolicy {
             let clean = inpainting
                 .filter(|_| self.config.diffusion.prefix_conditioning > 0.0)
                 .map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
-            let film = self.fast_sampling.then(|| self.film_for_every_step(&steps, &cond.g));
+            let film = self.fast_sampling.then(|| self.film_for_every_step(&steps, &cond.g, b));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {
@@ -342,7 +342,7 @@ impl PlayFusionPolicy {
                     x = k * m + &x * (m.ones_like() - m);
                 }
                 let out = match &film {
-                    Some(f) => self.unet.denoise(&x, &f.iter().map(|t| t.narrow(0, i as i64 * b, b)).collect::<Vec<_>>(), false, true),
+                    Some(f) => self.unet.denoise_serving(&x, &f[i]),
                     None => self.unet.forward(&x, &Tensor::full([b], t as i64, (Kind::Int64, self.device())), &cond.g, false),
                 };
                 if i + 1 == steps.len() {
@@ -369,13 +369,13 @@ impl PlayFusionPolicy {
         })
     }
 
-    /// Every U-Net block's FiLM for every denoising step at once, step-major ([S * B, 2, c, 1]): g is
-    /// the same at every step, so this is one product per block per chunk instead of one per step.
-    fn film_for_every_step(&self, steps: &[usize], g: &Tensor) -> Vec<Tensor> {
-        let b = g.size()[0];
+    /// Every U-Net block's FiLM for every denoising step, per step ([B, 2, c, 1] per block), computed at
+    /// once: g is the same at every step, so this is one product per block per chunk instead of one per step.
+    fn film_for_every_step(&self, steps: &[usize], g: &Tensor, b: i64) -> Vec<Vec<Tensor>> {
         let k: Vec<i64> = steps.iter().flat_map(|&t| std::iter::repeat_n(t as i64, b as usize)).collect();
         let k = Tensor::from_slice(&k).to_device(self.device());
-        self.unet.film(&k, &g.repeat([steps.len() as i64, 1]))
+        let every = self.unet.film(&k, &g.repeat([steps.len() as i64, 1]));
+        (0..steps.len() as i64).map(|i| every.iter().map(|f| f.narrow(0, i * b, b)).collect()).collect()
     }
 
     /// The two vector quantisers by name ("unet", "language"), where enabled.

@@ -9,13 +9,18 @@
 //!
 //! Sampling runs the same network K times with the same g, so `film` computes every block's FiLM
 //! (scale, bias) for a whole batch of (diffusion step, g) pairs in one pass, and `denoise` takes one
-//! step's share. With `fast` (inference), short convolutions run as matrix products (conv1d.rs) and the
-//! bottleneck only looks up codes.
+//! step's share. `denoise_serving` (inference) is the same network in time-major layout [B, T, C] on
+//! the serving kernels (serving_kernels.rs): one call per convolution and one per GroupNorm -> Mish ->
+//! FiLM or + residual, and a bare code lookup at the bottleneck.
 
-use super::conv1d::Conv1d;
+use super::conv1d::{Conv1d, ConvTranspose1d};
+use super::serving_kernels;
 use super::vq::{Quantised, VectorQuantiser};
 use crate::model::config::ModelConfig;
 use tch::{nn, nn::Module, Kind, Tensor};
+
+/// GroupNorm's epsilon (tch's default, which the blocks are built with).
+const GROUP_NORM_EPS: f64 = 1e-5;
 
 struct Conv1dBlock {
     conv: Conv1d,
@@ -29,8 +34,16 @@ impl Conv1dBlock {
         Self { conv, norm }
     }
 
-    fn forward(&self, x: &Tensor, fast: bool) -> Tensor {
-        self.norm.forward(&self.conv.forward(x, fast)).mish()
+    fn forward(&self, x: &Tensor) -> Tensor {
+        self.norm.forward(&self.conv.forward(x)).mish()
+    }
+
+    /// x [B, T, C_in] -> [B, T, C_out], then FiLM [B, 2, C_out, 1] or + residual [B, T, C_out].
+    fn forward_time_major(&self, x: &Tensor, film: Option<&Tensor>, residual: Option<&Tensor>) -> Tensor {
+        let (gamma, beta) = (self.norm.ws.as_ref(), self.norm.bs.as_ref());
+        let (gamma, beta) = (gamma.expect("affine GroupNorm"), beta.expect("affine GroupNorm"));
+        let h = self.conv.forward_time_major(x);
+        serving_kernels::group_norm_mish(&h, gamma, beta, self.norm.num_groups, GROUP_NORM_EPS, film, residual)
     }
 }
 
@@ -60,27 +73,40 @@ impl ResidualBlock {
         self.film.forward(cond_mish).view([-1, 2, self.c_out, 1])
     }
 
-    fn forward(&self, x: &Tensor, film: &Tensor, fast: bool) -> Tensor {
-        let h = self.block1.forward(x, fast);
+    fn forward(&self, x: &Tensor, film: &Tensor) -> Tensor {
+        let h = self.block1.forward(x);
         let h = film.select(1, 1).addcmul(&h, &film.select(1, 0));
-        let h = self.block2.forward(&h, fast);
+        let h = self.block2.forward(&h);
         match &self.residual {
-            Some(conv) => h + conv.forward(x, fast),
+            Some(conv) => h + conv.forward(x),
             None => h + x,
         }
+    }
+
+    fn forward_time_major(&self, x: &Tensor, film: &Tensor) -> Tensor {
+        let h = self.block1.forward_time_major(x, Some(film), None);
+        let residual = self.residual.as_ref().map(|conv| conv.forward_time_major(x));
+        self.block2.forward_time_major(&h, None, Some(residual.as_ref().unwrap_or(x)))
     }
 }
 
 enum Resample {
     Down(Conv1d),
-    Up(nn::ConvTranspose1D),
+    Up(ConvTranspose1d),
 }
 
 impl Resample {
-    fn forward(&self, x: &Tensor, fast: bool) -> Tensor {
+    fn forward(&self, x: &Tensor) -> Tensor {
         match self {
-            Resample::Down(conv) => conv.forward(x, fast),
+            Resample::Down(conv) => conv.forward(x),
             Resample::Up(conv) => conv.forward(x),
+        }
+    }
+
+    fn forward_time_major(&self, x: &Tensor) -> Tensor {
+        match self {
+            Resample::Down(conv) => conv.forward_time_major(x),
+            Resample::Up(conv) => conv.forward_time_major(x),
         }
     }
 }
@@ -122,7 +148,7 @@ pub struct UnetOutput {
     pub eps: Tensor,
     /// The bottleneck's code indices [B * T'] (None when the U-Net VQ is disabled, an ablation).
     pub codes: Option<Tensor>,
-    /// Losses and statistics of the quantisation (None without the VQ, and in a `fast` pass).
+    /// Losses and statistics of the quantisation (None without the VQ, and in a serving pass).
     pub quantised: Option<Quantised>,
 }
 
@@ -169,13 +195,7 @@ impl ConditionalUnet1d {
             .enumerate()
             .map(|(i, &(c_in, c_out))| {
                 let lp = &p / "up" / i;
-                let conv = nn::conv_transpose1d(
-                    &lp / "upsample",
-                    c_in,
-                    c_in,
-                    4,
-                    nn::ConvTransposeConfig { stride: 2, padding: 1, ..Default::default() },
-                );
+                let conv = ConvTranspose1d::new(&lp / "upsample", c_in, c_in);
                 Level {
                     res1: ResidualBlock::new(&lp / "res" / 0, 2 * c_out, c_in, cond_dim, k, groups),
                     res2: ResidualBlock::new(&lp / "res" / 1, c_in, c_in, cond_dim, k, groups),
@@ -201,7 +221,7 @@ impl ConditionalUnet1d {
     /// Predicts the noise in `sample` [B, H, action_dim] at diffusion steps `k` [B] given g [B, G].
     pub fn forward(&mut self, sample: &Tensor, k: &Tensor, global_cond: &Tensor, train: bool) -> UnetOutput {
         let film = self.film(k, global_cond);
-        self.denoise(sample, &film, train, false)
+        self.denoise(sample, &film, train)
     }
 
     /// Every residual block's FiLM [N, 2, c, 1], in the order `denoise` visits them, for N pairs of
@@ -219,53 +239,86 @@ impl ConditionalUnet1d {
     }
 
     /// Predicts the noise in `sample` [B, H, action_dim] given each block's FiLM [B, 2, c, 1] (`film`).
-    /// `fast` (inference only): matrix-product convolutions and a bare code lookup.
-    pub fn denoise(&mut self, sample: &Tensor, film: &[Tensor], train: bool, fast: bool) -> UnetOutput {
+    pub fn denoise(&mut self, sample: &Tensor, film: &[Tensor], train: bool) -> UnetOutput {
         let mut film = film.iter();
         let mut next = || film.next().expect("one FiLM per residual block");
         let mut x = sample.transpose(1, 2);
         let mut skips = Vec::with_capacity(self.down.len());
         for level in &self.down {
-            x = level.res1.forward(&x, next(), fast);
-            x = level.res2.forward(&x, next(), fast);
+            x = level.res1.forward(&x, next());
+            x = level.res2.forward(&x, next());
             skips.push(x.shallow_clone());
             if let Some(down) = &level.resample {
-                x = down.forward(&x, fast);
+                x = down.forward(&x);
             }
         }
         for block in &self.mid {
-            x = block.forward(&x, next(), fast);
+            x = block.forward(&x, next());
         }
-        let (mut x, codes, quantised) = self.bottleneck(x, train, fast);
+        let (x, codes, quantised) = self.bottleneck(x.transpose(1, 2), true, train);
+        let mut x = x.transpose(1, 2);
         for level in &self.up {
             let skip = skips.pop().expect("one skip per down level");
             x = Tensor::cat(&[x, skip], 1);
-            x = level.res1.forward(&x, next(), fast);
-            x = level.res2.forward(&x, next(), fast);
+            x = level.res1.forward(&x, next());
+            x = level.res2.forward(&x, next());
             if let Some(up) = &level.resample {
-                x = up.forward(&x, fast);
+                x = up.forward(&x);
             }
         }
-        let eps = self.final_conv.forward(&self.final_block.forward(&x, fast), fast).transpose(1, 2);
+        let eps = self.final_conv.forward(&self.final_block.forward(&x)).transpose(1, 2);
         UnetOutput { eps, codes, quantised }
     }
 
-    /// The discrete bottleneck: each temporal position's first `quantised_channels` channels -> nearest code.
-    fn bottleneck(&mut self, x: Tensor, train: bool, fast: bool) -> (Tensor, Option<Tensor>, Option<Quantised>) {
+    /// `denoise` for sampling (no autograd, no quantisation losses), in time-major layout [B, T, C]
+    /// throughout, on the serving kernels.
+    pub fn denoise_serving(&mut self, sample: &Tensor, film: &[Tensor]) -> UnetOutput {
+        let mut film = film.iter();
+        let mut next = || film.next().expect("one FiLM per residual block");
+        let mut x = sample.shallow_clone();
+        let mut skips = Vec::with_capacity(self.down.len());
+        for level in &self.down {
+            x = level.res1.forward_time_major(&x, next());
+            x = level.res2.forward_time_major(&x, next());
+            skips.push(x.shallow_clone());
+            if let Some(down) = &level.resample {
+                x = down.forward_time_major(&x);
+            }
+        }
+        for block in &self.mid {
+            x = block.forward_time_major(&x, next());
+        }
+        let (mut x, codes, _) = self.bottleneck(x, false, false);
+        for level in &self.up {
+            let skip = skips.pop().expect("one skip per down level");
+            x = Tensor::cat(&[x, skip], 2);
+            x = level.res1.forward_time_major(&x, next());
+            x = level.res2.forward_time_major(&x, next());
+            if let Some(up) = &level.resample {
+                x = up.forward_time_major(&x);
+            }
+        }
+        let eps = self.final_conv.forward_time_major(&self.final_block.forward_time_major(&x, None, None));
+        UnetOutput { eps, codes, quantised: None }
+    }
+
+    /// The discrete bottleneck on the time-major latent x [B, T, C]: each position's first
+    /// `quantised_channels` channels -> nearest code. With `losses`, the training quantiser (losses and
+    /// statistics, codebook updates when `train`); without, a bare code lookup.
+    fn bottleneck(&mut self, x: Tensor, losses: bool, train: bool) -> (Tensor, Option<Tensor>, Option<Quantised>) {
         let Some(vq) = self.vq.as_mut() else { return (x, None, None) };
-        let (b, c, t) = x.size3().expect("bottleneck latent is [B, C, T]");
+        let (b, t, c) = x.size3().expect("bottleneck latent is [B, T, C]");
         let q = self.quantised_channels;
-        let head = x.narrow(1, 0, q);
-        let z = head.permute([0, 2, 1]).reshape([b * t, q]);
-        let (z_q, codes, quantised) = if fast {
-            let (z_q, codes) = vq.lookup(&z);
-            (z_q, codes, None)
-        } else {
+        let z = x.narrow(2, 0, q).reshape([b * t, q]);
+        let (z_q, codes, quantised) = if losses {
             let quantised = vq.forward(&z, train);
             (quantised.z_q.shallow_clone(), quantised.indices.shallow_clone(), Some(quantised))
+        } else {
+            let (z_q, codes) = vq.lookup(&z);
+            (z_q, codes, None)
         };
-        let head_q = z_q.view([b, t, q]).permute([0, 2, 1]);
-        let x = if q == c { head_q } else { Tensor::cat(&[head_q, x.narrow(1, q, c - q)], 1) };
+        let head = z_q.view([b, t, q]);
+        let x = if q == c { head } else { Tensor::cat(&[head, x.narrow(2, q, c - q)], 2) };
         (x, Some(codes), quantised)
     }
 }

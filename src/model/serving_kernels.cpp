@@ -1,0 +1,176 @@
+// The U-Net's serving pass in time-major layout [B, T, C] (serving_kernels.rs): one call per
+// convolution and one per GroupNorm -> Mish (-> FiLM) (-> + residual), where libtorch's operators take
+// 4-8 calls each (pad, unfold, permute, copy, product, norm, activation, scale). At batch 1 a chunk is
+// 4-16 positions, so the U-Net's time is per-operator overhead, not arithmetic; these loops are short and
+// the products go to libtorch's sgemm. Inputs must be float32 CPU tensors; strided ones are made contiguous.
+// Errors become a message for Rust (pf_serving_last_error), never an exception across the boundary.
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <cmath>
+#include <cstring>
+#include <string>
+
+namespace {
+thread_local std::string last_error;
+
+template <typename F>
+at::Tensor* guarded(F&& body) {
+  try {
+    return new at::Tensor(body());
+  } catch (const std::exception& e) {
+    last_error = e.what();
+    return nullptr;
+  }
+}
+
+// A float32 CPU tensor's contiguous form (the same tensor when it already is).
+at::Tensor dense(const at::Tensor* t, const char* what) {
+  TORCH_CHECK(t->scalar_type() == at::kFloat && t->device().is_cpu(), what, " must be a float32 CPU tensor, got ",
+              t->toString());
+  return t->contiguous();
+}
+}  // namespace
+
+extern "C" const char* pf_serving_last_error() { return last_error.c_str(); }
+
+// x [B, T, C_in] -> [B, T_out, C_out]: im2col rows of k taps x C_in channels (tap-major, zero outside
+// [0, T)), times `weight` [k * C_in, C_out], plus `bias` [C_out] (may be null).
+extern "C" at::Tensor* pf_conv1d_time_major(const at::Tensor* input, const at::Tensor* weight,
+                                            const at::Tensor* bias, int64_t kernel, int64_t stride, int64_t padding) {
+  return guarded([&] {
+    const at::Tensor xd = dense(input, "conv1d input"), *x = &xd;
+    const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
+    const int64_t t_out = (t + 2 * padding - kernel) / stride + 1;
+    TORCH_CHECK(weight->size(0) == kernel * c, "conv1d: weight has ", weight->size(0), " rows for ", kernel, " taps x ",
+                c, " channels");
+    at::Tensor rows;
+    if (kernel == 1 && stride == 1 && padding == 0) {
+      rows = x->view({b * t, c});
+    } else {
+      rows = at::empty({b * t_out, kernel * c}, x->options());
+      const float* src = x->data_ptr<float>();
+      float* dst = rows.data_ptr<float>();
+      at::parallel_for(0, b * t_out, 64, [&](int64_t begin, int64_t end) {
+        for (int64_t r = begin; r < end; ++r) {
+          const int64_t n = r / t_out, o = r % t_out;
+          for (int64_t j = 0; j < kernel; ++j) {
+            const int64_t i = o * stride + j - padding;
+            float* out = dst + (r * kernel + j) * c;
+            if (i < 0 || i >= t) {
+              std::memset(out, 0, sizeof(float) * c);
+            } else {
+              std::memcpy(out, src + (n * t + i) * c, sizeof(float) * c);
+            }
+          }
+        }
+      });
+    }
+    at::Tensor out = bias ? at::addmm(*bias, rows, *weight) : at::mm(rows, *weight);
+    return out.view({b, t_out, weight->size(1)});
+  });
+}
+
+// Transposed convolution, x [B, T, C_in] -> [B, T_out, C_out] with T_out = (T - 1) stride - 2 padding +
+// k: the product x times `weight` [C_in, k * C_out] gives each input position's k contributions, which
+// are added at output positions i stride - padding + j, on top of `bias` [C_out] (may be null).
+extern "C" at::Tensor* pf_conv_transpose1d_time_major(const at::Tensor* input, const at::Tensor* weight,
+                                                      const at::Tensor* bias, int64_t kernel, int64_t stride,
+                                                      int64_t padding) {
+  return guarded([&] {
+    const at::Tensor xd = dense(input, "conv_transpose1d input"), *x = &xd;
+    const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
+    TORCH_CHECK(weight->size(0) == c, "conv_transpose1d: weight has ", weight->size(0), " rows for ", c, " channels");
+    const int64_t c_out = weight->size(1) / kernel;
+    const int64_t t_out = (t - 1) * stride - 2 * padding + kernel;
+    at::Tensor parts = at::mm(x->view({b * t, c}), *weight);  // [B T, k C_out]
+    at::Tensor out = at::empty({b, t_out, c_out}, x->options());
+    const float* p = parts.data_ptr<float>();
+    const float* bs = bias ? bias->data_ptr<float>() : nullptr;
+    float* dst = out.data_ptr<float>();
+    at::parallel_for(0, b * t_out, 64, [&](int64_t begin, int64_t end) {
+      for (int64_t r = begin; r < end; ++r) {
+        const int64_t n = r / t_out, o = r % t_out;
+        float* y = dst + r * c_out;
+        for (int64_t co = 0; co < c_out; ++co) y[co] = bs ? bs[co] : 0.0f;
+        for (int64_t j = 0; j < kernel; ++j) {
+          const int64_t num = o + padding - j;  // o = i stride - padding + j
+          if (num < 0 || num % stride != 0 || num / stride >= t) continue;
+          const float* from = p + ((n * t + num / stride) * kernel + j) * c_out;
+          for (int64_t co = 0; co < c_out; ++co) y[co] += from[co];
+        }
+      }
+    });
+    return out;
+  });
+}
+
+// y = Mish(GroupNorm(x)) for x [B, T, C] (groups of C / groups channels over all T, affine `gamma`,
+// `beta` [C]); then, when given, FiLM y * film[b, 0, c] + film[b, 1, c] (`film` [B, 2, C]), then
+// + `residual` [B, T, C]. The statistics are summed in double.
+extern "C" at::Tensor* pf_group_norm_mish_time_major(const at::Tensor* input, const at::Tensor* gamma,
+                                                     const at::Tensor* beta, int64_t groups, double eps,
+                                                     const at::Tensor* film_in, const at::Tensor* residual_in) {
+  return guarded([&] {
+    const at::Tensor xd = dense(input, "group norm input"), *x = &xd;
+    const at::Tensor film_d = film_in ? dense(film_in, "FiLM") : at::Tensor();
+    const at::Tensor res_d = residual_in ? dense(residual_in, "residual") : at::Tensor();
+    const at::Tensor* film = film_in ? &film_d : nullptr;
+    const at::Tensor* residual = residual_in ? &res_d : nullptr;
+    TORCH_CHECK(!film || film->numel() == x->size(0) * 2 * x->size(2), "FiLM has ", film ? film->numel() : 0,
+                " values for ", x->size(0), " x 2 x ", x->size(2));
+    TORCH_CHECK(!residual || residual->sizes() == x->sizes(), "residual ", residual ? residual->sizes() : x->sizes(),
+                " differs from the input ", x->sizes());
+    const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
+    TORCH_CHECK(c % groups == 0, "group norm: ", c, " channels in ", groups, " groups");
+    const int64_t width = c / groups;
+    at::Tensor out = at::empty_like(*x);
+    const float* src = x->data_ptr<float>();
+    const float* g = gamma->data_ptr<float>();
+    const float* be = beta->data_ptr<float>();
+    const float* f = film ? film->data_ptr<float>() : nullptr;
+    const float* res = residual ? residual->data_ptr<float>() : nullptr;
+    float* dst = out.data_ptr<float>();
+    at::parallel_for(0, b * groups, 16, [&](int64_t begin, int64_t end) {
+      for (int64_t q = begin; q < end; ++q) {
+        const int64_t n = q / groups, c0 = (q % groups) * width;
+        double sum = 0.0, squares = 0.0;
+        for (int64_t i = 0; i < t; ++i) {
+          const float* row = src + (n * t + i) * c + c0;
+          for (int64_t k = 0; k < width; ++k) {
+            sum += row[k];
+            squares += static_cast<double>(row[k]) * row[k];
+          }
+        }
+        const double count = static_cast<double>(t * width);
+        const double mean = sum / count;
+        const double var = std::max(squares / count - mean * mean, 0.0);
+        const float rstd = static_cast<float>(1.0 / std::sqrt(var + eps));
+        const float m = static_cast<float>(mean);
+        for (int64_t i = 0; i < t; ++i) {
+          const int64_t at_row = (n * t + i) * c + c0;
+          for (int64_t k = 0; k < width; ++k) {
+            dst[at_row + k] = (src[at_row + k] - m) * rstd * g[c0 + k] + be[c0 + k];
+          }
+        }
+      }
+    });
+    at::mish_(out);  // libtorch's vectorised Mish, in place: one call for the whole tensor
+    if (film || res) {
+      at::parallel_for(0, b * t, 64, [&](int64_t begin, int64_t end) {
+        for (int64_t r = begin; r < end; ++r) {
+          const int64_t n = r / t;
+          float* y = dst + r * c;
+          if (f) {
+            const float *scale = f + (n * 2) * c, *shift = f + (n * 2 + 1) * c;
+            for (int64_t ch = 0; ch < c; ++ch) y[ch] = y[ch] * scale[ch] + shift[ch];
+          }
+          if (res) {
+            const float* add = res + r * c;
+            for (int64_t ch = 0; ch < c; ++ch) y[ch] += add[ch];
+          }
+        }
+      });
+    }
+    return out;
+  });
+}

@@ -1,0 +1,148 @@
+//! The U-Net's serving operators in time-major layout [B, T, C] (serving_kernels.cpp): a convolution,
+//! a transposed convolution and GroupNorm -> Mish (-> FiLM) (-> + residual), each one call into
+//! libtorch. Sampling at batch 1 convolves 4-16 positions, where the time is per-operator overhead:
+//! the channel-first path takes 4-8 operators per convolution (pad, unfold, permute, copy, product) and
+//! 3-5 per normalisation (norm, activation, scale, shift, sum). In time-major layout an im2col row is
+//! k copies of C contiguous channels, and the sample [B, H, A] needs no transposes at either end.
+//! Inference only: nothing here records autograd.
+
+use tch::Tensor;
+
+extern "C" {
+    fn pf_serving_last_error() -> *const std::ffi::c_char;
+    fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
+    fn pf_conv_transpose1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
+    fn pf_group_norm_mish_time_major(
+        x: *const Cv,
+        gamma: *const Cv,
+        beta: *const Cv,
+        groups: i64,
+        eps: f64,
+        film: *const Cv,
+        residual: *const Cv,
+    ) -> *mut Cv;
+}
+
+/// An `at::Tensor` as tch passes it (tch's `C_tensor`).
+type Cv = std::ffi::c_void;
+
+fn ptr(t: &Tensor) -> *const Cv {
+    t.as_ptr().cast()
+}
+
+fn opt(t: Option<&Tensor>) -> *const Cv {
+    t.map_or(std::ptr::null(), ptr)
+}
+
+/// The kernel's result, or a panic with libtorch's message, as tch's own operators do: the shapes
+/// come from the network's structure, so a failure here is a bug, not bad input.
+fn take(result: *mut Cv, what: &str) -> Tensor {
+    if result.is_null() {
+        // SAFETY: the kernels set a NUL-terminated thread-local message before returning null.
+        let message = unsafe { std::ffi::CStr::from_ptr(pf_serving_last_error()) }.to_string_lossy().into_owned();
+        panic!("{what} (serving_kernels.cpp): {message}");
+    }
+    // SAFETY: a non-null result is a heap `at::Tensor` the kernel made for us; tch takes ownership.
+    unsafe { Tensor::from_ptr(result.cast()) }
+}
+
+/// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` as [k * C_in, C_out] (tap-major:
+/// `conv_weight_rows`) and `bias` [C_out].
+pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64) -> Tensor {
+    // SAFETY: the pointers are live tch tensors for the duration of the call; the kernel copies nothing out.
+    take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding) }, "conv1d")
+}
+
+/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes.
+pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
+    let (c_out, c_in, k) = weight.size3().expect("a Conv1d weight is [C_out, C_in, k]");
+    weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous()
+}
+
+/// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
+/// as [C_in, k * C_out] (`conv_transpose_weight_rows`) and `bias` [C_out].
+pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64) -> Tensor {
+    // SAFETY: as in `conv1d`.
+    take(unsafe { pf_conv_transpose1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding) }, "conv_transpose1d")
+}
+
+/// A ConvTranspose1d weight [C_in, C_out, k] as the [C_in, k * C_out] matrix `conv_transpose1d` takes.
+pub fn conv_transpose_weight_rows(weight: &Tensor) -> Tensor {
+    let (c_in, c_out, k) = weight.size3().expect("a ConvTranspose1d weight is [C_in, C_out, k]");
+    weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous()
+}
+
+/// Mish(GroupNorm(x)) for x [B, T, C] with `groups` groups and affine `gamma`, `beta` [C]; then, when
+/// given, FiLM with `film` [B, 2, C, 1] (scale, bias); then + `residual` [B, T, C].
+pub fn group_norm_mish(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    groups: i64,
+    eps: f64,
+    film: Option<&Tensor>,
+    residual: Option<&Tensor>,
+) -> Tensor {
+    // SAFETY: as in `conv1d`.
+    take(unsafe { pf_group_norm_mish_time_major(ptr(x), ptr(gamma), ptr(beta), groups, eps, opt(film), opt(residual)) }, "group_norm_mish")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    fn randn(shape: &[i64]) -> Tensor {
+        Tensor::randn(shape, (Kind::Float, Device::Cpu))
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        assert_eq!(a.size(), b.size());
+        (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn the_convolution_equals_libtorchs() {
+        for &(b, c_in, c_out, k, stride, pad, t) in
+            &[(1, 8, 64, 5, 1, 2, 4), (1, 256, 256, 5, 1, 2, 4), (2, 64, 64, 3, 2, 1, 16), (3, 512, 128, 1, 1, 0, 4), (1, 7, 5, 3, 2, 1, 9)]
+        {
+            let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
+            let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
+            let ours = conv1d(&x.transpose(1, 2), &conv_weight_rows(&w), Some(&bias), k, stride, pad).transpose(1, 2);
+            let err = max_diff(&plain, &ours);
+            assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
+        }
+    }
+
+    #[test]
+    fn the_transposed_convolution_equals_libtorchs() {
+        for &(b, c_in, c_out, k, stride, pad, t) in &[(1, 64, 64, 4, 2, 1, 4), (2, 128, 32, 4, 2, 1, 8), (1, 5, 3, 3, 1, 0, 6)] {
+            let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_in, c_out, k]), randn(&[c_out]));
+            let plain = x.conv_transpose1d(&w, Some(&bias), [stride], [pad], [0], 1, [1]);
+            let ours = conv_transpose1d(&x.transpose(1, 2), &conv_transpose_weight_rows(&w), Some(&bias), k, stride, pad).transpose(1, 2);
+            let err = max_diff(&plain, &ours);
+            assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
+        }
+    }
+
+    #[test]
+    fn the_norm_equals_libtorchs_with_film_and_residual() {
+        let (b, c, t, groups) = (2, 64, 8, 8);
+        let (x, gamma, beta, film, residual) = (randn(&[b, c, t]), randn(&[c]), randn(&[c]), randn(&[b, 2, c, 1]), randn(&[b, c, t]));
+        let normed = x.group_norm(groups, Some(&gamma), Some(&beta), 1e-5, false).mish();
+        let plain = film.select(1, 1).addcmul(&normed, &film.select(1, 0)) + &residual;
+        let tm = |t: &Tensor| t.transpose(1, 2);
+        let ours = group_norm_mish(&tm(&x), &gamma, &beta, groups, 1e-5, Some(&film), Some(&tm(&residual)));
+        let err = max_diff(&plain, &tm(&ours));
+        assert!(err < 1e-5, "max difference {err}");
+        let bare = group_norm_mish(&tm(&x), &gamma, &beta, groups, 1e-5, None, None);
+        assert!(max_diff(&normed, &tm(&bare)) < 1e-5);
+    }
+
+    #[test]
+    #[should_panic(expected = "must be a float32 CPU tensor")]
+    fn a_double_input_is_refused_with_libtorchs_message() {
+        let x = randn(&[1, 4, 8]).to_kind(Kind::Double);
+        let _ = group_norm_mish(&x, &randn(&[8]), &randn(&[8]), 2, 1e-5, None, None);
+    }
+}
