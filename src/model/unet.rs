@@ -19,7 +19,7 @@ use super::vq::{Quantised, VectorQuantiser};
 use crate::model::config::ModelConfig;
 use tch::{nn, nn::Module, Kind, Tensor};
 
-/// GroupNorm's epsilon (tch's default, which the blocks are built with).
+/// GroupNorm's epsilon, in both the training blocks and the serving kernel.
 const GROUP_NORM_EPS: f64 = 1e-5;
 
 struct Conv1dBlock {
@@ -30,7 +30,7 @@ struct Conv1dBlock {
 impl Conv1dBlock {
     fn new(p: nn::Path, c_in: i64, c_out: i64, k: i64, groups: i64) -> Self {
         let conv = Conv1d::new(&p / "conv", c_in, c_out, k, 1, k / 2);
-        let norm = nn::group_norm(&p / "norm", groups, c_out, Default::default());
+        let norm = nn::group_norm(&p / "norm", groups, c_out, nn::GroupNormConfig { eps: GROUP_NORM_EPS, ..Default::default() });
         Self { conv, norm }
     }
 
