@@ -26,7 +26,8 @@ fn sample(policy: &mut PlayFusionPolicy, fast: bool, obs: &Observation, sampler:
 
 /// One U-Net evaluation, plain and optimised, on the same random input at several diffusion steps.
 /// Float32 sums in another order move the bottleneck latent by ~1e-6, which can flip a code that sits
-/// on a tie between two nearly equal codes; such an evaluation is compared code for code instead.
+/// on a tie between two nearly equal codes; such an evaluation is compared code for code instead (CI
+/// saw one of the bundled policy's 4 codes flip in one run; 15 local runs had none).
 fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation, what: &str) {
     let c = policy.config.clone();
     let b = obs.batch_size();
@@ -49,7 +50,10 @@ fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation
         } else {
             let (pc, fc) = (pc.unwrap(), fc.unwrap());
             let flipped = pc.iter().zip(&fc).filter(|(p, f)| p != f).count();
-            assert!(flipped * 8 <= pc.len(), "{what}, batch {b}, step {t}: {flipped} of {} codes differ", pc.len());
+            // One tie in a few codes (the bundled policy's bottleneck has 4 positions at batch 1), or an
+            // eighth of many: a wrong pass moves every code and every evaluation, not one in four.
+            let allowed = (pc.len() / 8).max(1);
+            assert!(flipped <= allowed, "{what}, batch {b}, step {t}: {flipped} of {} codes differ", pc.len());
         }
     }
     assert!(compared >= 3, "{what}, batch {b}: only {compared} of 4 evaluations had the same codes");
