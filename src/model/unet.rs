@@ -22,6 +22,31 @@ use tch::{nn, nn::Module, Kind, Tensor};
 /// GroupNorm's epsilon, in both the training blocks and the serving kernel.
 const GROUP_NORM_EPS: f64 = 1e-5;
 
+/// How a pass lays out the U-Net's activations: libtorch's channel-first [B, C, T] (training, the plain
+/// pass), or time-major [B, T, C] on the serving kernels (sampling).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    ChannelFirst,
+    TimeMajor,
+}
+
+impl Layout {
+    fn channel_dim(self) -> i64 {
+        match self {
+            Layout::ChannelFirst => 1,
+            Layout::TimeMajor => 2,
+        }
+    }
+
+    /// x between time-major and this layout, either way (a transpose is its own inverse).
+    fn between_time_major(self, x: Tensor) -> Tensor {
+        match self {
+            Layout::ChannelFirst => x.transpose(1, 2),
+            Layout::TimeMajor => x,
+        }
+    }
+}
+
 struct Conv1dBlock {
     conv: Conv1d,
     norm: nn::GroupNorm,
@@ -73,7 +98,14 @@ impl ResidualBlock {
         self.film.forward(cond_mish).view([-1, 2, self.c_out, 1])
     }
 
-    fn forward(&self, x: &Tensor, film: &Tensor) -> Tensor {
+    fn forward(&self, x: &Tensor, film: &Tensor, layout: Layout) -> Tensor {
+        match layout {
+            Layout::ChannelFirst => self.forward_channel_first(x, film),
+            Layout::TimeMajor => self.forward_time_major(x, film),
+        }
+    }
+
+    fn forward_channel_first(&self, x: &Tensor, film: &Tensor) -> Tensor {
         let h = self.block1.forward(x);
         let h = film.select(1, 1).addcmul(&h, &film.select(1, 0));
         let h = self.block2.forward(&h);
@@ -96,17 +128,12 @@ enum Resample {
 }
 
 impl Resample {
-    fn forward(&self, x: &Tensor) -> Tensor {
-        match self {
-            Resample::Down(conv) => conv.forward(x),
-            Resample::Up(conv) => conv.forward(x),
-        }
-    }
-
-    fn forward_time_major(&self, x: &Tensor) -> Tensor {
-        match self {
-            Resample::Down(conv) => conv.forward_time_major(x),
-            Resample::Up(conv) => conv.forward_time_major(x),
+    fn forward(&self, x: &Tensor, layout: Layout) -> Tensor {
+        match (self, layout) {
+            (Resample::Down(conv), Layout::ChannelFirst) => conv.forward(x),
+            (Resample::Down(conv), Layout::TimeMajor) => conv.forward_time_major(x),
+            (Resample::Up(conv), Layout::ChannelFirst) => conv.forward(x),
+            (Resample::Up(conv), Layout::TimeMajor) => conv.forward_time_major(x),
         }
     }
 }
@@ -238,68 +265,57 @@ impl ConditionalUnet1d {
         pairs(&self.down).chain(self.mid.iter()).chain(pairs(&self.up))
     }
 
-    /// Predicts the noise in `sample` [B, H, action_dim] given each block's FiLM [B, 2, c, 1] (`film`).
+    /// Predicts the noise in `sample` [B, H, action_dim] given each block's FiLM [B, 2, c, 1] (`film`),
+    /// on libtorch's operators (training, and the plain sampling pass).
     pub fn denoise(&mut self, sample: &Tensor, film: &[Tensor], train: bool) -> UnetOutput {
-        let mut film = film.iter();
-        let mut next = || film.next().expect("one FiLM per residual block");
-        let mut x = sample.transpose(1, 2);
-        let mut skips = Vec::with_capacity(self.down.len());
-        for level in &self.down {
-            x = level.res1.forward(&x, next());
-            x = level.res2.forward(&x, next());
-            skips.push(x.shallow_clone());
-            if let Some(down) = &level.resample {
-                x = down.forward(&x);
-            }
-        }
-        for block in &self.mid {
-            x = block.forward(&x, next());
-        }
-        let (x, codes, quantised) = self.bottleneck(x.transpose(1, 2), true, train);
-        let mut x = x.transpose(1, 2);
-        for level in &self.up {
-            let skip = skips.pop().expect("one skip per down level");
-            x = Tensor::cat(&[x, skip], 1);
-            x = level.res1.forward(&x, next());
-            x = level.res2.forward(&x, next());
-            if let Some(up) = &level.resample {
-                x = up.forward(&x);
-            }
-        }
-        let eps = self.final_conv.forward(&self.final_block.forward(&x)).transpose(1, 2);
-        UnetOutput { eps, codes, quantised }
+        self.walk(sample, film, Layout::ChannelFirst, train)
     }
 
     /// `denoise` for sampling (no autograd, no quantisation losses), in time-major layout [B, T, C]
     /// throughout, on the serving kernels.
     pub fn denoise_serving(&mut self, sample: &Tensor, film: &[Tensor]) -> UnetOutput {
+        self.walk(sample, film, Layout::TimeMajor, false)
+    }
+
+    /// The U-Net once, down, bottleneck, up, in `layout`.
+    fn walk(&mut self, sample: &Tensor, film: &[Tensor], layout: Layout, train: bool) -> UnetOutput {
         let mut film = film.iter();
         let mut next = || film.next().expect("one FiLM per residual block");
-        let mut x = sample.shallow_clone();
+        // The sample [B, H, A] is time-major; the bottleneck works time-major in both layouts.
+        let mut x = layout.between_time_major(sample.shallow_clone());
         let mut skips = Vec::with_capacity(self.down.len());
         for level in &self.down {
-            x = level.res1.forward_time_major(&x, next());
-            x = level.res2.forward_time_major(&x, next());
+            x = level.res1.forward(&x, next(), layout);
+            x = level.res2.forward(&x, next(), layout);
             skips.push(x.shallow_clone());
             if let Some(down) = &level.resample {
-                x = down.forward_time_major(&x);
+                x = down.forward(&x, layout);
             }
         }
         for block in &self.mid {
-            x = block.forward_time_major(&x, next());
+            x = block.forward(&x, next(), layout);
         }
-        let (mut x, codes, _) = self.bottleneck(x, false, false);
+        // The channel-first pass returns the quantiser's losses and statistics; the serving pass only codes.
+        let (x, codes, quantised) = self.bottleneck(layout.between_time_major(x), layout == Layout::ChannelFirst, train);
+        let mut x = layout.between_time_major(x);
         for level in &self.up {
             let skip = skips.pop().expect("one skip per down level");
-            x = Tensor::cat(&[x, skip], 2);
-            x = level.res1.forward_time_major(&x, next());
-            x = level.res2.forward_time_major(&x, next());
+            x = Tensor::cat(&[x, skip], layout.channel_dim());
+            x = level.res1.forward(&x, next(), layout);
+            x = level.res2.forward(&x, next(), layout);
             if let Some(up) = &level.resample {
-                x = up.forward_time_major(&x);
+                x = up.forward(&x, layout);
             }
         }
-        let eps = self.final_conv.forward_time_major(&self.final_block.forward_time_major(&x, None, None));
-        UnetOutput { eps, codes, quantised: None }
+        let eps = layout.between_time_major(self.final_conv_forward(&x, layout));
+        UnetOutput { eps, codes, quantised }
+    }
+
+    fn final_conv_forward(&self, x: &Tensor, layout: Layout) -> Tensor {
+        match layout {
+            Layout::ChannelFirst => self.final_conv.forward(&self.final_block.forward(x)),
+            Layout::TimeMajor => self.final_conv.forward_time_major(&self.final_block.forward_time_major(x, None, None)),
+        }
     }
 
     /// The discrete bottleneck on the time-major latent x [B, T, C]: each position's first
