@@ -4,6 +4,10 @@
 // 4-16 positions, so the U-Net's time is per-operator overhead, not arithmetic; these loops are short and
 // the products go to libtorch's sgemm. Inputs must be float32 CPU tensors; strided ones are made contiguous.
 // Errors become a message for Rust (pf_serving_last_error), never an exception across the boundary.
+// at::parallel_for runs its whole range inline on the calling thread here: this unit is compiled
+// without OpenMP, libtorch's parallel backend. That is kept so: on the 2-vCPU development machine a
+// second thread streaming half the weights gained nothing (README "The floor is the weights'
+// bandwidth"), so the loops are serial and only libtorch's own operators may use more threads.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <cmath>
