@@ -63,6 +63,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    playfusion::util::memory::keep_freed_memory();
     use tracing_subscriber::layer::{Layer as _, SubscriberExt as _};
     use tracing_subscriber::util::SubscriberInitExt as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

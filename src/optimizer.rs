@@ -1,7 +1,8 @@
 //! The optimiser every trainer here uses: AdamW (Loshchilov and Hutter; betas 0.95 / 0.999, weight decay
 //! 1e-6, as diffusion_policy), a linear warm-up then cosine decay of the learning rate, and global-norm
 //! gradient clipping. Written over tch rather than taken from `tch::nn::AdamW` so its moments can be
-//! saved and restored: `playfusion train --resume` continues bit for bit.
+//! saved and restored: `playfusion train --resume` continues bit for bit. The update is one fused
+//! libtorch kernel over every variable (fused_adamw.cpp), not ~12 operators per variable.
 
 use std::collections::BTreeMap;
 use tch::{nn, Kind, Tensor};
@@ -26,6 +27,29 @@ impl Default for OptimizerSettings {
 }
 
 const EPS: f64 = 1e-8;
+
+/// An `at::Tensor` as tch passes it (tch's `C_tensor`).
+type Cv = std::ffi::c_void;
+
+extern "C" {
+    fn pf_fused_adamw_last_error() -> *const std::ffi::c_char;
+    #[allow(clippy::too_many_arguments)]
+    fn pf_fused_adamw(
+        params: *const *const Cv,
+        grads: *const *const Cv,
+        m: *const *const Cv,
+        v: *const *const Cv,
+        n: i64,
+        step: i64,
+        lr: f64,
+        beta1: f64,
+        beta2: f64,
+        weight_decay: f64,
+        eps: f64,
+        max_norm: f64,
+        norm: *mut f64,
+    ) -> i32;
+}
 
 /// One trainable variable and its first and second moments.
 struct Slot {
@@ -91,36 +115,45 @@ impl Optimizer {
         sync(&defined)?;
         let lr = self.learning_rate_at(self.step);
         self.step += 1;
-        let (b1, b2, wd) = (self.settings.beta1, self.settings.beta2, self.settings.weight_decay);
-        let (c1, c2) = (1.0 - b1.powi(self.step as i32), 1.0 - b2.powi(self.step as i32));
-        tch::no_grad(|| {
-            let grads: Vec<Tensor> = self.slots.iter().map(|s| s.param.grad()).collect();
-            let clip = self.clip_coefficient(&grads);
-            for (s, g) in self.slots.iter_mut().zip(grads) {
-                if !g.defined() {
-                    continue;
-                }
-                let g = if clip < 1.0 { g * clip } else { g };
-                let _ = s.param.g_mul_scalar_(1.0 - lr * wd);
-                let _ = s.m.lerp_(&g, 1.0 - b1);
-                let _ = s.v.g_mul_scalar_(b2).addcmul_(&(&g * (1.0 - b2)), &g);
-                let denom = (&s.v / c2).sqrt() + EPS;
-                let _ = s.param.addcdiv_(&(&s.m * (-lr / c1)), &denom);
+        let (mut params, mut grads, mut m, mut v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for s in &self.slots {
+            let g = s.param.grad();
+            if g.defined() {
+                params.push(s.param.as_ptr().cast::<Cv>());
+                m.push(s.m.as_ptr().cast::<Cv>());
+                v.push(s.v.as_ptr().cast::<Cv>());
+                grads.push(g);
             }
-        });
+        }
+        let grad_ptrs: Vec<*const Cv> = grads.iter().map(|g| g.as_ptr().cast()).collect();
+        let s = &self.settings;
+        let mut norm = 0.0;
+        // SAFETY: every pointer is a live tch tensor (`self.slots` and `grads` outlive the call), the four
+        // arrays hold `params.len()` entries each, and `norm` is a valid out-parameter.
+        let status = unsafe {
+            pf_fused_adamw(
+                params.as_ptr(),
+                grad_ptrs.as_ptr(),
+                m.as_ptr(),
+                v.as_ptr(),
+                params.len() as i64,
+                self.step,
+                lr,
+                s.beta1,
+                s.beta2,
+                s.weight_decay,
+                EPS,
+                s.grad_clip_norm,
+                &mut norm,
+            )
+        };
+        if status != 0 {
+            // SAFETY: the kernel set a NUL-terminated thread-local message before returning -1.
+            let message = unsafe { std::ffi::CStr::from_ptr(pf_fused_adamw_last_error()) }.to_string_lossy();
+            // The variables and moments are the optimiser's own float tensors, so this is a bug.
+            panic!("AdamW update (fused_adamw.cpp): {message}");
+        }
         Ok(lr)
-    }
-
-    fn clip_coefficient(&self, grads: &[Tensor]) -> f64 {
-        if self.settings.grad_clip_norm <= 0.0 {
-            return 1.0;
-        }
-        let norms: Vec<Tensor> = grads.iter().filter(|g| g.defined()).map(|g| g.norm()).collect();
-        if norms.is_empty() {
-            return 1.0;
-        }
-        let total = Tensor::stack(&norms, 0).norm().double_value(&[]);
-        (self.settings.grad_clip_norm / (total + 1e-6)).min(1.0)
     }
 
     /// The moments by variable name (`<name>.m`, `<name>.v`) and the step count, for a training state file.
@@ -181,6 +214,46 @@ mod tests {
             p -= 0.1 * (m / (1.0 - 0.95f64.powi(t))) / ((v / (1.0 - 0.999f64.powi(t))).sqrt() + EPS);
         }
         assert!((w.double_value(&[0]) - p).abs() < 1e-6, "{} vs {p}", w.double_value(&[0]));
+    }
+
+    /// The fused update against AdamW written per variable with tensor operators (what this optimiser
+    /// ran before), with the gradient clipped and one variable left without a gradient.
+    #[test]
+    fn the_fused_update_equals_adamw_per_variable_with_clipping() {
+        tch::manual_seed(1);
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let a = vs.root().var("a", &[3, 5], nn::Init::Randn { mean: 0.0, stdev: 1.0 });
+        let b = vs.root().var("b", &[7], nn::Init::Randn { mean: 0.0, stdev: 1.0 });
+        let idle = vs.root().var("idle", &[2], nn::Init::Const(0.5));
+        let s = OptimizerSettings { learning_rate: 0.01, warmup_steps: 0, grad_clip_norm: 0.5, weight_decay: 0.1, ..Default::default() };
+        let mut o = Optimizer::new(&vs, &s, 1_000_000).unwrap();
+        let (mut pa, mut pb) = (a.detach().copy(), b.detach().copy());
+        let (mut moments, mut clipped) = ([(pa.zeros_like(), pa.zeros_like()), (pb.zeros_like(), pb.zeros_like())], 0);
+        for t in 1..=3 {
+            let loss = |a: &Tensor, b: &Tensor| (a * a * 3.0).sum(Kind::Float) + b.sin().sum(Kind::Float) * 2.0;
+            o.step(&loss(&a, &b));
+            let (ga, gb) = (pa.detach().set_requires_grad(true), pb.detach().set_requires_grad(true));
+            loss(&ga, &gb).backward();
+            let grads = [ga.grad(), gb.grad()];
+            let total = grads.iter().map(|g| g.norm().double_value(&[]).powi(2)).sum::<f64>().sqrt();
+            let clip = (0.5 / (total + 1e-6)).min(1.0);
+            clipped += (clip < 1.0) as i32;
+            let lr = o.learning_rate_at(t - 1);
+            let (c1, c2) = (1.0 - 0.95f64.powi(t as i32), 1.0 - 0.999f64.powi(t as i32));
+            for (p, (g, (m, v))) in [&mut pa, &mut pb].into_iter().zip(grads.iter().zip(moments.iter_mut())) {
+                let g = g * clip;
+                *p = &*p * (1.0 - lr * 0.1);
+                *m = &*m * 0.95 + &g * 0.05;
+                *v = &*v * 0.999 + &g * &g * 0.001;
+                *p = &*p - (&*m / c1) / ((&*v / c2).sqrt() + EPS) * lr;
+            }
+        }
+        assert!(clipped == 3, "the test must exercise clipping ({clipped} of 3 updates clipped)");
+        for (name, ours, reference) in [("a", &a, &pa), ("b", &b, &pb)] {
+            let err = (ours - reference).abs().max().double_value(&[]);
+            assert!(err < 1e-6, "variable {name}: fused update differs by {err:.2e}");
+        }
+        assert_eq!(idle.double_value(&[0]), 0.5, "a variable without a gradient must not move");
     }
 
     #[test]

@@ -19,7 +19,7 @@ use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
 fn sample(policy: &mut PlayFusionPolicy, fast: bool, obs: &Observation, sampler: SamplerKind, prefix: Option<&Inpainting>) -> Chunk {
-    policy.fast_sampling = fast;
+    policy.set_fast_sampling(fast);
     let steps = policy.config.diffusion.inference_steps;
     policy.sample_inpainted(obs, sampler, steps, Some(11), prefix).expect("observation matches the policy")
 }

@@ -71,10 +71,15 @@ pub struct BenchReport {
     pub ddpm_chunk_ms_median: f64,
     pub ddim_steps: usize,
     pub ddim_chunk_ms_median: f64,
-    /// The condition g alone (vision, language goal, state), once per chunk.
+    /// The condition g alone (vision, language goal, state), once per chunk, with the serving vision
+    /// pass (prepacked convolutions), timed alternately with libtorch's (`condition_plain_ms_median`).
     pub condition_ms_median: f64,
-    /// DDIM through the plain U-Net pass (`fast_sampling` off), timed alternately with the optimised
-    /// pass (`ddim_fast_interleaved_ms_median`) so both see the same machine load.
+    pub condition_plain_ms_median: f64,
+    /// plain / prepacked vision, medians of the interleaved runs.
+    pub prepacked_vision_speedup: f64,
+    /// DDIM through the plain passes (`set_fast_sampling(false)`: libtorch's U-Net and vision
+    /// operators), timed alternately with the optimised passes (`ddim_fast_interleaved_ms_median`) so
+    /// both see the same machine load.
     pub ddim_plain_pass_ms_median: f64,
     pub ddim_fast_interleaved_ms_median: f64,
     /// plain pass / optimised pass, medians of the interleaved runs.
@@ -131,7 +136,7 @@ fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iter
     let (mut plain, mut fast) = (Vec::new(), Vec::new());
     for i in 0..=iters {
         for (fast_sampling, out) in [(false, &mut plain), (true, &mut fast)] {
-            policy.fast_sampling = fast_sampling;
+            policy.set_fast_sampling(fast_sampling);
             let ms = time_ms(|| {
                 policy.sample(obs, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
             });
@@ -141,6 +146,24 @@ fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iter
         }
     }
     (median(&plain), median(&fast))
+}
+
+/// Medians of the condition g with libtorch's and with the prepacked vision pass, alternating.
+fn interleaved_condition(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let (mut plain, mut prepacked) = (Vec::new(), Vec::new());
+    for i in 0..=iters {
+        for (on, out) in [(false, &mut plain), (true, &mut prepacked)] {
+            policy.conditioning.prepacked_vision = on;
+            let ms = time_ms(|| {
+                tch::no_grad(|| policy.conditioning.forward(obs, false));
+            });
+            if i > 0 {
+                out.push(ms);
+            }
+        }
+    }
+    policy.conditioning.prepacked_vision = true;
+    (median(&plain), median(&prepacked))
 }
 
 /// Medians of DDIM under no_grad (what training-time code uses) and under c10::InferenceMode (what the
@@ -216,9 +239,7 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     let ddim = sample(SamplerKind::Ddim);
     let ddpm = sample(SamplerKind::Ddpm);
     let (plain, inpainted) = interleaved_inpainting(&mut policy, &obs, sample_iters, device);
-    let condition = median_ms(sample_iters, |_| {
-        tch::no_grad(|| policy.conditioning.forward(&obs, false));
-    });
+    let (condition_plain, condition) = interleaved_condition(&mut policy, &obs, sample_iters);
     let (plain_pass, fast_pass) = interleaved_plain_pass(&mut policy, &obs, sample_iters);
     let (no_grad_pass, inference_mode_pass) = interleaved_inference_mode(&mut policy, &obs, sample_iters);
     let batch4 = median_ms(sample_iters, |i| {
@@ -239,6 +260,8 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         ddim_steps: d.inference_steps,
         ddim_chunk_ms_median: ddim,
         condition_ms_median: condition,
+        condition_plain_ms_median: condition_plain,
+        prepacked_vision_speedup: condition_plain / condition,
         ddim_plain_pass_ms_median: plain_pass,
         ddim_fast_interleaved_ms_median: fast_pass,
         fast_sampling_speedup: plain_pass / fast_pass,

@@ -39,6 +39,10 @@ pub struct Conditioning {
     /// One per camera when serving (`cache_frames`): frames already encoded are not encoded again.
     pub frame_caches: Option<Vec<FrameCache>>,
     pub state_normalizer: LimitsNormalizer,
+    /// Outside training, encode images with the prepacked convolutions (vision.rs
+    /// `forward_prepacked`, without autograd: every such caller runs under `no_grad`). False runs
+    /// libtorch's, the reference the golden test holds them to.
+    pub prepacked_vision: bool,
     dim: i64,
 }
 
@@ -59,6 +63,7 @@ impl Conditioning {
             vision,
             frame_caches: None,
             state_normalizer: LimitsNormalizer::identity(config.state_dim as usize),
+            prepacked_vision: true,
             dim,
         }
     }
@@ -77,11 +82,13 @@ impl Conditioning {
         let b = obs.batch_size();
         let goal = self.language.forward(&obs.instruction, train);
         let mut parts = vec![goal.goal];
+        let prepacked = self.prepacked_vision && !train;
         for (i, (encoder, images)) in self.vision.iter().zip(&obs.images).enumerate() {
             let flat = images.flatten(0, 1);
+            let encode = |x: &Tensor| if prepacked { encoder.forward_prepacked(x) } else { encoder.forward(x) };
             let features = match self.frame_caches.as_mut().filter(|_| !train) {
-                Some(caches) => caches[i].features(&flat, encoder.weights_version(), |x| encoder.forward(x)),
-                None => encoder.forward(&flat),
+                Some(caches) => caches[i].features(&flat, encoder.weights_version(), encode),
+                None => encode(&flat),
             };
             parts.push(features.view([b, -1]));
         }

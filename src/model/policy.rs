@@ -97,10 +97,8 @@ pub struct PlayFusionPolicy {
     /// The distinct instructions of the training annotations (saved in the checkpoint, so a user can
     /// see how far a new command is from anything the robot learned).
     pub training_instructions: Vec<String>,
-    /// Sample with the optimised U-Net pass (all K steps' FiLM in one product, matrix-product
-    /// convolutions, bare code lookup). False runs the plain pass, the reference the golden test holds
-    /// the optimised one to.
-    pub fast_sampling: bool,
+    /// Sample with the optimised passes (`set_fast_sampling`).
+    fast_sampling: bool,
     /// In data-parallel training, which rows of the global batch this process's batch is: the training
     /// noise, timesteps and prefix masks are drawn for the whole global batch and this slice kept, so
     /// N ranks on B/N windows each draw what one process on B would (train/data_parallel.rs).
@@ -142,6 +140,18 @@ impl PlayFusionPolicy {
             fast_sampling: true,
             batch_shard: None,
         }
+    }
+
+    /// Sample with the optimised passes: the U-Net on the serving kernels (all K steps' FiLM in one
+    /// product, time-major convolutions, bare code lookup) and the vision encoder on prepacked
+    /// convolutions. False runs the plain passes, the reference the golden test holds them to.
+    pub fn set_fast_sampling(&mut self, on: bool) {
+        self.fast_sampling = on;
+        self.conditioning.prepacked_vision = on;
+    }
+
+    pub fn fast_sampling(&self) -> bool {
+        self.fast_sampling
     }
 
     /// Fits the action and state normalisers on training data ([..., action_dim], [..., state_dim]).

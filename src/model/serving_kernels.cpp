@@ -3,7 +3,7 @@
 // 4-8 calls each (pad, unfold, permute, copy, product, norm, activation, scale). At batch 1 a chunk is
 // 4-16 positions, so the U-Net's time is per-operator overhead, not arithmetic; these loops are short and
 // the products go to libtorch's sgemm. Inputs must be float32 CPU tensors; strided ones are made contiguous.
-// Errors become a message for Rust (pf_serving_last_error), never an exception across the boundary.
+// Errors become a message for Rust (tensor_ffi.h), never an exception across the boundary.
 // at::parallel_for runs its whole range inline on the calling thread here: this unit is compiled
 // without OpenMP, libtorch's parallel backend. That is kept so: on the 2-vCPU development machine a
 // second thread streaming half the weights gained nothing (README "The floor is the weights'
@@ -14,18 +14,10 @@
 #include <cstring>
 #include <string>
 
-namespace {
-thread_local std::string last_error;
+#include "tensor_ffi.h"
 
-template <typename F>
-at::Tensor* guarded(F&& body) {
-  try {
-    return new at::Tensor(body());
-  } catch (const std::exception& e) {
-    last_error = e.what();
-    return nullptr;
-  }
-}
+namespace {
+using pf::guarded;
 
 // A float32 CPU tensor's contiguous form (the same tensor when it already is).
 at::Tensor dense(const at::Tensor* t, const char* what) {
@@ -34,8 +26,6 @@ at::Tensor dense(const at::Tensor* t, const char* what) {
   return t->contiguous();
 }
 }  // namespace
-
-extern "C" const char* pf_serving_last_error() { return last_error.c_str(); }
 
 // x [B, T, C_in] -> [B, T_out, C_out]: im2col rows of k taps x C_in channels (tap-major, zero outside
 // [0, T)), times `weight` [k * C_in, C_out], plus `bias` [C_out] (may be null).

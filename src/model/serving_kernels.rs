@@ -6,10 +6,10 @@
 //! k copies of C contiguous channels, and the sample [B, H, A] needs no transposes at either end.
 //! Inference only: nothing here records autograd.
 
+use super::tensor_ffi::{opt, ptr, Cv};
 use tch::Tensor;
 
 extern "C" {
-    fn pf_serving_last_error() -> *const std::ffi::c_char;
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
     fn pf_group_norm_mish_time_major(
@@ -23,27 +23,8 @@ extern "C" {
     ) -> *mut Cv;
 }
 
-/// An `at::Tensor` as tch passes it (tch's `C_tensor`).
-type Cv = std::ffi::c_void;
-
-fn ptr(t: &Tensor) -> *const Cv {
-    t.as_ptr().cast()
-}
-
-fn opt(t: Option<&Tensor>) -> *const Cv {
-    t.map_or(std::ptr::null(), ptr)
-}
-
-/// The kernel's result, or a panic with libtorch's message, as tch's own operators do: the shapes
-/// come from the network's structure, so a failure here is a bug, not bad input.
 fn take(result: *mut Cv, what: &str) -> Tensor {
-    if result.is_null() {
-        // SAFETY: the kernels set a NUL-terminated thread-local message before returning null.
-        let message = unsafe { std::ffi::CStr::from_ptr(pf_serving_last_error()) }.to_string_lossy().into_owned();
-        panic!("{what} (serving_kernels.cpp): {message}");
-    }
-    // SAFETY: a non-null result is a heap `at::Tensor` the kernel made for us; tch takes ownership.
-    unsafe { Tensor::from_ptr(result.cast()) }
+    super::tensor_ffi::take(result, what, "serving_kernels.cpp")
 }
 
 /// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` as [k * C_in, C_out] (tap-major:

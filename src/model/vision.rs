@@ -2,13 +2,31 @@
 //! section 4.4), one encoder per camera, applied to each of the T_o frames. BatchNorm is replaced by
 //! GroupNorm as in diffusion_policy, so training and serving statistics are the same. Images enter as
 //! [N, 3, H, W] floats in [0, 1] and are mapped to [-1, 1] here, once, for training and serving alike.
+//! Serving (`forward_prepacked`) runs the same network channels-last on prepacked weights
+//! (prepacked_conv2d.rs); training and the plain pass use libtorch's conv2d.
 
 use crate::model::config::{VisionBackbone, VisionConfig};
+use crate::model::prepacked_conv2d::{channels_last, Conv2d};
 use tch::{nn, nn::Module, Tensor};
 
-fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> nn::Conv2D {
-    let cfg = nn::ConvConfig { stride, padding: k / 2, bias: false, ..Default::default() };
-    nn::conv2d(p, c_in, c_out, k, cfg)
+fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> Conv2d {
+    Conv2d::new(p, c_in, c_out, k, stride, false)
+}
+
+/// libtorch's convolution, or the prepacked one on channels-last activations.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    Plain,
+    Prepacked,
+}
+
+impl Pass {
+    fn conv(self, conv: &Conv2d, x: &Tensor) -> Tensor {
+        match self {
+            Pass::Plain => conv.forward(x),
+            Pass::Prepacked => conv.forward_prepacked(x),
+        }
+    }
 }
 
 fn norm(p: nn::Path, groups: i64, c: i64) -> nn::GroupNorm {
@@ -17,11 +35,11 @@ fn norm(p: nn::Path, groups: i64, c: i64) -> nn::GroupNorm {
 
 /// ResNet basic block: two 3x3 convs with GroupNorm, projection shortcut when the shape changes.
 struct BasicBlock {
-    conv1: nn::Conv2D,
+    conv1: Conv2d,
     norm1: nn::GroupNorm,
-    conv2: nn::Conv2D,
+    conv2: Conv2d,
     norm2: nn::GroupNorm,
-    shortcut: Option<(nn::Conv2D, nn::GroupNorm)>,
+    shortcut: Option<(Conv2d, nn::GroupNorm)>,
 }
 
 impl BasicBlock {
@@ -37,20 +55,20 @@ impl BasicBlock {
         }
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
-        let h = self.norm1.forward(&self.conv1.forward(x)).relu();
-        let h = self.norm2.forward(&self.conv2.forward(&h));
+    fn forward(&self, x: &Tensor, pass: Pass) -> Tensor {
+        let h = self.norm1.forward(&pass.conv(&self.conv1, x)).relu_();
+        let h = self.norm2.forward(&pass.conv(&self.conv2, &h));
         let s = match &self.shortcut {
-            Some((c, n)) => n.forward(&c.forward(x)),
+            Some((c, n)) => n.forward(&pass.conv(c, x)),
             None => x.shallow_clone(),
         };
-        (h + s).relu()
+        (h + s).relu_()
     }
 }
 
 /// One camera's encoder: image -> feature vector of `feature_dim`.
 pub struct VisionEncoder {
-    stem: (nn::Conv2D, nn::GroupNorm),
+    stem: (Conv2d, nn::GroupNorm),
     stem_pool: bool,
     blocks: Vec<BasicBlock>,
     head: nn::Linear,
@@ -82,18 +100,18 @@ impl VisionEncoder {
     /// Identifies the current weights: the sum of every parameter's version counter and address, which
     /// moves with any in-place update (optimiser step, checkpoint load) or replacement.
     pub fn weights_version(&self) -> i64 {
-        let mut tensors: Vec<&Tensor> = vec![&self.stem.0.ws, &self.head.ws];
+        let mut tensors: Vec<&Tensor> = vec![&self.stem.0.layer.ws, &self.head.ws];
         fn norm(n: &nn::GroupNorm) -> Vec<&Tensor> {
             n.ws.iter().chain(n.bs.iter()).collect()
         }
         tensors.extend(norm(&self.stem.1));
         tensors.extend(self.head.bs.iter());
         for b in &self.blocks {
-            tensors.extend([&b.conv1.ws, &b.conv2.ws]);
+            tensors.extend([&b.conv1.layer.ws, &b.conv2.layer.ws]);
             tensors.extend(norm(&b.norm1));
             tensors.extend(norm(&b.norm2));
             if let Some((c, n)) = &b.shortcut {
-                tensors.push(&c.ws);
+                tensors.push(&c.layer.ws);
                 tensors.extend(norm(n));
             }
         }
@@ -102,15 +120,48 @@ impl VisionEncoder {
 
     /// Images [N, 3, H, W] in [0, 1] -> features [N, feature_dim].
     pub fn forward(&self, images: &Tensor) -> Tensor {
-        let x = images * 2.0 - 1.0;
-        let mut x = self.stem.1.forward(&self.stem.0.forward(&x)).relu();
+        self.walk(images * 2.0 - 1.0, Pass::Plain)
+    }
+
+    /// `forward` for serving, without autograd: channels-last on prepacked weights, 1.6-1.7x faster
+    /// for the ResNet-18 at 96x96 (README "What the serving kernels bought").
+    pub fn forward_prepacked(&self, images: &Tensor) -> Tensor {
+        self.walk(channels_last(&(images * 2.0 - 1.0)), Pass::Prepacked)
+    }
+
+    fn walk(&self, x: Tensor, pass: Pass) -> Tensor {
+        let mut x = self.stem.1.forward(&pass.conv(&self.stem.0, &x)).relu_();
         if self.stem_pool {
             x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
         }
         for block in &self.blocks {
-            x = block.forward(&x);
+            x = block.forward(&x, pass);
         }
         let pooled = x.adaptive_avg_pool2d([1, 1]).flatten(1, -1);
         self.head.forward(&pooled)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn the_prepacked_pass_equals_the_plain_one() {
+        tch::manual_seed(5);
+        for backbone in [VisionBackbone::Resnet18, VisionBackbone::Small] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let config = VisionConfig { backbone, base_channels: 16, feature_dim: 32, group_norm_groups: 8 };
+            let encoder = VisionEncoder::new(vs.root(), &config);
+            for n in [2, 1, 3] {
+                let images = Tensor::rand([n, 3, 96, 96], (Kind::Float, Device::Cpu));
+                let (plain, prepacked) = tch::no_grad(|| (encoder.forward(&images), encoder.forward_prepacked(&images)));
+                assert_eq!(plain.size(), prepacked.size());
+                let err = (&plain - &prepacked).abs().max().double_value(&[]);
+                let scale = plain.abs().max().double_value(&[]);
+                assert!(err < 1e-4 * scale.max(1.0), "{backbone:?}, {n} images: features differ by {err:.2e} (scale {scale:.2})");
+            }
+        }
     }
 }

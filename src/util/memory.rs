@@ -10,3 +10,27 @@ pub fn peak_rss_mib() -> f64 {
         .and_then(|kb| kb.parse::<f64>().ok())
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
+
+/// Keeps freed heap memory in the process instead of handing it back to the kernel (glibc malloc).
+/// libtorch frees and allocates the same multi-megabyte activations every training step and every
+/// chunk; by default glibc serves allocations above a threshold with fresh `mmap`s and trims the heap's
+/// top, so each step pays page faults and the kernel's zeroing of every page again (about 16 % of a
+/// cpu-preset training step in perf: page faults, page clearing, memcg accounting, malloc). With the
+/// mmap threshold at its maximum (32 MiB) and trimming off, the pages stay mapped; peak memory is
+/// unchanged, and memory freed after the peak is reused rather than returned. The
+/// `MALLOC_MMAP_THRESHOLD_` / `MALLOC_TRIM_THRESHOLD_` environment variables still override it.
+pub fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        let set = |name: &str| std::env::var_os(name).is_some();
+        // SAFETY: mallopt only changes glibc's allocation parameters; called once, before threads start.
+        unsafe {
+            if !set("MALLOC_MMAP_THRESHOLD_") {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+            }
+            if !set("MALLOC_TRIM_THRESHOLD_") {
+                libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            }
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! The vision encoder's serving convolutions (prepacked_conv2d.cpp): channels-last activations and
+//! weights reordered once into oneDNN's blocked layout. libtorch's eager conv2d reorders every weight on
+//! every call and computes in NCHW; this pass is 1.6-1.7x faster for the ResNet-18 at 96x96.
+//! The packed copy is a [`DerivedWeight`], so it follows every optimiser step and checkpoint load.
+//! Inference only: nothing here records autograd.
+
+use super::derived_weight::DerivedWeight;
+use super::tensor_ffi::{ptr, Cv};
+use tch::{nn, Tensor};
+
+extern "C" {
+    fn pf_channels_last(x: *const Cv) -> *mut Cv;
+    fn pf_conv2d_prepack(weight: *const Cv, stride: i64, padding: i64, input_size: *const i64) -> *mut Cv;
+    fn pf_conv2d_prepacked(x: *const Cv, packed: *const Cv, bias: *const Cv, stride: i64, padding: i64) -> *mut Cv;
+}
+
+fn take(result: *mut Cv, what: &str) -> Tensor {
+    super::tensor_ffi::take(result, what, "prepacked_conv2d.cpp")
+}
+
+/// `x` [N, C, H, W] in channels-last memory order (the same values; strides [HWC, 1, WC, C]).
+pub fn channels_last(x: &Tensor) -> Tensor {
+    // SAFETY: `x` is a live tch tensor for the duration of the call.
+    take(unsafe { pf_channels_last(ptr(x)) }, "channels_last")
+}
+
+/// A bias-free or biased 2-D convolution with square stride and padding, as a tch layer (trained and
+/// run by libtorch) plus its serving form.
+pub struct Conv2d {
+    pub layer: nn::Conv2D,
+    stride: i64,
+    padding: i64,
+    packed: DerivedWeight,
+}
+
+impl Conv2d {
+    pub fn new(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64, bias: bool) -> Self {
+        let padding = k / 2;
+        let cfg = nn::ConvConfig { stride, padding, bias, ..Default::default() };
+        Self { layer: nn::conv2d(p, c_in, c_out, k, cfg), stride, padding, packed: DerivedWeight::default() }
+    }
+
+    /// libtorch's conv2d (training, and the reference for `forward_prepacked`).
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        nn::Module::forward(&self.layer, x)
+    }
+
+    /// The same convolution on channels-last `x`, output channels-last. The weight is packed for the
+    /// first input size seen; other sizes are correct, and oneDNN reorders for them if it must.
+    pub fn forward_prepacked(&self, x: &Tensor) -> Tensor {
+        let size = x.size();
+        let packed = self.packed.get(&self.layer.ws, |w| {
+            // SAFETY: `w` is live and `size` holds the 4 input dimensions the kernel reads.
+            take(unsafe { pf_conv2d_prepack(ptr(w), self.stride, self.padding, size.as_ptr()) }, "conv2d prepack")
+        });
+        let bias = super::tensor_ffi::opt(self.layer.bs.as_ref());
+        // SAFETY: the pointers are live tch tensors (or null for no bias) for the duration of the call.
+        take(unsafe { pf_conv2d_prepacked(ptr(x), ptr(&packed), bias, self.stride, self.padding) }, "conv2d")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        assert_eq!(a.size(), b.size());
+        (a - b).abs().max().double_value(&[])
+    }
+
+    #[test]
+    fn the_prepacked_convolution_equals_libtorchs() {
+        tch::manual_seed(3);
+        for &(n, c_in, c_out, k, stride, hw, bias) in &[
+            (2, 3, 64, 7, 2, 96, false),
+            (1, 64, 128, 3, 2, 24, false),
+            (3, 32, 32, 3, 1, 12, true),
+            (2, 64, 128, 1, 2, 24, false),
+            (1, 5, 7, 3, 1, 9, true),
+        ] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let conv = Conv2d::new(vs.root(), c_in, c_out, k, stride, bias);
+            let x = Tensor::rand([n, c_in, hw, hw], (Kind::Float, Device::Cpu));
+            let plain = tch::no_grad(|| conv.forward(&x));
+            let ours = tch::no_grad(|| conv.forward_prepacked(&channels_last(&x)));
+            let err = max_diff(&plain, &ours);
+            assert!(err < 1e-4, "N{n} {c_in}->{c_out} k{k} s{stride} {hw}x{hw}: max difference {err}");
+            // Another batch size than the one packed for still computes the same convolution.
+            let x = Tensor::rand([n + 1, c_in, hw, hw], (Kind::Float, Device::Cpu));
+            let err = max_diff(&tch::no_grad(|| conv.forward(&x)), &tch::no_grad(|| conv.forward_prepacked(&channels_last(&x))));
+            assert!(err < 1e-4, "N{} after packing for N{n}: max difference {err}", n + 1);
+        }
+    }
+
+    #[test]
+    fn the_packed_weight_follows_an_in_place_update() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let conv = Conv2d::new(vs.root(), 8, 16, 3, 1, false);
+        let x = channels_last(&Tensor::rand([1, 8, 10, 10], (Kind::Float, Device::Cpu)));
+        let before = tch::no_grad(|| conv.forward_prepacked(&x));
+        tch::no_grad(|| {
+            let _ = conv.layer.ws.shallow_clone().g_mul_scalar_(2.0);
+        });
+        let after = tch::no_grad(|| conv.forward_prepacked(&x));
+        assert!(max_diff(&(&before * 2.0), &after) < 1e-4, "the packed weight was not derived again after the update");
+    }
+
+    #[test]
+    fn a_double_input_is_refused_with_the_reason() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let conv = Conv2d::new(vs.root(), 3, 4, 3, 1, false);
+        let x = Tensor::rand([1, 3, 8, 8], (Kind::Double, Device::Cpu));
+        let err = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| tch::no_grad(|| conv.forward_prepacked(&x))))
+            .expect_err("a double input must be refused");
+        let message = err.downcast_ref::<String>().cloned().unwrap_or_default();
+        assert!(message.contains("must be a dense float32 CPU tensor"), "{message}");
+    }
+}
