@@ -13,7 +13,9 @@ cargo fmt --check
 cargo clippy --release --locked --all-targets -- -D warnings
 ruff check .
 ruff format --check .
-cargo test --release --locked
+# The test binaries train policies (learns.rs, multimodality.rs): give them the allocator settings the
+# playfusion binary sets for itself (src/util/memory.rs, keep_freed_memory), 1.1x faster training.
+MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=2147483647 cargo test --release --locked
 # A hung test fails after 25 min (pytest-timeout) and the whole suite stops at 55 min, so a hang is a
 # report, not a CI run killed at its limit.
 python -m pytest -q --durations=15 --timeout=1500 --session-timeout=3300 tests/harness

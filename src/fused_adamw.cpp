@@ -3,15 +3,14 @@
 // kernel behind torch.optim.AdamW(fused=True)), with the clipping folded in as its gradient scale.
 // Written per variable with tensor operators, the update is ~12 operators per variable: ~2000 per step
 // for the cpu preset, each a pass over memory, 15 % of a training step at batch 32.
-// Errors become a message for Rust (pf_fused_adamw_last_error), never an exception across the boundary.
+// Errors become a message for Rust (model/tensor_ffi.h), never an exception across the boundary.
 #include <ATen/ATen.h>
 #include <optional>
-#include <string>
 #include <vector>
 
-namespace {
-thread_local std::string last_error;
+#include "model/tensor_ffi.h"
 
+namespace {
 // The fused kernel updates flat storage in place, so what it writes must be contiguous.
 std::vector<at::Tensor> list(const at::Tensor* const* tensors, int64_t n, const char* what) {
   std::vector<at::Tensor> out;
@@ -25,15 +24,13 @@ std::vector<at::Tensor> list(const at::Tensor* const* tensors, int64_t n, const 
 }
 }  // namespace
 
-extern "C" const char* pf_fused_adamw_last_error() { return last_error.c_str(); }
-
 // One AdamW update of `n` float32 CPU variables in place, moments `m` and `v` in place, at update number
 // `step` (1 for the first). Gradients are clipped to a global L2 norm of `max_norm` first (0: no clipping);
-// `*norm` receives their norm before clipping. Returns 0, or -1 with the message in pf_fused_adamw_last_error.
+// `*norm` receives their norm before clipping. Returns 0, or -1 with the message in pf_tensor_ffi_last_error.
 extern "C" int pf_fused_adamw(const at::Tensor* const* params, const at::Tensor* const* grads,
                               const at::Tensor* const* m, const at::Tensor* const* v, int64_t n, int64_t step, double lr, double beta1, double beta2,
                               double weight_decay, double eps, double max_norm, double* norm) {
-  try {
+  return pf::guarded_status([&] {
     const auto p = list(params, n, "variable"), exp_avg = list(m, n, "moment m"), exp_avg_sq = list(v, n, "moment v");
     std::vector<at::Tensor> g;
     for (int64_t i = 0; i < n; ++i) g.push_back(grads[i]->contiguous());
@@ -48,9 +45,5 @@ extern "C" int pf_fused_adamw(const at::Tensor* const* params, const at::Tensor*
     const std::vector<at::Tensor> steps(n, step_tensor);
     at::_fused_adamw_(p, g, exp_avg, exp_avg_sq, {}, steps, lr, beta1, beta2, weight_decay, eps, false, false,
                       grad_scale, std::nullopt);
-    return 0;
-  } catch (const std::exception& e) {
-    last_error = e.what();
-    return -1;
-  }
+  });
 }

@@ -28,11 +28,9 @@ impl Default for OptimizerSettings {
 
 const EPS: f64 = 1e-8;
 
-/// An `at::Tensor` as tch passes it (tch's `C_tensor`).
-type Cv = std::ffi::c_void;
+use crate::model::tensor_ffi::{check, Cv};
 
 extern "C" {
-    fn pf_fused_adamw_last_error() -> *const std::ffi::c_char;
     #[allow(clippy::too_many_arguments)]
     fn pf_fused_adamw(
         params: *const *const Cv,
@@ -49,6 +47,14 @@ extern "C" {
         max_norm: f64,
         norm: *mut f64,
     ) -> i32;
+}
+
+/// What one update did: the learning rate it used and the gradients' global L2 norm before clipping
+/// (a run whose norm keeps growing, or sits far above `grad_clip_norm`, is diverging).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Update {
+    pub learning_rate: f64,
+    pub grad_norm: f64,
 }
 
 /// One trainable variable and its first and second moments.
@@ -96,8 +102,8 @@ impl Optimizer {
         self.step
     }
 
-    /// One update from `loss`; returns the learning rate used.
-    pub fn step(&mut self, loss: &Tensor) -> f64 {
+    /// One update from `loss`.
+    pub fn step(&mut self, loss: &Tensor) -> Update {
         match self.step_with(loss, |_| Ok::<(), std::convert::Infallible>(())) {
             Ok(lr) => lr,
             Err(never) => match never {},
@@ -106,7 +112,7 @@ impl Optimizer {
 
     /// One update from `loss`, with `sync` given the gradients (in place) after the backward pass and
     /// before clipping and AdamW: data-parallel training averages them over the ranks there.
-    pub fn step_with<E>(&mut self, loss: &Tensor, sync: impl FnOnce(&[Tensor]) -> Result<(), E>) -> Result<f64, E> {
+    pub fn step_with<E>(&mut self, loss: &Tensor, sync: impl FnOnce(&[Tensor]) -> Result<(), E>) -> Result<Update, E> {
         for s in &mut self.slots {
             s.param.zero_grad();
         }
@@ -127,7 +133,7 @@ impl Optimizer {
         }
         let grad_ptrs: Vec<*const Cv> = grads.iter().map(|g| g.as_ptr().cast()).collect();
         let s = &self.settings;
-        let mut norm = 0.0;
+        let mut grad_norm = 0.0;
         // SAFETY: every pointer is a live tch tensor (`self.slots` and `grads` outlive the call), the four
         // arrays hold `params.len()` entries each, and `norm` is a valid out-parameter.
         let status = unsafe {
@@ -144,16 +150,12 @@ impl Optimizer {
                 s.weight_decay,
                 EPS,
                 s.grad_clip_norm,
-                &mut norm,
+                &mut grad_norm,
             )
         };
-        if status != 0 {
-            // SAFETY: the kernel set a NUL-terminated thread-local message before returning -1.
-            let message = unsafe { std::ffi::CStr::from_ptr(pf_fused_adamw_last_error()) }.to_string_lossy();
-            // The variables and moments are the optimiser's own float tensors, so this is a bug.
-            panic!("AdamW update (fused_adamw.cpp): {message}");
-        }
-        Ok(lr)
+        // The variables and moments are the optimiser's own float tensors, so a failure is a bug.
+        check(status, "AdamW update", "fused_adamw.cpp");
+        Ok(Update { learning_rate: lr, grad_norm })
     }
 
     /// The moments by variable name (`<name>.m`, `<name>.v`) and the step count, for a training state file.
@@ -231,11 +233,12 @@ mod tests {
         let (mut moments, mut clipped) = ([(pa.zeros_like(), pa.zeros_like()), (pb.zeros_like(), pb.zeros_like())], 0);
         for t in 1..=3 {
             let loss = |a: &Tensor, b: &Tensor| (a * a * 3.0).sum(Kind::Float) + b.sin().sum(Kind::Float) * 2.0;
-            o.step(&loss(&a, &b));
+            let update = o.step(&loss(&a, &b));
             let (ga, gb) = (pa.detach().set_requires_grad(true), pb.detach().set_requires_grad(true));
             loss(&ga, &gb).backward();
             let grads = [ga.grad(), gb.grad()];
             let total = grads.iter().map(|g| g.norm().double_value(&[]).powi(2)).sum::<f64>().sqrt();
+            assert!((update.grad_norm - total).abs() < 1e-5 * total, "update {t}: norm {} against {total}", update.grad_norm);
             let clip = (0.5 / (total + 1e-6)).min(1.0);
             clipped += (clip < 1.0) as i32;
             let lr = o.learning_rate_at(t - 1);
@@ -254,6 +257,19 @@ mod tests {
             assert!(err < 1e-6, "variable {name}: fused update differs by {err:.2e}");
         }
         assert_eq!(idle.double_value(&[0]), 0.5, "a variable without a gradient must not move");
+    }
+
+    /// A failure inside the fused kernel comes back as a panic with libtorch's reason, not an abort.
+    #[test]
+    fn a_variable_the_kernel_cannot_update_is_reported() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let w = vs.root().var("w", &[2, 3], nn::Init::Const(1.0));
+        let mut o = Optimizer::new(&vs, &OptimizerSettings::default(), 10).unwrap();
+        o.slots[0].m = Tensor::zeros([3, 2], (Kind::Float, tch::Device::Cpu)).transpose(0, 1); // not contiguous
+        let loss = (&w * &w).sum(Kind::Float);
+        let err = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| o.step(&loss))).unwrap_err();
+        let message = err.downcast_ref::<String>().cloned().unwrap_or_default();
+        assert!(message.contains("AdamW update (fused_adamw.cpp)") && message.contains("moment m 0 must be a contiguous"), "{message}");
     }
 
     #[test]

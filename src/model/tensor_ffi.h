@@ -1,7 +1,7 @@
-// The boundary the model's tensor shims return across (serving_kernels.cpp, prepacked_conv2d.cpp;
-// tensor_ffi.rs on the Rust side): a heap at::Tensor that Rust takes ownership of, or null with the
-// exception's message kept, per thread, for pf_tensor_ffi_last_error (tensor_ffi.cpp). No exception
-// crosses into Rust.
+// The boundary the tensor shims return across (serving_kernels.cpp, prepacked_conv2d.cpp, and the
+// optimiser's fused_adamw.cpp; tensor_ffi.rs on the Rust side): a heap at::Tensor that Rust takes
+// ownership of, or a status, or null / -1 with the exception's message kept, per thread, for
+// pf_tensor_ffi_last_error (tensor_ffi.cpp). No exception crosses into Rust.
 #pragma once
 #include <ATen/ATen.h>
 #include <exception>
@@ -17,6 +17,18 @@ at::Tensor* guarded(F&& body) {
   } catch (const std::exception& e) {
     last_error = e.what();
     return nullptr;
+  }
+}
+
+// `body` run for its effects: 0, or -1 with the message kept.
+template <typename F>
+int guarded_status(F&& body) {
+  try {
+    body();
+    return 0;
+  } catch (const std::exception& e) {
+    last_error = e.what();
+    return -1;
   }
 }
 }  // namespace pf

@@ -34,7 +34,7 @@ pub fn fit_batches(
     for step in 0..steps {
         let (obs, actions) = next_batch(step);
         let terms = policy.loss(&obs, &actions)?;
-        let lr = opt.step(&terms.total);
+        let lr = opt.step(&terms.total).learning_rate;
         on_step(step, &terms, lr);
     }
     Ok(())
@@ -55,7 +55,7 @@ pub fn fit_baseline(
     for step in 0..steps {
         let (obs, actions) = batches(step);
         let loss = policy.loss(&obs, &actions, true)?;
-        let lr = opt.step(&loss.total);
+        let lr = opt.step(&loss.total).learning_rate;
         on_step(step, &loss, lr);
     }
     Ok(())

@@ -1,5 +1,5 @@
 //! Training metrics: one CSV row per log step (`RUN_DIR/metrics.csv`, validation columns filled where a
-//! validation ran) and `RUN_DIR/training.png` with the loss terms, learning rate, and for both VQs the
+//! validation ran) and `RUN_DIR/training.png` with the loss terms, learning rate, gradient norm, and for both VQs the
 //! perplexity and the fraction of codes used, plus the held-out loss and open-loop action error.
 
 use crate::util::plot::{self, Panel, PlotError, Series};
@@ -39,6 +39,8 @@ metrics_row! {
     step,
     /// AdamW's learning rate for this update.
     learning_rate,
+    /// The gradients' global L2 norm before clipping (`optimizer.grad_clip_norm`).
+    grad_norm,
     /// L_PlayFusion (eq. 5), or the baseline's loss.
     loss,
     /// The diffusion (or MSE) term alone.
@@ -147,6 +149,7 @@ impl MetricsLog {
                 ],
             ),
             panel("learning rate", "lr", vec![self.series("learning_rate", "AdamW", 0)]),
+            panel("gradient norm (before clipping)", "global L2 norm", vec![self.series("grad_norm", "all variables", 0)]),
             panel(
                 "codebook perplexity",
                 "perplexity",

@@ -21,7 +21,7 @@ use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::policy::BatchShard;
 use crate::model::sentence_encoder::SentenceEncoder;
-use crate::optimizer::Optimizer;
+use crate::optimizer::{Optimizer, Update};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -86,12 +86,14 @@ fn val_row(step: i64, s: &Scores) -> Row {
     }
 }
 
-/// A training step's row: the loss terms, both VQs' statistics, the learning rate and the throughput.
-fn train_row(step: i64, lr: f64, total: f64, loss: &StepLoss, rate: f64) -> Row {
+/// A training step's row: the loss terms, both VQs' statistics, the learning rate, the gradient norm and
+/// the throughput.
+fn train_row(step: i64, update: Update, total: f64, loss: &StepLoss, rate: f64) -> Row {
     let (u, l) = (loss.unet_vq, loss.language_vq);
     Row {
         step: Some(step as f64),
-        learning_rate: Some(lr),
+        learning_rate: Some(update.learning_rate),
+        grad_norm: Some(update.grad_norm),
         loss: Some(total),
         action_loss: Some(loss.action_loss),
         unet_codebook_loss: u.map(|s| s.codebook_loss),
@@ -389,11 +391,11 @@ impl<'a> Run<'a> {
         tch::manual_seed(seed as i64 & i64::MAX);
         let (obs, actions) = raw.to_tensors(self.model, self.device);
         let mut loss = self.live.train_loss(&obs, &actions)?;
-        let lr = match &mut self.dp {
+        let update = match &mut self.dp {
             Some(d) => {
-                let lr = self.opt.step_with(&loss.total, |grads| d.average_gradients(grads, step))?;
+                let update = self.opt.step_with(&loss.total, |grads| d.average_gradients(grads, step))?;
                 d.after_update(&mut self.live, step)?;
-                lr
+                update
             }
             None => self.opt.step(&loss.total),
         };
@@ -414,7 +416,7 @@ impl<'a> Run<'a> {
             self.rates.push(rate);
             *window_start = Instant::now();
             self.bar.set_message(format!("loss {total:.4} {rate:.0} samples/s"));
-            metrics.push(train_row(self.progress.step, lr, total, &loss, rate))?;
+            metrics.push(train_row(self.progress.step, update, total, &loss, rate))?;
         }
         Ok(())
     }

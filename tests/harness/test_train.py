@@ -71,6 +71,8 @@ def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, kitchen_pol
     assert [r["step"] for r in rows if r["loss"] is not None] == list(range(log, steps + 1, log))
     assert [r["step"] for r in rows if r["val_action_rmse_rad"] is not None] == list(range(0, steps + 1, every))
     assert all(r["unet_perplexity"] >= 1 and 0 < r["language_fraction_used"] <= 1 for r in rows if r["loss"] is not None)
+    # The gradient norm is logged before clipping: positive and finite on every logged step.
+    assert all(0 < r["grad_norm"] < 1e6 for r in rows if r["loss"] is not None), [r["grad_norm"] for r in rows]
     proc = run("inspect-checkpoint", str(run_dir / "checkpoints" / "best.safetensors"))
     assert proc.returncode == 0 and "PlayFusion policy" in proc.stdout, proc.stderr
     # The codebook figure: one row per training instruction, each with its language code.
@@ -107,7 +109,7 @@ def test_resume_repeats_the_uninterrupted_run(run, tmp_path, play_cache):
     a, b = metrics(tmp_path / "whole"), metrics(tmp_path / "split")
     assert [r["step"] for r in a] == [r["step"] for r in b]
     for ra, rb in zip(a, b):
-        for key in ["loss", "action_loss", "learning_rate", "unet_perplexity", "val_action_loss", "val_action_rmse_rad"]:
+        for key in ["loss", "action_loss", "learning_rate", "grad_norm", "unet_perplexity", "val_action_loss", "val_action_rmse_rad"]:
             if ra[key] is None:
                 assert rb[key] is None
             else:
