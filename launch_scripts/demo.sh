@@ -32,6 +32,7 @@ step "set-up and build"
 bash launch_scripts/bootstrap.sh
 # shellcheck disable=SC1091
 source launch_scripts/env.sh
+bash launch_scripts/build_cache.sh restore
 cargo build --release --locked
 pf=./target/release/playfusion
 

@@ -2,7 +2,11 @@
 # Usage: source launch_scripts/env.sh   (after launch_scripts/bootstrap.sh has run once)
 PLAYFUSION_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export PLAYFUSION_ROOT
-export VIRTUAL_ENV="$PLAYFUSION_ROOT/.venv"
+# The venv by its real path: .venv is usually a link into the machine's venv cache (bootstrap.sh), and
+# torch-sys records libtorch's path once, so every checkout of one lock links the same, lasting path
+# (launch_scripts/build_cache.sh shares target/ between checkouts on that basis).
+VIRTUAL_ENV="$(cd "$PLAYFUSION_ROOT/.venv" 2>/dev/null && pwd -P || echo "$PLAYFUSION_ROOT/.venv")"
+export VIRTUAL_ENV
 export PATH="$VIRTUAL_ENV/bin:$HOME/.cargo/bin:$PATH"
 # torch-sys takes libtorch from the venv's torch wheel (torch-sys only checks that the variable is set).
 export LIBTORCH_USE_PYTORCH=1

@@ -4,6 +4,7 @@
 //! saved and restored: `playfusion train --resume` continues bit for bit. The update is one fused
 //! libtorch kernel over every variable (fused_adamw.cpp), not ~12 operators per variable.
 
+use crate::model::tensor_ffi::{check, Cv};
 use std::collections::BTreeMap;
 use tch::{nn, Kind, Tensor};
 
@@ -27,8 +28,6 @@ impl Default for OptimizerSettings {
 }
 
 const EPS: f64 = 1e-8;
-
-use crate::model::tensor_ffi::{check, Cv};
 
 extern "C" {
     #[allow(clippy::too_many_arguments)]
@@ -105,7 +104,7 @@ impl Optimizer {
     /// One update from `loss`.
     pub fn step(&mut self, loss: &Tensor) -> Update {
         match self.step_with(loss, |_| Ok::<(), std::convert::Infallible>(())) {
-            Ok(lr) => lr,
+            Ok(update) => update,
             Err(never) => match never {},
         }
     }
@@ -117,10 +116,7 @@ impl Optimizer {
             s.param.zero_grad();
         }
         loss.backward();
-        let defined: Vec<Tensor> = self.slots.iter().map(|s| s.param.grad()).filter(|g| g.defined()).collect();
-        sync(&defined)?;
-        let lr = self.learning_rate_at(self.step);
-        self.step += 1;
+        // One pass over the slots: the variables that took part in the loss, with their gradients.
         let (mut params, mut grads, mut m, mut v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for s in &self.slots {
             let g = s.param.grad();
@@ -131,6 +127,9 @@ impl Optimizer {
                 grads.push(g);
             }
         }
+        sync(&grads)?;
+        let lr = self.learning_rate_at(self.step);
+        self.step += 1;
         let grad_ptrs: Vec<*const Cv> = grads.iter().map(|g| g.as_ptr().cast()).collect();
         let s = &self.settings;
         let mut grad_norm = 0.0;

@@ -11,6 +11,7 @@ use tch::Device;
 
 #[test]
 fn sampled_chunks_follow_their_instruction() {
+    common::keep_freed_memory();
     tch::set_num_threads(2);
     // SyntheticPlay seeds libtorch too, so a run is deterministic; PF_SEED picks other data and init.
     // Measured: seed 7 passes at 1600 steps (at 1200, 14 of 16 samples were close: one short); seed 9

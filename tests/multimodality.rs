@@ -65,6 +65,7 @@ fn steps() -> i64 {
 
 #[test]
 fn diffusion_covers_both_modes_and_regression_averages_them() {
+    common::keep_freed_memory();
     tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
     let config = common::tiny_config();
     let (play, a, b, threshold) = two_mode_play(&config);
@@ -118,6 +119,7 @@ fn diffusion_covers_both_modes_and_regression_averages_them() {
 
 #[test]
 fn training_time_prefix_conditioning_continues_the_committed_mode() {
+    common::keep_freed_memory();
     // The same two-mode task, trained with half the chunks given a clean committed prefix
     // (diffusion.prefix_conditioning): served with half the chunk committed to one mode, the samples
     // continue that mode (the U-Net reads the prefix clean; no overlap guidance; the bar as above).
@@ -139,6 +141,7 @@ fn training_time_prefix_conditioning_continues_the_committed_mode() {
 
 #[test]
 fn cbet_bins_keep_both_modes() {
+    common::keep_freed_memory();
     // C-BeT draws each step's bin from its softmax and feeds the action back, so a chunk follows one
     // mode; over 32 draws both modes appear (at least 3 on each, at most 10 stray; the average of the
     // modes, which GCBC predicts, would put all 32 on neither).
@@ -161,6 +164,7 @@ fn cbet_bins_keep_both_modes() {
 
 #[test]
 fn play_lmp_recognises_each_mode_as_its_own_plan() {
+    common::keep_freed_memory();
     // Plan recognition encodes which way the chunk went: decoding the posterior mean of mode A's chunk
     // gives A, of B's gives B. Draws from the plan proposal are reported: a unimodal Gaussian prior can
     // cover both modes only if the decoder splits its latent space between them.

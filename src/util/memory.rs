@@ -23,7 +23,7 @@ pub fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
         let set = |name: &str| std::env::var_os(name).is_some();
-        // SAFETY: mallopt only changes glibc's allocation parameters; called once, before threads start.
+        // SAFETY: mallopt only changes glibc's allocation parameters, under its arena lock.
         unsafe {
             if !set("MALLOC_MMAP_THRESHOLD_") {
                 libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
