@@ -20,11 +20,12 @@ fn main() {
     ]);
 }
 
-/// src/distributed/c10d_shim.cpp (and src/fused_adamw.cpp, and the model's inference_mode.cpp, serving_kernels.cpp,
-/// prepacked_conv2d.cpp, tensor_ffi.cpp) against the headers of the torch wheel whose libraries tch links
-/// (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d and Gloo themselves are in libtorch_cpu.
-/// The wheel ships c10d's headers but not Gloo's, which ProcessGroupGloo.hpp includes: those come from
-/// Debian's libgloo-dev (bootstrap.sh), used for declarations only (the code is the wheel's).
+/// src/distributed/c10d_shim.cpp (and src/fused_adamw.cpp, util/large_block_cache.cpp, and the model's
+/// inference_mode.cpp, serving_kernels.cpp, prepacked_conv2d.cpp, tensor_ffi.cpp) against the headers of
+/// the torch wheel whose libraries tch links (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d
+/// and Gloo themselves are in libtorch_cpu. The wheel ships c10d's headers but not Gloo's, which
+/// ProcessGroupGloo.hpp includes: those come from Debian's libgloo-dev (bootstrap.sh), used for
+/// declarations only (the code is the wheel's).
 fn c10d_shim(lib: &std::path::Path) {
     let shims = [
         "src/distributed/c10d_shim.cpp",
@@ -33,6 +34,7 @@ fn c10d_shim(lib: &std::path::Path) {
         "src/model/prepacked_conv2d.cpp",
         "src/model/tensor_ffi.cpp",
         "src/fused_adamw.cpp",
+        "src/util/large_block_cache.cpp",
     ];
     for shim in shims {
         println!("cargo:rerun-if-changed={shim}");

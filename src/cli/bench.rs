@@ -9,6 +9,7 @@ use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::optimizer::OptimizerSettings;
 use crate::train::fit::fit_batches;
+use crate::util::large_block_cache;
 use crate::util::memory::peak_rss_mib;
 use crate::util::stats::{median, time_ms};
 use std::path::PathBuf;
@@ -38,7 +39,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("preset {} ({} parameters, {} threads)", r.preset, r.parameters, r.threads);
-    println!("  train step, batch {}: median {:.1} ms over {} steps", r.train_batch, r.train_step_ms_median, r.train_step_ms.len());
+    println!(
+        "  train step, batch {}: median {:.1} ms over {} steps",
+        r.train_batch,
+        r.train_step_ms_median,
+        r.train_step_ms.len().div_ceil(2)
+    );
+    println!(
+        "    with the large-block cache {:.1} ms, without {:.1} ms, alternately ({:.2}x)",
+        r.train_step_block_cache_ms_median, r.train_step_no_block_cache_ms_median, r.large_block_cache_speedup
+    );
     println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
     println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
     println!(
@@ -65,8 +75,18 @@ pub struct BenchReport {
     pub parameters: i64,
     pub threads: i32,
     pub train_batch: i64,
+    /// Every timed update, in order: the odd ones with the large-block cache, the even ones without.
     pub train_step_ms: Vec<f64>,
+    /// The updates with the cache, as `playfusion train` runs (= `train_step_block_cache_ms_median`).
     pub train_step_ms_median: f64,
+    /// The updates with the large-block cache (odd steps) and without it (even steps after the first),
+    /// and without / with: the cache's gain, measured alternately under the same machine load.
+    pub train_step_block_cache_ms_median: f64,
+    pub train_step_no_block_cache_ms_median: f64,
+    pub large_block_cache_speedup: f64,
+    /// The cache's hits, misses and idle bytes at the end (None when `PLAYFUSION_LARGE_BLOCK_CACHE_MIB`
+    /// is 0).
+    pub large_block_cache: Option<large_block_cache::Stats>,
     pub ddpm_steps: usize,
     pub ddpm_chunk_ms_median: f64,
     pub ddim_steps: usize,
@@ -211,24 +231,30 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     policy.fit_normalizers(&play.all_actions(), &play.all_states());
     // Batches drawn beforehand, so each timed update is the loss, backward and AdamW step alone.
     let batches: Vec<_> = (0..=train_iters).map(|_| play.batch(batch)).collect();
-    let mut train_step_ms = Vec::new();
+    // Every other update without the large-block cache (util/large_block_cache.rs), for an A/B in one run.
+    let cached = |i: i64| i % 2 == 1;
+    let (mut train_step_ms, mut with_cache, mut without_cache) = (Vec::new(), Vec::new(), Vec::new());
     let mut last = Instant::now();
     fit_batches(
         &mut policy,
         batches.len() as i64,
         &OptimizerSettings::default(),
         |i| {
+            large_block_cache::set_enabled(cached(i));
             let (o, a) = &batches[i as usize];
             (o.shallow_clone(), a.shallow_clone())
         },
         |i, _, _| {
+            let ms = last.elapsed().as_secs_f64() * 1e3;
             if i > 0 {
-                train_step_ms.push(last.elapsed().as_secs_f64() * 1e3); // the first update is the warm-up
+                train_step_ms.push(ms); // the first update is the warm-up
+                if cached(i) { &mut with_cache } else { &mut without_cache }.push(ms);
             }
             last = Instant::now();
         },
     )
     .expect("synthetic batches match the config");
+    large_block_cache::set_enabled(true);
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
@@ -253,8 +279,12 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         parameters: policy.parameter_count(),
         threads: tch::get_num_threads(),
         train_batch: batch,
-        train_step_ms_median: median(&train_step_ms),
+        train_step_ms_median: median(&with_cache),
         train_step_ms,
+        train_step_block_cache_ms_median: median(&with_cache),
+        train_step_no_block_cache_ms_median: median(&without_cache),
+        large_block_cache_speedup: median(&without_cache) / median(&with_cache),
+        large_block_cache: large_block_cache::stats(),
         ddpm_steps: d.train_steps,
         ddpm_chunk_ms_median: ddpm,
         ddim_steps: d.inference_steps,

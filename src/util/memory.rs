@@ -19,7 +19,21 @@ pub fn peak_rss_mib() -> f64 {
 /// mmap threshold at its maximum (32 MiB) and trimming off, the pages stay mapped; peak memory is
 /// unchanged, and memory freed after the peak is reused rather than returned. The
 /// `MALLOC_MMAP_THRESHOLD_` / `MALLOC_TRIM_THRESHOLD_` environment variables still override it.
+/// glibc cannot keep blocks above 32 MiB, so libtorch's allocator gets a cache for those
+/// (large_block_cache.rs), holding at most `PLAYFUSION_LARGE_BLOCK_CACHE_MIB` idle (default 2048; 0 turns
+/// it off).
 pub fn keep_freed_memory() {
+    const VAR: &str = "PLAYFUSION_LARGE_BLOCK_CACHE_MIB";
+    let limit_mib = match std::env::var(VAR) {
+        Err(_) => 2048,
+        Ok(v) => v.trim().parse::<u64>().unwrap_or_else(|_| {
+            eprintln!("playfusion: {VAR}=`{v}` is not a whole number of MiB; using 2048 (0 turns the cache off)");
+            2048
+        }),
+    };
+    if limit_mib > 0 {
+        super::large_block_cache::install(limit_mib << 20);
+    }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
         let set = |name: &str| std::env::var_os(name).is_some();
