@@ -37,8 +37,8 @@ case "${1:-}" in
     ;;
   save)
     [ -d "$seed" ] && exit 0
-    # Only a target/ built against this venv's libtorch: torch-sys records the path it linked.
-    linked="$(sed -n 's/^cargo:libtorch_lib=//p' target/release/build/torch-sys-*/output 2>/dev/null | head -1)"
+    # Only a target/ built against this venv's libtorch alone: torch-sys records the path it linked.
+    linked="$(sed -n 's/^cargo:libtorch_lib=//p' target/release/build/torch-sys-*/output 2>/dev/null | sort -u)"
     if [ "$linked" != "$torch_lib" ]; then
       log "not stored: target/ links libtorch at '${linked:-nothing}', this venv's is $torch_lib"
       exit 0
