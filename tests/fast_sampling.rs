@@ -25,11 +25,13 @@ fn sample(policy: &mut PlayFusionPolicy, fast: bool, obs: &Observation, sampler:
 }
 
 /// One U-Net evaluation, plain and optimised, on the same random input at several diffusion steps.
-/// Float32 sums in another order move the bottleneck latent by ~1e-6, which can flip a code that sits
-/// on a tie between two nearly equal codes (the bundled policy's codebook re-seeded dead codes next to
-/// live ones); such an evaluation is compared code for code instead: every flipped code must be a near
-/// duplicate of the one it replaced, within a tenth of the codebook's median nearest-neighbour distance.
-/// A wrong pass moves codes to unrelated ones, and every evaluation's noise prediction.
+/// Float32 sums in another order (another pass, another CPU's sgemm) move the bottleneck latent by
+/// ~1e-6, which can flip a code where the latent sits on a tie between two codes: the quantiser takes
+/// squared distances as |z|^2 - 2 z.e + |e|^2 in float32, so two codes whose distances differ by less
+/// than its rounding (~1e-7 of |z|^2 + |e|^2) are a tie. Such an evaluation is compared code for code
+/// instead: at every flipped position, the plain pass's latent must be as near the optimised pass's code
+/// as its own, to 1e-5 of |z|^2 + |e|^2. A wrong pass moves latents well off such ties, and every
+/// evaluation's noise prediction.
 fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation, what: &str) {
     let c = policy.config.clone();
     let b = obs.batch_size();
@@ -40,7 +42,7 @@ fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation
         let x = Tensor::randn([b, c.horizon, c.action_dim], (Kind::Float, Device::Cpu));
         let k = Tensor::full([b], t, (Kind::Int64, Device::Cpu));
         let (plain, fast) = tch::no_grad(|| {
-            let plain = policy.unet.forward(&x, &k, &g, false);
+            let plain = policy.unet.forward_plain(&x, &k, &g);
             let film = policy.unet.film(&k, &g);
             (plain, policy.unet.denoise_serving(&x, &film))
         });
@@ -52,19 +54,22 @@ fn assert_same_noise_prediction(policy: &mut PlayFusionPolicy, obs: &Observation
             compared += 1;
         } else {
             let (pc, fc, codebook) = (pc.unwrap(), fc.unwrap(), codebook.as_ref().unwrap());
-            for (&p, &f) in pc.iter().zip(&fc).filter(|(p, f)| p != f) {
-                let rank = neighbour_rank(codebook, p, f);
-                assert!(rank <= 4, "{what}, batch {b}, step {t}: code {p} became {f}, its neighbour number {rank}");
+            let latent = plain.latent.as_ref().expect("a latent with every code");
+            for (i, (&p, &f)) in pc.iter().zip(&fc).enumerate().filter(|(_, (p, f))| p != f) {
+                let gap = tie_gap(&latent.get(i as i64), codebook, p, f);
+                assert!(gap < 1e-5, "{what}, batch {b}, step {t}: code {p} became {f} off a tie (relative gap {gap:.2e})");
             }
         }
     }
     assert!(compared >= 2, "{what}, batch {b}: only {compared} of 4 evaluations had the same codes");
 }
 
-/// How many codes, `f` included, lie at least as near code `p` as `f` does (1: `f` is `p`'s nearest).
-fn neighbour_rank(codebook: &Tensor, p: i64, f: i64) -> usize {
-    let d = Vec::<f64>::try_from(&(codebook - codebook.get(p)).norm_scalaropt_dim(2.0, [1], false).to_kind(Kind::Double)).unwrap();
-    (0..d.len()).filter(|&i| i as i64 != p && d[i] <= d[f as usize]).count()
+/// How much nearer `z` is code `p` than code `f`, relative to the scale of the quantiser's rounding:
+/// | |z - e_f|^2 - |z - e_p|^2 | / (|z|^2 + |e_p|^2), in double.
+fn tie_gap(z: &Tensor, codebook: &Tensor, p: i64, f: i64) -> f64 {
+    let sq = |t: &Tensor| t.to_kind(Kind::Double).pow_tensor_scalar(2).sum(Kind::Double).double_value(&[]);
+    let d = |code: i64| sq(&(z - codebook.get(code)));
+    (d(f) - d(p)).abs() / (sq(z) + sq(&codebook.get(p))).max(1e-12)
 }
 
 fn assert_same_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, what: &str, tolerance_rad: f64) {

@@ -7,6 +7,7 @@ use crate::model::config::{ModelConfig, SamplerKind};
 use crate::model::inference_mode::InferenceMode;
 use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
+use crate::model::training_kernels;
 use crate::optimizer::OptimizerSettings;
 use crate::train::fit::fit_batches;
 use crate::util::large_block_cache;
@@ -46,8 +47,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         r.train_step_ms.len().div_ceil(2)
     );
     println!(
-        "    with the large-block cache {:.1} ms, without {:.1} ms, alternately ({:.2}x)",
-        r.train_step_block_cache_ms_median, r.train_step_no_block_cache_ms_median, r.large_block_cache_speedup
+        "    alternately: without the large-block cache {:.1} ms ({:.2}x), with the U-Net on libtorch's operators {:.1} ms ({:.2}x)",
+        r.train_step_no_block_cache_ms_median, r.large_block_cache_speedup, r.train_step_plain_unet_ms_median, r.training_kernels_speedup
     );
     println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
     println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
@@ -69,21 +70,34 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// How a timed training update runs (`measure`'s A/Bs).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Variant {
+    AsTrained,
+    NoBlockCache,
+    PlainUnet,
+}
+
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
     pub preset: String,
     pub parameters: i64,
     pub threads: i32,
     pub train_batch: i64,
-    /// Every timed update, in order: the odd ones with the large-block cache, the even ones without.
+    /// Every timed update, in order: the odd ones as `playfusion train` runs them; of the even ones,
+    /// those at 2 mod 4 without the large-block cache, those at 0 mod 4 with the U-Net on libtorch's
+    /// operators instead of the training kernels.
     pub train_step_ms: Vec<f64>,
-    /// The updates with the cache, as `playfusion train` runs (= `train_step_block_cache_ms_median`).
+    /// The median of the odd updates (as `playfusion train` runs).
     pub train_step_ms_median: f64,
-    /// The updates with the large-block cache (odd steps) and without it (even steps after the first),
-    /// and without / with: the cache's gain, measured alternately under the same machine load.
-    pub train_step_block_cache_ms_median: f64,
+    /// Without the large-block cache, and that / `train_step_ms_median`: the cache's gain, measured
+    /// alternately under the same machine load.
     pub train_step_no_block_cache_ms_median: f64,
     pub large_block_cache_speedup: f64,
+    /// With the U-Net on libtorch's channel-first operators, and that / `train_step_ms_median`: the
+    /// training kernels' gain, measured the same way.
+    pub train_step_plain_unet_ms_median: f64,
+    pub training_kernels_speedup: f64,
     /// The cache's hits, misses and idle bytes at the end (None when `PLAYFUSION_LARGE_BLOCK_CACHE_MIB`
     /// is 0).
     pub large_block_cache: Option<large_block_cache::Stats>,
@@ -231,16 +245,24 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     policy.fit_normalizers(&play.all_actions(), &play.all_states());
     // Batches drawn beforehand, so each timed update is the loss, backward and AdamW step alone.
     let batches: Vec<_> = (0..=train_iters).map(|_| play.batch(batch)).collect();
-    // Every other update without the large-block cache (util/large_block_cache.rs), for an A/B in one run.
-    let cached = |i: i64| i % 2 == 1;
-    let (mut train_step_ms, mut with_cache, mut without_cache) = (Vec::new(), Vec::new(), Vec::new());
+    // Odd updates as `playfusion train` runs; of the even ones, every other one without the large-block
+    // cache (util/large_block_cache.rs) or with the U-Net on libtorch's operators instead of the training
+    // kernels (model/training_kernels.rs): two A/Bs under the same load in one run.
+    let variant = |i: i64| match i % 4 {
+        1 | 3 => Variant::AsTrained,
+        2 => Variant::NoBlockCache,
+        _ => Variant::PlainUnet,
+    };
+    let mut times: [Vec<f64>; 3] = Default::default();
+    let mut train_step_ms = Vec::new();
     let mut last = Instant::now();
     fit_batches(
         &mut policy,
         batches.len() as i64,
         &OptimizerSettings::default(),
         |i| {
-            large_block_cache::set_enabled(cached(i));
+            large_block_cache::set_enabled(variant(i) != Variant::NoBlockCache);
+            training_kernels::set_enabled(variant(i) != Variant::PlainUnet);
             let (o, a) = &batches[i as usize];
             (o.shallow_clone(), a.shallow_clone())
         },
@@ -248,13 +270,15 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
             let ms = last.elapsed().as_secs_f64() * 1e3;
             if i > 0 {
                 train_step_ms.push(ms); // the first update is the warm-up
-                if cached(i) { &mut with_cache } else { &mut without_cache }.push(ms);
+                times[variant(i) as usize].push(ms);
             }
             last = Instant::now();
         },
     )
     .expect("synthetic batches match the config");
     large_block_cache::set_enabled(true);
+    training_kernels::set_enabled(true);
+    let [as_trained, no_block_cache, plain_unet] = times.map(|t| median(&t));
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
@@ -279,11 +303,12 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         parameters: policy.parameter_count(),
         threads: tch::get_num_threads(),
         train_batch: batch,
-        train_step_ms_median: median(&with_cache),
+        train_step_ms_median: as_trained,
         train_step_ms,
-        train_step_block_cache_ms_median: median(&with_cache),
-        train_step_no_block_cache_ms_median: median(&without_cache),
-        large_block_cache_speedup: median(&without_cache) / median(&with_cache),
+        train_step_no_block_cache_ms_median: no_block_cache,
+        large_block_cache_speedup: no_block_cache / as_trained,
+        train_step_plain_unet_ms_median: plain_unet,
+        training_kernels_speedup: plain_unet / as_trained,
         large_block_cache: large_block_cache::stats(),
         ddpm_steps: d.train_steps,
         ddpm_chunk_ms_median: ddpm,

@@ -1,11 +1,13 @@
-//! A 1D convolution with two forms: libtorch's, channel-first [B, C, T], for training; and, for
-//! sampling, the time-major [B, T, C] serving kernel (serving_kernels.rs), an im2col times the weight
+//! A 1D convolution in three forms: libtorch's, channel-first [B, C, T], the reference; time-major
+//! [B, T, C] with autograd on the training kernels (training_kernels.rs); and, for sampling, the
+//! time-major serving kernel (serving_kernels.rs), an im2col times the weight
 //! kept as a [k * C_in, C_out] matrix beside it (derived_weight.rs). At batch 1 the deeper levels
 //! convolve 4-8 positions over 128-512 channels, where libtorch's convolution kernel is slow (measured
 //! at 1 thread: 117 us for 256 -> 256 channels over 4 positions, against 24 us as one product).
 
 use super::derived_weight::DerivedWeight;
 use super::serving_kernels;
+use super::training_kernels;
 use tch::{nn, nn::Module, Tensor};
 
 pub struct Conv1d {
@@ -25,6 +27,11 @@ impl Conv1d {
     /// x [B, C_in, T] -> [B, C_out, T_out].
     pub fn forward(&self, x: &Tensor) -> Tensor {
         self.inner.forward(x)
+    }
+
+    /// x [B, T, C_in] -> [B, T_out, C_out] with autograd (the training kernels).
+    pub fn forward_training(&self, x: &Tensor) -> Tensor {
+        training_kernels::conv1d(x, &self.inner.ws, self.inner.bs.as_ref(), self.stride, self.padding)
     }
 
     /// x [B, T, C_in] -> [B, T_out, C_out] (inference only: no autograd).
@@ -53,6 +60,11 @@ impl ConvTranspose1d {
     /// x [B, C_in, T] -> [B, C_out, 2 T].
     pub fn forward(&self, x: &Tensor) -> Tensor {
         self.inner.forward(x)
+    }
+
+    /// x [B, T, C_in] -> [B, 2 T, C_out] with autograd (the training kernels).
+    pub fn forward_training(&self, x: &Tensor) -> Tensor {
+        training_kernels::conv_transpose1d(x, &self.inner.ws, self.inner.bs.as_ref(), Self::STRIDE, Self::PADDING)
     }
 
     /// x [B, T, C_in] -> [B, 2 T, C_out] (inference only).

@@ -22,6 +22,7 @@ pub mod prepacked_conv2d;
 pub mod sentence_encoder;
 pub mod serving_kernels;
 pub mod tensor_ffi;
+pub mod training_kernels;
 pub mod unet;
 pub mod vision;
 pub mod vq;

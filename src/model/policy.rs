@@ -353,7 +353,7 @@ impl PlayFusionPolicy {
                 }
                 let out = match &film {
                     Some(f) => self.unet.denoise_serving(&x, &f[i]),
-                    None => self.unet.forward(&x, &Tensor::full([b], t as i64, (Kind::Int64, self.device())), &cond.g, false),
+                    None => self.unet.forward_plain(&x, &Tensor::full([b], t as i64, (Kind::Int64, self.device())), &cond.g),
                 };
                 if i + 1 == steps.len() {
                     unet_codes = out.codes.as_ref().map(|codes| {

@@ -15,6 +15,7 @@
 #include <string>
 
 #include "tensor_ffi.h"
+#include "time_major.h"
 
 namespace {
 using pf::guarded;
@@ -34,31 +35,10 @@ extern "C" at::Tensor* pf_conv1d_time_major(const at::Tensor* input, const at::T
   return guarded([&] {
     const at::Tensor xd = dense(input, "conv1d input"), *x = &xd;
     const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
-    const int64_t t_out = (t + 2 * padding - kernel) / stride + 1;
+    const int64_t t_out = pf::time_major::conv_out_len(t, kernel, stride, padding);
     TORCH_CHECK(weight->size(0) == kernel * c, "conv1d: weight has ", weight->size(0), " rows for ", kernel, " taps x ",
                 c, " channels");
-    at::Tensor rows;
-    if (kernel == 1 && stride == 1 && padding == 0) {
-      rows = x->view({b * t, c});
-    } else {
-      rows = at::empty({b * t_out, kernel * c}, x->options());
-      const float* src = x->data_ptr<float>();
-      float* dst = rows.data_ptr<float>();
-      at::parallel_for(0, b * t_out, 64, [&](int64_t begin, int64_t end) {
-        for (int64_t r = begin; r < end; ++r) {
-          const int64_t n = r / t_out, o = r % t_out;
-          for (int64_t j = 0; j < kernel; ++j) {
-            const int64_t i = o * stride + j - padding;
-            float* out = dst + (r * kernel + j) * c;
-            if (i < 0 || i >= t) {
-              std::memset(out, 0, sizeof(float) * c);
-            } else {
-              std::memcpy(out, src + (n * t + i) * c, sizeof(float) * c);
-            }
-          }
-        }
-      });
-    }
+    const at::Tensor rows = pf::time_major::im2col(*x, kernel, stride, padding, t_out);
     at::Tensor out = bias ? at::addmm(*bias, rows, *weight) : at::mm(rows, *weight);
     return out.view({b, t_out, weight->size(1)});
   });
@@ -76,24 +56,23 @@ extern "C" at::Tensor* pf_conv_transpose1d_time_major(const at::Tensor* input, c
     TORCH_CHECK(weight->size(0) == c, "conv_transpose1d: weight has ", weight->size(0), " rows for ", c, " channels");
     const int64_t c_out = weight->size(1) / kernel;
     const int64_t t_out = (t - 1) * stride - 2 * padding + kernel;
-    at::Tensor parts = at::mm(x->view({b * t, c}), *weight);  // [B T, k C_out]
+    const at::Tensor parts = at::mm(x->view({b * t, c}), *weight);  // [B T, k C_out]
     at::Tensor out = at::empty({b, t_out, c_out}, x->options());
     const float* p = parts.data_ptr<float>();
     const float* bs = bias ? bias->data_ptr<float>() : nullptr;
     float* dst = out.data_ptr<float>();
-    at::parallel_for(0, b * t_out, 64, [&](int64_t begin, int64_t end) {
-      for (int64_t r = begin; r < end; ++r) {
-        const int64_t n = r / t_out, o = r % t_out;
-        float* y = dst + r * c_out;
-        for (int64_t co = 0; co < c_out; ++co) y[co] = bs ? bs[co] : 0.0f;
-        for (int64_t j = 0; j < kernel; ++j) {
-          const int64_t num = o + padding - j;  // o = i stride - padding + j
-          if (num < 0 || num % stride != 0 || num / stride >= t) continue;
-          const float* from = p + ((n * t + num / stride) * kernel + j) * c_out;
-          for (int64_t co = 0; co < c_out; ++co) y[co] += from[co];
-        }
+    // Gathered per output position, its taps in ascending order.
+    for (int64_t r = 0; r < b * t_out; ++r) {
+      const int64_t n = r / t_out, o = r % t_out;
+      float* y = dst + r * c_out;
+      for (int64_t co = 0; co < c_out; ++co) y[co] = bs ? bs[co] : 0.0f;
+      for (int64_t j = 0; j < kernel; ++j) {
+        const int64_t num = o + padding - j;  // o = i stride - padding + j
+        if (num < 0 || num % stride != 0 || num / stride >= t) continue;
+        const float* from = p + ((n * t + num / stride) * kernel + j) * c_out;
+        for (int64_t co = 0; co < c_out; ++co) y[co] += from[co];
       }
-    });
+    }
     return out;
   });
 }
@@ -116,38 +95,11 @@ extern "C" at::Tensor* pf_group_norm_mish_time_major(const at::Tensor* input, co
                 " differs from the input ", x->sizes());
     const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
     TORCH_CHECK(c % groups == 0, "group norm: ", c, " channels in ", groups, " groups");
-    const int64_t width = c / groups;
     at::Tensor out = at::empty_like(*x);
-    const float* src = x->data_ptr<float>();
-    const float* g = gamma->data_ptr<float>();
-    const float* be = beta->data_ptr<float>();
+    float* dst = out.data_ptr<float>();
+    pf::time_major::group_norm_affine(*x, gamma->data_ptr<float>(), beta->data_ptr<float>(), groups, eps, dst);
     const float* f = film ? film->data_ptr<float>() : nullptr;
     const float* res = residual ? residual->data_ptr<float>() : nullptr;
-    float* dst = out.data_ptr<float>();
-    at::parallel_for(0, b * groups, 16, [&](int64_t begin, int64_t end) {
-      for (int64_t q = begin; q < end; ++q) {
-        const int64_t n = q / groups, c0 = (q % groups) * width;
-        double sum = 0.0, squares = 0.0;
-        for (int64_t i = 0; i < t; ++i) {
-          const float* row = src + (n * t + i) * c + c0;
-          for (int64_t k = 0; k < width; ++k) {
-            sum += row[k];
-            squares += static_cast<double>(row[k]) * row[k];
-          }
-        }
-        const double count = static_cast<double>(t * width);
-        const double mean = sum / count;
-        const double var = std::max(squares / count - mean * mean, 0.0);
-        const float rstd = static_cast<float>(1.0 / std::sqrt(var + eps));
-        const float m = static_cast<float>(mean);
-        for (int64_t i = 0; i < t; ++i) {
-          const int64_t at_row = (n * t + i) * c + c0;
-          for (int64_t k = 0; k < width; ++k) {
-            dst[at_row + k] = (src[at_row + k] - m) * rstd * g[c0 + k] + be[c0 + k];
-          }
-        }
-      }
-    });
     at::mish_(out);  // libtorch's vectorised Mish, in place: one call for the whole tensor
     if (film || res) {
       at::parallel_for(0, b * t, 64, [&](int64_t begin, int64_t end) {

@@ -84,9 +84,14 @@ mod tests {
 
     #[test]
     fn the_convolution_equals_libtorchs() {
-        for &(b, c_in, c_out, k, stride, pad, t) in
-            &[(1, 8, 64, 5, 1, 2, 4), (1, 256, 256, 5, 1, 2, 4), (2, 64, 64, 3, 2, 1, 16), (3, 512, 128, 1, 1, 0, 4), (1, 7, 5, 3, 2, 1, 9)]
-        {
+        for &(b, c_in, c_out, k, stride, pad, t) in &[
+            (1, 8, 64, 5, 1, 2, 4),
+            (1, 256, 256, 5, 1, 2, 4),
+            (2, 64, 64, 3, 2, 1, 16),
+            (3, 512, 128, 1, 1, 0, 4),
+            (1, 7, 5, 3, 2, 1, 9),
+            (8, 64, 64, 5, 1, 2, 16),
+        ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
             let ours = conv1d(&x.transpose(1, 2), &conv_weight_rows(&w), Some(&bias), k, stride, pad).transpose(1, 2);

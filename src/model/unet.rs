@@ -8,13 +8,16 @@
 //! ConvTranspose1d(4, 2, 1). The condition is [diffusion-step embedding, g].
 //!
 //! Sampling runs the same network K times with the same g, so `film` computes every block's FiLM
-//! (scale, bias) for a whole batch of (diffusion step, g) pairs in one pass, and `denoise` takes one
-//! step's share. `denoise_serving` (inference) is the same network in time-major layout [B, T, C] on
-//! the serving kernels (serving_kernels.rs): one call per convolution and one per GroupNorm -> Mish ->
-//! FiLM or + residual, and a bare code lookup at the bottleneck.
+//! (scale, bias) for a whole batch of (diffusion step, g) pairs in one pass, and `denoise_serving` takes
+//! one step's share: the same network in time-major layout [B, T, C] on the serving kernels
+//! (serving_kernels.rs), one call per convolution and one per GroupNorm -> Mish -> FiLM or + residual,
+//! and a bare code lookup at the bottleneck. Training (`forward`) runs time-major too, on the training
+//! kernels (training_kernels.rs: the same operators with hand-written backward passes); `forward_plain`
+//! is the network on libtorch's channel-first operators, the reference both are held to.
 
 use super::conv1d::{Conv1d, ConvTranspose1d};
 use super::serving_kernels;
+use super::training_kernels;
 use super::vq::{Quantised, VectorQuantiser};
 use crate::model::config::ModelConfig;
 use tch::{nn, nn::Module, Kind, Tensor};
@@ -22,27 +25,30 @@ use tch::{nn, nn::Module, Kind, Tensor};
 /// GroupNorm's epsilon, in both the training blocks and the serving kernel.
 const GROUP_NORM_EPS: f64 = 1e-5;
 
-/// How a pass lays out the U-Net's activations: libtorch's channel-first [B, C, T] (training, the plain
-/// pass), or time-major [B, T, C] on the serving kernels (sampling).
+/// Which operators a pass of the U-Net runs on, and so how it lays out its activations.
 #[derive(Clone, Copy, PartialEq, Eq)]
-enum Layout {
-    ChannelFirst,
-    TimeMajor,
+enum Pass {
+    /// libtorch's operators, channel-first [B, C, T]: the reference pass, and training off the CPU.
+    Plain,
+    /// The training kernels (training_kernels.rs), time-major [B, T, C], with autograd.
+    Training,
+    /// The serving kernels (serving_kernels.rs), time-major, inference only.
+    Serving,
 }
 
-impl Layout {
+impl Pass {
     fn channel_dim(self) -> i64 {
         match self {
-            Layout::ChannelFirst => 1,
-            Layout::TimeMajor => 2,
+            Pass::Plain => 1,
+            Pass::Training | Pass::Serving => 2,
         }
     }
 
-    /// x between time-major and this layout, either way (a transpose is its own inverse).
+    /// x between time-major and this pass's layout, either way (a transpose is its own inverse).
     fn between_time_major(self, x: Tensor) -> Tensor {
         match self {
-            Layout::ChannelFirst => x.transpose(1, 2),
-            Layout::TimeMajor => x,
+            Pass::Plain => x.transpose(1, 2),
+            Pass::Training | Pass::Serving => x,
         }
     }
 }
@@ -63,10 +69,20 @@ impl Conv1dBlock {
         self.norm.forward(&self.conv.forward(x)).mish()
     }
 
+    fn affine(&self) -> (&Tensor, &Tensor) {
+        let (gamma, beta) = (self.norm.ws.as_ref(), self.norm.bs.as_ref());
+        (gamma.expect("affine GroupNorm"), beta.expect("affine GroupNorm"))
+    }
+
+    /// `forward` in time-major layout on the training kernels: x [B, T, C_in] -> [B, T, C_out].
+    fn forward_training(&self, x: &Tensor) -> Tensor {
+        let (gamma, beta) = self.affine();
+        training_kernels::group_norm_mish(&self.conv.forward_training(x), gamma, beta, self.norm.num_groups, GROUP_NORM_EPS)
+    }
+
     /// x [B, T, C_in] -> [B, T, C_out], then FiLM [B, 2, C_out, 1] or + residual [B, T, C_out].
     fn forward_time_major(&self, x: &Tensor, film: Option<&Tensor>, residual: Option<&Tensor>) -> Tensor {
-        let (gamma, beta) = (self.norm.ws.as_ref(), self.norm.bs.as_ref());
-        let (gamma, beta) = (gamma.expect("affine GroupNorm"), beta.expect("affine GroupNorm"));
+        let (gamma, beta) = self.affine();
         let h = self.conv.forward_time_major(x);
         serving_kernels::group_norm_mish(&h, gamma, beta, self.norm.num_groups, GROUP_NORM_EPS, film, residual)
     }
@@ -98,10 +114,11 @@ impl ResidualBlock {
         self.film.forward(cond_mish).view([-1, 2, self.c_out, 1])
     }
 
-    fn forward(&self, x: &Tensor, film: &Tensor, layout: Layout) -> Tensor {
-        match layout {
-            Layout::ChannelFirst => self.forward_channel_first(x, film),
-            Layout::TimeMajor => self.forward_time_major(x, film),
+    fn forward(&self, x: &Tensor, film: &Tensor, pass: Pass) -> Tensor {
+        match pass {
+            Pass::Plain => self.forward_channel_first(x, film),
+            Pass::Training => self.forward_training(x, film),
+            Pass::Serving => self.forward_time_major(x, film),
         }
     }
 
@@ -111,6 +128,17 @@ impl ResidualBlock {
         let h = self.block2.forward(&h);
         match &self.residual {
             Some(conv) => h + conv.forward(x),
+            None => h + x,
+        }
+    }
+
+    /// Time-major with autograd; FiLM [B, 2, C, 1] applies as [B, 1, C] over every position.
+    fn forward_training(&self, x: &Tensor, film: &Tensor) -> Tensor {
+        let h = self.block1.forward_training(x);
+        let (scale, shift) = (film.select(1, 0).transpose(1, 2), film.select(1, 1).transpose(1, 2));
+        let h = self.block2.forward_training(&shift.addcmul(&h, &scale));
+        match &self.residual {
+            Some(conv) => h + conv.forward_training(x),
             None => h + x,
         }
     }
@@ -128,12 +156,14 @@ enum Resample {
 }
 
 impl Resample {
-    fn forward(&self, x: &Tensor, layout: Layout) -> Tensor {
-        match (self, layout) {
-            (Resample::Down(conv), Layout::ChannelFirst) => conv.forward(x),
-            (Resample::Down(conv), Layout::TimeMajor) => conv.forward_time_major(x),
-            (Resample::Up(conv), Layout::ChannelFirst) => conv.forward(x),
-            (Resample::Up(conv), Layout::TimeMajor) => conv.forward_time_major(x),
+    fn forward(&self, x: &Tensor, pass: Pass) -> Tensor {
+        match (self, pass) {
+            (Resample::Down(conv), Pass::Plain) => conv.forward(x),
+            (Resample::Down(conv), Pass::Training) => conv.forward_training(x),
+            (Resample::Down(conv), Pass::Serving) => conv.forward_time_major(x),
+            (Resample::Up(conv), Pass::Plain) => conv.forward(x),
+            (Resample::Up(conv), Pass::Training) => conv.forward_training(x),
+            (Resample::Up(conv), Pass::Serving) => conv.forward_time_major(x),
         }
     }
 }
@@ -175,6 +205,8 @@ pub struct UnetOutput {
     pub eps: Tensor,
     /// The bottleneck's code indices [B * T'] (None when the U-Net VQ is disabled, an ablation).
     pub codes: Option<Tensor>,
+    /// The latent the codes were chosen for, [B * T', quantised channels] (None without the VQ).
+    pub latent: Option<Tensor>,
     /// Losses and statistics of the quantisation (None without the VQ, and in a serving pass).
     pub quantised: Option<Quantised>,
 }
@@ -245,10 +277,21 @@ impl ConditionalUnet1d {
         }
     }
 
-    /// Predicts the noise in `sample` [B, H, action_dim] at diffusion steps `k` [B] given g [B, G].
+    /// Predicts the noise in `sample` [B, H, action_dim] at diffusion steps `k` [B] given g [B, G], with
+    /// the quantiser's losses: the training pass, on the training kernels on the CPU and on libtorch's
+    /// operators elsewhere.
     pub fn forward(&mut self, sample: &Tensor, k: &Tensor, global_cond: &Tensor, train: bool) -> UnetOutput {
+        let on_kernels = sample.device() == tch::Device::Cpu && training_kernels::enabled();
+        let pass = if on_kernels { Pass::Training } else { Pass::Plain };
         let film = self.film(k, global_cond);
-        self.denoise(sample, &film, train)
+        self.walk(sample, &film, pass, train)
+    }
+
+    /// `forward` on libtorch's channel-first operators: the plain sampling pass, the reference the
+    /// training and serving kernels are held to.
+    pub fn forward_plain(&mut self, sample: &Tensor, k: &Tensor, global_cond: &Tensor) -> UnetOutput {
+        let film = self.film(k, global_cond);
+        self.walk(sample, &film, Pass::Plain, false)
     }
 
     /// Every residual block's FiLM [N, 2, c, 1], in the order `denoise` visits them, for N pairs of
@@ -266,63 +309,61 @@ impl ConditionalUnet1d {
     }
 
     /// Predicts the noise in `sample` [B, H, action_dim] given each block's FiLM [B, 2, c, 1] (`film`),
-    /// on libtorch's operators (training, and the plain sampling pass).
-    pub fn denoise(&mut self, sample: &Tensor, film: &[Tensor], train: bool) -> UnetOutput {
-        self.walk(sample, film, Layout::ChannelFirst, train)
-    }
-
-    /// `denoise` for sampling (no autograd, no quantisation losses), in time-major layout [B, T, C]
-    /// throughout, on the serving kernels.
+    /// for sampling (no autograd, no quantisation losses), in time-major layout [B, T, C] throughout, on
+    /// the serving kernels.
     pub fn denoise_serving(&mut self, sample: &Tensor, film: &[Tensor]) -> UnetOutput {
-        self.walk(sample, film, Layout::TimeMajor, false)
+        self.walk(sample, film, Pass::Serving, false)
     }
 
-    /// The U-Net once, down, bottleneck, up, in `layout`.
-    fn walk(&mut self, sample: &Tensor, film: &[Tensor], layout: Layout, train: bool) -> UnetOutput {
+    /// The U-Net once, down, bottleneck, up, on `pass`'s operators.
+    fn walk(&mut self, sample: &Tensor, film: &[Tensor], pass: Pass, train: bool) -> UnetOutput {
         let mut film = film.iter();
         let mut next = || film.next().expect("one FiLM per residual block");
-        // The sample [B, H, A] is time-major; the bottleneck works time-major in both layouts.
-        let mut x = layout.between_time_major(sample.shallow_clone());
+        // The sample [B, H, A] is time-major; the bottleneck works time-major in every pass.
+        let mut x = pass.between_time_major(sample.shallow_clone());
         let mut skips = Vec::with_capacity(self.down.len());
         for level in &self.down {
-            x = level.res1.forward(&x, next(), layout);
-            x = level.res2.forward(&x, next(), layout);
+            x = level.res1.forward(&x, next(), pass);
+            x = level.res2.forward(&x, next(), pass);
             skips.push(x.shallow_clone());
             if let Some(down) = &level.resample {
-                x = down.forward(&x, layout);
+                x = down.forward(&x, pass);
             }
         }
         for block in &self.mid {
-            x = block.forward(&x, next(), layout);
+            x = block.forward(&x, next(), pass);
         }
-        // The channel-first pass returns the quantiser's losses and statistics; the serving pass only codes.
-        let (x, codes, quantised) = self.bottleneck(layout.between_time_major(x), layout == Layout::ChannelFirst, train);
-        let mut x = layout.between_time_major(x);
+        // The plain and training passes return the quantiser's losses and statistics; serving only codes.
+        let (x, latent, codes, quantised) = self.bottleneck(pass.between_time_major(x), pass != Pass::Serving, train);
+        let mut x = pass.between_time_major(x);
         for level in &self.up {
             let skip = skips.pop().expect("one skip per down level");
-            x = Tensor::cat(&[x, skip], layout.channel_dim());
-            x = level.res1.forward(&x, next(), layout);
-            x = level.res2.forward(&x, next(), layout);
+            x = Tensor::cat(&[x, skip], pass.channel_dim());
+            x = level.res1.forward(&x, next(), pass);
+            x = level.res2.forward(&x, next(), pass);
             if let Some(up) = &level.resample {
-                x = up.forward(&x, layout);
+                x = up.forward(&x, pass);
             }
         }
-        let eps = layout.between_time_major(self.final_conv_forward(&x, layout));
-        UnetOutput { eps, codes, quantised }
+        let eps = pass.between_time_major(self.final_conv_forward(&x, pass));
+        UnetOutput { eps, codes, latent, quantised }
     }
 
-    fn final_conv_forward(&self, x: &Tensor, layout: Layout) -> Tensor {
-        match layout {
-            Layout::ChannelFirst => self.final_conv.forward(&self.final_block.forward(x)),
-            Layout::TimeMajor => self.final_conv.forward_time_major(&self.final_block.forward_time_major(x, None, None)),
+    fn final_conv_forward(&self, x: &Tensor, pass: Pass) -> Tensor {
+        match pass {
+            Pass::Plain => self.final_conv.forward(&self.final_block.forward(x)),
+            Pass::Training => self.final_conv.forward_training(&self.final_block.forward_training(x)),
+            Pass::Serving => self.final_conv.forward_time_major(&self.final_block.forward_time_major(x, None, None)),
         }
     }
 
     /// The discrete bottleneck on the time-major latent x [B, T, C]: each position's first
     /// `quantised_channels` channels -> nearest code. With `losses`, the training quantiser (losses and
     /// statistics, codebook updates when `train`); without, a bare code lookup.
-    fn bottleneck(&mut self, x: Tensor, losses: bool, train: bool) -> (Tensor, Option<Tensor>, Option<Quantised>) {
-        let Some(vq) = self.vq.as_mut() else { return (x, None, None) };
+    /// Returns the latent with its quantised channels replaced, the quantised channels as they came, the
+    /// codes, and the quantisation.
+    fn bottleneck(&mut self, x: Tensor, losses: bool, train: bool) -> (Tensor, Option<Tensor>, Option<Tensor>, Option<Quantised>) {
+        let Some(vq) = self.vq.as_mut() else { return (x, None, None, None) };
         let (b, t, c) = x.size3().expect("bottleneck latent is [B, T, C]");
         let q = self.quantised_channels;
         let z = x.narrow(2, 0, q).reshape([b * t, q]);
@@ -335,6 +376,6 @@ impl ConditionalUnet1d {
         };
         let head = z_q.view([b, t, q]);
         let x = if q == c { head } else { Tensor::cat(&[head, x.narrow(2, q, c - q)], 2) };
-        (x, Some(codes), quantised)
+        (x, Some(z), Some(codes), quantised)
     }
 }

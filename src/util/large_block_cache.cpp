@@ -3,8 +3,8 @@
 // glibc serves every allocation above its mmap threshold, at most 32 MiB, with a fresh mmap and unmaps
 // it on free, so a block that size is faulted in and zeroed by the kernel each time it is allocated. A
 // training step at batch 32 allocates and frees the same ~38 MB vision activations and gradients every
-// step. This allocator hands libtorch's default allocator everything below `kLarge`; blocks from
-// `kLarge` up are rounded to 2 MiB and, when freed, kept in an idle list by size (up to a byte limit)
+// step. This allocator hands libtorch's default allocator everything below `large_` (the caller passes
+// glibc's mmap threshold); blocks from `large_` up are rounded to 2 MiB and, when freed, kept in an idle list by size (up to a byte limit)
 // for the next allocation of that size. Memory is handed out uninitialised, as at::empty promises.
 #include <c10/core/Allocator.h>
 #include <c10/core/CPUAllocator.h>
@@ -18,15 +18,15 @@
 #include <vector>
 
 namespace {
-constexpr size_t kLarge = size_t{32} << 20;
 constexpr size_t kRound = size_t{2} << 20;
 
 class LargeBlockCache final : public c10::Allocator {
  public:
-  LargeBlockCache(c10::Allocator* fallback, size_t idle_limit) : fallback_(fallback), idle_limit_(idle_limit) {}
+  LargeBlockCache(c10::Allocator* fallback, size_t large, size_t idle_limit)
+      : fallback_(fallback), large_(large), idle_limit_(idle_limit) {}
 
   c10::DataPtr allocate(size_t n) override {
-    if (n < kLarge || !enabled_.load(std::memory_order_relaxed)) {
+    if (n < large_ || !enabled_.load(std::memory_order_relaxed)) {
       return fallback_->allocate(n);
     }
     const size_t size = (n + kRound - 1) / kRound * kRound;
@@ -101,6 +101,7 @@ class LargeBlockCache final : public c10::Allocator {
   }
 
   c10::Allocator* fallback_;
+  const size_t large_;
   const size_t idle_limit_;
   std::mutex mutex_;
   std::map<size_t, std::vector<void*>> idle_;
@@ -116,11 +117,12 @@ std::once_flag installed;
 }  // namespace
 
 extern "C" {
-// Makes the cache libtorch's CPU allocator, keeping at most `idle_limit` idle bytes. Once per process:
-// later calls do nothing. The cache is never destroyed, so tensors freed at exit still find it.
-void pf_install_large_block_cache(uint64_t idle_limit) {
+// Makes the cache libtorch's CPU allocator for blocks of `large` bytes and more, keeping at most
+// `idle_limit` idle bytes. Once per process: later calls do nothing. The cache is never destroyed, so
+// tensors freed at exit still find it.
+void pf_install_large_block_cache(uint64_t large, uint64_t idle_limit) {
   std::call_once(installed, [&] {
-    LargeBlockCache::instance = new LargeBlockCache(c10::GetDefaultCPUAllocator(), idle_limit);
+    LargeBlockCache::instance = new LargeBlockCache(c10::GetDefaultCPUAllocator(), large, idle_limit);
     c10::SetCPUAllocator(LargeBlockCache::instance, /*priority=*/1);
   });
 }

@@ -1,19 +1,20 @@
-//! libtorch's large CPU blocks kept for reuse (large_block_cache.cpp): every block of 32 MiB or more,
-//! the size glibc always serves with a fresh `mmap` that the kernel faults in and zeroes, goes into an
+//! libtorch's large CPU blocks kept for reuse (large_block_cache.cpp): every block from a threshold up
+//! (memory.rs passes glibc's mmap threshold, 32 MiB), the size glibc always serves with a fresh `mmap` that the kernel faults in and zeroes, goes into an
 //! idle list by size when freed and is handed out again for the next allocation of that size. A
 //! training step at batch 32 allocates and frees the same ~38 MB vision activations every step.
 
 extern "C" {
-    fn pf_install_large_block_cache(idle_limit: u64);
+    fn pf_install_large_block_cache(large: u64, idle_limit: u64);
     fn pf_large_block_cache_set_enabled(on: i32);
     fn pf_large_block_cache_stats(hits: *mut u64, misses: *mut u64, idle_bytes: *mut u64) -> i32;
 }
 
-/// Makes the cache libtorch's CPU allocator, keeping at most `idle_limit_bytes` idle. Once per process;
-/// later calls do nothing. Tensors allocated before keep their own deleter, so installing late is safe.
-pub fn install(idle_limit_bytes: u64) {
-    // SAFETY: the shim takes a plain integer and installs the allocator once (std::call_once).
-    unsafe { pf_install_large_block_cache(idle_limit_bytes) }
+/// Makes the cache libtorch's CPU allocator for blocks of `large_bytes` and more, keeping at most
+/// `idle_limit_bytes` idle. Once per process; later calls do nothing. Tensors allocated before keep their
+/// own deleter, so installing late is safe.
+pub fn install(large_bytes: u64, idle_limit_bytes: u64) {
+    // SAFETY: the shim takes plain integers and installs the allocator once (std::call_once).
+    unsafe { pf_install_large_block_cache(large_bytes, idle_limit_bytes) }
 }
 
 /// Turns the cache's serving of large blocks off and on again (blocks already handed out still return
@@ -51,7 +52,7 @@ mod tests {
 
     #[test]
     fn a_freed_large_block_is_reused_and_a_live_one_is_not() {
-        install(1 << 30);
+        install(32 << 20, 1 << 30);
         let before = stats().expect("installed");
         let a = Tensor::empty([LARGE / 4], (Kind::Float, tch::Device::Cpu));
         let ptr = a.data_ptr();

@@ -23,6 +23,8 @@ pub fn peak_rss_mib() -> f64 {
 /// (large_block_cache.rs), holding at most `PLAYFUSION_LARGE_BLOCK_CACHE_MIB` idle (default 2048; 0 turns
 /// it off).
 pub fn keep_freed_memory() {
+    // glibc's largest mmap threshold: blocks below it stay in the heap, blocks from it up go to the cache.
+    const MMAP_THRESHOLD: u64 = 32 << 20;
     const VAR: &str = "PLAYFUSION_LARGE_BLOCK_CACHE_MIB";
     let limit_mib = match std::env::var(VAR) {
         Err(_) => 2048,
@@ -32,7 +34,7 @@ pub fn keep_freed_memory() {
         }),
     };
     if limit_mib > 0 {
-        super::large_block_cache::install(limit_mib << 20);
+        super::large_block_cache::install(MMAP_THRESHOLD, limit_mib << 20);
     }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
@@ -40,7 +42,7 @@ pub fn keep_freed_memory() {
         // SAFETY: mallopt only changes glibc's allocation parameters, under its arena lock.
         unsafe {
             if !set("MALLOC_MMAP_THRESHOLD_") {
-                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD as i32);
             }
             if !set("MALLOC_TRIM_THRESHOLD_") {
                 libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
