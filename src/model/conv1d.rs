@@ -1,7 +1,7 @@
 //! A 1D convolution in three forms: libtorch's, channel-first [B, C, T], the reference; time-major
 //! [B, T, C] with autograd on the training kernels (training_kernels.rs); and, for sampling, the
 //! time-major serving kernel (serving_kernels.rs), an im2col times the weight
-//! kept as a [k * C_in, C_out] matrix beside it (derived_weight.rs). At batch 1 the deeper levels
+//! kept as a [k * C_in, C_out] matrix in column panels beside it (derived_weight.rs). At batch 1 the deeper levels
 //! convolve 4-8 positions over 128-512 channels, where libtorch's convolution kernel is slow (measured
 //! at 1 thread: 117 us for 256 -> 256 channels over 4 positions, against 24 us as one product).
 
@@ -37,7 +37,8 @@ impl Conv1d {
     /// x [B, T, C_in] -> [B, T_out, C_out] (inference only: no autograd).
     pub fn forward_time_major(&self, x: &Tensor) -> Tensor {
         let weight = self.rows.get(&self.inner.ws, serving_kernels::conv_weight_rows);
-        serving_kernels::conv1d(x, &weight, self.inner.bs.as_ref(), self.kernel, self.stride, self.padding)
+        let c_out = self.inner.ws.size()[0];
+        serving_kernels::conv1d(x, &weight, self.inner.bs.as_ref(), self.kernel, self.stride, self.padding, c_out)
     }
 }
 
@@ -70,7 +71,8 @@ impl ConvTranspose1d {
     /// x [B, T, C_in] -> [B, 2 T, C_out] (inference only).
     pub fn forward_time_major(&self, x: &Tensor) -> Tensor {
         let weight = self.rows.get(&self.inner.ws, serving_kernels::conv_transpose_weight_rows);
-        serving_kernels::conv_transpose1d(x, &weight, self.inner.bs.as_ref(), Self::KERNEL, Self::STRIDE, Self::PADDING)
+        let c_out = self.inner.ws.size()[1];
+        serving_kernels::conv_transpose1d(x, &weight, self.inner.bs.as_ref(), Self::KERNEL, Self::STRIDE, Self::PADDING, c_out)
     }
 }
 

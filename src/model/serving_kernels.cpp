@@ -14,6 +14,7 @@
 #include <cstring>
 #include <string>
 
+#include "panel_matrix.h"
 #include "tensor_ffi.h"
 #include "time_major.h"
 
@@ -28,35 +29,53 @@ at::Tensor dense(const at::Tensor* t, const char* what) {
 }
 }  // namespace
 
+// A [K, N] weight matrix as the column panels the products below take (panel_matrix.h).
+extern "C" at::Tensor* pf_pack_panels(const at::Tensor* rows) {
+  return guarded([&] { return pf::panel::pack(dense(rows, "weight matrix")); });
+}
+
+namespace {
+// Checks that `panels` hold a [k, n] matrix.
+void check_panels(const at::Tensor& panels, int64_t k, int64_t n, const char* what) {
+  TORCH_CHECK(panels.dim() == 3 && panels.size(1) == k && panels.size(2) == pf::panel::kWidth &&
+                  panels.size(0) * pf::panel::kWidth >= n,
+              what, ": weight panels ", panels.sizes(), " do not hold a ", k, " x ", n, " matrix");
+}
+}  // namespace
+
 // x [B, T, C_in] -> [B, T_out, C_out]: im2col rows of k taps x C_in channels (tap-major, zero outside
-// [0, T)), times `weight` [k * C_in, C_out], plus `bias` [C_out] (may be null).
+// [0, T)), times `weight`, the [k * C_in, C_out] matrix in panels, plus `bias` [C_out] (may be null).
 extern "C" at::Tensor* pf_conv1d_time_major(const at::Tensor* input, const at::Tensor* weight,
-                                            const at::Tensor* bias, int64_t kernel, int64_t stride, int64_t padding) {
+                                            const at::Tensor* bias, int64_t kernel, int64_t stride, int64_t padding,
+                                            int64_t c_out) {
   return guarded([&] {
     const at::Tensor xd = dense(input, "conv1d input"), *x = &xd;
     const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
     const int64_t t_out = pf::time_major::conv_out_len(t, kernel, stride, padding);
-    TORCH_CHECK(weight->size(0) == kernel * c, "conv1d: weight has ", weight->size(0), " rows for ", kernel, " taps x ",
-                c, " channels");
+    check_panels(*weight, kernel * c, c_out, "conv1d");
     const at::Tensor rows = pf::time_major::im2col(*x, kernel, stride, padding, t_out);
-    at::Tensor out = bias ? at::addmm(*bias, rows, *weight) : at::mm(rows, *weight);
-    return out.view({b, t_out, weight->size(1)});
+    at::Tensor out = at::empty({b, t_out, c_out}, x->options());
+    pf::panel::multiply(rows.data_ptr<float>(), b * t_out, kernel * c, weight->data_ptr<float>(), c_out,
+                        bias ? bias->data_ptr<float>() : nullptr, out.data_ptr<float>());
+    return out;
   });
 }
 
 // Transposed convolution, x [B, T, C_in] -> [B, T_out, C_out] with T_out = (T - 1) stride - 2 padding +
-// k: the product x times `weight` [C_in, k * C_out] gives each input position's k contributions, which
-// are added at output positions i stride - padding + j, on top of `bias` [C_out] (may be null).
+// k: the product x times `weight`, the [C_in, k * C_out] matrix in panels, gives each input position's k
+// contributions, which are added at output positions i stride - padding + j, on top of `bias` [C_out]
+// (may be null).
 extern "C" at::Tensor* pf_conv_transpose1d_time_major(const at::Tensor* input, const at::Tensor* weight,
                                                       const at::Tensor* bias, int64_t kernel, int64_t stride,
-                                                      int64_t padding) {
+                                                      int64_t padding, int64_t c_out) {
   return guarded([&] {
     const at::Tensor xd = dense(input, "conv_transpose1d input"), *x = &xd;
     const int64_t b = x->size(0), t = x->size(1), c = x->size(2);
-    TORCH_CHECK(weight->size(0) == c, "conv_transpose1d: weight has ", weight->size(0), " rows for ", c, " channels");
-    const int64_t c_out = weight->size(1) / kernel;
+    check_panels(*weight, c, kernel * c_out, "conv_transpose1d");
     const int64_t t_out = (t - 1) * stride - 2 * padding + kernel;
-    const at::Tensor parts = at::mm(x->view({b * t, c}), *weight);  // [B T, k C_out]
+    at::Tensor parts = at::empty({b * t, kernel * c_out}, x->options());  // [B T, k C_out]
+    pf::panel::multiply(x->data_ptr<float>(), b * t, c, weight->data_ptr<float>(), kernel * c_out, nullptr,
+                        parts.data_ptr<float>());
     at::Tensor out = at::empty({b, t_out, c_out}, x->options());
     const float* p = parts.data_ptr<float>();
     const float* bs = bias ? bias->data_ptr<float>() : nullptr;

@@ -10,8 +10,17 @@ use super::tensor_ffi::{opt, ptr, Cv};
 use tch::Tensor;
 
 extern "C" {
-    fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
-    fn pf_conv_transpose1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64) -> *mut Cv;
+    fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
+    fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
+    fn pf_conv_transpose1d_time_major(
+        x: *const Cv,
+        w: *const Cv,
+        b: *const Cv,
+        kernel: i64,
+        stride: i64,
+        padding: i64,
+        c_out: i64,
+    ) -> *mut Cv;
     fn pf_group_norm_mish_time_major(
         x: *const Cv,
         gamma: *const Cv,
@@ -27,30 +36,38 @@ fn take(result: *mut Cv, what: &str) -> Tensor {
     super::tensor_ffi::take(result, what, "serving_kernels.cpp")
 }
 
-/// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` as [k * C_in, C_out] (tap-major:
-/// `conv_weight_rows`) and `bias` [C_out].
-pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64) -> Tensor {
-    // SAFETY: the pointers are live tch tensors for the duration of the call; the kernel copies nothing out.
-    take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding) }, "conv1d")
+/// A [K, N] matrix as column panels [ceil(N / 16), K, 16] (panel_matrix.h): a product of a few rows
+/// then streams each panel contiguously, where libtorch's sgemm repacks the whole weight every call.
+fn panels(rows: &Tensor) -> Tensor {
+    // SAFETY: a live tch tensor for the duration of the call; the result is a new tensor.
+    take(unsafe { pf_pack_panels(ptr(rows)) }, "pack_panels")
 }
 
-/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes.
+/// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` the [k * C_in, C_out] matrix in
+/// panels (tap-major: `conv_weight_rows`) and `bias` [C_out].
+pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
+    // SAFETY: the pointers are live tch tensors for the duration of the call; the kernel copies nothing out.
+    take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv1d")
+}
+
+/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes, in panels.
 pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
     let (c_out, c_in, k) = weight.size3().expect("a Conv1d weight is [C_out, C_in, k]");
-    weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous()
+    panels(&weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous())
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
-/// as [C_in, k * C_out] (`conv_transpose_weight_rows`) and `bias` [C_out].
-pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64) -> Tensor {
+/// the [C_in, k * C_out] matrix in panels (`conv_transpose_weight_rows`) and `bias` [C_out].
+pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
     // SAFETY: as in `conv1d`.
-    take(unsafe { pf_conv_transpose1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding) }, "conv_transpose1d")
+    take(unsafe { pf_conv_transpose1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv_transpose1d")
 }
 
-/// A ConvTranspose1d weight [C_in, C_out, k] as the [C_in, k * C_out] matrix `conv_transpose1d` takes.
+/// A ConvTranspose1d weight [C_in, C_out, k] as the [C_in, k * C_out] matrix `conv_transpose1d` takes,
+/// in panels.
 pub fn conv_transpose_weight_rows(weight: &Tensor) -> Tensor {
     let (c_in, c_out, k) = weight.size3().expect("a ConvTranspose1d weight is [C_in, C_out, k]");
-    weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous()
+    panels(&weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous())
 }
 
 /// Mish(GroupNorm(x)) for x [B, T, C] with `groups` groups and affine `gamma`, `beta` [C]; then, when
@@ -94,7 +111,7 @@ mod tests {
         ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
-            let ours = conv1d(&x.transpose(1, 2), &conv_weight_rows(&w), Some(&bias), k, stride, pad).transpose(1, 2);
+            let ours = conv1d(&x.transpose(1, 2), &conv_weight_rows(&w), Some(&bias), k, stride, pad, c_out).transpose(1, 2);
             let err = max_diff(&plain, &ours);
             assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
         }
@@ -105,7 +122,8 @@ mod tests {
         for &(b, c_in, c_out, k, stride, pad, t) in &[(1, 64, 64, 4, 2, 1, 4), (2, 128, 32, 4, 2, 1, 8), (1, 5, 3, 3, 1, 0, 6)] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_in, c_out, k]), randn(&[c_out]));
             let plain = x.conv_transpose1d(&w, Some(&bias), [stride], [pad], [0], 1, [1]);
-            let ours = conv_transpose1d(&x.transpose(1, 2), &conv_transpose_weight_rows(&w), Some(&bias), k, stride, pad).transpose(1, 2);
+            let ours =
+                conv_transpose1d(&x.transpose(1, 2), &conv_transpose_weight_rows(&w), Some(&bias), k, stride, pad, c_out).transpose(1, 2);
             let err = max_diff(&plain, &ours);
             assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
         }

@@ -88,6 +88,8 @@ mod tests {
     fn compare(leaves: &[&Tensor], ours: impl Fn() -> Tensor, reference: impl Fn() -> Tensor) -> Vec<f64> {
         let mut grads = Vec::new();
         let mut outs = Vec::new();
+        // One output gradient for both, drawn once (tests in parallel share libtorch's generator).
+        let mut gy: Option<Tensor> = None;
         for f in [&ours as &dyn Fn() -> Tensor, &reference] {
             for l in leaves {
                 let mut g = l.grad();
@@ -96,9 +98,8 @@ mod tests {
                 }
             }
             let y = f();
-            tch::manual_seed(1);
-            let gy = Tensor::randn(y.size(), (Kind::Float, Device::Cpu));
-            (&y * &gy).sum(Kind::Float).backward();
+            let gy = gy.get_or_insert_with(|| Tensor::randn(y.size(), (Kind::Float, Device::Cpu)));
+            (&y * &*gy).sum(Kind::Float).backward();
             grads.push(leaves.iter().map(|l| l.grad().copy()).collect::<Vec<_>>());
             outs.push(y.detach());
         }

@@ -1,0 +1,117 @@
+// A weight matrix kept in column panels for the serving products (serving_kernels.cpp), and the product
+// of a few rows with it. At batch 1 a U-Net product has 4-16 rows, so each weight is read once per call
+// and the time is its bandwidth: MKL's sgemm streamed the cpu preset's weights at 9 GB/s on an AMD EPYC
+// (its generic path, repacking the whole weight on every call, 2x the time of the arithmetic in perf),
+// and its packed-B interface was no faster at these shapes. Here the weight [K, N] is laid out once as
+// panels [ceil(N / 16), K, 16] (zero-padded), so a product streams each panel contiguously, keeping 16
+// columns of up to 6 rows in AVX2 registers (FMA), and falls back to the same loops in plain C++ on a CPU
+// without AVX2 and FMA. Inputs are contiguous float32.
+#pragma once
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <cstring>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
+namespace pf::panel {
+constexpr int64_t kWidth = 16;
+constexpr int kMaxRows = 6;
+
+// rows [K, N] -> panels [ceil(N / 16), K, 16].
+inline at::Tensor pack(const at::Tensor& rows) {
+  const int64_t k = rows.size(0), n = rows.size(1), p = (n + kWidth - 1) / kWidth;
+  at::Tensor panels = at::zeros({p, k, kWidth}, rows.options());
+  const float* src = rows.data_ptr<float>();
+  float* dst = panels.data_ptr<float>();
+  for (int64_t q = 0; q < p; ++q) {
+    const int64_t c0 = q * kWidth, width = std::min(kWidth, n - c0);
+    for (int64_t i = 0; i < k; ++i) {
+      std::memcpy(dst + (q * k + i) * kWidth, src + i * n + c0, sizeof(float) * width);
+    }
+  }
+  return panels;
+}
+
+// y[r, c0 + l] = bias[c0 + l] + sum_i a[r, i] panel[i, l] for R rows and the panel's `width` columns.
+template <int R>
+void block_portable(const float* a, int64_t k, const float* panel, const float* bias, float* y, int64_t ldy,
+                    int64_t width) {
+  float acc[R][kWidth] = {};
+  for (int64_t i = 0; i < k; ++i) {
+    const float* w = panel + i * kWidth;
+    for (int r = 0; r < R; ++r) {
+      const float av = a[r * k + i];
+      for (int64_t l = 0; l < kWidth; ++l) acc[r][l] += av * w[l];
+    }
+  }
+  for (int r = 0; r < R; ++r) {
+    for (int64_t l = 0; l < width; ++l) y[r * ldy + l] = acc[r][l] + (bias ? bias[l] : 0.0f);
+  }
+}
+
+#if defined(__x86_64__)
+template <int R>
+__attribute__((target("avx2,fma"))) void block_avx2(const float* a, int64_t k, const float* panel, const float* bias,
+                                                     float* y, int64_t ldy, int64_t width) {
+  __m256 acc[R][2];
+  for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_ps();
+  for (int64_t i = 0; i < k; ++i) {
+    const __m256 w0 = _mm256_loadu_ps(panel + i * kWidth), w1 = _mm256_loadu_ps(panel + i * kWidth + 8);
+    for (int r = 0; r < R; ++r) {
+      const __m256 av = _mm256_broadcast_ss(a + r * k + i);
+      acc[r][0] = _mm256_fmadd_ps(av, w0, acc[r][0]);
+      acc[r][1] = _mm256_fmadd_ps(av, w1, acc[r][1]);
+    }
+  }
+  for (int r = 0; r < R; ++r) {
+    alignas(32) float out[kWidth];
+    _mm256_store_ps(out, acc[r][0]);
+    _mm256_store_ps(out + 8, acc[r][1]);
+    for (int64_t l = 0; l < width; ++l) y[r * ldy + l] = out[l] + (bias ? bias[l] : 0.0f);
+  }
+}
+
+inline bool have_avx2_fma() {
+  static const bool have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return have;
+}
+#endif
+
+// R rows (1 to kMaxRows) of the product with one panel.
+template <int R>
+void rows_times_panel(const float* a, int64_t k, const float* panel, const float* bias, float* y, int64_t ldy,
+                      int64_t width) {
+#if defined(__x86_64__)
+  if (have_avx2_fma()) {
+    block_avx2<R>(a, k, panel, bias, y, ldy, width);
+    return;
+  }
+#endif
+  block_portable<R>(a, k, panel, bias, y, ldy, width);
+}
+
+// y [M, N] = a [M, K] times the panels of a [K, N] matrix, plus `bias` [N] (may be null). Panel by
+// panel, every row block with one panel before the next, so each panel is read from memory once and
+// again from cache.
+inline void multiply(const float* a, int64_t m, int64_t k, const float* panels, int64_t n, const float* bias, float* y) {
+  for (int64_t q = 0; q * kWidth < n; ++q) {
+    const int64_t c0 = q * kWidth, width = std::min(kWidth, n - c0);
+    const float* panel = panels + q * k * kWidth;
+    const float* b = bias ? bias + c0 : nullptr;
+    int64_t r = 0;
+    for (; r + kMaxRows <= m; r += kMaxRows) rows_times_panel<kMaxRows>(a + r * k, k, panel, b, y + r * n + c0, n, width);
+    const float* ar = a + r * k;
+    float* yr = y + r * n + c0;
+    switch (m - r) {
+      case 5: rows_times_panel<5>(ar, k, panel, b, yr, n, width); break;
+      case 4: rows_times_panel<4>(ar, k, panel, b, yr, n, width); break;
+      case 3: rows_times_panel<3>(ar, k, panel, b, yr, n, width); break;
+      case 2: rows_times_panel<2>(ar, k, panel, b, yr, n, width); break;
+      case 1: rows_times_panel<1>(ar, k, panel, b, yr, n, width); break;
+      default: break;
+    }
+  }
+}
+}  // namespace pf::panel
