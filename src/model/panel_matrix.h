@@ -10,6 +10,7 @@
 #include <ATen/ATen.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstring>
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -79,12 +80,18 @@ inline bool have_avx2_fma() {
 }
 #endif
 
+// Set by a test to run the plain C++ loops on a CPU that has AVX2 (pf_panel_portable_only).
+inline std::atomic<bool>& portable_only() {
+  static std::atomic<bool> flag{false};
+  return flag;
+}
+
 // R rows (1 to kMaxRows) of the product with one panel.
 template <int R>
 void rows_times_panel(const float* a, int64_t k, const float* panel, const float* bias, float* y, int64_t ldy,
                       int64_t width) {
 #if defined(__x86_64__)
-  if (have_avx2_fma()) {
+  if (have_avx2_fma() && !portable_only().load(std::memory_order_relaxed)) {
     block_avx2<R>(a, k, panel, bias, y, ldy, width);
     return;
   }

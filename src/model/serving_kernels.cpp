@@ -34,6 +34,10 @@ extern "C" at::Tensor* pf_pack_panels(const at::Tensor* rows) {
   return guarded([&] { return pf::panel::pack(dense(rows, "weight matrix")); });
 }
 
+// With `on` 1, the panel products run their plain C++ loops even where AVX2 is available (a test's
+// switch, so both paths are held to libtorch's).
+extern "C" void pf_panel_portable_only(int on) { pf::panel::portable_only().store(on != 0); }
+
 namespace {
 // Checks that `panels` hold a [k, n] matrix.
 void check_panels(const at::Tensor& panels, int64_t k, int64_t n, const char* what) {

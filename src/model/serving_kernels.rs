@@ -11,6 +11,7 @@ use tch::Tensor;
 
 extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
+    fn pf_panel_portable_only(on: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
         x: *const Cv,
@@ -101,6 +102,19 @@ mod tests {
 
     #[test]
     fn the_convolution_equals_libtorchs() {
+        convolutions_equal_libtorchs();
+    }
+
+    #[test]
+    fn the_convolution_equals_libtorchs_on_the_portable_loops() {
+        // SAFETY: a plain integer; the shim only stores it. Only this test sets it, and the portable
+        // loops compute the same products, so a test beside it is unaffected either way.
+        unsafe { pf_panel_portable_only(1) };
+        convolutions_equal_libtorchs();
+        unsafe { pf_panel_portable_only(0) };
+    }
+
+    fn convolutions_equal_libtorchs() {
         for &(b, c_in, c_out, k, stride, pad, t) in &[
             (1, 8, 64, 5, 1, 2, 4),
             (1, 256, 256, 5, 1, 2, 4),
