@@ -11,7 +11,6 @@ use tch::Tensor;
 
 extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
-    fn pf_panel_portable_only(on: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
         x: *const Cv,
@@ -90,6 +89,10 @@ pub fn group_norm_mish(
 mod tests {
     use super::*;
     use tch::{Device, Kind};
+
+    extern "C" {
+        fn pf_panel_portable_only(on: i32);
+    }
 
     fn randn(shape: &[i64]) -> Tensor {
         Tensor::randn(shape, (Kind::Float, Device::Cpu))
