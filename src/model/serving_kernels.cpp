@@ -14,6 +14,7 @@
 #include <cstring>
 #include <string>
 
+#include "fast_mish.h"
 #include "panel_matrix.h"
 #include "tensor_ffi.h"
 #include "time_major.h"
@@ -123,7 +124,7 @@ extern "C" at::Tensor* pf_group_norm_mish_time_major(const at::Tensor* input, co
     pf::time_major::group_norm_affine(*x, gamma->data_ptr<float>(), beta->data_ptr<float>(), groups, eps, dst);
     const float* f = film ? film->data_ptr<float>() : nullptr;
     const float* res = residual ? residual->data_ptr<float>() : nullptr;
-    at::mish_(out);  // libtorch's vectorised Mish, in place: one call for the whole tensor
+    pf::fast_mish::mish_inplace(out);  // one pass over the whole tensor (fast_mish.h)
     if (film || res) {
       at::parallel_for(0, b * t, 64, [&](int64_t begin, int64_t end) {
         for (int64_t r = begin; r < end; ++r) {

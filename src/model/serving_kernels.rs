@@ -161,6 +161,19 @@ mod tests {
     }
 
     #[test]
+    fn the_norms_mish_holds_far_out_on_both_sides() {
+        // gamma ~ 40 puts the affine output across about +-150: exp's range reduction, its lower clamp
+        // and the cap at 20 are all crossed.
+        let (b, c, t, groups) = (1, 64, 16, 8);
+        let (x, gamma, beta) = (randn(&[b, c, t]), randn(&[c]) * 40.0, randn(&[c]));
+        let reference = x.group_norm(groups, Some(&gamma), Some(&beta), 1e-5, false).mish();
+        let ours = group_norm_mish(&x.transpose(1, 2), &gamma, &beta, groups, 1e-5, None, None).transpose(1, 2);
+        let err = ((&reference - &ours).abs() / (reference.abs() + 1.0)).max().double_value(&[]);
+        assert!(err < 1e-5, "relative difference {err:.2e}");
+        assert!(ours.isfinite().all().int64_value(&[]) == 1, "a non-finite value");
+    }
+
+    #[test]
     #[should_panic(expected = "must be a float32 CPU tensor")]
     fn a_double_input_is_refused_with_libtorchs_message() {
         let x = randn(&[1, 4, 8]).to_kind(Kind::Double);
