@@ -294,7 +294,7 @@ impl ConditionalUnet1d {
         self.walk(sample, &film, Pass::Plain, false)
     }
 
-    /// Every residual block's FiLM [N, 2, c, 1], in the order `denoise` visits them, for N pairs of
+    /// Every residual block's FiLM [N, 2, c, 1], in the order `walk` visits them, for N pairs of
     /// diffusion step `k` [N] and g [N, G].
     pub fn film(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
         let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
