@@ -1,8 +1,9 @@
 // The U-Net's serving pass in time-major layout [B, T, C] (serving_kernels.rs): one call per
 // convolution and one per GroupNorm -> Mish (-> FiLM) (-> + residual), where libtorch's operators take
 // 4-8 calls each (pad, unfold, permute, copy, product, norm, activation, scale). At batch 1 a chunk is
-// 4-16 positions, so the U-Net's time is per-operator overhead, not arithmetic; these loops are short and
-// the products go to libtorch's sgemm. Inputs must be float32 CPU tensors; strided ones are made contiguous.
+// 4-16 positions, so the U-Net's time is per-operator overhead and the weights' bandwidth, not arithmetic;
+// these loops are short, the products read the weights in column panels (panel_matrix.h) and Mish is one
+// exp per value (fast_mish.h). Inputs must be float32 CPU tensors; strided ones are made contiguous.
 // Errors become a message for Rust (tensor_ffi.h), never an exception across the boundary.
 // at::parallel_for runs its whole range inline on the calling thread here: this unit is compiled
 // without OpenMP, libtorch's parallel backend. That is kept so: on the 2-vCPU development machine a

@@ -1,6 +1,6 @@
 //! The U-Net's serving operators in time-major layout [B, T, C] (serving_kernels.cpp): a convolution,
-//! a transposed convolution and GroupNorm -> Mish (-> FiLM) (-> + residual), each one call into
-//! libtorch. Sampling at batch 1 convolves 4-16 positions, where the time is per-operator overhead:
+//! a transposed convolution and GroupNorm -> Mish (-> FiLM) (-> + residual), each one call into the
+//! shim; the products run on the weights in column panels (panel_matrix.h). Sampling at batch 1 convolves 4-16 positions, where the time is per-operator overhead:
 //! the channel-first path takes 4-8 operators per convolution (pad, unfold, permute, copy, product) and
 //! 3-5 per normalisation (norm, activation, scale, shift, sum). In time-major layout an im2col row is
 //! k copies of C contiguous channels, and the sample [B, H, A] needs no transposes at either end.
