@@ -53,25 +53,59 @@ void block_portable(const float* a, int64_t k, const float* panel, const float* 
 }
 
 #if defined(__x86_64__)
+// One row's 16 accumulators (two registers) and its step: acc += a[i] * panel row i.
+struct RowAcc {
+  __m256 lo, hi;
+};
+
+__attribute__((target("avx2,fma"), always_inline)) inline void row_step(RowAcc& c, const float* a, __m256 w0,
+                                                                        __m256 w1) {
+  const __m256 av = _mm256_broadcast_ss(a);
+  c.lo = _mm256_fmadd_ps(av, w0, c.lo);
+  c.hi = _mm256_fmadd_ps(av, w1, c.hi);
+}
+
+__attribute__((target("avx2,fma"), always_inline)) inline void row_store(const RowAcc& c, const float* bias, float* y,
+                                                                         int64_t width) {
+  __m256 lo = c.lo, hi = c.hi;
+  if (width == kWidth) {
+    if (bias) {
+      lo = _mm256_add_ps(lo, _mm256_loadu_ps(bias));
+      hi = _mm256_add_ps(hi, _mm256_loadu_ps(bias + 8));
+    }
+    _mm256_storeu_ps(y, lo);
+    _mm256_storeu_ps(y + 8, hi);
+    return;
+  }
+  alignas(32) float out[kWidth];
+  _mm256_store_ps(out, lo);
+  _mm256_store_ps(out + 8, hi);
+  for (int64_t l = 0; l < width; ++l) y[l] = out[l] + (bias ? bias[l] : 0.0f);
+}
+
+// The accumulators are named registers, not an array: GCC kept an array of them in memory, storing and
+// reloading all 2R every step (a third of the FMA rate, and at -O2 it did not unroll over the rows).
 template <int R>
 __attribute__((target("avx2,fma"))) void block_avx2(const float* a, int64_t k, const float* panel, const float* bias,
                                                      float* y, int64_t ldy, int64_t width) {
-  __m256 acc[R][2];
-  for (int r = 0; r < R; ++r) acc[r][0] = acc[r][1] = _mm256_setzero_ps();
+  static_assert(R >= 1 && R <= kMaxRows);
+  const __m256 zero = _mm256_setzero_ps();
+  RowAcc c0{zero, zero}, c1{zero, zero}, c2{zero, zero}, c3{zero, zero}, c4{zero, zero}, c5{zero, zero};
   for (int64_t i = 0; i < k; ++i) {
     const __m256 w0 = _mm256_loadu_ps(panel + i * kWidth), w1 = _mm256_loadu_ps(panel + i * kWidth + 8);
-    for (int r = 0; r < R; ++r) {
-      const __m256 av = _mm256_broadcast_ss(a + r * k + i);
-      acc[r][0] = _mm256_fmadd_ps(av, w0, acc[r][0]);
-      acc[r][1] = _mm256_fmadd_ps(av, w1, acc[r][1]);
-    }
+    row_step(c0, a + i, w0, w1);
+    if constexpr (R > 1) row_step(c1, a + k + i, w0, w1);
+    if constexpr (R > 2) row_step(c2, a + 2 * k + i, w0, w1);
+    if constexpr (R > 3) row_step(c3, a + 3 * k + i, w0, w1);
+    if constexpr (R > 4) row_step(c4, a + 4 * k + i, w0, w1);
+    if constexpr (R > 5) row_step(c5, a + 5 * k + i, w0, w1);
   }
-  for (int r = 0; r < R; ++r) {
-    alignas(32) float out[kWidth];
-    _mm256_store_ps(out, acc[r][0]);
-    _mm256_store_ps(out + 8, acc[r][1]);
-    for (int64_t l = 0; l < width; ++l) y[r * ldy + l] = out[l] + (bias ? bias[l] : 0.0f);
-  }
+  row_store(c0, bias, y, width);
+  if constexpr (R > 1) row_store(c1, bias, y + ldy, width);
+  if constexpr (R > 2) row_store(c2, bias, y + 2 * ldy, width);
+  if constexpr (R > 3) row_store(c3, bias, y + 3 * ldy, width);
+  if constexpr (R > 4) row_store(c4, bias, y + 4 * ldy, width);
+  if constexpr (R > 5) row_store(c5, bias, y + 5 * ldy, width);
 }
 
 inline bool have_avx2_fma() {

@@ -125,6 +125,9 @@ mod tests {
             (3, 512, 128, 1, 1, 0, 4),
             (1, 7, 5, 3, 2, 1, 9),
             (8, 64, 64, 5, 1, 2, 16),
+            (1, 16, 40, 3, 1, 1, 3),  // 1, 2 and 3 rows, a panel 1 column wide
+            (1, 32, 17, 3, 1, 1, 2),
+            (1, 16, 24, 3, 1, 1, 1),
         ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
