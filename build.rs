@@ -54,9 +54,13 @@ fn c10d_shim(lib: &std::path::Path) {
         .define("_GLIBCXX_USE_CXX11_ABI", "1")
         .flag("-std=c++20")
         .flag("-w")
+        .flag("-fopenmp")
         .opt_level(2)
         .compile("playfusion_c10d");
     println!("cargo:rustc-link-lib=dylib=torch_cpu");
+    // at::parallel_for in these units runs on libtorch's own OpenMP runtime, the wheel's libgomp.so.1
+    // beside libtorch_cpu.so (the wheel ships no libgomp.so link for a plain -lgomp).
+    println!("cargo:rustc-link-lib=dylib:+verbatim=libgomp.so.1");
     println!("cargo:rustc-link-lib=dylib=c10");
 }
 

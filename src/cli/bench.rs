@@ -1,11 +1,9 @@
 //! `playfusion bench`: training-step time and sampling latency of a model preset on this machine,
 //! reported as medians over repeated runs (the machine is shared and noisy), with peak resident memory.
 
+use super::bench_sampling;
 use crate::data::synthetic::SyntheticPlay;
-use crate::model::conditioning::Observation;
 use crate::model::config::{ModelConfig, SamplerKind};
-use crate::model::inference_mode::InferenceMode;
-use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::model::training_kernels;
 use crate::optimizer::OptimizerSettings;
@@ -15,7 +13,7 @@ use crate::util::memory::peak_rss_mib;
 use crate::util::stats::{median, time_ms};
 use std::path::PathBuf;
 use std::time::Instant;
-use tch::{Device, Tensor};
+use tch::Device;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -59,6 +57,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!(
         "  one chunk, DDIM {} under inference mode: median {:.1} ms against {:.1} ms under no_grad, interleaved ({:.2}x faster)",
         r.ddim_steps, r.ddim_inference_mode_ms_median, r.ddim_no_grad_interleaved_ms_median, r.inference_mode_speedup
+    );
+    println!(
+        "  one chunk, DDIM {} with the products shared over {} threads: median {:.1} ms against {:.1} ms on one, interleaved ({:.2}x)",
+        r.ddim_steps, r.threads, r.ddim_split_products_ms_median, r.ddim_one_core_products_ms_median, r.split_products_speedup
     );
     for b in &r.baselines {
         println!(
@@ -123,6 +125,12 @@ pub struct BenchReport {
     pub ddim_inference_mode_ms_median: f64,
     /// no_grad / inference mode, medians of the interleaved runs.
     pub inference_mode_speedup: f64,
+    /// DDIM with the serving products on the calling thread and shared out over libtorch's threads
+    /// (model/panel_matrix.h), timed alternately; at 1 thread both run the same.
+    pub ddim_one_core_products_ms_median: f64,
+    pub ddim_split_products_ms_median: f64,
+    /// one core / split, medians of the interleaved runs.
+    pub split_products_speedup: f64,
     /// Serving on a camera stream: each chunk's observation shares T_o - 1 frames with the one before,
     /// whose features the frame cache keeps (model/frame_cache.rs), DDIM.
     pub ddim_streaming_chunk_ms_median: f64,
@@ -137,100 +145,6 @@ pub struct BenchReport {
     /// GCBC, C-BeT and Play-LMP at the same preset and batch (bench_baselines.rs).
     pub baselines: Vec<super::bench_baselines::BaselineBench>,
     pub peak_rss_mib: f64,
-}
-
-/// Measures `train_iters` AdamW steps at `batch` and `sample_iters` single-chunk samples per sampler
-/// (after one warm-up each).
-/// Medians of plain and inpainted DDIM chunks, alternating one of each per iteration.
-fn interleaved_inpainting(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize, device: Device) -> (f64, f64) {
-    let (h, d) = (policy.config.horizon as usize, &policy.config.diffusion);
-    let (sampler, steps) = (SamplerKind::Ddim, d.inference_steps);
-    let previous = policy.sample(obs, sampler, steps, Some(0)).expect("observation matches").actions.get(0).to_kind(tch::Kind::Double);
-    let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&previous.get(k)).unwrap_or_default()).collect();
-    let prefix = Inpainting::from_rows(&rows, &crate::control::prefix::weights(h, h / 4, h / 4), device);
-    let (mut plain, mut inpainted) = (Vec::new(), Vec::new());
-    for i in 0..=iters {
-        let a = time_ms(|| {
-            policy.sample(obs, sampler, steps, Some(i as i64)).expect("observation matches");
-        });
-        let b = time_ms(|| {
-            policy.sample_inpainted(obs, sampler, steps, Some(i as i64), Some(&prefix)).expect("prefix matches");
-        });
-        if i > 0 {
-            plain.push(a);
-            inpainted.push(b);
-        }
-    }
-    (median(&plain), median(&inpainted))
-}
-
-/// Medians of the plain and the optimised U-Net pass (DDIM), alternating one of each per iteration.
-fn interleaved_plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
-    let steps = policy.config.diffusion.inference_steps;
-    let (mut plain, mut fast) = (Vec::new(), Vec::new());
-    for i in 0..=iters {
-        for (fast_sampling, out) in [(false, &mut plain), (true, &mut fast)] {
-            policy.set_fast_sampling(fast_sampling);
-            let ms = time_ms(|| {
-                policy.sample(obs, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
-            });
-            if i > 0 {
-                out.push(ms);
-            }
-        }
-    }
-    (median(&plain), median(&fast))
-}
-
-/// Medians of the condition g with libtorch's and with the prepacked vision pass, alternating.
-fn interleaved_condition(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
-    let (mut plain, mut prepacked) = (Vec::new(), Vec::new());
-    for i in 0..=iters {
-        for (on, out) in [(false, &mut plain), (true, &mut prepacked)] {
-            policy.conditioning.prepacked_vision = on;
-            let ms = time_ms(|| {
-                tch::no_grad(|| policy.conditioning.forward(obs, false));
-            });
-            if i > 0 {
-                out.push(ms);
-            }
-        }
-    }
-    policy.conditioning.prepacked_vision = true;
-    (median(&plain), median(&prepacked))
-}
-
-/// Medians of DDIM under no_grad (what training-time code uses) and under c10::InferenceMode (what the
-/// node's inference thread uses), alternating one of each per iteration.
-fn interleaved_inference_mode(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
-    let steps = policy.config.diffusion.inference_steps;
-    let (mut no_grad, mut inference) = (Vec::new(), Vec::new());
-    for i in 0..=iters {
-        for (mode, out) in [(false, &mut no_grad), (true, &mut inference)] {
-            let ms = time_ms(|| {
-                let _guard = mode.then(InferenceMode::enter);
-                policy.sample(obs, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
-            });
-            if i > 0 {
-                out.push(ms);
-            }
-        }
-    }
-    (median(&no_grad), median(&inference))
-}
-
-/// Median DDIM chunk time when each observation brings one new frame per camera (frame cache on).
-fn streaming_chunks(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> f64 {
-    let steps = policy.config.diffusion.inference_steps;
-    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
-    let mut current = obs.shallow_clone();
-    let ms = median_ms(iters, |i| {
-        current.images =
-            current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
-        policy.sample(&current, SamplerKind::Ddim, steps, Some(i as i64)).expect("observation matches");
-    });
-    policy.conditioning.frame_caches = None;
-    ms
 }
 
 /// Median time of `f` over `iters` runs after one warm-up.
@@ -288,14 +202,15 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     };
     let ddim = sample(SamplerKind::Ddim);
     let ddpm = sample(SamplerKind::Ddpm);
-    let (plain, inpainted) = interleaved_inpainting(&mut policy, &obs, sample_iters, device);
-    let (condition_plain, condition) = interleaved_condition(&mut policy, &obs, sample_iters);
-    let (plain_pass, fast_pass) = interleaved_plain_pass(&mut policy, &obs, sample_iters);
-    let (no_grad_pass, inference_mode_pass) = interleaved_inference_mode(&mut policy, &obs, sample_iters);
+    let (plain, inpainted) = bench_sampling::inpainting(&mut policy, &obs, sample_iters, device);
+    let (condition_plain, condition) = bench_sampling::condition(&mut policy, &obs, sample_iters);
+    let (plain_pass, fast_pass) = bench_sampling::plain_pass(&mut policy, &obs, sample_iters);
+    let (no_grad_pass, inference_mode_pass) = bench_sampling::inference_mode(&mut policy, &obs, sample_iters);
+    let (one_core, split) = bench_sampling::split_products(&mut policy, &obs, sample_iters);
     let batch4 = median_ms(sample_iters, |i| {
         policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
     });
-    let streaming = streaming_chunks(&mut policy, &obs, sample_iters);
+    let streaming = bench_sampling::streaming(&mut policy, &obs, sample_iters);
     let baselines = super::bench_baselines::measure(&play, config, batch, train_iters, sample_iters);
     BenchReport {
         baselines,
@@ -323,6 +238,9 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         ddim_no_grad_interleaved_ms_median: no_grad_pass,
         ddim_inference_mode_ms_median: inference_mode_pass,
         inference_mode_speedup: no_grad_pass / inference_mode_pass,
+        ddim_one_core_products_ms_median: one_core,
+        ddim_split_products_ms_median: split,
+        split_products_speedup: one_core / split,
         ddim_batch4_ms_median: batch4,
         ddim_streaming_chunk_ms_median: streaming,
         ddim_inpainted_chunk_ms_median: inpainted,

@@ -8,10 +8,12 @@
 // without AVX2 and FMA. Inputs are contiguous float32.
 #pragma once
 #include <ATen/ATen.h>
+#include <ATen/Parallel.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cstring>
+
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
@@ -133,11 +135,12 @@ void rows_times_panel(const float* a, int64_t k, const float* panel, const float
   block_portable<R>(a, k, panel, bias, y, ldy, width);
 }
 
-// y [M, N] = a [M, K] times the panels of a [K, N] matrix, plus `bias` [N] (may be null). Panel by
+// y [M, N] = a [M, K] times panels [q0, q1) of a [K, N] matrix, plus `bias` [N] (may be null). Panel by
 // panel, every row block with one panel before the next, so each panel is read from memory once and
 // again from cache.
-inline void multiply(const float* a, int64_t m, int64_t k, const float* panels, int64_t n, const float* bias, float* y) {
-  for (int64_t q = 0; q * kWidth < n; ++q) {
+inline void multiply_panels(const float* a, int64_t m, int64_t k, const float* panels, int64_t n, const float* bias,
+                            float* y, int64_t q0, int64_t q1) {
+  for (int64_t q = q0; q < q1; ++q) {
     const int64_t c0 = q * kWidth, width = std::min(kWidth, n - c0);
     const float* panel = panels + q * k * kWidth;
     const float* b = bias ? bias + c0 : nullptr;
@@ -154,5 +157,26 @@ inline void multiply(const float* a, int64_t m, int64_t k, const float* panels, 
       default: break;
     }
   }
+}
+
+// Weights of at least this many values are split by panels over libtorch's threads (OpenMP, with the
+// wheel's own runtime): at batch 1 the product is the weight's bandwidth, and each core streams its share.
+constexpr int64_t kSplitValues = 16 * 1024;
+
+// Set by the benchmark to keep the products on the calling thread (pf_panel_one_core).
+inline std::atomic<bool>& one_core() {
+  static std::atomic<bool> flag{false};
+  return flag;
+}
+
+// y [M, N] = a [M, K] times the panels of a [K, N] matrix, plus `bias` [N] (may be null). Each output
+// is summed the same way however the panels are shared out.
+inline void multiply(const float* a, int64_t m, int64_t k, const float* panels, int64_t n, const float* bias, float* y) {
+  const int64_t p = (n + kWidth - 1) / kWidth;
+  if (k * n < kSplitValues || one_core().load(std::memory_order_relaxed)) {
+    multiply_panels(a, m, k, panels, n, bias, y, 0, p);
+    return;
+  }
+  at::parallel_for(0, p, 1, [&](int64_t q0, int64_t q1) { multiply_panels(a, m, k, panels, n, bias, y, q0, q1); });
 }
 }  // namespace pf::panel

@@ -5,10 +5,10 @@
 // these loops are short, the products read the weights in column panels (panel_matrix.h) and Mish is one
 // exp per value (fast_mish.h). Inputs must be float32 CPU tensors; strided ones are made contiguous.
 // Errors become a message for Rust (tensor_ffi.h), never an exception across the boundary.
-// at::parallel_for runs its whole range inline on the calling thread here: this unit is compiled
-// without OpenMP, libtorch's parallel backend. That is kept so: on the 2-vCPU development machine a
-// second thread streaming half the weights gained nothing (README "The floor is the weights'
-// bandwidth"), so the loops are serial and only libtorch's own operators may use more threads.
+// Products of a weight of 16 k values or more share its panels out over libtorch's threads
+// (at::parallel_for on the wheel's OpenMP runtime, which these units are compiled for): at batch 1 a
+// product is the weight's bandwidth, and two cores stream it faster than one. At libtorch's 1 thread,
+// the node's default, everything runs on the calling thread.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <cmath>
@@ -39,6 +39,10 @@ extern "C" at::Tensor* pf_pack_panels(const at::Tensor* rows) {
 // With `on` 1, the panel products run their plain C++ loops even where AVX2 is available (a test's
 // switch, so both paths are held to libtorch's).
 extern "C" void pf_panel_portable_only(int on) { pf::panel::portable_only().store(on != 0); }
+
+// With `on` 1, the panel products stay on the calling thread even when libtorch may use more (the
+// benchmark's A/B of the second core, second_core.h).
+extern "C" void pf_panel_one_core(int on) { pf::panel::one_core().store(on != 0); }
 
 namespace {
 // Checks that `panels` hold a [k, n] matrix.

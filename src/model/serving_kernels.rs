@@ -11,6 +11,7 @@ use tch::Tensor;
 
 extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
+    fn pf_panel_one_core(on: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
         x: *const Cv,
@@ -85,6 +86,14 @@ pub fn group_norm_mish(
     take(unsafe { pf_group_norm_mish_time_major(ptr(x), ptr(gamma), ptr(beta), groups, eps, opt(film), opt(residual)) }, "group_norm_mish")
 }
 
+/// Whether the serving products share their panels out over libtorch's threads (the default; it takes
+/// effect only when `tch::get_num_threads()` is above 1) or stay on the calling thread. Process-wide;
+/// the benchmark's A/B. Results are the same either way: each output is summed in the same order.
+pub fn set_split_products(on: bool) {
+    // SAFETY: a plain integer; the shim only stores it.
+    unsafe { pf_panel_one_core(i32::from(!on)) };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -125,7 +134,7 @@ mod tests {
             (3, 512, 128, 1, 1, 0, 4),
             (1, 7, 5, 3, 2, 1, 9),
             (8, 64, 64, 5, 1, 2, 16),
-            (1, 16, 40, 3, 1, 1, 3),  // 1, 2 and 3 rows, a panel 1 column wide
+            (1, 16, 40, 3, 1, 1, 3), // 1, 2 and 3 rows, a panel 1 column wide
             (1, 32, 17, 3, 1, 1, 2),
             (1, 16, 24, 3, 1, 1, 1),
         ] {

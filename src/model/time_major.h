@@ -2,7 +2,7 @@
 // GroupNorm's affine pass, shared by the serving kernels (serving_kernels.cpp) and the training kernels
 // (training_kernels.cpp). Row (n, o) of im2col holds the k input positions that output position o reads,
 // C channels each. Tensors are contiguous float32 CPU tensors (the callers check); the loops are
-// serial (these units are compiled without OpenMP, so at::parallel_for would run inline anyway).
+// serial.
 #pragma once
 #include <ATen/ATen.h>
 #include <algorithm>

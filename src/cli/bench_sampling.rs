@@ -1,0 +1,105 @@
+//! `playfusion bench`'s sampling A/Bs: each pair of variants timed alternately, one chunk of each per
+//! iteration, so both see the same machine load (the machine is shared and noisy).
+
+use crate::model::conditioning::Observation;
+use crate::model::config::SamplerKind;
+use crate::model::inference_mode::InferenceMode;
+use crate::model::inpainting::Inpainting;
+use crate::model::policy::PlayFusionPolicy;
+use crate::model::serving_kernels;
+use crate::util::stats::{median, time_ms};
+use tch::{Device, Tensor};
+
+/// Medians of `run(false, i)` and `run(true, i)` over `iters` iterations after one warm-up each.
+fn interleaved(iters: usize, mut run: impl FnMut(bool, usize)) -> (f64, f64) {
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for i in 0..=iters {
+        for (variant, out) in [(false, &mut a), (true, &mut b)] {
+            let ms = time_ms(|| run(variant, i));
+            if i > 0 {
+                out.push(ms);
+            }
+        }
+    }
+    (median(&a), median(&b))
+}
+
+fn ddim(policy: &mut PlayFusionPolicy, obs: &Observation, seed: usize) {
+    let steps = policy.config.diffusion.inference_steps;
+    policy.sample(obs, SamplerKind::Ddim, steps, Some(seed as i64)).expect("observation matches");
+}
+
+/// Medians of plain and inpainted DDIM chunks.
+pub fn inpainting(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize, device: Device) -> (f64, f64) {
+    let (h, d) = (policy.config.horizon as usize, &policy.config.diffusion);
+    let (sampler, steps) = (SamplerKind::Ddim, d.inference_steps);
+    let previous = policy.sample(obs, sampler, steps, Some(0)).expect("observation matches").actions.get(0).to_kind(tch::Kind::Double);
+    let rows: Vec<Vec<f64>> = (0..h as i64).map(|k| Vec::<f64>::try_from(&previous.get(k)).unwrap_or_default()).collect();
+    let prefix = Inpainting::from_rows(&rows, &crate::control::prefix::weights(h, h / 4, h / 4), device);
+    interleaved(iters, |inpainted, i| {
+        if inpainted {
+            policy.sample_inpainted(obs, sampler, steps, Some(i as i64), Some(&prefix)).expect("prefix matches");
+        } else {
+            ddim(policy, obs, i);
+        }
+    })
+}
+
+/// Medians of the plain and the optimised U-Net pass (DDIM).
+pub fn plain_pass(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let out = interleaved(iters, |fast, i| {
+        policy.set_fast_sampling(fast);
+        ddim(policy, obs, i);
+    });
+    policy.set_fast_sampling(true);
+    out
+}
+
+/// Medians of the condition g with libtorch's and with the prepacked vision pass.
+pub fn condition(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let out = interleaved(iters, |prepacked, _| {
+        policy.conditioning.prepacked_vision = prepacked;
+        tch::no_grad(|| policy.conditioning.forward(obs, false));
+    });
+    policy.conditioning.prepacked_vision = true;
+    out
+}
+
+/// Medians of DDIM under no_grad (what training-time code uses) and under c10::InferenceMode (what the
+/// node's inference thread uses).
+pub fn inference_mode(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    interleaved(iters, |mode, i| {
+        let _guard = mode.then(InferenceMode::enter);
+        ddim(policy, obs, i);
+    })
+}
+
+/// Medians of DDIM with the serving products on the calling thread and shared out over libtorch's
+/// threads (model/panel_matrix.h); the same at 1 thread.
+pub fn split_products(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let out = interleaved(iters, |split, i| {
+        serving_kernels::set_split_products(split);
+        ddim(policy, obs, i);
+    });
+    serving_kernels::set_split_products(true);
+    out
+}
+
+/// Median DDIM chunk time when each observation brings one new frame per camera (frame cache on).
+pub fn streaming(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> f64 {
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let ms: Vec<f64> = (0..=iters)
+        .map(|i| {
+            current.images = current
+                .images
+                .iter()
+                .map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1))
+                .collect();
+            time_ms(|| ddim(policy, &current, i))
+        })
+        .skip(1)
+        .collect();
+    policy.conditioning.frame_caches = None;
+    median(&ms)
+}
