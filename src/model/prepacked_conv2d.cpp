@@ -16,10 +16,7 @@
 namespace {
 using pf::guarded;
 
-void check_float_cpu(const at::Tensor& t, const char* what) {
-  TORCH_CHECK(t.scalar_type() == at::kFloat && t.device().is_cpu() && t.layout() == at::kStrided, what,
-              " must be a dense float32 CPU tensor, got ", t.toString());
-}
+using pf::check_float_cpu;
 
 using PointwiseConv = at::Tensor(const at::Tensor&, const at::Tensor&, const std::optional<at::Tensor>&, at::IntArrayRef,
                                  at::IntArrayRef, at::IntArrayRef, int64_t, std::string_view,

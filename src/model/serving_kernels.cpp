@@ -25,8 +25,7 @@ using pf::guarded;
 
 // A float32 CPU tensor's contiguous form (the same tensor when it already is).
 at::Tensor dense(const at::Tensor* t, const char* what) {
-  TORCH_CHECK(t->scalar_type() == at::kFloat && t->device().is_cpu(), what, " must be a float32 CPU tensor, got ",
-              t->toString());
+  pf::check_float_cpu(*t, what);
   return t->contiguous();
 }
 }  // namespace
@@ -86,22 +85,8 @@ extern "C" at::Tensor* pf_conv_transpose1d_time_major(const at::Tensor* input, c
     at::Tensor parts = at::empty({b * t, kernel * c_out}, x->options());  // [B T, k C_out]
     pf::panel::multiply(x->data_ptr<float>(), b * t, c, weight->data_ptr<float>(), kernel * c_out, nullptr,
                         parts.data_ptr<float>());
-    at::Tensor out = at::empty({b, t_out, c_out}, x->options());
-    const float* p = parts.data_ptr<float>();
-    const float* bs = bias ? bias->data_ptr<float>() : nullptr;
-    float* dst = out.data_ptr<float>();
-    // Gathered per output position, its taps in ascending order.
-    for (int64_t r = 0; r < b * t_out; ++r) {
-      const int64_t n = r / t_out, o = r % t_out;
-      float* y = dst + r * c_out;
-      for (int64_t co = 0; co < c_out; ++co) y[co] = bs ? bs[co] : 0.0f;
-      for (int64_t j = 0; j < kernel; ++j) {
-        const int64_t num = o + padding - j;  // o = i stride - padding + j
-        if (num < 0 || num % stride != 0 || num / stride >= t) continue;
-        const float* from = p + ((n * t + num / stride) * kernel + j) * c_out;
-        for (int64_t co = 0; co < c_out; ++co) y[co] += from[co];
-      }
-    }
+    at::Tensor out = pf::time_major::filled_with_bias(bias, b, t_out, c_out, x->options());
+    pf::time_major::col2im_add(parts, kernel, stride, padding, t, out);  // input position i, tap j -> i stride - padding + j
     return out;
   });
 }

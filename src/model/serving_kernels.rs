@@ -186,7 +186,7 @@ mod tests {
     }
 
     #[test]
-    #[should_panic(expected = "must be a float32 CPU tensor")]
+    #[should_panic(expected = "must be a dense float32 CPU tensor")]
     fn a_double_input_is_refused_with_libtorchs_message() {
         let x = randn(&[1, 4, 8]).to_kind(Kind::Double);
         let _ = group_norm_mish(&x, &randn(&[8]), &randn(&[8]), 2, 1e-5, None, None);

@@ -10,6 +10,13 @@
 namespace pf {
 extern thread_local std::string last_error;
 
+// Refuses anything but a dense float32 CPU tensor, naming it as `what` (the shims' kernels read raw
+// float pointers).
+inline void check_float_cpu(const at::Tensor& t, const char* what) {
+  TORCH_CHECK(t.scalar_type() == at::kFloat && t.device().is_cpu() && t.layout() == at::kStrided, what,
+              " must be a dense float32 CPU tensor, got ", t.toString());
+}
+
 template <typename F>
 at::Tensor* guarded(F&& body) {
   try {

@@ -22,10 +22,7 @@ using torch::autograd::Function;
 using torch::autograd::variable_list;
 namespace tm = pf::time_major;
 
-void check_float_cpu(const at::Tensor& t, const char* what) {
-  TORCH_CHECK(t.scalar_type() == at::kFloat && t.device().is_cpu(), what, " must be a float32 CPU tensor, got ",
-              t.toString());
-}
+using pf::check_float_cpu;
 
 // y [B, T_out, C_out] = conv1d(x [B, T, C_in], weight [C_out, C_in, k], bias [C_out]).
 struct Conv1dTimeMajor : public Function<Conv1dTimeMajor> {

@@ -159,7 +159,7 @@ mod tests {
     }
 
     #[test]
-    #[should_panic(expected = "must be a float32 CPU tensor")]
+    #[should_panic(expected = "must be a dense float32 CPU tensor")]
     fn a_double_input_is_refused_with_a_message() {
         let x = Tensor::randn([1, 4, 8], (Kind::Double, Device::Cpu));
         let _ = group_norm_mish(&x, &param(&[8]), &param(&[8]), 2, 1e-5);
