@@ -191,4 +191,22 @@ mod tests {
         let x = randn(&[1, 4, 8]).to_kind(Kind::Double);
         let _ = group_norm_mish(&x, &randn(&[8]), &randn(&[8]), 2, 1e-5, None, None);
     }
+
+    #[test]
+    fn products_shared_over_two_threads_equal_one_threads_bit_for_bit() {
+        // 2 threads, so the split path runs even where libtorch's default is 1 (a 1-core machine). Other
+        // tests only run faster or slower for it: the split changes no result, which is what this holds.
+        tch::set_num_threads(2);
+        for &(c_in, c_out, t) in &[(256, 256, 4), (512, 128, 8), (128, 40, 16)] {
+            let (x, w, bias) = (randn(&[1, t, c_in]), randn(&[c_out, c_in, 5]), randn(&[c_out]));
+            let rows = conv_weight_rows(&w);
+            let run = |split: bool| {
+                set_split_products(split);
+                conv1d(&x, &rows, Some(&bias), 5, 1, 2, c_out)
+            };
+            let (one, shared) = (run(false), run(true));
+            set_split_products(true);
+            assert!(one.equal(&shared), "{c_in}->{c_out}, T {t}: the shared product differs by {}", max_diff(&one, &shared));
+        }
+    }
 }
