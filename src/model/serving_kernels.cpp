@@ -40,7 +40,7 @@ extern "C" at::Tensor* pf_pack_panels(const at::Tensor* rows) {
 extern "C" void pf_panel_portable_only(int on) { pf::panel::portable_only().store(on != 0); }
 
 // With `on` 1, the panel products stay on the calling thread even when libtorch may use more (the
-// benchmark's A/B of the second core, second_core.h).
+// benchmark's A/B of the second core, panel_matrix.h).
 extern "C" void pf_panel_one_core(int on) { pf::panel::one_core().store(on != 0); }
 
 namespace {
