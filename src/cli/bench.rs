@@ -45,8 +45,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         r.train_step_ms.len().div_ceil(2)
     );
     println!(
-        "    alternately: without the large-block cache {:.1} ms ({:.2}x), with the U-Net on libtorch's operators {:.1} ms ({:.2}x)",
-        r.train_step_no_block_cache_ms_median, r.large_block_cache_speedup, r.train_step_plain_unet_ms_median, r.training_kernels_speedup
+        "    alternately: without the large-block cache {}, with the U-Net on libtorch's operators {}",
+        ms_and_ratio(r.train_step_no_block_cache_ms_median, r.large_block_cache_speedup),
+        ms_and_ratio(r.train_step_plain_unet_ms_median, r.training_kernels_speedup)
     );
     println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
     println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
@@ -72,6 +73,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// "137.7 ms (0.97x)", or why there is no figure.
+fn ms_and_ratio(ms: Option<f64>, ratio: Option<f64>) -> String {
+    match (ms, ratio) {
+        (Some(ms), Some(ratio)) => format!("{ms:.1} ms ({ratio:.2}x)"),
+        _ => "not timed (it takes --train-iters of 4 or more)".to_string(),
+    }
+}
+
 /// How a timed training update runs (`measure`'s A/Bs).
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Variant {
@@ -94,12 +103,14 @@ pub struct BenchReport {
     pub train_step_ms_median: f64,
     /// Without the large-block cache, and that / `train_step_ms_median`: the cache's gain, measured
     /// alternately under the same machine load.
-    pub train_step_no_block_cache_ms_median: f64,
-    pub large_block_cache_speedup: f64,
+    /// None (null) for both A/Bs when no update ran that way: with `--train-iters` below 4 (2 for
+    /// the cache's).
+    pub train_step_no_block_cache_ms_median: Option<f64>,
+    pub large_block_cache_speedup: Option<f64>,
     /// With the U-Net on libtorch's channel-first operators, and that / `train_step_ms_median`: the
     /// training kernels' gain, measured the same way.
-    pub train_step_plain_unet_ms_median: f64,
-    pub training_kernels_speedup: f64,
+    pub train_step_plain_unet_ms_median: Option<f64>,
+    pub training_kernels_speedup: Option<f64>,
     /// The cache's hits, misses and idle bytes at the end (None when `PLAYFUSION_LARGE_BLOCK_CACHE_MIB`
     /// is 0).
     pub large_block_cache: Option<large_block_cache::Stats>,
@@ -192,7 +203,8 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     .expect("synthetic batches match the config");
     large_block_cache::set_enabled(true);
     training_kernels::set_enabled(true);
-    let [as_trained, no_block_cache, plain_unet] = times.map(|t| median(&t));
+    let [as_trained, no_block_cache, plain_unet] = times.map(|t| (!t.is_empty()).then(|| median(&t)));
+    let as_trained = as_trained.unwrap_or(f64::NAN); // no update at all only with --train-iters 0
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
@@ -221,9 +233,9 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         train_step_ms_median: as_trained,
         train_step_ms,
         train_step_no_block_cache_ms_median: no_block_cache,
-        large_block_cache_speedup: no_block_cache / as_trained,
+        large_block_cache_speedup: no_block_cache.map(|ms| ms / as_trained),
         train_step_plain_unet_ms_median: plain_unet,
-        training_kernels_speedup: plain_unet / as_trained,
+        training_kernels_speedup: plain_unet.map(|ms| ms / as_trained),
         large_block_cache: large_block_cache::stats(),
         ddpm_steps: d.train_steps,
         ddpm_chunk_ms_median: ddpm,
