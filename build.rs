@@ -58,10 +58,21 @@ fn c10d_shim(lib: &std::path::Path) {
         .opt_level(2)
         .compile("playfusion_c10d");
     println!("cargo:rustc-link-lib=dylib=torch_cpu");
-    // at::parallel_for in these units runs on libtorch's own OpenMP runtime, the wheel's libgomp.so.1
-    // beside libtorch_cpu.so (the wheel ships no libgomp.so link for a plain -lgomp).
-    println!("cargo:rustc-link-lib=dylib:+verbatim=libgomp.so.1");
+    println!("cargo:rustc-link-lib=dylib:+verbatim={}", openmp_runtime(lib));
     println!("cargo:rustc-link-lib=dylib=c10");
+}
+
+/// The OpenMP runtime that at::parallel_for in the shims must share with libtorch: a libgomp beside
+/// libtorch_cpu.so (the x86-64 wheel's `libgomp.so.1`, which has no `libgomp.so` link for a plain
+/// -lgomp), else the system's `libgomp.so.1`.
+fn openmp_runtime(lib: &std::path::Path) -> String {
+    let bundled = std::fs::read_dir(lib)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|name| name.starts_with("libgomp") && name.contains(".so"))
+        .min_by_key(|name| name.len());
+    bundled.unwrap_or_else(|| "libgomp.so.1".to_string())
 }
 
 /// The `///` lines above each `pub field:` of the named structs -> `PARAMETER_DOCS: &[(name, doc)]`,
