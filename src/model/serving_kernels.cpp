@@ -47,7 +47,7 @@ namespace {
 // Checks that `panels` hold a [k, n] matrix.
 void check_panels(const at::Tensor& panels, int64_t k, int64_t n, const char* what) {
   TORCH_CHECK(panels.dim() == 3 && panels.size(1) == k && panels.size(2) == pf::panel::kWidth &&
-                  panels.size(0) * pf::panel::kWidth >= n,
+                  panels.size(0) == (n + pf::panel::kWidth - 1) / pf::panel::kWidth,
               what, ": weight panels ", panels.sizes(), " do not hold a ", k, " x ", n, " matrix");
 }
 }  // namespace

@@ -209,4 +209,11 @@ mod tests {
             assert!(one.equal(&shared), "{c_in}->{c_out}, T {t}: the shared product differs by {}", max_diff(&one, &shared));
         }
     }
+
+    #[test]
+    #[should_panic(expected = "do not hold a 15 x 17 matrix")]
+    fn panels_of_another_shape_are_refused() {
+        let rows = conv_weight_rows(&randn(&[40, 5, 3])); // 3 panels for 40 columns
+        let _ = conv1d(&randn(&[1, 4, 5]), &rows, None, 3, 1, 1, 17); // 17 columns need 2
+    }
 }
