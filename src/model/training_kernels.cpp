@@ -10,6 +10,7 @@
 // the forward pass).
 // Errors become a message for Rust (tensor_ffi.h), never an exception across the boundary.
 #include <ATen/ATen.h>
+#include <ATen/Parallel.h>
 #include <torch/csrc/autograd/custom_function.h>
 
 #include "tensor_ffi.h"
@@ -149,29 +150,35 @@ struct GroupNormMishTimeMajor : public Function<GroupNormMishTimeMajor> {
     const float *ms = mean.data_ptr<float>(), *rs = rstd.data_ptr<float>();
     float *dx = grad_x.data_ptr<float>(), *dg = grad_gamma.data_ptr<float>(), *db = grad_beta.data_ptr<float>();
     const float count = static_cast<float>(t * width);
-    for (int64_t q = 0; q < b * groups; ++q) {
-      const int64_t n = q / groups, c0 = (q % groups) * width;
-      const float m = ms[q], r = rs[q];
-      double sum_d = 0.0, sum_d_xh = 0.0;
-      for (int64_t i = 0; i < t; ++i) {
-        const int64_t at_row = (n * t + i) * c + c0;
-        for (int64_t k = 0; k < width; ++k) {
-          const float xh = (xs[at_row + k] - m) * r, d_u = ds[at_row + k], d = d_u * gs[c0 + k];
-          dg[c0 + k] += d_u * xh;
-          db[c0 + k] += d_u;
-          sum_d += d;
-          sum_d_xh += d * xh;
+    // Groups, which own their channels' dgamma and dbeta, are shared out over threads; each channel
+    // still sums over the batch in order.
+    at::parallel_for(0, groups, 1, [&](int64_t g0, int64_t g1) {
+      for (int64_t group = g0; group < g1; ++group) {
+        for (int64_t n = 0; n < b; ++n) {
+          const int64_t q = n * groups + group, c0 = group * width;
+          const float m = ms[q], r = rs[q];
+          double sum_d = 0.0, sum_d_xh = 0.0;
+          for (int64_t i = 0; i < t; ++i) {
+            const int64_t at_row = (n * t + i) * c + c0;
+            for (int64_t k = 0; k < width; ++k) {
+              const float xh = (xs[at_row + k] - m) * r, d_u = ds[at_row + k], d = d_u * gs[c0 + k];
+              dg[c0 + k] += d_u * xh;
+              db[c0 + k] += d_u;
+              sum_d += d;
+              sum_d_xh += d * xh;
+            }
+          }
+          const float mean_d = static_cast<float>(sum_d / count), mean_d_xh = static_cast<float>(sum_d_xh / count);
+          for (int64_t i = 0; i < t; ++i) {
+            const int64_t at_row = (n * t + i) * c + c0;
+            for (int64_t k = 0; k < width; ++k) {
+              const float xh = (xs[at_row + k] - m) * r;
+              dx[at_row + k] = r * (ds[at_row + k] * gs[c0 + k] - mean_d - xh * mean_d_xh);
+            }
+          }
         }
       }
-      const float mean_d = static_cast<float>(sum_d / count), mean_d_xh = static_cast<float>(sum_d_xh / count);
-      for (int64_t i = 0; i < t; ++i) {
-        const int64_t at_row = (n * t + i) * c + c0;
-        for (int64_t k = 0; k < width; ++k) {
-          const float xh = (xs[at_row + k] - m) * r;
-          dx[at_row + k] = r * (ds[at_row + k] * gs[c0 + k] - mean_d - xh * mean_d_xh);
-        }
-      }
-    }
+    });
     return {grad_x, grad_gamma, grad_beta, at::Tensor(), at::Tensor()};
   }
 };

@@ -111,7 +111,14 @@ mod tests {
     #[test]
     fn the_convolution_and_its_gradients_equal_libtorchs() {
         for &(b, c_in, c_out, k, stride, pad, t) in
-            &[(2, 8, 16, 5, 1, 2, 16), (3, 16, 16, 3, 2, 1, 8), (2, 12, 6, 1, 1, 0, 4), (1, 5, 7, 3, 2, 1, 9)]
+            // The last is long enough for im2col and its adjoint to share rows out over threads.
+            &[
+                (2, 8, 16, 5, 1, 2, 16),
+                (3, 16, 16, 3, 2, 1, 8),
+                (2, 12, 6, 1, 1, 0, 4),
+                (1, 5, 7, 3, 2, 1, 9),
+                (8, 16, 16, 5, 1, 2, 16),
+            ]
         {
             let (x, w, bias) = (param(&[b, c_in, t]), param(&[c_out, c_in, k]), param(&[c_out]));
             let diffs = compare(
@@ -138,7 +145,7 @@ mod tests {
 
     #[test]
     fn the_norm_and_its_gradients_equal_libtorchs() {
-        for &(b, c, t, groups) in &[(2, 16, 8, 8), (3, 32, 4, 4), (1, 8, 16, 1)] {
+        for &(b, c, t, groups) in &[(2, 16, 8, 8), (3, 32, 4, 4), (1, 8, 16, 1), (8, 32, 16, 8)] {
             let (x, gamma, beta) = (param(&[b, c, t]), param(&[c]), param(&[c]));
             let diffs = compare(
                 &[&x, &gamma, &beta],
