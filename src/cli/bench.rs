@@ -164,6 +164,8 @@ fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
     median(&ms)
 }
 
+/// Measures `train_iters` AdamW updates at `batch` and `sample_iters` single-chunk samples per sampler
+/// and A/B (after one warm-up each).
 pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
     let play = SyntheticPlay::new(config, &["open the microwave", "turn on the light"], &[1, 1], 0, device);
     let mut policy = PlayFusionPolicy::new(config, device);
