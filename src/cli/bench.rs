@@ -10,7 +10,7 @@ use crate::optimizer::OptimizerSettings;
 use crate::train::fit::fit_batches;
 use crate::util::large_block_cache;
 use crate::util::memory::peak_rss_mib;
-use crate::util::stats::{median, time_ms};
+use crate::util::stats::median;
 use std::path::PathBuf;
 use std::time::Instant;
 use tch::Device;
@@ -158,12 +158,6 @@ pub struct BenchReport {
     pub peak_rss_mib: f64,
 }
 
-/// Median time of `f` over `iters` runs after one warm-up.
-fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
-    let ms: Vec<f64> = (0..=iters).map(|i| time_ms(|| f(i))).skip(1).collect();
-    median(&ms)
-}
-
 /// Measures `train_iters` AdamW updates at `batch` and `sample_iters` single-chunk samples per sampler
 /// and A/B (after one warm-up each).
 pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usize, sample_iters: usize, device: Device) -> BenchReport {
@@ -210,7 +204,7 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     let obs = play.observation(0, 1);
     let d = &config.diffusion;
     let mut sample = |sampler: SamplerKind| {
-        median_ms(sample_iters, |i| {
+        bench_sampling::median_ms(sample_iters, |i| {
             policy.sample(&obs, sampler, d.inference_steps, Some(i as i64)).expect("observation matches");
         })
     };
@@ -221,7 +215,7 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     let (plain_pass, fast_pass) = bench_sampling::plain_pass(&mut policy, &obs, sample_iters);
     let (no_grad_pass, inference_mode_pass) = bench_sampling::inference_mode(&mut policy, &obs, sample_iters);
     let (one_core, split) = bench_sampling::split_products(&mut policy, &obs, sample_iters);
-    let batch4 = median_ms(sample_iters, |i| {
+    let batch4 = bench_sampling::median_ms(sample_iters, |i| {
         policy.sample_draws(&obs, 4, SamplerKind::Ddim, d.inference_steps, Some(i as i64)).expect("observation matches");
     });
     let streaming = bench_sampling::streaming(&mut policy, &obs, sample_iters);

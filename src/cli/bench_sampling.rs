@@ -89,17 +89,17 @@ pub fn split_products(policy: &mut PlayFusionPolicy, obs: &Observation, iters: u
 pub fn streaming(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> f64 {
     policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
     let mut current = obs.shallow_clone();
-    let ms: Vec<f64> = (0..=iters)
-        .map(|i| {
-            current.images = current
-                .images
-                .iter()
-                .map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1))
-                .collect();
-            time_ms(|| ddim(policy, &current, i))
-        })
-        .skip(1)
-        .collect();
+    let ms = median_ms(iters, |i| {
+        current.images =
+            current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
+        ddim(policy, &current, i);
+    });
     policy.conditioning.frame_caches = None;
+    ms
+}
+
+/// Median time of `f` over `iters` runs after one warm-up.
+pub fn median_ms(iters: usize, mut f: impl FnMut(usize)) -> f64 {
+    let ms: Vec<f64> = (0..=iters).map(|i| time_ms(|| f(i))).skip(1).collect();
     median(&ms)
 }

@@ -9,6 +9,8 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+
+#include "cpu_features.h"
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
@@ -53,8 +55,7 @@ __attribute__((target("avx2,fma"))) inline void mish_avx2(float* y, int64_t coun
 // Mish over `t`'s values in place; `t` contiguous float32.
 inline void mish_inplace(at::Tensor& t) {
 #if defined(__x86_64__)
-  static const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  if (avx2) {
+  if (pf::have_avx2_fma()) {
     mish_avx2(t.data_ptr<float>(), t.numel());
     return;
   }

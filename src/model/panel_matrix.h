@@ -1,11 +1,11 @@
 // A weight matrix kept in column panels for the serving products (serving_kernels.cpp), and the product
-// of a few rows with it. At batch 1 a U-Net product has 4-16 rows, so each weight is read once per call
-// and the time is its bandwidth: MKL's sgemm streamed the cpu preset's weights at 9 GB/s on an AMD EPYC
-// (its generic path, repacking the whole weight on every call, 2x the time of the arithmetic in perf),
-// and its packed-B interface was no faster at these shapes. Here the weight [K, N] is laid out once as
-// panels [ceil(N / 16), K, 16] (zero-padded), so a product streams each panel contiguously, keeping 16
-// columns of up to 6 rows in AVX2 registers (FMA), and falls back to the same loops in plain C++ on a CPU
-// without AVX2 and FMA. Inputs are contiguous float32.
+// of a few rows with it. At batch 1 a U-Net product has 4-16 rows, so each weight is read once per call:
+// MKL's sgemm on an AMD EPYC took its generic path, repacking the whole weight on every call (2x the
+// time of the arithmetic in perf), and its packed-B interface was no faster at these shapes. Here the
+// weight [K, N] is laid out once as panels [ceil(N / 16), K, 16] (zero-padded), so a product streams
+// each panel contiguously, keeping 16 columns of up to 6 rows in AVX2 registers (FMA), and falls back
+// to the same loops in plain C++ on a CPU without AVX2 and FMA. Large weights share their panels out
+// over libtorch's threads. Inputs are contiguous float32.
 #pragma once
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
@@ -14,6 +14,7 @@
 #include <atomic>
 #include <cstring>
 
+#include "cpu_features.h"
 #if defined(__x86_64__)
 #include <immintrin.h>
 #endif
@@ -110,10 +111,6 @@ __attribute__((target("avx2,fma"))) void block_avx2(const float* a, int64_t k, c
   if constexpr (R > 5) row_store(c5, bias, y + 5 * ldy, width);
 }
 
-inline bool have_avx2_fma() {
-  static const bool have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  return have;
-}
 #endif
 
 // Set by a test to run the plain C++ loops on a CPU that has AVX2 (pf_panel_portable_only).

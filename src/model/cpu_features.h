@@ -1,0 +1,12 @@
+// Whether this CPU runs the shims' AVX2+FMA kernels (panel_matrix.h, fast_mish.h), checked once at run
+// time; the builds for other architectures compile only the plain loops.
+#pragma once
+
+namespace pf {
+#if defined(__x86_64__)
+inline bool have_avx2_fma() {
+  static const bool have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return have;
+}
+#endif
+}  // namespace pf
