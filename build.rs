@@ -21,7 +21,7 @@ fn main() {
 }
 
 /// src/distributed/c10d_shim.cpp (and src/fused_adamw.cpp, util/large_block_cache.cpp, and the model's
-/// inference_mode.cpp, serving_kernels.cpp, training_kernels.cpp, prepacked_conv2d.cpp, tensor_ffi.cpp) against the headers of
+/// inference_mode.cpp, serving_kernels.cpp, training_kernels.cpp, prepacked_conv2d.cpp, group_norm_relu.cpp, tensor_ffi.cpp) against the headers of
 /// the torch wheel whose libraries tch links (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d
 /// and Gloo themselves are in libtorch_cpu. The wheel ships c10d's headers but not Gloo's, which
 /// ProcessGroupGloo.hpp includes: those come from Debian's libgloo-dev (bootstrap.sh), used for
@@ -33,6 +33,7 @@ fn c10d_shim(lib: &std::path::Path) {
         "src/model/serving_kernels.cpp",
         "src/model/training_kernels.cpp",
         "src/model/prepacked_conv2d.cpp",
+        "src/model/group_norm_relu.cpp",
         "src/model/tensor_ffi.cpp",
         "src/fused_adamw.cpp",
         "src/util/large_block_cache.cpp",

@@ -82,10 +82,14 @@ impl Conditioning {
         let b = obs.batch_size();
         let goal = self.language.forward(&obs.instruction, train);
         let mut parts = vec![goal.goal];
-        let prepacked = self.prepacked_vision && !train;
+        let prepacked = self.prepacked_vision;
         for (i, (encoder, images)) in self.vision.iter().zip(&obs.images).enumerate() {
             let flat = images.flatten(0, 1);
-            let encode = |x: &Tensor| if prepacked { encoder.forward_prepacked(x) } else { encoder.forward(x) };
+            let encode = |x: &Tensor| match (train, prepacked) {
+                (true, _) => encoder.forward_training(x),
+                (false, true) => encoder.forward_prepacked(x),
+                (false, false) => encoder.forward(x),
+            };
             let features = match self.frame_caches.as_mut().filter(|_| !train) {
                 Some(caches) => caches[i].features(&flat, encoder.weights_version(), encode),
                 None => encode(&flat),

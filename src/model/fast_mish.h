@@ -4,7 +4,10 @@
 // ((1 + e)^2 - 1) / ((1 + e)^2 + 1) = n / (n + 2) with n = e (e + 2), so Mish is u n / (n + 2): one exp.
 // The exp is the Cephes single-precision one (range reduction by ln 2 in two parts, a degree-6
 // polynomial), within 2 ulp of the exact value; u is capped at 20 first, where n / (n + 2) is 1 in
-// float32. AVX2 and FMA where the CPU has them, libtorch's mish_ elsewhere.
+// float32. AVX2 and FMA where the CPU has them, libtorch's mish_ elsewhere. Training's GroupNorm + Mish
+// (training_kernels.cpp) takes Mish and its derivative from here too: the derivative t + u (1 - t^2)
+// sigmoid(u), t = tanh(softplus(u)), comes from the same exp, with sigmoid(u) = e / (1 + e) and
+// 1 - t^2 = 2 / (n + 2) (1 + t), where libtorch's mish_backward pays Sleef's log1p and tanh again.
 #pragma once
 #include <ATen/ATen.h>
 
@@ -40,6 +43,31 @@ __attribute__((target("avx2,fma"))) inline __m256 mish8(__m256 u) {
   return _mm256_mul_ps(u, _mm256_div_ps(n, _mm256_add_ps(n, _mm256_set1_ps(2.0f))));
 }
 
+// grad x Mish'(u): t + u (1 - t^2) sigmoid(u), as above.
+__attribute__((target("avx2,fma"))) inline __m256 mish_grad8(__m256 g, __m256 u) {
+  const __m256 one = _mm256_set1_ps(1.0f), two = _mm256_set1_ps(2.0f);
+  const __m256 e = exp8(_mm256_min_ps(u, _mm256_set1_ps(20.0f)));
+  const __m256 n = _mm256_mul_ps(e, _mm256_add_ps(e, two));
+  const __m256 inv = _mm256_div_ps(one, _mm256_add_ps(n, two));
+  const __m256 t = _mm256_mul_ps(n, inv);
+  const __m256 one_minus_t2 = _mm256_mul_ps(_mm256_mul_ps(two, inv), _mm256_add_ps(one, t));
+  const __m256 sigmoid = _mm256_div_ps(e, _mm256_add_ps(one, e));
+  return _mm256_mul_ps(g, _mm256_fmadd_ps(_mm256_mul_ps(u, one_minus_t2), sigmoid, t));
+}
+
+// out = grad x Mish'(u) over `count` values, 8 at a time, the tail through a padded block.
+__attribute__((target("avx2,fma"))) inline void mish_backward_avx2(const float* grad, const float* u, float* out,
+                                                                   int64_t count) {
+  int64_t i = 0;
+  for (; i + 8 <= count; i += 8) _mm256_storeu_ps(out + i, mish_grad8(_mm256_loadu_ps(grad + i), _mm256_loadu_ps(u + i)));
+  if (i < count) {
+    alignas(32) float g[8] = {}, v[8] = {}, o[8];
+    for (int64_t j = i; j < count; ++j) g[j - i] = grad[j], v[j - i] = u[j];
+    _mm256_store_ps(o, mish_grad8(_mm256_load_ps(g), _mm256_load_ps(v)));
+    for (int64_t j = i; j < count; ++j) out[j] = o[j - i];
+  }
+}
+
 __attribute__((target("avx2,fma"))) inline void mish_avx2(float* y, int64_t count) {
   int64_t i = 0;
   for (; i + 8 <= count; i += 8) _mm256_storeu_ps(y + i, mish8(_mm256_loadu_ps(y + i)));
@@ -61,5 +89,24 @@ inline void mish_inplace(at::Tensor& t) {
   }
 #endif
   at::mish_(t);
+}
+
+// Mish(u) as a new tensor; `u` contiguous float32.
+inline at::Tensor mish(const at::Tensor& u) {
+  at::Tensor y = u.clone();
+  mish_inplace(y);
+  return y;
+}
+
+// grad x Mish'(u), libtorch's mish_backward; both contiguous float32 of one shape.
+inline at::Tensor mish_backward(const at::Tensor& grad, const at::Tensor& u) {
+#if defined(__x86_64__)
+  if (pf::have_avx2_fma()) {
+    at::Tensor out = at::empty_like(u);
+    mish_backward_avx2(grad.data_ptr<float>(), u.data_ptr<float>(), out.data_ptr<float>(), u.numel());
+    return out;
+  }
+#endif
+  return at::mish_backward(grad, u);
 }
 }  // namespace pf::fast_mish

@@ -11,6 +11,7 @@ pub mod derived_weight;
 pub mod diffusion;
 pub mod embedding_cache;
 pub mod frame_cache;
+pub mod group_norm_relu;
 pub mod inference_mode;
 pub mod inpainting;
 pub mod instruction_index;

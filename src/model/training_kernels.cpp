@@ -13,6 +13,7 @@
 #include <ATen/Parallel.h>
 #include <torch/csrc/autograd/custom_function.h>
 
+#include "fast_mish.h"
 #include "tensor_ffi.h"
 #include "time_major.h"
 
@@ -116,7 +117,7 @@ struct ConvTranspose1dTimeMajor : public Function<ConvTranspose1dTimeMajor> {
 };
 
 // y = Mish(GroupNorm(x)) for x [B, T, C], affine gamma, beta [C]. The backward recomputes the normalised
-// input from x and the saved statistics; Mish's derivative is libtorch's (vectorised) mish_backward.
+// input from x and the saved statistics; Mish and its derivative take one exp each (fast_mish.h).
 struct GroupNormMishTimeMajor : public Function<GroupNormMishTimeMajor> {
   static at::Tensor forward(AutogradContext* ctx, const at::Tensor& input, const at::Tensor& gamma,
                             const at::Tensor& beta, int64_t groups, double eps) {
@@ -133,7 +134,7 @@ struct GroupNormMishTimeMajor : public Function<GroupNormMishTimeMajor> {
                           mean.data_ptr<float>(), rstd.data_ptr<float>());
     ctx->save_for_backward({x, g, affine, mean, rstd});
     ctx->saved_data["groups"] = groups;
-    return at::mish(affine);
+    return pf::fast_mish::mish(affine);
   }
 
   static variable_list backward(AutogradContext* ctx, variable_list grads) {
@@ -143,7 +144,7 @@ struct GroupNormMishTimeMajor : public Function<GroupNormMishTimeMajor> {
     const int64_t b = x.size(0), t = x.size(1), c = x.size(2), width = c / groups;
     // The gradient at the affine output, then GroupNorm's: with xh the normalised input and d = du gamma,
     // dx = rstd (d - mean(d) - xh mean(d xh)), the means over each (n, group).
-    const at::Tensor du = at::mish_backward(grads[0].contiguous(), affine);
+    const at::Tensor du = pf::fast_mish::mish_backward(grads[0].contiguous(), affine);
     at::Tensor grad_x = at::empty_like(x);
     at::Tensor grad_gamma = at::zeros({c}, x.options()), grad_beta = at::zeros({c}, x.options());
     const float *xs = x.data_ptr<float>(), *gs = gamma.data_ptr<float>(), *ds = du.data_ptr<float>();

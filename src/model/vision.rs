@@ -2,29 +2,38 @@
 //! section 4.4), one encoder per camera, applied to each of the T_o frames. BatchNorm is replaced by
 //! GroupNorm as in diffusion_policy, so training and serving statistics are the same. Images enter as
 //! [N, 3, H, W] floats in [0, 1] and are mapped to [-1, 1] here, once, for training and serving alike.
-//! Serving (`forward_prepacked`) runs the same network channels-last on prepacked weights
-//! (prepacked_conv2d.rs); training and the plain pass use libtorch's conv2d.
+//! Three passes of one network: the plain pass (`forward`, libtorch's operators in NCHW, the reference);
+//! training (`forward_training`), channels-last on libtorch's conv2d with each GroupNorm (+ residual) +
+//! ReLU one fused autograd node (group_norm_relu.rs); and serving (`forward_prepacked`), channels-last
+//! on prepacked weights (prepacked_conv2d.rs) with the fused norms' bare forward.
 
 use crate::model::config::{VisionBackbone, VisionConfig};
+use crate::model::group_norm_relu::Tail;
 use crate::model::prepacked_conv2d::{channels_last, Conv2d};
+use crate::model::training_kernels;
 use tch::{nn, nn::Module, Tensor};
 
 fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> Conv2d {
     Conv2d::new(p, c_in, c_out, k, stride, false)
 }
 
-/// libtorch's convolution, or the prepacked one on channels-last activations.
+/// How the encoder runs: libtorch's operators in NCHW (the reference), channels-last with the fused
+/// norms as autograd nodes (training), or channels-last on prepacked weights with the fused norms'
+/// bare forward (serving).
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Pass {
     Plain,
+    Training,
     Prepacked,
 }
 
 impl Pass {
-    fn conv(self, conv: &Conv2d, x: &Tensor) -> Tensor {
+    /// A convolution and what follows it (its norm, a residual, ReLU).
+    fn conv(self, conv: &Conv2d, x: &Tensor, tail: Tail) -> Tensor {
         match self {
-            Pass::Plain => conv.forward(x),
-            Pass::Prepacked => conv.forward_prepacked(x),
+            Pass::Plain => tail.reference(&conv.forward(x)),
+            Pass::Training => tail.trainable(&conv.forward(x)),
+            Pass::Prepacked => tail.serving(&conv.forward_prepacked(x)),
         }
     }
 }
@@ -56,13 +65,12 @@ impl BasicBlock {
     }
 
     fn forward(&self, x: &Tensor, pass: Pass) -> Tensor {
-        let h = self.norm1.forward(&pass.conv(&self.conv1, x)).relu_();
-        let h = self.norm2.forward(&pass.conv(&self.conv2, &h));
+        let h = pass.conv(&self.conv1, x, Tail { norm: &self.norm1, residual: None, relu: true });
         let s = match &self.shortcut {
-            Some((c, n)) => n.forward(&pass.conv(c, x)),
+            Some((c, n)) => pass.conv(c, x, Tail { norm: n, residual: None, relu: false }),
             None => x.shallow_clone(),
         };
-        (h + s).relu_()
+        pass.conv(&self.conv2, &h, Tail { norm: &self.norm2, residual: Some(&s), relu: true })
     }
 }
 
@@ -118,9 +126,20 @@ impl VisionEncoder {
         tensors.iter().map(|t| t.internal_version().wrapping_add(t.data_ptr() as i64)).fold(0i64, i64::wrapping_add)
     }
 
-    /// Images [N, 3, H, W] in [0, 1] -> features [N, feature_dim].
+    /// Images [N, 3, H, W] in [0, 1] -> features [N, feature_dim], on libtorch's operators in NCHW:
+    /// the reference the other passes are held to.
     pub fn forward(&self, images: &Tensor) -> Tensor {
         self.walk(images * 2.0 - 1.0, Pass::Plain)
+    }
+
+    /// `forward` for training: channels-last, with each GroupNorm (+ residual) + ReLU one autograd node
+    /// (group_norm_relu.rs); libtorch's convolutions then skip their layout reorders. The plain pass
+    /// when the training kernels are switched off (`training_kernels::set_enabled`).
+    pub fn forward_training(&self, images: &Tensor) -> Tensor {
+        if !training_kernels::enabled() {
+            return self.forward(images);
+        }
+        self.walk(channels_last(&(images * 2.0 - 1.0)), Pass::Training)
     }
 
     /// `forward` for serving, without autograd: channels-last on prepacked weights, 1.6-1.7x faster
@@ -130,7 +149,7 @@ impl VisionEncoder {
     }
 
     fn walk(&self, x: Tensor, pass: Pass) -> Tensor {
-        let mut x = self.stem.1.forward(&pass.conv(&self.stem.0, &x)).relu_();
+        let mut x = pass.conv(&self.stem.0, &x, Tail { norm: &self.stem.1, residual: None, relu: true });
         if self.stem_pool {
             x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
         }
@@ -146,6 +165,29 @@ impl VisionEncoder {
 mod tests {
     use super::*;
     use tch::{Device, Kind};
+
+    #[test]
+    fn the_training_pass_and_its_gradients_equal_the_plain_ones() {
+        for backbone in [VisionBackbone::Resnet18, VisionBackbone::Small] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let config = VisionConfig { backbone, base_channels: 16, feature_dim: 32, group_norm_groups: 8 };
+            let encoder = VisionEncoder::new(vs.root(), &config);
+            let images = Tensor::rand([3, 3, 64, 64], (Kind::Float, Device::Cpu));
+            let weights = Tensor::randn([3, 32], (Kind::Float, Device::Cpu));
+            let mut passes = Vec::new();
+            for training in [true, false] {
+                vs.trainable_variables().iter_mut().for_each(|v| v.zero_grad());
+                let features = if training { encoder.forward_training(&images) } else { encoder.forward(&images) };
+                (&features * &weights).sum(Kind::Float).backward();
+                let grads: Vec<Tensor> = vs.trainable_variables().iter().map(|v| v.grad().copy()).collect();
+                passes.push((features.detach(), grads));
+            }
+            let rel = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]) / b.abs().max().double_value(&[]).max(1e-6);
+            assert!(rel(&passes[0].0, &passes[1].0) < 1e-4, "{backbone:?}: features differ");
+            let worst = passes[0].1.iter().zip(&passes[1].1).map(|(a, b)| rel(a, b)).fold(0.0, f64::max);
+            assert!(worst < 1e-3, "{backbone:?}: a parameter's gradient differs by {worst:.2e} of its scale");
+        }
+    }
 
     #[test]
     fn the_prepacked_pass_equals_the_plain_one() {
