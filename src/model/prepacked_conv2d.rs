@@ -1,10 +1,12 @@
 //! The vision encoder's serving convolutions (prepacked_conv2d.cpp): channels-last activations and
 //! weights reordered once into oneDNN's blocked layout. libtorch's eager conv2d reorders every weight on
-//! every call and computes in NCHW; this pass is 1.6-1.7x faster for the ResNet-18 at 96x96.
-//! The packed copy is a [`DerivedWeight`], so it follows every optimiser step and checkpoint load.
+//! every call and computes in NCHW; this pass is 1.6-1.7x faster for the ResNet-18 at 96x96. Outputs of
+//! few positions go instead through im2col and the weight's panels (serving_kernels.rs `conv2d`).
+//! Both packed copies are [`DerivedWeight`]s, so they follow every optimiser step and checkpoint load.
 //! Inference only: nothing here records autograd.
 
 use super::derived_weight::DerivedWeight;
+use super::serving_kernels;
 use super::tensor_ffi::{ptr, Cv};
 use tch::{nn, Tensor};
 
@@ -31,13 +33,29 @@ pub struct Conv2d {
     stride: i64,
     padding: i64,
     packed: DerivedWeight,
+    /// The weight as panels of its [k k C_in, C_out] matrix, for outputs of few positions.
+    panels: DerivedWeight,
 }
+
+/// Outputs of at most this many positions (images x rows x columns) are computed as im2col times the
+/// weight's panels (serving_kernels.rs `conv2d`); more, by oneDNN. With its weights hot in cache the two
+/// are on par at these shapes, but in the whole network the ResNet-18's last stage (3 x 3 positions,
+/// 9.4 MB a convolution) comes cold from memory, where the panels stream it faster: the encoder on two
+/// frames took 11.0 against 12.2 ms at 2 threads, 17.5 against 19.5 ms at 1 (README "The vision encoder
+/// channels-last"). Up to 80, which takes in the stage before at two frames, was no faster.
+pub const PANEL_POSITIONS_AT_MOST: i64 = 64;
 
 impl Conv2d {
     pub fn new(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64, bias: bool) -> Self {
         let padding = k / 2;
         let cfg = nn::ConvConfig { stride, padding, bias, ..Default::default() };
-        Self { layer: nn::conv2d(p, c_in, c_out, k, cfg), stride, padding, packed: DerivedWeight::default() }
+        Self {
+            layer: nn::conv2d(p, c_in, c_out, k, cfg),
+            stride,
+            padding,
+            packed: DerivedWeight::default(),
+            panels: DerivedWeight::default(),
+        }
     }
 
     /// libtorch's conv2d (training, and the reference for `forward_prepacked`).
@@ -45,9 +63,29 @@ impl Conv2d {
         nn::Module::forward(&self.layer, x)
     }
 
-    /// The same convolution on channels-last `x`, output channels-last. The weight is packed for the
-    /// first input size seen; other sizes are correct, and oneDNN reorders for them if it must.
+    /// The same convolution on channels-last `x`, output channels-last, without autograd: by the
+    /// weight's panels when the output has at most `PANEL_POSITIONS_AT_MOST` positions, else by oneDNN.
     pub fn forward_prepacked(&self, x: &Tensor) -> Tensor {
+        let (n, _, h, w) = x.size4().expect("conv2d input is [N, C, H, W]");
+        let k = self.layer.ws.size()[2];
+        let out_len = |len: i64| (len + 2 * self.padding - k) / self.stride + 1;
+        if n * out_len(h) * out_len(w) <= PANEL_POSITIONS_AT_MOST {
+            self.forward_panels(x)
+        } else {
+            self.forward_onednn(x)
+        }
+    }
+
+    /// By im2col and the weight's panels (serving_kernels.rs `conv2d`).
+    pub fn forward_panels(&self, x: &Tensor) -> Tensor {
+        let weight = self.panels.get(&self.layer.ws, serving_kernels::conv2d_weight_rows);
+        let (c_out, _, k, _) = self.layer.ws.size4().expect("a Conv2d weight is [C_out, C_in, k, k]");
+        serving_kernels::conv2d(x, &weight, self.layer.bs.as_ref(), k, self.stride, self.padding, c_out)
+    }
+
+    /// By oneDNN on the weight reordered into its blocked layout. The weight is packed for the first
+    /// input size seen; other sizes are correct, and oneDNN reorders for them if it must.
+    pub fn forward_onednn(&self, x: &Tensor) -> Tensor {
         let size = x.size();
         let packed = self.packed.get(&self.layer.ws, |w| {
             // SAFETY: `w` is live and `size` holds the 4 input dimensions the kernel reads.
@@ -70,22 +108,35 @@ mod tests {
     }
 
     #[test]
-    fn the_prepacked_convolution_equals_libtorchs() {
+    fn both_serving_paths_equal_libtorchs_convolution() {
         tch::manual_seed(3);
+        // The stem, strided, pointwise and biased cases, and the last stages' few positions (3 x 3, odd
+        // sizes at stride 2), which `forward_prepacked` sends to the panels.
         for &(n, c_in, c_out, k, stride, hw, bias) in &[
             (2, 3, 64, 7, 2, 96, false),
             (1, 64, 128, 3, 2, 24, false),
             (3, 32, 32, 3, 1, 12, true),
             (2, 64, 128, 1, 2, 24, false),
             (1, 5, 7, 3, 1, 9, true),
+            (2, 64, 64, 3, 1, 3, false),
+            (1, 32, 48, 3, 2, 7, true),
+            (2, 16, 24, 1, 2, 6, false),
         ] {
             let vs = nn::VarStore::new(Device::Cpu);
             let conv = Conv2d::new(vs.root(), c_in, c_out, k, stride, bias);
             let x = Tensor::rand([n, c_in, hw, hw], (Kind::Float, Device::Cpu));
             let plain = tch::no_grad(|| conv.forward(&x));
-            let ours = tch::no_grad(|| conv.forward_prepacked(&channels_last(&x)));
-            let err = max_diff(&plain, &ours);
-            assert!(err < 1e-4, "N{n} {c_in}->{c_out} k{k} s{stride} {hw}x{hw}: max difference {err}");
+            let case = format!("N{n} {c_in}->{c_out} k{k} s{stride} {hw}x{hw}");
+            for (path, ours) in [
+                ("oneDNN", tch::no_grad(|| conv.forward_onednn(&channels_last(&x)))),
+                ("panels", tch::no_grad(|| conv.forward_panels(&channels_last(&x)))),
+                ("panels, NCHW input", tch::no_grad(|| conv.forward_panels(&x))),
+                ("dispatched", tch::no_grad(|| conv.forward_prepacked(&channels_last(&x)))),
+            ] {
+                let err = max_diff(&plain, &ours);
+                assert!(err < 1e-4, "{case}, {path}: max difference {err}");
+                assert_eq!(ours.stride()[1], 1, "{case}, {path}: the output is channels-last");
+            }
             // Another batch size than the one packed for still computes the same convolution.
             let x = Tensor::rand([n + 1, c_in, hw, hw], (Kind::Float, Device::Cpu));
             let err = max_diff(&tch::no_grad(|| conv.forward(&x)), &tch::no_grad(|| conv.forward_prepacked(&channels_last(&x))));
@@ -94,16 +145,18 @@ mod tests {
     }
 
     #[test]
-    fn the_packed_weight_follows_an_in_place_update() {
+    fn both_packed_weights_follow_an_in_place_update() {
         let vs = nn::VarStore::new(Device::Cpu);
         let conv = Conv2d::new(vs.root(), 8, 16, 3, 1, false);
         let x = channels_last(&Tensor::rand([1, 8, 10, 10], (Kind::Float, Device::Cpu)));
-        let before = tch::no_grad(|| conv.forward_prepacked(&x));
+        let run = || tch::no_grad(|| (conv.forward_onednn(&x), conv.forward_panels(&x)));
+        let before = run();
         tch::no_grad(|| {
             let _ = conv.layer.ws.shallow_clone().g_mul_scalar_(2.0);
         });
-        let after = tch::no_grad(|| conv.forward_prepacked(&x));
-        assert!(max_diff(&(&before * 2.0), &after) < 1e-4, "the packed weight was not derived again after the update");
+        let after = run();
+        assert!(max_diff(&(&before.0 * 2.0), &after.0) < 1e-4, "oneDNN's packed weight was not derived again after the update");
+        assert!(max_diff(&(&before.1 * 2.0), &after.1) < 1e-4, "the panels were not derived again after the update");
     }
 
     #[test]

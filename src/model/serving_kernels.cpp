@@ -70,6 +70,60 @@ extern "C" at::Tensor* pf_conv1d_time_major(const at::Tensor* input, const at::T
   });
 }
 
+namespace {
+// x [N, H, W, C] (a channels-last image batch's memory) -> rows [N OH OW, k k C]: row (n, oy, ox), tap
+// (ky, kx) holds the C channels of x[n, oy stride + ky - padding, ox stride + kx - padding], zeros outside
+// the image. Rows are shared out over libtorch's threads when there are many.
+at::Tensor im2col_2d(const at::Tensor& x, int64_t kernel, int64_t stride, int64_t padding, int64_t oh, int64_t ow) {
+  const int64_t n = x.size(0), c = x.size(1), h = x.size(2), w = x.size(3);
+  at::Tensor rows = at::empty({n * oh * ow, kernel * kernel * c}, x.options());
+  const float* src = x.data_ptr<float>();
+  float* dst = rows.data_ptr<float>();
+  at::parallel_for(0, n * oh * ow, pf::time_major::kRowsPerTask, [&](int64_t begin, int64_t end) {
+    for (int64_t r = begin; r < end; ++r) {
+      const int64_t img = r / (oh * ow), oy = (r / ow) % oh, ox = r % ow;
+      float* row = dst + r * kernel * kernel * c;
+      for (int64_t ky = 0; ky < kernel; ++ky) {
+        for (int64_t kx = 0; kx < kernel; ++kx) {
+          const int64_t iy = oy * stride + ky - padding, ix = ox * stride + kx - padding;
+          float* tap = row + (ky * kernel + kx) * c;
+          if (iy >= 0 && iy < h && ix >= 0 && ix < w) {
+            std::memcpy(tap, src + ((img * h + iy) * w + ix) * c, sizeof(float) * c);
+          } else {
+            std::memset(tap, 0, sizeof(float) * c);
+          }
+        }
+      }
+    }
+  });
+  return rows;
+}
+}  // namespace
+
+// 2-D convolution of x [N, C_in, H, W] (made channels-last) -> [N, C_out, OH, OW] channels-last, with
+// square `kernel`, `stride` and `padding`: im2col rows of k x k taps x C_in channels, times `weight`, the
+// [k k C_in, C_out] matrix in panels, plus `bias` [C_out] (may be null). For images of few positions
+// (the ResNet-18's last stages), where oneDNN's direct convolution reads its weights at a fraction of the
+// panels' rate.
+extern "C" at::Tensor* pf_conv2d_channels_last(const at::Tensor* input, const at::Tensor* weight,
+                                               const at::Tensor* bias, int64_t kernel, int64_t stride, int64_t padding,
+                                               int64_t c_out) {
+  return guarded([&] {
+    pf::check_float_cpu(*input, "conv2d input");
+    TORCH_CHECK(input->dim() == 4, "conv2d: the input must be images [N, C, H, W], got ", input->sizes());
+    const at::Tensor x = input->contiguous(at::MemoryFormat::ChannelsLast);
+    const int64_t n = x.size(0), c = x.size(1);
+    const int64_t oh = pf::time_major::conv_out_len(x.size(2), kernel, stride, padding);
+    const int64_t ow = pf::time_major::conv_out_len(x.size(3), kernel, stride, padding);
+    check_panels(*weight, kernel * kernel * c, c_out, "conv2d");
+    const at::Tensor rows = im2col_2d(x, kernel, stride, padding, oh, ow);
+    at::Tensor out = at::empty({n, oh, ow, c_out}, x.options());
+    pf::panel::multiply(rows.data_ptr<float>(), n * oh * ow, kernel * kernel * c, weight->data_ptr<float>(), c_out,
+                        bias ? bias->data_ptr<float>() : nullptr, out.data_ptr<float>());
+    return out.permute({0, 3, 1, 2});  // [N, C_out, OH, OW] over the same channels-last memory
+  });
+}
+
 // Transposed convolution, x [B, T, C_in] -> [B, T_out, C_out] with T_out = (T - 1) stride - 2 padding +
 // k: the product x times `weight`, the [C_in, k * C_out] matrix in panels, gives each input position's k
 // contributions, which are added at output positions i stride - padding + j, on top of `bias` [C_out]

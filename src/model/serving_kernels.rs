@@ -13,6 +13,7 @@ extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
     fn pf_panel_one_core(on: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
+    fn pf_conv2d_channels_last(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
         x: *const Cv,
         w: *const Cv,
@@ -55,6 +56,19 @@ pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, s
 pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
     let (c_out, c_in, k) = weight.size3().expect("a Conv1d weight is [C_out, C_in, k]");
     panels(&weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous())
+}
+
+/// 2-D convolution of images x [N, C_in, H, W] -> [N, C_out, OH, OW] (channels-last in and out) with
+/// `weight` the [k * k * C_in, C_out] matrix in panels (`conv2d_weight_rows`) and `bias` [C_out].
+pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
+    // SAFETY: as in `conv1d`.
+    take(unsafe { pf_conv2d_channels_last(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv2d")
+}
+
+/// A Conv2d weight [C_out, C_in, k, k] as the [k * k * C_in, C_out] matrix `conv2d` takes, in panels.
+pub fn conv2d_weight_rows(weight: &Tensor) -> Tensor {
+    let (c_out, c_in, kh, kw) = weight.size4().expect("a Conv2d weight is [C_out, C_in, kh, kw]");
+    panels(&weight.permute([2, 3, 1, 0]).reshape([kh * kw * c_in, c_out]).contiguous())
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
