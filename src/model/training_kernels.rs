@@ -12,7 +12,8 @@ use tch::Tensor;
 static ENABLED: AtomicBool = AtomicBool::new(true);
 
 /// Whether the U-Net trains on these kernels (on the CPU) rather than on libtorch's channel-first
-/// operators: true unless `set_enabled(false)`.
+/// operators, and the vision encoder channels-last with its fused norms (vision.rs `forward_training`)
+/// rather than in NCHW on libtorch's: true unless `set_enabled(false)`.
 pub fn enabled() -> bool {
     ENABLED.load(Ordering::Relaxed)
 }
