@@ -263,19 +263,15 @@ struct GroupNormRelu : public Function<GroupNormRelu> {
 }  // namespace
 
 extern "C" {
-// Training: relu(GroupNorm(x) [+ residual]) or without the ReLU, as an autograd node; `residual` may be null.
-at::Tensor* pf_group_norm_relu_trainable(const at::Tensor* x, const at::Tensor* gamma, const at::Tensor* beta,
-                                         const at::Tensor* residual, int64_t groups, double eps, bool relu) {
-  return guarded([&] {
-    const at::Tensor none = at::empty({0}, x->options().requires_grad(false));
-    return GroupNormRelu::apply(*x, *gamma, *beta, residual != nullptr ? *residual : none, groups, eps, relu);
-  });
-}
-
-// Serving: the same forward with no autograd record.
+// relu(GroupNorm(x) [+ residual]), or without the ReLU; `residual` may be null. `trainable`: as an
+// autograd node (training); else the same forward with no autograd record (serving).
 at::Tensor* pf_group_norm_relu(const at::Tensor* input, const at::Tensor* gamma, const at::Tensor* beta,
-                               const at::Tensor* residual, int64_t groups, double eps, bool relu) {
+                               const at::Tensor* residual, int64_t groups, double eps, bool relu, bool trainable) {
   return guarded([&] {
+    if (trainable) {
+      const at::Tensor none = at::empty({0}, input->options().requires_grad(false));
+      return GroupNormRelu::apply(*input, *gamma, *beta, residual != nullptr ? *residual : none, groups, eps, relu);
+    }
     const at::Tensor x = channels_last(*input), g = gamma->contiguous(), b = beta->contiguous();
     const at::Tensor res = residual != nullptr ? channels_last(*residual) : at::Tensor();
     const Norm k = describe(x, g, b, residual != nullptr ? &res : nullptr, groups, eps, relu);

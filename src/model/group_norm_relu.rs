@@ -8,15 +8,6 @@ use super::tensor_ffi::{opt, ptr, Cv};
 use tch::{nn, Tensor};
 
 extern "C" {
-    fn pf_group_norm_relu_trainable(
-        x: *const Cv,
-        gamma: *const Cv,
-        beta: *const Cv,
-        residual: *const Cv,
-        groups: i64,
-        eps: f64,
-        relu: bool,
-    ) -> *mut Cv;
     fn pf_group_norm_relu(
         x: *const Cv,
         gamma: *const Cv,
@@ -25,6 +16,7 @@ extern "C" {
         groups: i64,
         eps: f64,
         relu: bool,
+        trainable: bool,
     ) -> *mut Cv;
 }
 
@@ -60,22 +52,21 @@ impl Tail<'_> {
 
     /// The kernel as an autograd node, differentiable in x, the affine parameters and the residual.
     pub fn trainable(&self, x: &Tensor) -> Tensor {
-        let (gamma, beta) = self.affine();
-        // SAFETY: the pointers are live tch tensors (or null for no residual) for the duration of the
-        // call; the result is a new tensor.
-        let result = unsafe {
-            pf_group_norm_relu_trainable(ptr(x), ptr(gamma), ptr(beta), opt(self.residual), self.norm.num_groups, eps(), self.relu)
-        };
-        take(result, "group_norm_relu (training)")
+        self.run(x, true)
     }
 
     /// The kernel's forward alone, for serving under `no_grad` or inference mode.
     pub fn serving(&self, x: &Tensor) -> Tensor {
+        self.run(x, false)
+    }
+
+    fn run(&self, x: &Tensor, trainable: bool) -> Tensor {
         let (gamma, beta) = self.affine();
-        // SAFETY: as in `trainable`.
-        let result =
-            unsafe { pf_group_norm_relu(ptr(x), ptr(gamma), ptr(beta), opt(self.residual), self.norm.num_groups, eps(), self.relu) };
-        take(result, "group_norm_relu")
+        let (residual, groups) = (opt(self.residual), self.norm.num_groups);
+        // SAFETY: the pointers are live tch tensors (or null for no residual) for the duration of the
+        // call; the result is a new tensor.
+        let result = unsafe { pf_group_norm_relu(ptr(x), ptr(gamma), ptr(beta), residual, groups, eps(), self.relu, trainable) };
+        take(result, if trainable { "group_norm_relu (training)" } else { "group_norm_relu" })
     }
 }
 

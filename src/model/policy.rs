@@ -144,7 +144,8 @@ impl PlayFusionPolicy {
 
     /// Sample with the optimised passes: the U-Net on the serving kernels (all K steps' FiLM in one
     /// product, time-major convolutions, bare code lookup) and the vision encoder on prepacked
-    /// convolutions. False runs the plain passes, the reference the golden test holds them to.
+    /// convolutions. False runs the plain passes, the reference the golden test holds them to. Off the
+    /// CPU the plain passes run either way: the optimised ones are CPU code.
     pub fn set_fast_sampling(&mut self, on: bool) {
         self.fast_sampling = on;
         self.conditioning.prepacked_vision = on;
@@ -341,7 +342,9 @@ impl PlayFusionPolicy {
             let clean = inpainting
                 .filter(|_| self.config.diffusion.prefix_conditioning > 0.0)
                 .map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
-            let film = self.fast_sampling.then(|| self.film_for_every_step(&steps, &cond.g, b));
+            // The serving kernels are CPU code; elsewhere the plain pass runs.
+            let serving = self.fast_sampling && self.device() == tch::Device::Cpu;
+            let film = serving.then(|| self.film_for_every_step(&steps, &cond.g, b));
             let mut x = noise.randn(&shape);
             let mut unet_codes = None;
             for (i, &t) in steps.iter().enumerate() {

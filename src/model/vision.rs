@@ -11,7 +11,7 @@ use crate::model::config::{VisionBackbone, VisionConfig};
 use crate::model::group_norm_relu::Tail;
 use crate::model::prepacked_conv2d::{channels_last, Conv2d};
 use crate::model::training_kernels;
-use tch::{nn, nn::Module, Tensor};
+use tch::{nn, nn::Module, Device, Tensor};
 
 fn conv(p: nn::Path, c_in: i64, c_out: i64, k: i64, stride: i64) -> Conv2d {
     Conv2d::new(p, c_in, c_out, k, stride, false)
@@ -134,9 +134,10 @@ impl VisionEncoder {
 
     /// `forward` for training: channels-last, with each GroupNorm (+ residual) + ReLU one autograd node
     /// (group_norm_relu.rs); libtorch's convolutions then skip their layout reorders. The plain pass
-    /// when the training kernels are switched off (`training_kernels::set_enabled`).
+    /// off the CPU (the kernels are CPU code) and when the training kernels are switched off
+    /// (`training_kernels::set_enabled`).
     pub fn forward_training(&self, images: &Tensor) -> Tensor {
-        if !training_kernels::enabled() {
+        if images.device() != Device::Cpu || !training_kernels::enabled() {
             return self.forward(images);
         }
         self.walk(channels_last(&(images * 2.0 - 1.0)), Pass::Training)
@@ -145,6 +146,9 @@ impl VisionEncoder {
     /// `forward` for serving, without autograd: channels-last on prepacked weights, 1.6-1.7x faster
     /// for the ResNet-18 at 96x96 (README "What the serving kernels bought").
     pub fn forward_prepacked(&self, images: &Tensor) -> Tensor {
+        if images.device() != Device::Cpu {
+            return self.forward(images); // oneDNN's and the panels' kernels are CPU code
+        }
         self.walk(channels_last(&(images * 2.0 - 1.0)), Pass::Prepacked)
     }
 
