@@ -70,6 +70,8 @@ pub struct ControlLoop<'a> {
     window_failing_since: Option<f64>,
     /// A hold's braking trajectory went out (output: trajectory | both).
     hold_trajectory_sent: bool,
+    /// Writes of the current hold's braking trajectory that a full send window refused so far.
+    hold_trajectory_refused: u32,
     /// The instruction version during which the tracking monitor stopped the arm.
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
@@ -109,6 +111,7 @@ impl<'a> ControlLoop<'a> {
             last_now: None,
             window_failing_since: None,
             hold_trajectory_sent: false,
+            hold_trajectory_refused: 0,
             tracking_fault_version: None,
             fault: None,
             secured_dds: false,
@@ -253,7 +256,9 @@ impl<'a> ControlLoop<'a> {
                 self.io.out.publish_chunk(self.cfg, self.model, plan, seam);
                 if self.cfg.output.trajectory() {
                     let preview = sch.preview(now, plan.chunk.end_s() - now, plan.chunk.dt_s);
-                    self.io.out.publish_trajectory(self.cfg, &preview, now);
+                    // A refused write leaves the controller on the last plan's trajectory, which the
+                    // next chunk's replaces; a hold's is sent again until it goes out (`command`).
+                    let _ = self.io.out.publish_trajectory(self.cfg, &preview, now);
                 }
                 self.stats.chunk_publish_ms_max = self.stats.chunk_publish_ms_max.max(t_pub.elapsed().as_secs_f64() * 1e3);
             }
@@ -471,15 +476,26 @@ impl<'a> ControlLoop<'a> {
             self.stats.published();
         }
         if self.cfg.output.trajectory() && sch.is_holding() != self.hold_trajectory_sent {
-            // Entering a hold: the braking profile to rest replaces the last plan's trajectory.
-            if sch.is_holding() {
-                self.io.out.publish_trajectory(self.cfg, &sch.preview(now, 5.0, self.model.dt_s), now);
+            // Entering a hold: the braking profile to rest replaces the last plan's trajectory. A write
+            // that a full send window refused (a slow subscriber) is tried again, from the braking state
+            // of the next tick: the hold must reach the controller.
+            let sent = !sch.is_holding() || self.io.out.publish_trajectory(self.cfg, &sch.preview(now, 5.0, self.model.dt_s), now);
+            if sent {
+                if self.hold_trajectory_refused > 0 {
+                    tracing::warn!(
+                        "the hold's braking trajectory went out after {} refused writes (full send window)",
+                        self.hold_trajectory_refused
+                    );
+                }
+                self.hold_trajectory_refused = 0;
+                self.hold_trajectory_sent = sch.is_holding();
+            } else {
+                self.hold_trajectory_refused += 1;
             }
-            self.hold_trajectory_sent = sch.is_holding();
         }
         self.monitor.commanded(now, &cmd.joints);
-        if (cmd.gripper_m - self.last_gripper).abs() > 1e-4 || self.last_gripper.is_nan() {
-            self.io.out.publish_gripper(cmd.gripper_m);
+        // Sent on change only, so a refused write is sent again at the next tick.
+        if ((cmd.gripper_m - self.last_gripper).abs() > 1e-4 || self.last_gripper.is_nan()) && self.io.out.publish_gripper(cmd.gripper_m) {
             self.last_gripper = cmd.gripper_m;
         }
         if self.tracking_fault_version.is_some() && sch.is_holding() && sch.at_rest() {

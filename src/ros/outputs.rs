@@ -31,13 +31,16 @@ impl Outputs {
         });
     }
 
-    pub fn publish_gripper(&self, width_m: f64) {
-        let _ = self.gripper.publish(Float64 { data: width_m });
+    /// The gripper command, sent on change only; false when a full send window refused it (the caller
+    /// sends it again).
+    pub fn publish_gripper(&self, width_m: f64) -> bool {
+        self.gripper.publish(Float64 { data: width_m }).is_ok()
     }
 
     /// A JointTrajectory from the scheduler's preview (positions, velocities, accelerations that keep
     /// the limits, starting at the current commanded state), stamped `now`.
-    pub fn publish_trajectory(&self, cfg: &NodeConfig, preview: &[Preview], now: f64) {
+    /// False when a full send window refused it.
+    pub fn publish_trajectory(&self, cfg: &NodeConfig, preview: &[Preview], now: f64) -> bool {
         let points = preview
             .iter()
             .map(|p| JointTrajectoryPoint {
@@ -48,8 +51,8 @@ impl Outputs {
                 time_from_start: RosDuration::from(Duration::from_secs_f64(p.t_s)),
             })
             .collect();
-        let _ =
-            self.trajectory.publish(JointTrajectory { header: Header::at(to_time(now)), joint_names: cfg.arm_joint_names.clone(), points });
+        let msg = JointTrajectory { header: Header::at(to_time(now)), joint_names: cfg.arm_joint_names.clone(), points };
+        self.trajectory.publish(msg).is_ok()
     }
 
     /// The chunk's metadata (ActionChunk).
