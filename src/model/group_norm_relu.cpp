@@ -209,23 +209,35 @@ at::Tensor run_forward(const Norm& k, const at::Tensor& x, const at::Tensor* res
   return y;
 }
 
+// The operands in the kernel's layout (checked) and the forward's outputs.
+struct Forwarded {
+  at::Tensor x, gamma, beta, y, mean, rstd;
+};
+
+// The forward, training's and serving's: the operands made channels-last / contiguous, checked, then run.
+Forwarded normalise(const at::Tensor& input, const at::Tensor& gamma, const at::Tensor& beta,
+                    const at::Tensor* residual, int64_t groups, double eps, bool relu) {
+  Forwarded f{channels_last(input), gamma.contiguous(), beta.contiguous()};
+  const at::Tensor res = residual != nullptr ? channels_last(*residual) : at::Tensor();
+  const at::Tensor* r = residual != nullptr ? &res : nullptr;
+  const Norm k = describe(f.x, f.gamma, f.beta, r, groups, eps, relu);
+  f.y = run_forward(k, f.x, r, f.mean, f.rstd);
+  return f;
+}
+
 // relu(GroupNorm(x) + residual) or GroupNorm(x) (+ residual), differentiable in x, gamma, beta and the
 // residual. `residual` with no values stands for none (autograd refuses an undefined input).
 struct GroupNormRelu : public Function<GroupNormRelu> {
   static at::Tensor forward(AutogradContext* ctx, const at::Tensor& input, const at::Tensor& gamma,
                             const at::Tensor& beta, const at::Tensor& residual, int64_t groups, double eps, bool relu) {
-    const at::Tensor x = channels_last(input), g = gamma.contiguous(), b = beta.contiguous();
     const bool has_residual = residual.numel() > 0;
-    const at::Tensor res = has_residual ? channels_last(residual) : residual;
-    const Norm k = describe(x, g, b, has_residual ? &res : nullptr, groups, eps, relu);
-    at::Tensor mean, rstd;
-    at::Tensor y = run_forward(k, x, has_residual ? &res : nullptr, mean, rstd);
-    ctx->save_for_backward({x, g, b, y, mean, rstd});
+    const Forwarded f = normalise(input, gamma, beta, has_residual ? &residual : nullptr, groups, eps, relu);
+    ctx->save_for_backward({f.x, f.gamma, f.beta, f.y, f.mean, f.rstd});
     ctx->saved_data["groups"] = groups;
     ctx->saved_data["eps"] = eps;
     ctx->saved_data["relu"] = relu;
     ctx->saved_data["residual"] = has_residual;
-    return y;
+    return f.y;
   }
 
   static variable_list backward(AutogradContext* ctx, variable_list grads) {
@@ -272,11 +284,7 @@ at::Tensor* pf_group_norm_relu(const at::Tensor* input, const at::Tensor* gamma,
       const at::Tensor none = at::empty({0}, input->options().requires_grad(false));
       return GroupNormRelu::apply(*input, *gamma, *beta, residual != nullptr ? *residual : none, groups, eps, relu);
     }
-    const at::Tensor x = channels_last(*input), g = gamma->contiguous(), b = beta->contiguous();
-    const at::Tensor res = residual != nullptr ? channels_last(*residual) : at::Tensor();
-    const Norm k = describe(x, g, b, residual != nullptr ? &res : nullptr, groups, eps, relu);
-    at::Tensor mean, rstd;
-    return run_forward(k, x, residual != nullptr ? &res : nullptr, mean, rstd);
+    return normalise(*input, *gamma, *beta, residual, groups, eps, relu).y;
   });
 }
 }
