@@ -21,7 +21,7 @@ fn main() {
 }
 
 /// src/distributed/c10d_shim.cpp (and src/fused_adamw.cpp, util/large_block_cache.cpp, and the model's
-/// inference_mode.cpp, serving_kernels.cpp, training_kernels.cpp, prepacked_conv2d.cpp, group_norm_relu.cpp, tensor_ffi.cpp) against the headers of
+/// inference_mode.cpp, serving_kernels.cpp, training_kernels.cpp, prepacked_conv2d.cpp, group_norm_relu.cpp, winograd_conv2d.cpp, tensor_ffi.cpp) against the headers of
 /// the torch wheel whose libraries tch links (`<wheel>/torch/include` beside `<wheel>/torch/lib`); c10d
 /// and Gloo themselves are in libtorch_cpu. The wheel ships c10d's headers but not Gloo's, which
 /// ProcessGroupGloo.hpp includes: those come from Debian's libgloo-dev (bootstrap.sh), used for
@@ -34,6 +34,7 @@ fn c10d_shim(lib: &std::path::Path) {
         "src/model/training_kernels.cpp",
         "src/model/prepacked_conv2d.cpp",
         "src/model/group_norm_relu.cpp",
+        "src/model/winograd_conv2d.cpp",
         "src/model/tensor_ffi.cpp",
         "src/fused_adamw.cpp",
         "src/util/large_block_cache.cpp",
@@ -56,6 +57,7 @@ fn c10d_shim(lib: &std::path::Path) {
         .define("_GLIBCXX_USE_CXX11_ABI", "1")
         .flag("-std=c++20")
         .flag("-w")
+        .flag("-Wno-psabi")
         .flag("-fopenmp")
         .opt_level(2)
         .compile("playfusion_c10d");

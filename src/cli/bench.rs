@@ -52,6 +52,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     println!("  one chunk, DDPM {}: median {:.1} ms", r.ddpm_steps, r.ddpm_chunk_ms_median);
     println!("  one chunk, DDIM {}: median {:.1} ms", r.ddim_steps, r.ddim_chunk_ms_median);
     println!(
+        "  the condition g: median {:.1} ms; with Winograd {:.1} ms against {:.1} ms direct, interleaved ({:.2}x faster)",
+        r.condition_ms_median, r.condition_winograd_ms_median, r.condition_direct_conv_ms_median, r.winograd_speedup
+    );
+    println!(
         "  one chunk, DDIM {} with inpainting: median {:.1} ms against {:.1} ms plain, interleaved ({:.2}x)",
         r.ddim_steps, r.ddim_inpainted_chunk_ms_median, r.ddim_plain_interleaved_ms_median, r.inpainting_overhead_ratio
     );
@@ -124,6 +128,13 @@ pub struct BenchReport {
     pub condition_plain_ms_median: f64,
     /// plain / prepacked vision, medians of the interleaved runs.
     pub prepacked_vision_speedup: f64,
+    /// The condition g with the 3 x 3, stride-1 convolutions of many positions on oneDNN's direct
+    /// convolution (`winograd_conv2d::set_enabled(false)`), timed alternately with Winograd
+    /// (`condition_winograd_ms_median`).
+    pub condition_direct_conv_ms_median: f64,
+    pub condition_winograd_ms_median: f64,
+    /// direct / Winograd, medians of the interleaved runs.
+    pub winograd_speedup: f64,
     /// DDIM through the plain passes (`set_fast_sampling(false)`: libtorch's U-Net and vision
     /// operators), timed alternately with the optimised passes (`ddim_fast_interleaved_ms_median`) so
     /// both see the same machine load.
@@ -212,6 +223,7 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
     let ddpm = sample(SamplerKind::Ddpm);
     let (plain, inpainted) = bench_sampling::inpainting(&mut policy, &obs, sample_iters, device);
     let (condition_plain, condition) = bench_sampling::condition(&mut policy, &obs, sample_iters);
+    let (condition_direct, condition_winograd) = bench_sampling::winograd(&mut policy, &obs, sample_iters);
     let (plain_pass, fast_pass) = bench_sampling::plain_pass(&mut policy, &obs, sample_iters);
     let (no_grad_pass, inference_mode_pass) = bench_sampling::inference_mode(&mut policy, &obs, sample_iters);
     let (one_core, split) = bench_sampling::split_products(&mut policy, &obs, sample_iters);
@@ -240,6 +252,9 @@ pub fn measure(preset: &str, config: &ModelConfig, batch: i64, train_iters: usiz
         condition_ms_median: condition,
         condition_plain_ms_median: condition_plain,
         prepacked_vision_speedup: condition_plain / condition,
+        condition_direct_conv_ms_median: condition_direct,
+        condition_winograd_ms_median: condition_winograd,
+        winograd_speedup: condition_direct / condition_winograd,
         ddim_plain_pass_ms_median: plain_pass,
         ddim_fast_interleaved_ms_median: fast_pass,
         fast_sampling_speedup: plain_pass / fast_pass,

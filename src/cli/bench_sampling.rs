@@ -7,6 +7,7 @@ use crate::model::inference_mode::InferenceMode;
 use crate::model::inpainting::Inpainting;
 use crate::model::policy::PlayFusionPolicy;
 use crate::model::serving_kernels;
+use crate::model::winograd_conv2d;
 use crate::util::stats::{median, time_ms};
 use tch::{Device, Tensor};
 
@@ -62,6 +63,17 @@ pub fn condition(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize)
         tch::no_grad(|| policy.conditioning.forward(obs, false));
     });
     policy.conditioning.prepacked_vision = true;
+    out
+}
+
+/// Medians of the condition g with the vision encoder's 3 x 3, stride-1 convolutions on oneDNN's direct
+/// convolution and by Winograd (model/winograd_conv2d.rs).
+pub fn winograd(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize) -> (f64, f64) {
+    let out = interleaved(iters, |winograd, _| {
+        winograd_conv2d::set_enabled(winograd);
+        tch::no_grad(|| policy.conditioning.forward(obs, false));
+    });
+    winograd_conv2d::set_enabled(true);
     out
 }
 

@@ -27,3 +27,4 @@ pub mod training_kernels;
 pub mod unet;
 pub mod vision;
 pub mod vq;
+pub mod winograd_conv2d;

@@ -8,6 +8,7 @@
 use super::derived_weight::DerivedWeight;
 use super::serving_kernels;
 use super::tensor_ffi::{ptr, Cv};
+use super::winograd_conv2d;
 use tch::{nn, Tensor};
 
 extern "C" {
@@ -35,6 +36,8 @@ pub struct Conv2d {
     packed: DerivedWeight,
     /// The weight as panels of its [k k C_in, C_out] matrix, for outputs of few positions.
     panels: DerivedWeight,
+    /// The weight transformed for Winograd's F(2x2, 3x3), for 3 x 3, stride-1 outputs of many positions.
+    winograd: DerivedWeight,
 }
 
 /// Outputs of at most this many positions (images x rows x columns) are computed as im2col times the
@@ -55,6 +58,7 @@ impl Conv2d {
             padding,
             packed: DerivedWeight::default(),
             panels: DerivedWeight::default(),
+            winograd: DerivedWeight::default(),
         }
     }
 
@@ -64,16 +68,25 @@ impl Conv2d {
     }
 
     /// The same convolution on channels-last `x`, output channels-last, without autograd: by the
-    /// weight's panels when the output has at most `PANEL_POSITIONS_AT_MOST` positions, else by oneDNN.
+    /// weight's panels when the output has at most `PANEL_POSITIONS_AT_MOST` positions; else a 3 x 3,
+    /// stride-1 one by Winograd (unless `winograd_conv2d::set_enabled(false)`), and any other by oneDNN.
     pub fn forward_prepacked(&self, x: &Tensor) -> Tensor {
         let (n, _, h, w) = x.size4().expect("conv2d input is [N, C, H, W]");
         let k = self.layer.ws.size()[2];
         let out_len = |len: i64| (len + 2 * self.padding - k) / self.stride + 1;
         if n * out_len(h) * out_len(w) <= PANEL_POSITIONS_AT_MOST {
             self.forward_panels(x)
+        } else if k == 3 && self.stride == 1 && winograd_conv2d::enabled() {
+            self.forward_winograd(x)
         } else {
             self.forward_onednn(x)
         }
+    }
+
+    /// By Winograd's F(2x2, 3x3) (winograd_conv2d.rs); the weight must be 3 x 3 and the stride 1.
+    pub fn forward_winograd(&self, x: &Tensor) -> Tensor {
+        let u = self.winograd.get(&self.layer.ws, winograd_conv2d::transformed_weight);
+        winograd_conv2d::conv2d(x, &u, self.layer.bs.as_ref(), self.layer.ws.size()[0])
     }
 
     /// By im2col and the weight's panels (serving_kernels.rs `conv2d`).

@@ -12,6 +12,8 @@ use tch::Tensor;
 extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
     fn pf_panel_one_core(on: i32);
+    #[cfg(test)]
+    fn pf_panel_portable_only(on: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv2d_channels_last(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
@@ -40,7 +42,7 @@ fn take(result: *mut Cv, what: &str) -> Tensor {
 
 /// A [K, N] matrix as column panels [ceil(N / 16), K, 16] (panel_matrix.h): a product of a few rows
 /// then streams each panel contiguously, where libtorch's sgemm repacks the whole weight every call.
-fn panels(rows: &Tensor) -> Tensor {
+pub(crate) fn panels(rows: &Tensor) -> Tensor {
     // SAFETY: a live tch tensor for the duration of the call; the result is a new tensor.
     take(unsafe { pf_pack_panels(ptr(rows)) }, "pack_panels")
 }
@@ -108,14 +110,19 @@ pub fn set_split_products(on: bool) {
     unsafe { pf_panel_one_core(i32::from(!on)) };
 }
 
+/// With `on`, the panel products and the Winograd transforms run their plain C++ loops even where AVX2
+/// is available: a test's switch, so both paths are held to libtorch's. Process-wide; both paths
+/// compute the same values, so a test running beside it is unaffected.
+#[cfg(test)]
+pub(crate) fn set_portable_only(on: bool) {
+    // SAFETY: a plain integer; the shim only stores it.
+    unsafe { pf_panel_portable_only(i32::from(on)) };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use tch::{Device, Kind};
-
-    extern "C" {
-        fn pf_panel_portable_only(on: i32);
-    }
 
     fn randn(shape: &[i64]) -> Tensor {
         Tensor::randn(shape, (Kind::Float, Device::Cpu))
@@ -133,11 +140,9 @@ mod tests {
 
     #[test]
     fn the_convolution_equals_libtorchs_on_the_portable_loops() {
-        // SAFETY: a plain integer; the shim only stores it. Only this test sets it, and the portable
-        // loops compute the same products, so a test beside it is unaffected either way.
-        unsafe { pf_panel_portable_only(1) };
+        set_portable_only(true);
         convolutions_equal_libtorchs();
-        unsafe { pf_panel_portable_only(0) };
+        set_portable_only(false);
     }
 
     fn convolutions_equal_libtorchs() {

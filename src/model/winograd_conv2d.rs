@@ -1,0 +1,104 @@
+//! The vision encoder's 3 x 3, stride-1 serving convolutions by Winograd's F(2x2, 3x3)
+//! (winograd_conv2d.cpp): 16 multiplications per 2 x 2 outputs and input channel where a direct
+//! convolution does 36. oneDNN's direct convolution already runs the ResNet-18's first three stages near
+//! this CPU's FMA peak (README "The vision encoder channels-last"); Winograd does less arithmetic, for
+//! a rounding difference of about 1e-6 of the outputs' scale. The weight is transformed once into
+//! [`transformed_weight`], kept as a `DerivedWeight` by prepacked_conv2d.rs, which sends convolutions of
+//! many positions here (`forward_prepacked`). Inference only: nothing here records autograd.
+
+use super::serving_kernels;
+use super::tensor_ffi::{opt, ptr, Cv};
+use std::sync::atomic::{AtomicBool, Ordering};
+use tch::{Kind, Tensor};
+
+extern "C" {
+    fn pf_winograd_conv2d(x: *const Cv, u: *const Cv, bias: *const Cv, c_out: i64) -> *mut Cv;
+}
+
+static ENABLED: AtomicBool = AtomicBool::new(true);
+
+/// Whether prepacked_conv2d.rs sends the 3 x 3, stride-1 convolutions of many positions here: true
+/// unless `set_enabled(false)`.
+pub fn enabled() -> bool {
+    ENABLED.load(Ordering::Relaxed)
+}
+
+/// Switches those convolutions between Winograd and oneDNN's direct convolution, process-wide:
+/// `playfusion bench` times the vision encoder both ways alternately.
+pub fn set_enabled(on: bool) {
+    ENABLED.store(on, Ordering::Relaxed);
+}
+
+/// A Conv2d weight g [C_out, C_in, 3, 3] -> U [16, ceil(C_out / 16), C_in, 16]: for each element (r, s)
+/// of G g G^T (G the 4 x 3 matrix of F(2x2, 3x3)), its [C_in, C_out] matrix in column panels.
+/// Computed in double and rounded once.
+pub fn transformed_weight(weight: &Tensor) -> Tensor {
+    let (c_out, c_in, kh, kw) = weight.size4().expect("a Conv2d weight is [C_out, C_in, kh, kw]");
+    assert!(kh == 3 && kw == 3, "Winograd F(2x2, 3x3) takes 3 x 3 kernels, got {kh} x {kw}");
+    let g = Tensor::from_slice(&[1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, -0.5, 0.5, 0.0, 0.0, 1.0]).reshape([4, 3]);
+    let u = g.matmul(&weight.to_kind(Kind::Double)).matmul(&g.tr()); // [C_out, C_in, 4, 4]
+    let u = u.permute([2, 3, 1, 0]).reshape([16, c_in, c_out]).to_kind(Kind::Float);
+    Tensor::stack(&(0..16).map(|e| serving_kernels::panels(&u.get(e).contiguous())).collect::<Vec<_>>(), 0)
+}
+
+/// The 3 x 3 convolution with stride 1 and padding 1 of images x [N, C_in, H, W] -> [N, C_out, H, W]
+/// (channels-last in and out), with `u` from [`transformed_weight`] and `bias` [C_out].
+pub fn conv2d(x: &Tensor, u: &Tensor, bias: Option<&Tensor>, c_out: i64) -> Tensor {
+    // SAFETY: the pointers are live tch tensors (or null for no bias) for the duration of the call.
+    super::tensor_ffi::take(unsafe { pf_winograd_conv2d(ptr(x), ptr(u), opt(bias), c_out) }, "winograd conv2d", "winograd_conv2d.cpp")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Device;
+
+    fn reference(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Tensor {
+        x.conv2d(w, b, [1, 1], [1, 1], [1, 1], 1)
+    }
+
+    #[test]
+    fn equals_libtorchs_convolution_at_every_size_and_on_both_code_paths() {
+        // Even and odd sizes (a cut last row and column of tiles), one-pixel images, channel counts
+        // that are not a multiple of the vector width or of the 16-column panels, bias or none.
+        for &(n, c_in, c_out, h, w, bias) in &[
+            (2, 64, 64, 24, 24, false),
+            (1, 5, 7, 9, 6, true),
+            (3, 16, 33, 7, 7, false),
+            (1, 3, 4, 1, 1, true),
+            (2, 128, 128, 12, 12, true),
+        ] {
+            let x = Tensor::randn([n, c_in, h, w], (Kind::Float, Device::Cpu));
+            let wt = Tensor::randn([c_out, c_in, 3, 3], (Kind::Float, Device::Cpu)) / (9.0 * c_in as f64).sqrt();
+            let b = bias.then(|| Tensor::randn([c_out], (Kind::Float, Device::Cpu)));
+            let expected = reference(&x, &wt, b.as_ref());
+            let u = transformed_weight(&wt);
+            for portable in [false, true] {
+                serving_kernels::set_portable_only(portable);
+                let ours = conv2d(&super::super::prepacked_conv2d::channels_last(&x), &u, b.as_ref(), c_out);
+                serving_kernels::set_portable_only(false);
+                let case = format!("N{n} {c_in}->{c_out} {h}x{w} bias {bias}, plain loops {portable}");
+                assert_eq!(ours.size(), expected.size(), "{case}");
+                let err = (&ours - &expected).abs().max().double_value(&[]);
+                let scale = expected.abs().max().double_value(&[]);
+                assert!(err < 1e-5 * scale.max(1.0), "{case}: max difference {err} at scale {scale}");
+                assert_eq!(ours.stride()[1], 1, "{case}: the output is channels-last");
+            }
+        }
+    }
+
+    #[test]
+    fn an_nchw_input_gives_the_same_convolution() {
+        let x = Tensor::randn([1, 8, 10, 11], (Kind::Float, Device::Cpu));
+        let wt = Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu));
+        let err = (conv2d(&x, &transformed_weight(&wt), None, 16) - reference(&x, &wt, None)).abs().max().double_value(&[]);
+        assert!(err < 1e-4, "max difference {err}");
+    }
+
+    #[test]
+    #[should_panic(expected = "does not hold 16 8 x 32 matrices in panels")]
+    fn a_weight_for_other_channels_is_refused_with_the_reason() {
+        let u = transformed_weight(&Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu)));
+        let _ = conv2d(&Tensor::randn([1, 8, 6, 6], (Kind::Float, Device::Cpu)), &u, None, 32);
+    }
+}
