@@ -36,8 +36,9 @@ pub struct Conv2d {
     packed: DerivedWeight,
     /// The weight as panels of its [k k C_in, C_out] matrix, for outputs of few positions.
     panels: DerivedWeight,
-    /// The weight transformed for Winograd's F(2x2, 3x3), for 3 x 3, stride-1 outputs of many positions.
-    winograd: DerivedWeight,
+    /// The weight transformed for Winograd's F(2x2, 3x3) and F(4x4, 3x3), for 3 x 3, stride-1 outputs of
+    /// many positions.
+    winograd: [DerivedWeight; 2],
 }
 
 /// Outputs of at most this many positions (images x rows x columns) are computed as im2col times the
@@ -58,7 +59,7 @@ impl Conv2d {
             padding,
             packed: DerivedWeight::default(),
             panels: DerivedWeight::default(),
-            winograd: DerivedWeight::default(),
+            winograd: Default::default(),
         }
     }
 
@@ -83,9 +84,12 @@ impl Conv2d {
         }
     }
 
-    /// By Winograd's F(2x2, 3x3) (winograd_conv2d.rs); the weight must be 3 x 3 and the stride 1.
+    /// By Winograd's F(m x m, 3 x 3) (winograd_conv2d.rs), m = `winograd_conv2d::tile_for` the image
+    /// size; the weight must be 3 x 3 and the stride 1.
     pub fn forward_winograd(&self, x: &Tensor) -> Tensor {
-        let u = self.winograd.get(&self.layer.ws, winograd_conv2d::transformed_weight);
+        let (_, _, h, w) = x.size4().expect("conv2d input is [N, C, H, W]");
+        let m = winograd_conv2d::tile_for(h, w);
+        let u = self.winograd[usize::from(m == 4)].get(&self.layer.ws, |w| winograd_conv2d::transformed_weight(w, m));
         winograd_conv2d::conv2d(x, &u, self.layer.bs.as_ref(), self.layer.ws.size()[0])
     }
 

@@ -1,10 +1,11 @@
-//! The vision encoder's 3 x 3, stride-1 serving convolutions by Winograd's F(2x2, 3x3)
-//! (winograd_conv2d.cpp): 16 multiplications per 2 x 2 outputs and input channel where a direct
-//! convolution does 36. oneDNN's direct convolution already runs the ResNet-18's first three stages near
-//! this CPU's FMA peak (README "The vision encoder channels-last"); Winograd does less arithmetic, for
-//! a rounding difference of about 1e-6 of the outputs' scale. The weight is transformed once into
-//! [`transformed_weight`], kept as a `DerivedWeight` by prepacked_conv2d.rs, which sends convolutions of
-//! many positions here (`forward_prepacked`). Inference only: nothing here records autograd.
+//! The vision encoder's 3 x 3, stride-1 serving convolutions by Winograd's F(m x m, 3 x 3)
+//! (winograd_conv2d.cpp), with output tiles of m = 2 or 4: per output and input channel, 4 or 2.25
+//! multiplications where a direct convolution does 9. oneDNN's direct convolution already runs the
+//! ResNet-18's first three stages near this CPU's FMA peak (README "The vision encoder channels-last");
+//! Winograd does less arithmetic, for rounding differences of about 2e-7 (m = 2) and 2e-6 (m = 4) of
+//! the outputs' scale. The weight is transformed once ([`transformed_weight`]) and kept as a
+//! `DerivedWeight` by prepacked_conv2d.rs, which sends convolutions of many positions here
+//! (`forward_prepacked`). Inference only: nothing here records autograd.
 
 use super::serving_kernels;
 use super::tensor_ffi::{opt, ptr, Cv};
@@ -29,16 +30,52 @@ pub fn set_enabled(on: bool) {
     ENABLED.store(on, Ordering::Relaxed);
 }
 
-/// A Conv2d weight g [C_out, C_in, 3, 3] -> U [16, ceil(C_out / 16), C_in, 16]: for each element (r, s)
-/// of G g G^T (G the 4 x 3 matrix of F(2x2, 3x3)), its [C_in, C_out] matrix in column panels.
-/// Computed in double and rounded once.
-pub fn transformed_weight(weight: &Tensor) -> Tensor {
+/// The output tile for images of `h` x `w`: 4 x 4 from 12 positions a side (the ResNet-18's first two
+/// stages at 96 x 96), where a cut last tile wastes little; else 2 x 2. At 6 x 6 (its third stage) both
+/// do the same products, and m = 2's weight is 16/36 the size.
+pub fn tile_for(h: i64, w: i64) -> i64 {
+    if h.min(w) >= 12 {
+        4
+    } else {
+        2
+    }
+}
+
+/// A Conv2d weight g [C_out, C_in, 3, 3] -> U [E, ceil(C_out / 16), C_in, 16] for output tiles of `m`
+/// (2 or 4; E = (m + 2)^2): for each element (r, s) of G g G^T, G the (m + 2) x 3 matrix of F(m, 3),
+/// its [C_in, C_out] matrix in column panels. Computed in double and rounded once.
+pub fn transformed_weight(weight: &Tensor, m: i64) -> Tensor {
     let (c_out, c_in, kh, kw) = weight.size4().expect("a Conv2d weight is [C_out, C_in, kh, kw]");
-    assert!(kh == 3 && kw == 3, "Winograd F(2x2, 3x3) takes 3 x 3 kernels, got {kh} x {kw}");
-    let g = Tensor::from_slice(&[1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, -0.5, 0.5, 0.0, 0.0, 1.0]).reshape([4, 3]);
-    let u = g.matmul(&weight.to_kind(Kind::Double)).matmul(&g.tr()); // [C_out, C_in, 4, 4]
-    let u = u.permute([2, 3, 1, 0]).reshape([16, c_in, c_out]).to_kind(Kind::Float);
-    Tensor::stack(&(0..16).map(|e| serving_kernels::panels(&u.get(e).contiguous())).collect::<Vec<_>>(), 0)
+    assert!(kh == 3 && kw == 3, "Winograd F(m, 3) takes 3 x 3 kernels, got {kh} x {kw}");
+    let g: &[f64] = match m {
+        2 => &[1.0, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, -0.5, 0.5, 0.0, 0.0, 1.0],
+        4 => &[
+            1.0 / 4.0,
+            0.0,
+            0.0,
+            -1.0 / 6.0,
+            -1.0 / 6.0,
+            -1.0 / 6.0,
+            -1.0 / 6.0,
+            1.0 / 6.0,
+            -1.0 / 6.0,
+            1.0 / 24.0,
+            1.0 / 12.0,
+            1.0 / 6.0,
+            1.0 / 24.0,
+            -1.0 / 12.0,
+            1.0 / 6.0,
+            0.0,
+            0.0,
+            1.0,
+        ],
+        _ => panic!("Winograd output tiles are 2 x 2 or 4 x 4, not {m} x {m}"),
+    };
+    let t = m + 2;
+    let g = Tensor::from_slice(g).reshape([t, 3]);
+    let u = g.matmul(&weight.to_kind(Kind::Double)).matmul(&g.tr()); // [C_out, C_in, T, T]
+    let u = u.permute([2, 3, 1, 0]).reshape([t * t, c_in, c_out]).to_kind(Kind::Float);
+    Tensor::stack(&(0..t * t).map(|e| serving_kernels::panels(&u.get(e).contiguous())).collect::<Vec<_>>(), 0)
 }
 
 /// The 3 x 3 convolution with stride 1 and padding 1 of images x [N, C_in, H, W] -> [N, C_out, H, W]
@@ -59,29 +96,32 @@ mod tests {
 
     #[test]
     fn equals_libtorchs_convolution_at_every_size_and_on_both_code_paths() {
-        // Even and odd sizes (a cut last row and column of tiles), one-pixel images, channel counts
-        // that are not a multiple of the vector width or of the 16-column panels, bias or none.
-        for &(n, c_in, c_out, h, w, bias) in &[
+        // Sizes that the tiles divide and that cut the last row and column of tiles, one-pixel images,
+        // channel counts that are not a multiple of the vector width or of the 16-column panels, bias
+        // or none; both tile sizes.
+        let cases = [
             (2, 64, 64, 24, 24, false),
             (1, 5, 7, 9, 6, true),
             (3, 16, 33, 7, 7, false),
             (1, 3, 4, 1, 1, true),
             (2, 128, 128, 12, 12, true),
-        ] {
+            (1, 8, 8, 13, 10, false),
+        ];
+        for (&(n, c_in, c_out, h, w, bias), m) in cases.iter().flat_map(|c| [(c, 2), (c, 4)]) {
             let x = Tensor::randn([n, c_in, h, w], (Kind::Float, Device::Cpu));
             let wt = Tensor::randn([c_out, c_in, 3, 3], (Kind::Float, Device::Cpu)) / (9.0 * c_in as f64).sqrt();
             let b = bias.then(|| Tensor::randn([c_out], (Kind::Float, Device::Cpu)));
             let expected = reference(&x, &wt, b.as_ref());
-            let u = transformed_weight(&wt);
+            let u = transformed_weight(&wt, m);
             for portable in [false, true] {
                 serving_kernels::set_portable_only(portable);
                 let ours = conv2d(&super::super::prepacked_conv2d::channels_last(&x), &u, b.as_ref(), c_out);
                 serving_kernels::set_portable_only(false);
-                let case = format!("N{n} {c_in}->{c_out} {h}x{w} bias {bias}, plain loops {portable}");
+                let case = format!("F({m}, 3), N{n} {c_in}->{c_out} {h}x{w} bias {bias}, plain loops {portable}");
                 assert_eq!(ours.size(), expected.size(), "{case}");
                 let err = (&ours - &expected).abs().max().double_value(&[]);
                 let scale = expected.abs().max().double_value(&[]);
-                assert!(err < 1e-5 * scale.max(1.0), "{case}: max difference {err} at scale {scale}");
+                assert!(err < 2e-5 * scale.max(1.0), "{case}: max difference {err} at scale {scale}");
                 assert_eq!(ours.stride()[1], 1, "{case}: the output is channels-last");
             }
         }
@@ -91,14 +131,16 @@ mod tests {
     fn an_nchw_input_gives_the_same_convolution() {
         let x = Tensor::randn([1, 8, 10, 11], (Kind::Float, Device::Cpu));
         let wt = Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu));
-        let err = (conv2d(&x, &transformed_weight(&wt), None, 16) - reference(&x, &wt, None)).abs().max().double_value(&[]);
-        assert!(err < 1e-4, "max difference {err}");
+        for m in [2, 4] {
+            let err = (conv2d(&x, &transformed_weight(&wt, m), None, 16) - reference(&x, &wt, None)).abs().max().double_value(&[]);
+            assert!(err < 1e-4, "F({m}, 3): max difference {err}");
+        }
     }
 
     #[test]
-    #[should_panic(expected = "does not hold 16 8 x 32 matrices in panels")]
+    #[should_panic(expected = "does not hold 36 8 x 32 matrices in panels")]
     fn a_weight_for_other_channels_is_refused_with_the_reason() {
-        let u = transformed_weight(&Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu)));
+        let u = transformed_weight(&Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu)), 4);
         let _ = conv2d(&Tensor::randn([1, 8, 6, 6], (Kind::Float, Device::Cpu)), &u, None, 32);
     }
 }
