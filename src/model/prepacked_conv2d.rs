@@ -77,7 +77,7 @@ impl Conv2d {
         let out_len = |len: i64| (len + 2 * self.padding - k) / self.stride + 1;
         if n * out_len(h) * out_len(w) <= PANEL_POSITIONS_AT_MOST {
             self.forward_panels(x)
-        } else if k == 3 && self.stride == 1 && winograd_conv2d::enabled() {
+        } else if k == 3 && self.stride == 1 && self.padding == 1 && winograd_conv2d::enabled() {
             self.forward_winograd(x)
         } else {
             self.forward_onednn(x)
@@ -162,18 +162,23 @@ mod tests {
     }
 
     #[test]
-    fn both_packed_weights_follow_an_in_place_update() {
+    fn every_packed_weight_follows_an_in_place_update() {
         let vs = nn::VarStore::new(Device::Cpu);
         let conv = Conv2d::new(vs.root(), 8, 16, 3, 1, false);
         let x = channels_last(&Tensor::rand([1, 8, 10, 10], (Kind::Float, Device::Cpu)));
-        let run = || tch::no_grad(|| (conv.forward_onednn(&x), conv.forward_panels(&x)));
+        let x_wide = channels_last(&Tensor::rand([1, 8, 12, 12], (Kind::Float, Device::Cpu)));
+        let run = || {
+            tch::no_grad(|| [conv.forward_onednn(&x), conv.forward_panels(&x), conv.forward_winograd(&x), conv.forward_winograd(&x_wide)])
+        };
         let before = run();
         tch::no_grad(|| {
             let _ = conv.layer.ws.shallow_clone().g_mul_scalar_(2.0);
         });
         let after = run();
-        assert!(max_diff(&(&before.0 * 2.0), &after.0) < 1e-4, "oneDNN's packed weight was not derived again after the update");
-        assert!(max_diff(&(&before.1 * 2.0), &after.1) < 1e-4, "the panels were not derived again after the update");
+        for (i, what) in ["oneDNN's packed weight", "the panels", "Winograd's F(2x2) weight", "Winograd's F(4x4) weight"].iter().enumerate()
+        {
+            assert!(max_diff(&(&before[i] * 2.0), &after[i]) < 1e-4, "{what} was not derived again after the update");
+        }
     }
 
     #[test]

@@ -110,13 +110,26 @@ pub fn set_split_products(on: bool) {
     unsafe { pf_panel_one_core(i32::from(!on)) };
 }
 
-/// With `on`, the panel products and the Winograd transforms run their plain C++ loops even where AVX2
-/// is available: a test's switch, so both paths are held to libtorch's. Process-wide; both paths
-/// compute the same values, so a test running beside it is unaffected.
+/// While the returned guard lives, the panel products and the Winograd transforms run their plain C++
+/// loops even where AVX2 is available: a test's switch, so both paths are held to libtorch's. It is
+/// switched back when the guard drops, a failing test's panic included. Process-wide; both paths compute
+/// the same values to rounding, so a test running beside it is unaffected.
 #[cfg(test)]
-pub(crate) fn set_portable_only(on: bool) {
+pub(crate) fn portable_only() -> PortableOnly {
     // SAFETY: a plain integer; the shim only stores it.
-    unsafe { pf_panel_portable_only(i32::from(on)) };
+    unsafe { pf_panel_portable_only(1) };
+    PortableOnly
+}
+
+#[cfg(test)]
+pub(crate) struct PortableOnly;
+
+#[cfg(test)]
+impl Drop for PortableOnly {
+    fn drop(&mut self) {
+        // SAFETY: as in `portable_only`.
+        unsafe { pf_panel_portable_only(0) };
+    }
 }
 
 #[cfg(test)]
@@ -140,9 +153,8 @@ mod tests {
 
     #[test]
     fn the_convolution_equals_libtorchs_on_the_portable_loops() {
-        set_portable_only(true);
+        let _plain = portable_only();
         convolutions_equal_libtorchs();
-        set_portable_only(false);
     }
 
     fn convolutions_equal_libtorchs() {

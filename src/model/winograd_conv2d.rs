@@ -114,9 +114,9 @@ mod tests {
             let expected = reference(&x, &wt, b.as_ref());
             let u = transformed_weight(&wt, m);
             for portable in [false, true] {
-                serving_kernels::set_portable_only(portable);
+                let plain = portable.then(serving_kernels::portable_only);
                 let ours = conv2d(&super::super::prepacked_conv2d::channels_last(&x), &u, b.as_ref(), c_out);
-                serving_kernels::set_portable_only(false);
+                drop(plain);
                 let case = format!("F({m}, 3), N{n} {c_in}->{c_out} {h}x{w} bias {bias}, plain loops {portable}");
                 assert_eq!(ours.size(), expected.size(), "{case}");
                 let err = (&ours - &expected).abs().max().double_value(&[]);
