@@ -7,6 +7,7 @@
 //! exit (SIGINT/SIGTERM, --run-for-s) brake the stream to rest, within `exit_brake_timeout_s`.
 
 use super::config::NodeConfig;
+use super::hold_trajectory::HoldTrajectory;
 use super::inference::{Outcome, Plan, Request, RequestSlot};
 use super::live_parameters::LiveParameters;
 use super::loop_stats::LoopStats;
@@ -68,10 +69,8 @@ pub struct ControlLoop<'a> {
     last_gripper: f64,
     last_now: Option<f64>,
     window_failing_since: Option<f64>,
-    /// A hold's braking trajectory went out (output: trajectory | both).
-    hold_trajectory_sent: bool,
-    /// Writes of the current hold's braking trajectory that a full send window refused so far.
-    hold_trajectory_refused: u32,
+    /// The current hold's braking trajectory (output: trajectory | both), written until one goes out.
+    hold_trajectory: HoldTrajectory,
     /// The instruction version during which the tracking monitor stopped the arm.
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
@@ -110,8 +109,7 @@ impl<'a> ControlLoop<'a> {
             last_gripper: f64::NAN,
             last_now: None,
             window_failing_since: None,
-            hold_trajectory_sent: false,
-            hold_trajectory_refused: 0,
+            hold_trajectory: HoldTrajectory::default(),
             tracking_fault_version: None,
             fault: None,
             secured_dds: false,
@@ -475,22 +473,13 @@ impl<'a> ControlLoop<'a> {
             self.stats.publish_ms_max = self.stats.publish_ms_max.max(t_pub.elapsed().as_secs_f64() * 1e3);
             self.stats.published();
         }
-        if self.cfg.output.trajectory() && sch.is_holding() != self.hold_trajectory_sent {
-            // Entering a hold: the braking profile to rest replaces the last plan's trajectory. A write
-            // that a full send window refused (a slow subscriber) is tried again, from the braking state
-            // of the next tick: the hold must reach the controller.
-            let sent = !sch.is_holding() || self.io.out.publish_trajectory(self.cfg, &sch.preview(now, 5.0, self.model.dt_s), now);
-            if sent {
-                if self.hold_trajectory_refused > 0 {
-                    tracing::warn!(
-                        "the hold's braking trajectory went out after {} refused writes (full send window)",
-                        self.hold_trajectory_refused
-                    );
-                }
-                self.hold_trajectory_refused = 0;
-                self.hold_trajectory_sent = sch.is_holding();
-            } else {
-                self.hold_trajectory_refused += 1;
+        if self.cfg.output.trajectory() {
+            // Entering a hold: the braking profile to rest replaces the last plan's trajectory, tried
+            // again from the next tick's braking state while a full send window refuses it.
+            let (out, cfg) = (&self.io.out, self.cfg);
+            let write = || out.publish_trajectory(cfg, &sch.preview(now, 5.0, self.model.dt_s), now);
+            if let Some(refused) = self.hold_trajectory.tick(sch.is_holding(), write) {
+                tracing::warn!("the hold's braking trajectory went out after {refused} refused writes (full send window)");
             }
         }
         self.monitor.commanded(now, &cmd.joints);

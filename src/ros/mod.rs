@@ -7,6 +7,7 @@ pub mod control_loop;
 pub mod dds_security;
 pub mod enclave_grants;
 pub mod endpoints;
+pub mod hold_trajectory;
 pub mod inference;
 pub mod input;
 pub mod live_parameters;
