@@ -47,12 +47,11 @@ mod tests {
                 accept
             })
         };
-        assert_eq!(tick(false, true), None, "no write outside a hold");
-        assert_eq!(tick(true, false), None);
-        assert_eq!(tick(true, false), None);
-        assert_eq!(tick(true, true), Some(2), "the third write went out after two refusals");
-        assert_eq!(tick(true, true), None, "written once per hold");
-        drop(tick);
+        let results = [tick(false, true), tick(true, false), tick(true, false), tick(true, true), tick(true, true)];
+        assert_eq!(results[0], None, "no write outside a hold");
+        assert_eq!(results[1..3], [None, None], "refused writes");
+        assert_eq!(results[3], Some(2), "the third write went out after two refusals");
+        assert_eq!(results[4], None, "written once per hold");
         assert_eq!(writes, 3);
     }
 
