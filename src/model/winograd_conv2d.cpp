@@ -298,7 +298,8 @@ extern "C" at::Tensor* pf_winograd_conv2d(const at::Tensor* input, const at::Ten
                                           int64_t c_out) {
   return guarded([&] {
     pf::check_float_cpu(*input, "winograd conv2d input");
-    TORCH_CHECK(input->dim() == 4, "winograd conv2d: the input must be images [N, C, H, W], got ", input->sizes());
+    TORCH_CHECK(input->dim() == 4 && input->size(2) > 0 && input->size(3) > 0,
+                "winograd conv2d: the input must be images [N, C, H, W] of at least one pixel, got ", input->sizes());
     TORCH_CHECK(u->dim() == 4 && (u->size(0) == 16 || u->size(0) == 36) && u->size(3) == pf::panel::kWidth &&
                     u->is_contiguous(),
                 "winograd conv2d: the transformed weight ", u->sizes(),

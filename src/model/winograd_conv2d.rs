@@ -138,6 +138,13 @@ mod tests {
     }
 
     #[test]
+    #[should_panic(expected = "of at least one pixel")]
+    fn an_empty_image_is_refused_with_the_reason() {
+        let u = transformed_weight(&Tensor::randn([8, 8, 3, 3], (Kind::Float, Device::Cpu)), 2);
+        let _ = conv2d(&Tensor::randn([1, 8, 0, 6], (Kind::Float, Device::Cpu)), &u, None, 8);
+    }
+
+    #[test]
     #[should_panic(expected = "does not hold 36 8 x 32 matrices in panels")]
     fn a_weight_for_other_channels_is_refused_with_the_reason() {
         let u = transformed_weight(&Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu)), 4);
