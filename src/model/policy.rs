@@ -387,7 +387,7 @@ impl PlayFusionPolicy {
     fn film_for_every_step(&self, steps: &[usize], g: &Tensor, b: i64) -> Vec<Vec<Tensor>> {
         let k: Vec<i64> = steps.iter().flat_map(|&t| std::iter::repeat_n(t as i64, b as usize)).collect();
         let k = Tensor::from_slice(&k).to_device(self.device());
-        let every = self.unet.film(&k, &g.repeat([steps.len() as i64, 1]));
+        let every = self.unet.film_serving(&k, &g.repeat([steps.len() as i64, 1]));
         (0..steps.len() as i64).map(|i| every.iter().map(|f| f.narrow(0, i * b, b)).collect()).collect()
     }
 

@@ -7,7 +7,7 @@
 //! global condition after their first conv; down-sampling Conv1d(3, stride 2), up-sampling
 //! ConvTranspose1d(4, 2, 1). The condition is [diffusion-step embedding, g].
 //!
-//! Sampling runs the same network K times with the same g, so `film` computes every block's FiLM
+//! Sampling runs the same network K times with the same g, so `film_serving` computes every block's FiLM
 //! (scale, bias) for a whole batch of (diffusion step, g) pairs in one pass, and `denoise_serving` takes
 //! one step's share: the same network in time-major layout [B, T, C] on the serving kernels
 //! (serving_kernels.rs), one call per convolution and one per GroupNorm -> Mish -> FiLM or + residual,
@@ -16,6 +16,7 @@
 //! is the network on libtorch's channel-first operators, the reference both are held to.
 
 use super::conv1d::{Conv1d, ConvTranspose1d};
+use super::derived_weight::DerivedWeight;
 use super::serving_kernels;
 use super::training_kernels;
 use super::vq::{Quantised, VectorQuantiser};
@@ -93,6 +94,8 @@ struct ResidualBlock {
     block1: Conv1dBlock,
     block2: Conv1dBlock,
     film: nn::Linear,
+    /// `film`'s weight as the [cond_dim, 2 c_out] matrix in panels, for sampling (`film_serving`).
+    film_panels: DerivedWeight,
     residual: Option<Conv1d>,
     c_out: i64,
 }
@@ -104,6 +107,7 @@ impl ResidualBlock {
             block1: Conv1dBlock::new(&p / "conv1", c_in, c_out, k, groups),
             block2: Conv1dBlock::new(&p / "conv2", c_out, c_out, k, groups),
             film: nn::linear(&p / "film", cond_dim, 2 * c_out, Default::default()),
+            film_panels: DerivedWeight::default(),
             residual,
             c_out,
         }
@@ -112,6 +116,14 @@ impl ResidualBlock {
     /// FiLM [N, 2, c_out, 1] (scale, bias) from mish(condition) [N, cond_dim].
     fn film(&self, cond_mish: &Tensor) -> Tensor {
         self.film.forward(cond_mish).view([-1, 2, self.c_out, 1])
+    }
+
+    /// `film` without autograd, as one product on the weight's panels: the N rows are positions of a
+    /// pointwise convolution in time-major layout (serving_kernels.rs `conv1d`).
+    fn film_serving(&self, cond_mish: &Tensor) -> Tensor {
+        let w = self.film_panels.get(&self.film.ws, |w| serving_kernels::conv_weight_rows(&w.unsqueeze(-1)));
+        let film = serving_kernels::conv1d(&cond_mish.unsqueeze(0), &w, self.film.bs.as_ref(), 1, 1, 0, 2 * self.c_out);
+        film.view([-1, 2, self.c_out, 1])
     }
 
     fn forward(&self, x: &Tensor, film: &Tensor, pass: Pass) -> Tensor {
@@ -299,6 +311,14 @@ impl ConditionalUnet1d {
     pub fn film(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
         let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
         self.blocks().map(|block| block.film(&cond)).collect()
+    }
+
+    /// `film` for sampling on the CPU (no autograd): each block's product on its weight's panels, where
+    /// nn::Linear's sgemm repacked each weight on every call (about 3 % of a LeRobot-sized chunk at 1
+    /// thread in perf).
+    pub fn film_serving(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
+        let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
+        self.blocks().map(|block| block.film_serving(&cond)).collect()
     }
 
     fn blocks(&self) -> impl Iterator<Item = &ResidualBlock> {
