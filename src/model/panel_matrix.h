@@ -119,12 +119,22 @@ inline std::atomic<bool>& portable_only() {
   return flag;
 }
 
+// Whether the AVX2+FMA loops run: the CPU has them and no test asked for the plain loops. The panel
+// products and winograd_conv2d.cpp's transforms both follow it.
+inline bool use_avx2() {
+#if defined(__x86_64__)
+  return have_avx2_fma() && !portable_only().load(std::memory_order_relaxed);
+#else
+  return false;
+#endif
+}
+
 // R rows (1 to kMaxRows) of the product with one panel.
 template <int R>
 void rows_times_panel(const float* a, int64_t k, const float* panel, const float* bias, float* y, int64_t ldy,
                       int64_t width) {
 #if defined(__x86_64__)
-  if (have_avx2_fma() && !portable_only().load(std::memory_order_relaxed)) {
+  if (use_avx2()) {
     block_avx2<R>(a, k, panel, bias, y, ldy, width);
     return;
   }

@@ -309,15 +309,20 @@ impl ConditionalUnet1d {
     /// Every residual block's FiLM [N, 2, c, 1], in the order `walk` visits them, for N pairs of
     /// diffusion step `k` [N] and g [N, G].
     pub fn film(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
-        let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
+        let cond = self.film_input(k, global_cond);
         self.blocks().map(|block| block.film(&cond)).collect()
+    }
+
+    /// What every block's FiLM is computed from: mish([diffusion-step embedding of `k`, g]).
+    fn film_input(&self, k: &Tensor, global_cond: &Tensor) -> Tensor {
+        Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish()
     }
 
     /// `film` for sampling on the CPU (no autograd): each block's product on its weight's panels, where
     /// nn::Linear's sgemm repacked each weight on every call (about 3 % of a LeRobot-sized chunk at 1
     /// thread in perf).
     pub fn film_serving(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
-        let cond = Tensor::cat(&[self.timestep.forward(k), global_cond.shallow_clone()], 1).mish();
+        let cond = self.film_input(k, global_cond);
         self.blocks().map(|block| block.film_serving(&cond)).collect()
     }
 

@@ -170,13 +170,7 @@ void output_tile_plain(const float* m, int64_t stride, const float* bias, int64_
   output_tile_body<M>(m, stride, bias, c, out);
 }
 
-bool use_avx2() {
-#if defined(__x86_64__)
-  return pf::have_avx2_fma() && !pf::panel::portable_only().load(std::memory_order_relaxed);
-#else
-  return false;
-#endif
-}
+using pf::panel::use_avx2;
 
 // The convolution's geometry: N images of H x W, C_in -> C_out channels, th x tw tiles of M x M outputs.
 template <int M>
