@@ -188,7 +188,14 @@ mod tests {
             }
             let rel = |a: &Tensor, b: &Tensor| (a - b).abs().max().double_value(&[]) / b.abs().max().double_value(&[]).max(1e-6);
             assert!(rel(&passes[0].0, &passes[1].0) < 1e-4, "{backbone:?}: features differ");
-            let worst = passes[0].1.iter().zip(&passes[1].1).map(|(a, b)| rel(a, b)).fold(0.0, f64::max);
+            // Each gradient's difference against its own scale, but no smaller a scale than 1 % of the
+            // largest gradient's: a parameter whose gradient nearly cancels (a GroupNorm-ed layer's) can
+            // have a scale near float32's rounding of the others (this test failed so twice in session 20).
+            let largest = passes[1].1.iter().map(|g| g.abs().max().double_value(&[])).fold(0.0, f64::max);
+            let rel_grad = |a: &Tensor, b: &Tensor| {
+                (a - b).abs().max().double_value(&[]) / b.abs().max().double_value(&[]).max(1e-2 * largest).max(1e-6)
+            };
+            let worst = passes[0].1.iter().zip(&passes[1].1).map(|(a, b)| rel_grad(a, b)).fold(0.0, f64::max);
             assert!(worst < 1e-3, "{backbone:?}: a parameter's gradient differs by {worst:.2e} of its scale");
         }
     }
