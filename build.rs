@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 
 fn main() {
+    git_commit();
     if let Ok(lib) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
         println!("cargo:rustc-link-arg=-Wl,-rpath={lib}");
         c10d_shim(std::path::Path::new(&lib));
@@ -135,4 +136,16 @@ fn node_states(msg: &str) {
     );
     let out = std::path::Path::new(&std::env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("node_state.rs");
     std::fs::write(out, code).expect("write node_state.rs");
+}
+
+/// The commit the binary is built from, for `playfusion --version` ("unknown" outside a git checkout).
+fn git_commit() {
+    let out = std::process::Command::new("git").args(["rev-parse", "--short=9", "HEAD"]).output();
+    let commit = out.ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    println!("cargo:rustc-env=PLAYFUSION_GIT_COMMIT={}", commit.unwrap_or_else(|| "unknown".into()));
+    for path in [".git/HEAD", ".git/refs/heads"] {
+        if std::path::Path::new(path).exists() {
+            println!("cargo:rerun-if-changed={path}");
+        }
+    }
 }

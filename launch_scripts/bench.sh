@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's benchmark tables: Rust (playfusion bench, bench-language, train, dataset import) and the
+# The benchmark tables of docs/benchmarks.md: Rust (playfusion bench, bench-language, train, dataset import) and the
 # PyTorch-eager reference of the same networks (tests/harness/reference_bench.py), in one run on this
 # machine, then the running node (bench_node.py). JSON in .cache/bench/.
 set -euo pipefail

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The main job, end to end on this machine (README "What the demo does"):
+# The main job, end to end on this machine (docs/setup.md "What the demo does"):
 #   1. set up (bootstrap.sh: Debian packages, .venv, playfusion_msgs) and build (cargo build --release);
 #   2. closed loop (default): the bundled kitchen policy (config/policies/kitchen.safetensors) drives the
 #      Franka Kitchen simulator over ROS 2; three instructions it never saw in training are sent one

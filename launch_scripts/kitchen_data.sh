@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The kitchen policy's play data, regenerated from its committed seed and config (README "Skills"):
+# The kitchen policy's play data, regenerated from its committed seed and config (docs/results.md "Skills"):
 #   launch_scripts/kitchen_data.sh [EPISODES]   (default 200; about 12 s an episode on 2 cores)
 # writes .cache/play/kitchen_EPISODES (MCAP bags, annotations, held-out eval instructions) and imports it to
 # .cache/datasets/kitchen_EPISODES, the dataset config/train/kitchen.yaml trains on. Episode i has its own

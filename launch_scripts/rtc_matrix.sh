@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The real-time chunking measurements (README "Real-time chunking"): one checkpoint, blend modes x
+# The real-time chunking measurements (docs/realtime-chunking.md "Real-time chunking"): one checkpoint, blend modes x
 # injected inference delays, closed loop in the kitchen sim, 21 held-out single-task episodes for the
 # main cells (0 and 200 ms) and 7 for the others. Resumable: a cell whose results.json exists is skipped.
 # Usage: bash launch_scripts/rtc_matrix.sh CHECKPOINT OUT_DIR

@@ -6,7 +6,7 @@ use playfusion::cli;
 #[derive(Parser)]
 #[command(
     name = "playfusion",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), " (commit ", env!("PLAYFUSION_GIT_COMMIT"), ")"),
     about = "PlayFusion: language-conditioned discrete diffusion policies learned from play (CoRL 2023)"
 )]
 struct Cli {
@@ -32,7 +32,7 @@ enum Command {
     Embed(cli::embed::Args),
     /// Run the ROS 2 policy node (stop with Ctrl-C / SIGTERM). Takes the standard ROS arguments after
     /// the options: `--ros-args -r __node:=NAME -r __ns:=/NS -r FROM:=TO -p NAME:=VALUE --params-file FILE`.
-    /// Topics are relative (`joint_states`, `camera/image_raw`, `~/instruction`, ...; README "Topics").
+    /// Topics are relative (`joint_states`, `camera/image_raw`, `~/instruction`, ...; docs/serving.md "Topics").
     Serve(cli::serve::Args),
     /// Print the node's resolved configuration as JSON: its name, topics, parameters and joint limits,
     /// from the same preset, params files, -p overrides and remaps `serve` takes.
@@ -50,10 +50,13 @@ enum Command {
     /// the dataset's hindsight annotations. The node (`completion_detector` parameter) uses it to run
     /// compound instructions ("A, then B") one step at a time and to report when a task looks done.
     TrainCompletion(cli::train_completion::Args),
+    /// Fit the checkpoint's accept/refuse decision for instructions on a calibration set (accepted
+    /// paraphrases, refused requests by kind) and write it into the checkpoint, with the held-out ROC.
+    CalibrateInstructions(cli::calibrate_instructions::Args),
     /// Which language and U-Net codes each instruction uses (the paper's codebook figure), as PNG and JSON.
     Codebook(cli::codebook::Args),
     /// SROS2 DDS security without a ROS install: make a keystore and enclaves whose permissions allow
-    /// exactly the node's topics (README "Running securely").
+    /// exactly the node's topics (docs/security.md "Running securely").
     Security {
         #[command(subcommand)]
         command: cli::security::Command,
@@ -88,6 +91,7 @@ fn main() -> anyhow::Result<()> {
         Command::Train(a) => cli::train::run(a),
         Command::TrainCompletion(a) => cli::train_completion::run(a),
         Command::Codebook(a) => cli::codebook::run(a),
+        Command::CalibrateInstructions(a) => cli::calibrate_instructions::run(a),
         Command::InspectCheckpoint(a) => cli::inspect_checkpoint::run(a),
         Command::Security { command } => cli::security::run(command),
     }

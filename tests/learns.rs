@@ -15,7 +15,7 @@ fn sampled_chunks_follow_their_instruction() {
     tch::set_num_threads(2);
     // SyntheticPlay seeds libtorch too, so a run is deterministic; PF_SEED picks other data and init.
     // Measured: seed 7 passes at 1600 steps (at 1200, 14 of 16 samples were close: one short); seed 9
-    // fails, its language VQ putting two instructions on one code (README: known limits).
+    // fails, its language VQ putting two instructions on one code (docs/known-limits.md).
     let config = common::tiny_config();
     let instructions = ["open the microwave", "turn on the light", "slide the cabinet", "move the kettle"];
     let play = SyntheticPlay::new(

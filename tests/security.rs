@@ -1,6 +1,6 @@
 //! SROS2 DDS security, over real DDS between processes: `playfusion serve` in Enforce mode with a
 //! keystore from `playfusion security`, and peers that are RustDDS participants with their own
-//! enclaves (the PyPI rclpy wheels' Fast DDS is built without security, README "Running securely").
+//! enclaves (the PyPI rclpy wheels' Fast DDS is built without security, docs/security.md "Running securely").
 //!
 //! - an authorised operator instructs the node, the authorised robot receives its commands, and an
 //!   unauthenticated participant on the same domain receives nothing and instructs nothing;

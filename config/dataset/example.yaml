@@ -1,4 +1,4 @@
-# playfusion dataset import config (README "Play data"). Paths are relative to this file.
+# playfusion dataset import config (docs/play-data.md "Play data"). Paths are relative to this file.
 bags: [../../recordings/play_0, ../../recordings/play_1]   # rosbag2 folders, .mcap or .db3 files
 annotations: ../../recordings/annotations.yaml           # segments {bag, start, end, instruction}, seconds from bag start
 cameras:                                                 # model camera name -> topic and the model's image size

@@ -1,5 +1,5 @@
 # PlayFusion, CPU preset: the paper's architecture scaled to train and serve on a 2-core CPU.
-# Every field is documented in src/model/config.rs and the README ("Model configuration").
+# Every field is documented in src/model/config.rs and docs/model.md ("Model configuration").
 # Action = 7 arm joint position targets (rad) + gripper width (m), at dt_s.
 joint_names: [fr3_joint1, fr3_joint2, fr3_joint3, fr3_joint4, fr3_joint5, fr3_joint6, fr3_joint7]
 action_dim: 8          # 7 joints + gripper

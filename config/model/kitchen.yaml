@@ -1,7 +1,7 @@
 # The bundled kitchen policy (config/train/kitchen.yaml; launch_scripts/demo.sh serves it in closed loop):
 # PlayFusion for the Franka Kitchen play world (tests/harness/kitchen/: Panda joints, one 32x32 camera),
 # sized to train within two hours on 2 CPU cores. Fields as in config/model/cpu.yaml. Choices, and what
-# measured them, are in the README ("Skills").
+# measured them, are in docs/results.md.
 joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
 action_dim: 8
 state_dim: 8

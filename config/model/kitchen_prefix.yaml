@@ -1,6 +1,6 @@
 # The bundled kitchen policy's model (config/model/kitchen.yaml) with training-time prefix conditioning:
 # half the training chunks get their first d steps (d uniform in 1..=H/2) clean and the loss on the rest
-# only, the training-time variant of real-time chunking (README "Real-time chunking"). Every other field
+# only, the training-time variant of real-time chunking (docs/realtime-chunking.md "Real-time chunking"). Every other field
 # is the bundled policy's, so the two compare one change.
 joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
 action_dim: 8

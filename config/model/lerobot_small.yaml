@@ -1,5 +1,5 @@
 # LeRobot's DiffusionPolicy at its small U-Net, for the side-by-side benchmark (launch_scripts/bench.sh,
-# README "Benchmarks"): one 96x96 camera, ResNet-18 with GroupNorm, T_o 2, H 16, U-Net (64, 128, 256),
+# docs/benchmarks.md "Benchmarks"): one 96x96 camera, ResNet-18 with GroupNorm, T_o 2, H 16, U-Net (64, 128, 256),
 # DDIM 10 over 100 training steps. Not a training preset: the language and VQ parts are PlayFusion's own
 # and add a few small operators that LeRobot does not have.
 joint_names: [fr3_joint1, fr3_joint2, fr3_joint3, fr3_joint4, fr3_joint5, fr3_joint6, fr3_joint7]

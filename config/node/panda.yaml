@@ -1,7 +1,7 @@
-# playfusion serve preset: Franka Emika Panda (fields: README "Node configuration").
+# playfusion serve preset: Franka Emika Panda (fields: docs/serving.md "Node configuration").
 # A ROS 2 params file: `--config FILE` or `--ros-args --params-file FILE`; `/**` applies to the node
 # whatever its name and namespace (`-r __node:=`, `-r __ns:=`). Topics are relative and renamed
-# with remaps, not here (README "Topics"). Any parameter can be overridden with `-p NAME:=VALUE`.
+# with remaps, not here (docs/serving.md "Topics"). Any parameter can be overridden with `-p NAME:=VALUE`.
 /**:
   ros__parameters:
     robot: panda
@@ -19,9 +19,9 @@
     fresh_frame_lookahead_ms: 100   # plan this much early when a new camera frame is in, so inference starts on a fresh frame; 0: exactly when due
     inference_delay_ms: 0              # hold each planned chunk this long before use: stands in for a slower computer when measuring blend modes
     max_instruction_bytes: 1024
-    min_instruction_similarity: 0.7    # refuse instructions farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all (README "Instructions it cannot do")
-    instruction_grounding: nearest_training_instruction   # condition on the nearest training instruction (same number of steps) | embedding: the instruction's own, as the paper (README "Instruction grounding")
-    completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (README "Sequences")
+    min_instruction_similarity: 0.7    # for a checkpoint without a calibrated decision: refuse steps farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all that are no negation or opposite (docs/serving.md "Instructions it cannot do")
+    instruction_grounding: nearest_training_instruction   # condition on the nearest training instruction (same number of steps) | embedding: the instruction's own, as the paper (docs/instructions.md "Instruction grounding")
+    completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (docs/instructions.md "Sequences")
       threshold: 0.9                   # the detector's p(done) at or above this ...
       confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
@@ -39,6 +39,6 @@
     inference_threads: 1           # libtorch threads; leaves a core to the control loop
     realtime_priority: 80          # SCHED_FIFO priority of the control loop (0: normal scheduling)
     scheduler:
-      blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (README "Real-time chunking") | linear {window_s} | ensemble {decay} | none
+      blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (docs/realtime-chunking.md "Real-time chunking") | linear {window_s} | ensemble {decay} | none
       tracking_bandwidth_hz: 4.0
       max_chunks: 8

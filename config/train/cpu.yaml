@@ -1,4 +1,4 @@
-# playfusion train --config config/train/cpu.yaml  (README "Training"). Paths are relative to this file.
+# playfusion train --config config/train/cpu.yaml  (docs/training.md "Training"). Paths are relative to this file.
 # Every field is documented in src/train/config.rs; defaults are shown.
 model: ../model/cpu.yaml             # model preset; the ablation switches below are applied on top
 dataset: ../../.cache/datasets/play  # folder written by `playfusion dataset import --out`
@@ -32,6 +32,6 @@ ablation:                            # paper Table 3 and appendix; null keeps th
 checkpoint_every_steps: 1000         # plus checkpoints/last and checkpoints/best (lowest held-out RMS)
 log_every_steps: 10                  # one metrics.csv row
 prefetch_batches: 2                  # batches assembled ahead on the loader thread
-distributed:                         # only under torchrun (RANK, WORLD_SIZE set); README "Training on several processes"
+distributed:                         # only under torchrun (RANK, WORLD_SIZE set); docs/training.md "Training on several processes"
   timeout_s: 300                     # a rank stops with an error after waiting this long for the others
   verify_every_steps: 500            # ranks compare every variable's bits with rank 0's (0: never)

@@ -1,8 +1,8 @@
-# playfusion train --config config/train/kitchen.yaml: the bundled kitchen policy (README "Skills").
+# playfusion train --config config/train/kitchen.yaml: the bundled kitchen policy (docs/results.md "Skills").
 # Data: `python -m kitchen generate --episodes 200 --image-size 32 --seed 0 --workers 2 --out .cache/play/kitchen_200`
 # (run in tests/harness; launch_scripts/kitchen_data.sh does it and the import), imported to
 # .cache/datasets/kitchen_200. Resumable: `playfusion train --resume runs/kitchen`. Fields: src/train/config.rs.
-# The bundled policy was trained in two legs (README "Skills"): this config to step 21 027 (the first session
+# The bundled policy was trained in two legs (docs/results.md "Skills"): this config to step 21 027 (the first leg
 # stopped there), then extended with a warm restart of the cosine to 45 000 steps:
 #   playfusion --threads 1 train --config config/train/kitchen.yaml --stop-after 21027
 #   playfusion --threads 1 train --resume runs/kitchen --steps 45000

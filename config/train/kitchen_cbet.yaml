@@ -1,4 +1,4 @@
-# playfusion train --config config/train/kitchen_cbet.yaml: the C-BeT baseline of the skills comparison (README
+# playfusion train --config config/train/kitchen_cbet.yaml: the C-BeT baseline of the skills comparison (docs/results.md
 # "Skills"): the same play, model preset (encoders, quantised language goal), steps and batch as config/train/kitchen.yaml.
 # C-BeT (Cui et al. 2022): k-means action bins, a causal transformer over the condition and the chunk's earlier steps, focal loss + offsets.
 # Data: launch_scripts/kitchen_data.sh 200 (generation and import to .cache/datasets/kitchen_200).

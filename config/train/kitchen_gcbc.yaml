@@ -1,4 +1,4 @@
-# playfusion train --config config/train/kitchen_gcbc.yaml: the GCBC baseline of the skills comparison (README
+# playfusion train --config config/train/kitchen_gcbc.yaml: the GCBC baseline of the skills comparison (docs/results.md
 # "Skills"): the same play, model preset (encoders), steps and batch as config/train/kitchen.yaml.
 # Data: `python -m kitchen generate --episodes 200 --image-size 32 --seed 0 --workers 2 --out .cache/play/kitchen_200`
 # (run in tests/harness; launch_scripts/kitchen_data.sh does it and the import), imported to

@@ -1,5 +1,5 @@
 # playfusion train --config config/train/kitchen_no_language_vq.yaml: the paper's "no discretization of
-# language" ablation of the bundled kitchen policy (README "Skills", comparison table). Identical to
+# language" ablation of the bundled kitchen policy (docs/results.md "Skills", comparison table). Identical to
 # config/train/kitchen.yaml (same data, seed, optimiser, batch) except the language VQ is off and the run
 # stops at 12000 steps, the budget at which all four methods of the table are compared.
 # Resumable: `playfusion train --resume runs/kitchen_no_language_vq`. Fields: src/train/config.rs.

@@ -1,4 +1,4 @@
-# playfusion train --config config/train/kitchen_play_lmp.yaml: the Play-LMP baseline of the skills comparison (README
+# playfusion train --config config/train/kitchen_play_lmp.yaml: the Play-LMP baseline of the skills comparison (docs/results.md
 # "Skills"): the same play, model preset (encoders, quantised language goal), steps and batch as config/train/kitchen.yaml.
 # Play-LMP (Lynch et al. 2019): plan recognition (bidirectional GRU) and proposal, beta-KL, an MLP decoder.
 # Data: launch_scripts/kitchen_data.sh 200 (generation and import to .cache/datasets/kitchen_200).

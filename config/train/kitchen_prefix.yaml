@@ -1,7 +1,7 @@
 # playfusion train --config config/train/kitchen_prefix.yaml: the training-time variant of real-time
 # chunking (config/model/kitchen_prefix.yaml: diffusion.prefix_conditioning 0.5) on the bundled kitchen
 # policy's data, seed, optimiser and batch (config/train/kitchen.yaml), trained the way the bundled policy
-# was, so the README's real-time chunking table compares it with inference-time inpainting at the same
+# was, so the real-time chunking table (docs/realtime-chunking.md) compares it with inference-time inpainting at the same
 # budget: `--stop-after 21027`, then `train --resume runs/kitchen_prefix --steps 45000` (the second leg
 # re-spreads the cosine decay over the new total). About 110 min at --threads 1 on a quiet 2-core machine.
 model: ../model/kitchen_prefix.yaml

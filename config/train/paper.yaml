@@ -1,4 +1,4 @@
-# playfusion train --config config/train/paper.yaml  (README "Training"). Paths are relative to this file.
+# playfusion train --config config/train/paper.yaml  (docs/training.md "Training"). Paths are relative to this file.
 # Every field is documented in src/train/config.rs; defaults are shown.
 model: ../model/paper.yaml           # the paper-scale network (ResNet-18, codebooks of 2048)
 dataset: ../../.cache/datasets/play  # folder written by `playfusion dataset import --out`

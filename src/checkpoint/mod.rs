@@ -13,8 +13,10 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
+mod acceptance;
 mod baseline;
 mod served;
+pub use acceptance::{read_acceptance, write_acceptance};
 pub use baseline::{load_baseline, save_baseline};
 pub use served::{load_served, Served};
 

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod bench_baselines;
 pub mod bench_language;
 pub mod bench_sampling;
+pub mod calibrate_instructions;
 pub mod codebook;
 pub mod config;
 pub mod dataset;

@@ -90,7 +90,7 @@ impl CompletionDetector {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CompletionRule {
-    /// p(done) at or above this counts as done (README "Sequences" gives the held-out sweep behind 0.9).
+    /// p(done) at or above this counts as done (docs/instructions.md "Sequences" gives the held-out sweep behind 0.9).
     pub threshold: f64,
     /// Decisions in a row at or above the threshold before the step counts as done.
     pub confirmations: usize,

@@ -1,5 +1,5 @@
 //! Model configuration: serde structs for `config/model/*.yaml`, with documented defaults and one
-//! validation pass at load time. Every field is described in the YAML presets and the README.
+//! validation pass at load time. Every field is described in the YAML presets and docs/model.md.
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

@@ -4,7 +4,7 @@
 // image is P = H W rows of C channels and every loop runs along the channels, vectorised.
 // Why: on channels-last activations oneDNN's convolutions skip the reorders that cost a third of the
 // small encoder's training time in NCHW, but libtorch's channels-last GroupNorm and ReLU backward then
-// took 3x their NCHW time (README "The vision encoder channels-last").
+// took 3x their NCHW time (docs/benchmarks.md "The vision encoder channels-last").
 // Errors become a message for Rust (tensor_ffi.h), never an exception across the boundary.
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>

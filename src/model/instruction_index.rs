@@ -53,6 +53,14 @@ impl InstructionIndex {
         Ok(Self::from_embeddings(texts.to_vec(), embeddings))
     }
 
+    pub fn texts(&self) -> &[String] {
+        &self.texts
+    }
+
+    pub fn embeddings(&self) -> &[Vec<f32>] {
+        &self.embeddings
+    }
+
     pub fn len(&self) -> usize {
         self.texts.len()
     }

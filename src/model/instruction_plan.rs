@@ -1,52 +1,9 @@
-//! A compound instruction as the steps it names, in order: "first open the microwave, then move the
-//! kettle" is ["open the microwave", "move the kettle"]. Sentence embeddings such as all-MiniLM-L6-v2
-//! barely encode word order, so "A, then B" and "B, then A" land on nearly the same vector (measured on
-//! the kitchen's held-out pairs: the nearest training instruction of a compound is often the reversed
-//! one). Splitting lets the node execute one step at a time and advance when the completion detector
-//! (completion.rs) sees the step done. English connectives only; anything else is one step.
+//! Where the node is in a compound instruction: the step executing, and the watch that moves on to the
+//! next step when the completion detector (completion.rs) sees the current one done. The steps
+//! themselves come from instruction_steps.rs.
 
 use super::completion::{CompletionRule, CompletionWatch};
-
-/// Connectives between steps, longest first so ", and then" is not cut at ", ".
-const CONNECTIVES: [&str; 8] =
-    [", and after that ", " and after that ", ", after that ", ", and then ", " and then ", ", then ", "; then ", " then "];
-/// Words that only announce the first step.
-const LEADING: [&str; 2] = ["first ", "first, "];
-
-/// The steps of `instruction`, trimmed, in the order given; a single-step instruction gives itself.
-pub fn steps(instruction: &str) -> Vec<String> {
-    let mut rest = instruction.trim().to_string();
-    let mut out = Vec::new();
-    loop {
-        let lower = rest.to_lowercase();
-        let cut = CONNECTIVES.iter().filter_map(|c| lower.find(c).map(|i| (i, c.len()))).min_by_key(|&(i, len)| (i, usize::MAX - len));
-        match cut {
-            Some((i, len)) if i > 0 => {
-                out.push(rest[..i].to_string());
-                rest = rest[i + len..].to_string();
-            }
-            _ => {
-                out.push(rest);
-                break;
-            }
-        }
-    }
-    let cleaned: Vec<String> = out.into_iter().map(|s| clean(&s)).filter(|s| !s.is_empty()).collect();
-    if cleaned.len() <= 1 {
-        return vec![instruction.trim().to_string()];
-    }
-    cleaned
-}
-
-fn clean(step: &str) -> String {
-    let mut s = step.trim().trim_end_matches(['.', ',', ';', '!']).trim().to_string();
-    for lead in LEADING {
-        if s.to_lowercase().starts_with(lead) {
-            s = s[lead.len()..].trim().to_string();
-        }
-    }
-    s
-}
+pub use super::instruction_steps::steps;
 
 /// Where the node is in one instruction's steps: the step executing and the watch on its completion.
 #[derive(Debug, Clone)]
@@ -62,14 +19,13 @@ pub struct StepPlan {
 
 impl StepPlan {
     pub fn new(instruction: &str, version: u64, rule: CompletionRule) -> Self {
-        Self {
-            instruction: instruction.to_string(),
-            version,
-            steps: steps(instruction),
-            current: 0,
-            watch: CompletionWatch::new(rule),
-            rule,
-        }
+        Self::with_steps(instruction, version, rule, steps(instruction))
+    }
+
+    /// A plan over given steps (read with a task recogniser: instruction_steps::steps_with).
+    pub fn with_steps(instruction: &str, version: u64, rule: CompletionRule, steps: Vec<String>) -> Self {
+        assert!(!steps.is_empty(), "a plan has at least one step");
+        Self { instruction: instruction.to_string(), version, steps, current: 0, watch: CompletionWatch::new(rule), rule }
     }
 
     pub fn step(&self) -> &str {
@@ -94,7 +50,7 @@ impl StepPlan {
 
 #[cfg(test)]
 mod tests {
-    use super::{steps, StepPlan};
+    use super::StepPlan;
     use crate::model::completion::CompletionRule;
 
     #[test]
@@ -105,33 +61,5 @@ mod tests {
         assert_eq!(changed, vec![false, false, false, true, false, false, false, false]);
         assert_eq!(plan.step(), "move the kettle");
         assert!(plan.is_last());
-    }
-
-    #[test]
-    fn splits_every_compound_form_of_the_kitchen_play() {
-        for text in [
-            "open the microwave and then move the kettle",
-            "open the microwave, then move the kettle",
-            "first open the microwave, then move the kettle",
-            "open the microwave and after that move the kettle",
-            "First open the microwave, and then move the kettle.",
-        ] {
-            assert_eq!(steps(text), vec!["open the microwave", "move the kettle"], "{text}");
-        }
-    }
-
-    #[test]
-    fn keeps_a_single_step_whole() {
-        assert_eq!(steps("  open the microwave "), vec!["open the microwave"]);
-        assert_eq!(steps("first things first"), vec!["first things first"]);
-        assert_eq!(steps("then"), vec!["then"]);
-    }
-
-    #[test]
-    fn splits_three_steps_in_order() {
-        assert_eq!(
-            steps("turn on the light, then open the microwave and then move the kettle"),
-            vec!["turn on the light", "open the microwave", "move the kettle"]
-        );
     }
 }

@@ -45,7 +45,7 @@ pub struct Conv2d {
 /// weight's panels (serving_kernels.rs `conv2d`); more, by oneDNN. With its weights hot in cache the two
 /// are on par at these shapes, but in the whole network the ResNet-18's last stage (3 x 3 positions,
 /// 9.4 MB a convolution) comes cold from memory, where the panels stream it faster: the encoder on two
-/// frames took 11.0 against 12.2 ms at 2 threads, 17.5 against 19.5 ms at 1 (README "The vision encoder
+/// frames took 11.0 against 12.2 ms at 2 threads, 17.5 against 19.5 ms at 1 (docs/benchmarks.md "The vision encoder
 /// channels-last"). Up to 80, which takes in the stage before at two frames, was no faster.
 pub const PANEL_POSITIONS_AT_MOST: i64 = 64;
 

@@ -144,7 +144,7 @@ impl VisionEncoder {
     }
 
     /// `forward` for serving, without autograd: channels-last on prepacked weights, 1.6-1.7x faster
-    /// for the ResNet-18 at 96x96 (README "What the serving kernels bought").
+    /// for the ResNet-18 at 96x96 (docs/benchmarks.md "What the serving kernels bought").
     pub fn forward_prepacked(&self, images: &Tensor) -> Tensor {
         if images.device() != Device::Cpu {
             return self.forward(images); // oneDNN's and the panels' kernels are CPU code
@@ -190,7 +190,7 @@ mod tests {
             assert!(rel(&passes[0].0, &passes[1].0) < 1e-4, "{backbone:?}: features differ");
             // Each gradient's difference against its own scale, but no smaller a scale than 1 % of the
             // largest gradient's: a parameter whose gradient nearly cancels (a GroupNorm-ed layer's) can
-            // have a scale near float32's rounding of the others (this test failed so twice in session 20).
+            // have a scale near float32's rounding of the others (this test once failed so on float32 rounding).
             let largest = passes[1].1.iter().map(|g| g.abs().max().double_value(&[])).fold(0.0, f64::max);
             let rel_grad = |a: &Tensor, b: &Tensor| {
                 (a - b).abs().max().double_value(&[]) / b.abs().max().double_value(&[]).max(1e-2 * largest).max(1e-6)

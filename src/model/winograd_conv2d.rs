@@ -1,7 +1,7 @@
 //! The vision encoder's 3 x 3, stride-1 serving convolutions by Winograd's F(m x m, 3 x 3)
 //! (winograd_conv2d.cpp), with output tiles of m = 2 or 4: per output and input channel, 4 or 2.25
 //! multiplications where a direct convolution does 9. oneDNN's direct convolution already runs the
-//! ResNet-18's first three stages near this CPU's FMA peak (README "Winograd for the encoder's 3 x 3
+//! ResNet-18's first three stages near this CPU's FMA peak (docs/benchmarks.md "Winograd for the encoder's 3 x 3
 //! convolutions"); Winograd does less arithmetic, for rounding differences of about 2e-7 (m = 2) and 2e-6 (m = 4) of
 //! the outputs' scale. The weight is transformed once ([`transformed_weight`]) and kept as a
 //! `DerivedWeight` by prepacked_conv2d.rs, which sends convolutions of many positions here

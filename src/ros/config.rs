@@ -85,7 +85,7 @@ pub struct NodeConfig {
     /// `continuous_replanning`, plan only on a new frame). 0: plan exactly when due.
     pub fresh_frame_lookahead_ms: f64,
     /// Holds every planned chunk this long (node clock) before using it: stands in for a slower robot
-    /// computer when measuring the blend modes (README "Real-time chunking"). 0 in normal use.
+    /// computer when measuring the blend modes (docs/realtime-chunking.md "Real-time chunking"). 0 in normal use.
     pub inference_delay_ms: f64,
     /// Longer instructions (UTF-8 bytes) are refused and counted.
     pub max_instruction_bytes: usize,
@@ -116,7 +116,7 @@ pub struct NodeConfig {
     pub min_instruction_similarity: f64,
     /// What the policy is conditioned on: `embedding`, the instruction's own all-MiniLM-L6-v2
     /// embedding (the paper), or `nearest_training_instruction`, the embedding of the nearest training
-    /// instruction with as many steps (model/instruction_index.rs; README "Instruction grounding").
+    /// instruction with as many steps (model/instruction_index.rs; docs/instructions.md "Instruction grounding").
     pub instruction_grounding: InstructionGrounding,
     /// Minimum interval between two rate-limited warnings of one kind.
     pub warn_interval_s: f64,

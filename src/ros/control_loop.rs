@@ -209,7 +209,7 @@ impl<'a> ControlLoop<'a> {
             Ok(Outcome::Refused(r)) if s.instruction.as_deref() == Some(r.instruction.as_str()) => {
                 let msg = r.to_string();
                 s.refused_version = Some(s.instruction_version);
-                s.nearest = Some(r.nearest);
+                s.nearest = r.nearest();
                 s.counters.refused_instructions += 1;
                 s.warn.warn(WarningKind::RefusedInstruction, &msg);
                 s.last_error = msg;

@@ -74,7 +74,7 @@ pub fn decide(ros_args: &RosArgs, var: impl Fn(&str) -> Option<String>) -> Resul
     Ok(Security::Off)
 }
 
-/// The governance's payload protection when it is not NONE (README "Running securely": RustDDS 0.15
+/// The governance's payload protection when it is not NONE (docs/security.md "Running securely": RustDDS 0.15
 /// loses fragmented samples whose payload is encrypted or signed).
 fn payload_protection(dir: &Path) -> Option<String> {
     let text = std::fs::read_to_string(dir.join("governance.p7s")).ok()?;
@@ -89,7 +89,7 @@ pub fn context_options(security: &Security, domain_id: u16) -> ContextOptions {
         Security::Off => {
             tracing::warn!(
                 "DDS security is off: any participant on ROS domain {domain_id} can send this node instructions and read its commands \
-                 (README \"Running securely\": ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce)"
+                 (docs/security.md: ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce)"
             );
             options
         }

@@ -1,10 +1,12 @@
 //! The inference thread: the one place where the node's plain data becomes tensors. It owns the policy
 //! and the sentence encoder (tch tensors are not Sync), takes planning requests from a latest-wins slot
 //! (a newer request replaces one not yet served, so the planner never falls behind), and returns timed
-//! chunks with their codes and inference time. An instruction farther from every training instruction
-//! than `min_similarity` (cosine, all-MiniLM-L6-v2) is refused instead of planned. With a completion
-//! detector, a compound instruction ("A, then B") is planned one step at a time: each request first
-//! asks the detector whether the current step is done, and moves the plan on when its rule fires.
+//! chunks with their codes and inference time. Each new instruction is decided once
+//! (model/instruction_check.rs): a negation, an opposite of what the policy learned, or a step that is
+//! not a learned task is refused instead of planned, with the reason. With a completion detector, a
+//! compound instruction ("A, then B", "B after A", "A and B") is planned one step at a time: each
+//! request first asks the detector whether the current step is done, and moves the plan on when its
+//! rule fires.
 
 use crate::checkpoint::Served;
 use crate::control::observation::ObservationWindow;
@@ -16,6 +18,7 @@ use crate::model::config::SamplerKind;
 use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::inference_mode::InferenceMode;
 use crate::model::inpainting::Inpainting;
+use crate::model::instruction_check::{InstructionCheck, Verdict};
 use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
 use crate::model::instruction_plan::StepPlan;
 use crate::model::sentence_encoder::SentenceEncoder;
@@ -64,20 +67,22 @@ pub struct Completion {
     pub rule: CompletionRule,
 }
 
-/// An instruction the planner will not execute: too far from everything the policy was trained on.
+/// An instruction the planner will not execute, and the decision that refused it.
 pub struct Refusal {
     pub instruction: String,
-    pub nearest: Nearest,
-    pub min_similarity: f64,
+    pub verdict: Verdict,
+}
+
+impl Refusal {
+    /// The refused step's nearest training instruction.
+    pub fn nearest(&self) -> Option<Nearest> {
+        self.verdict.refused().and_then(|s| s.nearest.clone())
+    }
 }
 
 impl std::fmt::Display for Refusal {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        write!(
-            f,
-            "instruction {:?} refused: its cosine similarity {:.3} to the nearest training instruction {:?} is below min_instruction_similarity {:.3}; the arm holds (send a task the policy knows, or lower the parameter)",
-            self.instruction, self.nearest.cosine_similarity, self.nearest.instruction, self.min_similarity
-        )
+        write!(f, "{}; the arm holds (send a task the policy knows)", self.verdict)
     }
 }
 
@@ -132,10 +137,10 @@ pub struct Planner {
     pub encoder: SentenceEncoder,
     pub sampler: SamplerKind,
     pub inference_steps: usize,
-    /// The checkpoint's training instructions, embedded once at start-up.
-    pub index: InstructionIndex,
-    /// Instructions whose nearest training instruction is less similar than this are refused.
-    pub min_similarity: f64,
+    /// The accept/refuse decision over the checkpoint's training instructions (embedded at start-up).
+    pub check: InstructionCheck,
+    /// The decision on the latest instruction (by version), made once per instruction.
+    pub verdict: Option<(u64, Verdict)>,
     /// The instruction's own embedding, or its nearest training instruction's, conditions the policy
     /// and the detector.
     pub grounding: InstructionGrounding,
@@ -151,17 +156,14 @@ impl Planner {
         let t0 = Instant::now();
         let c = self.policy.config().clone();
         let mut obs = observation(&c, &r.window);
-        let progress = self.step_progress(r, &mut obs, cache)?;
-        let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
-        let nearest = self.index.nearest(&embedding);
-        if let Some(n) = nearest.as_ref().filter(|n| n.cosine_similarity < self.min_similarity) {
-            return Ok(Outcome::Refused(Refusal {
-                instruction: r.instruction.clone(),
-                nearest: n.clone(),
-                min_similarity: self.min_similarity,
-            }));
+        let verdict = self.verdict(r, cache)?;
+        if !verdict.accepted() {
+            return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), verdict }));
         }
-        obs.instruction = condition(&self.index, self.grounding, &progress.step_instruction, embedding);
+        let progress = self.step_progress(r, &verdict, &mut obs, cache)?;
+        let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
+        let nearest = self.check.index().nearest(&embedding);
+        obs.instruction = condition(self.check.index(), self.grounding, &progress.step_instruction, embedding);
         let (actions, language_code, unet_codes) = match &mut self.policy {
             Served::PlayFusion(p) => {
                 let inpainting = r.prefix.as_ref().map(|x| Inpainting::from_rows(&x.actions, &x.weights, p.device()));
@@ -193,21 +195,43 @@ impl Planner {
         }))
     }
 
+    /// The decision on `r.instruction`, made on its first request and kept for its version.
+    fn verdict(&mut self, r: &Request, cache: &mut EmbeddingCache) -> anyhow::Result<Verdict> {
+        if let Some((v, verdict)) = &self.verdict {
+            if *v == r.instruction_version && verdict.instruction == r.instruction {
+                return Ok(verdict.clone());
+            }
+        }
+        let t0 = Instant::now();
+        let encoder = &self.encoder;
+        let verdict = self.check.decide(&r.instruction, &mut |t: &str| Ok(cache.get_or_embed(encoder, t)?))?;
+        tracing::info!("{verdict} (decided in {:.0} ms)", t0.elapsed().as_secs_f64() * 1e3);
+        self.verdict = Some((r.instruction_version, verdict.clone()));
+        Ok(verdict)
+    }
+
     /// The step of `r.instruction` to execute now. With a detector: the current step's p(done) on this
     /// observation decides whether the plan moves on (and the new step is what gets planned).
-    fn step_progress(&mut self, r: &Request, obs: &mut Observation, cache: &mut EmbeddingCache) -> anyhow::Result<StepProgress> {
+    fn step_progress(
+        &mut self,
+        r: &Request,
+        verdict: &Verdict,
+        obs: &mut Observation,
+        cache: &mut EmbeddingCache,
+    ) -> anyhow::Result<StepProgress> {
         let Some(completion) = self.completion.as_mut() else {
             return Ok(StepProgress { step: 0, steps: 1, step_instruction: r.instruction.clone(), done_probability: f64::NAN });
         };
         let plan = match self.step_plan.as_mut() {
             Some(p) if p.version == r.instruction_version && p.instruction == r.instruction => p,
-            _ => self.step_plan.insert(StepPlan::new(&r.instruction, r.instruction_version, completion.rule)),
+            _ => self.step_plan.insert(StepPlan::with_steps(&r.instruction, r.instruction_version, completion.rule, verdict.step_texts())),
         };
-        obs.instruction = condition(&self.index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
+        let index = self.check.index();
+        obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
         let mut p = first_or_nan(&completion.detector.probability(obs));
         if plan.observe(p) {
             tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}", plan.current, plan.steps.len(), plan.step());
-            obs.instruction = condition(&self.index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
+            obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
         Ok(StepProgress { step: plan.current, steps: plan.steps.len(), step_instruction: plan.step().to_string(), done_probability: p })
@@ -265,7 +289,7 @@ pub fn spawn(mut planner: Planner, slot: Arc<RequestSlot>, out: mpsc::Sender<any
     std::thread::Builder::new()
         .name("playfusion-inference".into())
         .spawn(move || {
-            // Serving only: no autograd bookkeeping on this thread (1.05-1.2x per chunk, README Benchmarks).
+            // Serving only: no autograd bookkeeping on this thread (1.05-1.2x per chunk, docs/benchmarks.md).
             let _inference_mode = InferenceMode::enter();
             let mut cache = EmbeddingCache::new(4096);
             let mut served = 0;

@@ -24,6 +24,7 @@ use crate::control::observation::ObservationBuffer;
 use crate::control::scheduler::Blend;
 use crate::model::config::ModelConfig;
 use crate::model::embedding_cache::EmbeddingCache;
+use crate::model::instruction_check::InstructionCheck;
 use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
 use ros2_client::{Context, Node, NodeName, NodeOptions, ParameterValue};
@@ -217,8 +218,8 @@ fn planner(l: Loaded, cfg: &NodeConfig) -> Planner {
         encoder: l.encoder,
         sampler: cfg.sampler,
         inference_steps: cfg.inference_steps,
-        index: l.index,
-        min_similarity: cfg.min_instruction_similarity,
+        check: l.check,
+        verdict: None,
         grounding: cfg.instruction_grounding,
         completion: l.completion,
         step_plan: None,
@@ -231,7 +232,7 @@ struct Loaded {
     model: ModelConfig,
     completion: Option<inference::Completion>,
     encoder: SentenceEncoder,
-    index: InstructionIndex,
+    check: InstructionCheck,
 }
 
 /// Everything that can fail before ROS: the checkpoint, its fit to this config, the language model,
@@ -263,7 +264,22 @@ fn load_policy(opts: &ServeOptions, cfg: &NodeConfig) -> anyhow::Result<Loaded> 
     if index.is_empty() && cfg.min_instruction_similarity > -1.0 {
         tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");
     }
-    Ok(Loaded { policy, model, completion, encoder, index })
+    let acceptance = checkpoint::read_acceptance(&opts.checkpoint)?;
+    match &acceptance {
+        Some(a) => tracing::info!(
+            "instructions are decided by the checkpoint's calibration ({}, held-out ROC area {:.3}); min_instruction_similarity is not used",
+            a.calibration_set,
+            a.auc
+        ),
+        None => tracing::warn!(
+            "the checkpoint carries no calibrated instruction decision: steps are refused below min_instruction_similarity {} only (run `playfusion calibrate-instructions`)",
+            cfg.min_instruction_similarity
+        ),
+    }
+    let mut cache = EmbeddingCache::new(256);
+    let check =
+        InstructionCheck::new(index, acceptance, cfg.min_instruction_similarity, &mut |t: &str| Ok(cache.get_or_embed(&encoder, t)?))?;
+    Ok(Loaded { policy, model, completion, encoder, check })
 }
 
 /// The checkpoint's joints and state against the node's `arm_joint_names`.

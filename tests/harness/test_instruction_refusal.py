@@ -1,6 +1,7 @@
-"""Instructions the policy cannot do (min_instruction_similarity): the node, in its own process over DDS,
-refuses an instruction far from every training instruction, holds the arm, and says why in
-PolicyStatus; known instructions still run, and their chunks name their nearest training instruction."""
+"""Instructions the policy cannot do: the node, in its own process over DDS, refuses an instruction far from
+every training instruction (min_instruction_similarity, for a checkpoint without a calibrated decision),
+the opposite of a learned one and a negation, holds the arm, and says why in PolicyStatus; known
+instructions still run, and their chunks name their nearest training instruction."""
 
 import os
 import signal
@@ -13,6 +14,11 @@ import numpy as np
 from observer import wait_for
 from robot import HOME, RobotRunner
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+
+
+def refused_as(status, text):
+    """The status if it reports `text` refused, else None."""
+    return status if status is not None and status.instruction == text and status.state_name == "REFUSED_INSTRUCTION" else None
 
 
 def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
@@ -53,6 +59,12 @@ def test_an_instruction_far_from_training_is_refused_and_the_arm_holds(playfusio
         q = np.array([m.data for _, m in robot.snapshot(robot.commands)[-20:]])
         assert len(q) == 20 and np.abs(q - np.array(HOME)).max() < 0.03, "the arm holds at the measured pose"
         assert not robot.snapshot(robot.chunks), "nothing was planned for the refused instruction"
+        for text, why in [("close the microwave", "is the opposite of"), ("don't open the microwave", "negation")]:
+            robot.say(text)
+            refused = wait_for(lambda t=text: refused_as(robot.last_status(), t), 15, text)
+            assert why in refused.last_error and "the arm holds" in refused.last_error, refused.last_error
+        time.sleep(0.5)
+        assert not robot.snapshot(robot.chunks), "nothing was planned for the opposite or the negation"
         robot.say("open the microwave")
         wait_for(lambda: robot.last_status().state_name == "RUNNING" or None, 15, "RUNNING on a known instruction")
         chunk = wait_for(lambda: robot.snapshot(robot.chunks), 15, "a chunk")[-1][1]

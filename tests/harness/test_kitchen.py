@@ -308,3 +308,18 @@ def test_eval_drives_the_policy_node_in_closed_loop(kitchen_policy, play, tmp_pa
     counts = json.loads((tmp_path / "eval" / "sim_000.json").read_text())["counts"]
     assert counts["commands"] > 50, f"the node's command stream reached the sim: {counts}"
     assert counts["rejected_out_of_limits"] == 0 and counts["rejected_not_finite"] == 0
+
+
+def test_sequence_outcome_counts_unasked_tasks_and_steps_in_a_row():
+    from kitchen.evaluate import sequence_outcome
+
+    asked = ["microwave", "kettle", "light switch"]
+    clean = sequence_outcome(asked, ["microwave", "kettle", "light switch"])
+    assert clean == {"strict_success": True, "unasked_tasks": [], "steps_in_a_row": 3}
+    detour = sequence_outcome(asked, ["microwave", "bottom burner", "kettle", "light switch"])
+    assert detour["strict_success"] is False and detour["unasked_tasks"] == ["bottom burner"] and detour["steps_in_a_row"] == 3
+    after = sequence_outcome(asked, ["microwave", "kettle", "light switch", "top burner"])
+    assert after["strict_success"] is True and after["unasked_tasks"] == ["top burner"]
+    assert sequence_outcome(asked, ["kettle", "microwave"])["steps_in_a_row"] == 0
+    assert sequence_outcome(asked, ["microwave", "light switch", "kettle"])["steps_in_a_row"] == 1
+    assert sequence_outcome(["microwave"], [])["strict_success"] is False

@@ -75,7 +75,7 @@ def test_the_watchdog_age_and_the_blend_change_while_running(playfusion_bin, roo
 def test_describe_list_and_get_show_types_ranges_descriptions_and_read_only(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
     with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain()) as (_, robot, _):
         names = ["control_rate_hz", "realtime_priority", "max_obs_age_ms", "scheduler.blend.mode", "robot", "no_such_parameter"]
-        # A few names per call: a reply over about 1.3 kB does not reach rclpy from RustDDS (README "Known limits").
+        # A few names per call: a reply over about 1.3 kB does not reach rclpy from RustDDS (docs/known-limits.md "Known limits").
         d = {
             x.name: x
             for part in (names[:3], names[3:])

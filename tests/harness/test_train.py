@@ -55,7 +55,7 @@ def metrics(run_dir):
 def test_training_lowers_the_held_out_open_loop_error(run, tmp_path, kitchen_policy):
     # The demo policy (conftest.kitchen_policy: config/train/demo.yaml, 600 steps on the bundled Franka
     # Kitchen play, kitchen_0003 held out), trained through the CLI as demo.sh trains it. Measured figures
-    # and the reasoning behind the bars: README "Replay tests and the demo policy".
+    # and the reasoning behind the bars: docs/tests.md "Replay tests and the demo policy".
     s, cfg, run_dir = kitchen_policy.summary, kitchen_policy.config, kitchen_policy.run_dir
     steps = cfg["steps"]
     assert s["finished"] and s["steps_done"] == steps and s["held_out_recordings"] == ["kitchen_0003"]

@@ -227,6 +227,7 @@ def run_episode(ep, index, args, listener, out):
     names = [t for _, t in done]
     in_order = [t for t in names if t in ep["tasks"]]
     success = in_order[: len(ep["tasks"])] == ep["tasks"]
+    outcome = sequence_outcome(ep["tasks"], names)
     t_success = round(done[names.index(ep["tasks"][-1])][0] - sim_t0, 3) if success else None
     sim_status = json.loads((out / f"sim_{index:03d}.json").read_text()) if (out / f"sim_{index:03d}.json").exists() else {}
     chunks = listener.chunks
@@ -243,6 +244,7 @@ def run_episode(ep, index, args, listener, out):
         "completed": names,
         "success": success,
         "other_tasks": [t for t in names if t not in ep["tasks"]],
+        **outcome,
         "time_to_success_s": t_success,
         "instruction_delivery_ms": round(delivery_ms, 1) if delivery_ms is not None else None,
         "episode_sim_s": round(sim_s, 3),
@@ -295,6 +297,23 @@ def code_purity(results):
     return {t: sum(v) / len(v) for t, v in purity.items()}
 
 
+def sequence_outcome(asked, completed):
+    """How an episode went against the asked tasks, from the tasks completed in order of completion:
+    - strict_success: the asked tasks completed in order with no other task completed before the last;
+    - unasked_tasks: tasks completed that no step asked for (before the last asked one, or after);
+    - steps_in_a_row: asked tasks completed in order from the first, as CALVIN counts a chain (a task
+      done out of order ends the count)."""
+    row = 0
+    for t in completed:
+        if row < len(asked) and t == asked[row]:
+            row += 1
+        elif t in asked[row:]:
+            break
+    until_last = completed[: completed.index(asked[-1]) + 1] if asked and asked[-1] in completed else completed
+    strict = until_last == list(asked)
+    return {"strict_success": strict, "unasked_tasks": [t for t in completed if t not in asked], "steps_in_a_row": row}
+
+
 def summarise(results, mode):
     rows = {}
     for r in results:
@@ -316,6 +335,8 @@ def summarise(results, mode):
             }
         )
     k, n = sum(r["success"] for r in results), len(results)
+    strict = sum(r.get("strict_success", r["success"] and not r["other_tasks"]) for r in results)
+    unasked = sum(bool(r["other_tasks"]) for r in results)
     wrong = sum(bool(r["other_tasks"]) and not r["success"] for r in results)
     pick = lambda key: [r[key] for r in results if r.get(key) is not None]
     return {
@@ -324,6 +345,13 @@ def summarise(results, mode):
         "successes": k,
         "rate": k / n if n else 0.0,
         "ci95": wilson(k, n),
+        "strict_successes": strict,
+        "strict_rate": strict / n if n else 0.0,
+        "strict_ci95": wilson(strict, n),
+        "unasked_task_episodes": unasked,
+        "unasked_task_rate": unasked / n if n else 0.0,
+        "unasked_task_ci95": wilson(unasked, n),
+        "mean_steps_in_a_row": sum(r.get("steps_in_a_row", 0) for r in results) / n if n else 0.0,
         "per_task": table,
         "wrong_task_rate": wrong / n if n else 0.0,
         "confusion": confusion(results),
@@ -344,6 +372,12 @@ def markdown(summary, label):
     lines = [
         f"Kitchen eval ({summary['mode']}, {label}): {summary['successes']}/{summary['episodes']} = {100 * summary['rate']:.0f} % "
         f"(95 % CI {100 * summary['ci95'][0]:.0f}-{100 * summary['ci95'][1]:.0f} %)",
+        "",
+        f"Strict (the asked tasks in order, nothing else before the last): {summary['strict_successes']}/{summary['episodes']} "
+        f"(95 % CI {100 * summary['strict_ci95'][0]:.0f}-{100 * summary['strict_ci95'][1]:.0f} %); "
+        f"episodes with an unasked task completed: {summary['unasked_task_episodes']}/{summary['episodes']} "
+        f"(95 % CI {100 * summary['unasked_task_ci95'][0]:.0f}-{100 * summary['unasked_task_ci95'][1]:.0f} %); "
+        f"asked steps completed in a row: {summary['mean_steps_in_a_row']:.2f} on average.",
         "",
         "| task | episodes | success | 95 % CI | other task done | mean time to success |",
         "|---|---|---|---|---|---|",

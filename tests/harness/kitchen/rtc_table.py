@@ -1,4 +1,4 @@
-"""The real-time chunking measurements as a Markdown table (README "Real-time chunking"): one row per
+"""The real-time chunking measurements as a Markdown table (docs/realtime-chunking.md "Real-time chunking"): one row per
 `MODE_DELAYms` folder that launch_scripts/rtc_matrix.sh wrote, with success and its 95 % Wilson interval,
 the seams (jump a plain switch would make, median and max, against the largest step within a chunk),
 frozen steps, command jerk measured by the sim, and the inference time per chunk.

@@ -1,4 +1,4 @@
-"""The commanded stream around chunk seams, one panel per blend mode (README "Real-time chunking"): each
+"""The commanded stream around chunk seams, one panel per blend mode (docs/realtime-chunking.md "Real-time chunking"): each
 panel is a closed-loop run (`demo_closed_loop.py --node-config ...`, its streams.npz), showing the
 commanded arm joints over a window of sim time with every chunk's arrival (its seam) marked.
 
