@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Every test of the project: bootstrap (idempotent), build, formatters and linters, the Rust tests, then
-# the Python harness.
+# Every test of the project: bootstrap (idempotent), build, formatters and linters, the API docs, the Rust
+# tests, then the Python harness (which includes the docs check, tests/harness/test_docs.py).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -15,6 +15,8 @@ cargo fmt --check
 cargo clippy --release --locked --all-targets -- -D warnings
 ruff check .
 ruff format --check .
+# The API docs build without a warning (broken intra-doc links, unclosed tags).
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --release --locked
 cargo test --release --locked --no-run
 bash launch_scripts/build_cache.sh save
 cargo test --release --locked

@@ -17,13 +17,13 @@ pub struct Args {
     /// The policy checkpoint whose training instructions define the learned tasks.
     #[arg(long)]
     checkpoint: PathBuf,
-    /// The calibration set (YAML: accept.{fit,held_out}, refuse.<kind>.{fit,held_out}).
+    /// The calibration set (YAML: `accept.{fit,held_out}`, `refuse.<kind>.{fit,held_out}`).
     #[arg(long, default_value = "config/instructions/kitchen_calibration.yaml")]
     calibration_set: PathBuf,
     /// Where to write the calibrated checkpoint (default: over --checkpoint).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Folder for roc.json and roc.png (default: beside the output, <stem>.calibration/).
+    /// Folder for roc.json and roc.png (default: beside the output, `<stem>.calibration/`).
     #[arg(long)]
     report_dir: Option<PathBuf>,
     /// L2 penalty of the logistic classifier.
@@ -181,7 +181,13 @@ fn write_report(dir: &Path, model: &AcceptanceModel) -> anyhow::Result<()> {
         series: vec![
             Series { label: "ROC".into(), points: curve, colour: 0, dashed: false },
             Series { label: "chance".into(), points: vec![(0.0, 0.0), (1.0, 1.0)], colour: 7, dashed: true },
-            Series { label: "operating point".into(), points: vec![point, (point.0 + 0.005, point.1)], colour: 1, dashed: false },
+            Series {
+                label: "operating point".into(),
+                points: vec![(point.0 - 0.03, point.1), (point.0 + 0.03, point.1)],
+                colour: 1,
+                dashed: false,
+            },
+            Series { label: String::new(), points: vec![(point.0, point.1 - 0.05), (point.0, point.1 + 0.05)], colour: 1, dashed: false },
         ],
     };
     draw_panels(&dir.join("roc.png"), &[panel], 1)?;

@@ -12,7 +12,7 @@ pub struct Args {
     /// Imported dataset folder (the policy's training data).
     #[arg(long)]
     dataset: PathBuf,
-    /// Detector file to write (default: <checkpoint stem>.completion.safetensors beside it).
+    /// Detector file to write (default: `<checkpoint stem>.completion.safetensors` beside it).
     #[arg(long)]
     out: Option<PathBuf>,
     #[arg(long, default_value_t = 3000)]

@@ -17,7 +17,7 @@ pub struct Task {
     pub instruction: String,
     /// One [H, action_dim] chunk per mode (way of doing the task).
     pub modes: Vec<Tensor>,
-    /// Stand-in sentence embedding [embedding_dim], unit norm.
+    /// Stand-in sentence embedding \[embedding_dim\], unit norm.
     pub embedding: Tensor,
 }
 

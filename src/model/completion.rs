@@ -65,7 +65,7 @@ impl CompletionDetector {
         copied
     }
 
-    /// Logits [B] (train: with gradients).
+    /// Logits \[B\] (train: with gradients).
     pub fn logits(&mut self, obs: &Observation, train: bool) -> Tensor {
         let g = self.conditioning.forward(obs, train).g;
         let (h, u) = (self.head.forward(&g), self.selector.forward(&obs.instruction));
@@ -73,7 +73,7 @@ impl CompletionDetector {
             + self.bias.forward(&obs.instruction).view([-1])
     }
 
-    /// Binary cross-entropy against `done` [B] in {0, 1}.
+    /// Binary cross-entropy against `done` \[B\] in {0, 1}.
     pub fn loss(&mut self, obs: &Observation, done: &Tensor) -> Tensor {
         self.logits(obs, true).binary_cross_entropy_with_logits::<Tensor>(&done.to_kind(Kind::Float), None, None, tch::Reduction::Mean)
     }

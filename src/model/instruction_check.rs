@@ -125,6 +125,8 @@ pub struct InstructionCheck {
     refused_embeddings: Vec<Vec<f32>>,
     /// Each listed opposite word and its embedding, to read unlisted words.
     listed: Vec<(String, Vec<f32>)>,
+    /// Every word of the single-step training instructions (such words are never read as opposites).
+    vocabulary: std::collections::HashSet<String>,
     pub min_similarity: f64,
 }
 
@@ -139,7 +141,7 @@ impl InstructionCheck {
     ) -> anyhow::Result<Self> {
         let training = index.texts();
         let single: Vec<usize> = (0..training.len()).filter(|&i| super::instruction_steps::steps(&training[i]).len() == 1).collect();
-        let singles = single.iter().map(|&i| training[i].clone()).collect();
+        let singles: Vec<String> = single.iter().map(|&i| training[i].clone()).collect();
         let single_embeddings = single.iter().map(|&i| index.embeddings()[i].clone()).collect();
         let refused_embeddings = match &acceptance {
             Some(a) => a.refused_examples.iter().map(|t| embed(t)).collect::<anyhow::Result<_>>()?,
@@ -151,7 +153,8 @@ impl InstructionCheck {
                 listed.push((w.to_string(), embed(w)?));
             }
         }
-        Ok(Self { index, singles, single_embeddings, acceptance, refused_embeddings, listed, min_similarity })
+        let vocabulary = singles.iter().flat_map(|t| instruction_contrary::words(t)).collect();
+        Ok(Self { index, singles, single_embeddings, acceptance, refused_embeddings, listed, vocabulary, min_similarity })
     }
 
     pub fn index(&self) -> &InstructionIndex {
@@ -259,10 +262,9 @@ impl Recogniser<'_, '_> {
 
     fn step_verdict(&self, step: &str) -> anyhow::Result<StepVerdict> {
         let embedding = self.embedding(step)?;
-        let known: std::collections::HashSet<String> = self.check.singles.iter().flat_map(|t| instruction_contrary::words(t)).collect();
         let mut words = HashMap::new();
         for w in instruction_contrary::words(step) {
-            if !known.contains(&w) && instruction_contrary::side(&w).is_none() {
+            if !self.check.vocabulary.contains(&w) && instruction_contrary::side(&w).is_none() {
                 let e = self.embedding(&w)?;
                 words.insert(w, e);
             }
@@ -274,7 +276,9 @@ impl Recogniser<'_, '_> {
 impl TaskRecognizer for Recogniser<'_, '_> {
     fn task(&self, phrase: &str) -> Option<TaskMatch> {
         let v = self.step_verdict(phrase.trim()).ok()?;
-        let score = if v.score.is_nan() { v.nearest.as_ref().map_or(0.0, |n| n.cosine_similarity) } else { v.score };
+        // Surety is the cosine to the nearest single-step training instruction: a phrase joining two
+        // tasks is nearer to neither than each half is to its own.
+        let score = v.nearest.as_ref().map_or(0.0, |n| n.cosine_similarity);
         v.accepted.then(|| TaskMatch { task: v.nearest.map(|n| n.instruction).unwrap_or_default(), score })
     }
 }

@@ -45,7 +45,7 @@ impl TaskRecognizer for NoRecognizer {
 }
 
 /// Between steps, in the order given; longest first so ", and then" is not cut at ", ".
-const SEQUENCE: [&str; 22] = [
+const SEQUENCE: [&str; 25] = [
     ", and after that ",
     " and after that ",
     ", after that ",
@@ -67,11 +67,28 @@ const SEQUENCE: [&str; 22] = [
     "; next ",
     ", second ",
     ", third ",
+    ", fourth ",
+    ", fifth ",
+    ", and lastly ",
     "; ",
 ];
 /// Words that only announce a step's place.
-const LEADING: [&str; 12] =
-    ["first of all ", "first ", "firstly ", "second ", "secondly ", "third ", "thirdly ", "next ", "then ", "finally ", "lastly ", "and "];
+const LEADING: [&str; 14] = [
+    "first of all ",
+    "first ",
+    "firstly ",
+    "second ",
+    "secondly ",
+    "third ",
+    "thirdly ",
+    "fourth ",
+    "fifth ",
+    "next ",
+    "then ",
+    "finally ",
+    "lastly ",
+    "and ",
+];
 
 /// The steps of `instruction` with no knowledge of tasks (lists stay whole).
 pub fn steps(instruction: &str) -> Vec<String> {

@@ -58,7 +58,7 @@ pub struct Chunk {
     pub actions: Tensor,
     /// Language code index per batch element (None without the language VQ).
     pub language_codes: Option<Vec<i64>>,
-    /// U-Net code indices of the last denoising step, [B][T'] (None without the U-Net VQ).
+    /// U-Net code indices of the last denoising step, \[B\]\[T'\] (None without the U-Net VQ).
     pub unet_codes: Option<Vec<Vec<i64>>>,
 }
 

@@ -213,7 +213,7 @@ impl SentenceEncoder {
         Ok(tch::no_grad(|| self.forward(&input, &mask)))
     }
 
-    /// One text's embedding [384].
+    /// One text's embedding \[384\].
     pub fn embed(&self, text: &str) -> Result<Vec<f32>, EncoderError> {
         let e = self.embed_batch(&[text])?;
         Ok(Vec::<f32>::try_from(&e.get(0)).expect("f32 embedding"))

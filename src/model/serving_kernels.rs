@@ -48,7 +48,7 @@ pub(crate) fn panels(rows: &Tensor) -> Tensor {
 }
 
 /// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` the [k * C_in, C_out] matrix in
-/// panels (tap-major: `conv_weight_rows`) and `bias` [C_out].
+/// panels (tap-major: `conv_weight_rows`) and `bias` \[C_out\].
 pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
     // SAFETY: the pointers are live tch tensors for the duration of the call; the kernel copies nothing out.
     take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv1d")
@@ -61,7 +61,7 @@ pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
 }
 
 /// 2-D convolution of images x [N, C_in, H, W] -> [N, C_out, OH, OW] (channels-last in and out) with
-/// `weight` the [k * k * C_in, C_out] matrix in panels (`conv2d_weight_rows`) and `bias` [C_out].
+/// `weight` the \[k * k * C_in, C_out\] matrix in panels (`conv2d_weight_rows`) and `bias` \[C_out\].
 pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
     // SAFETY: as in `conv1d`.
     take(unsafe { pf_conv2d_channels_last(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv2d")
@@ -74,7 +74,7 @@ pub fn conv2d_weight_rows(weight: &Tensor) -> Tensor {
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
-/// the [C_in, k * C_out] matrix in panels (`conv_transpose_weight_rows`) and `bias` [C_out].
+/// the \[C_in, k * C_out\] matrix in panels (`conv_transpose_weight_rows`) and `bias` \[C_out\].
 pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
     // SAFETY: as in `conv1d`.
     take(unsafe { pf_conv_transpose1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv_transpose1d")
@@ -87,7 +87,7 @@ pub fn conv_transpose_weight_rows(weight: &Tensor) -> Tensor {
     panels(&weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous())
 }
 
-/// Mish(GroupNorm(x)) for x [B, T, C] with `groups` groups and affine `gamma`, `beta` [C]; then, when
+/// Mish(GroupNorm(x)) for x \[B, T, C\] with `groups` groups and affine `gamma`, `beta` \[C\]; then, when
 /// given, FiLM with `film` [B, 2, C, 1] (scale, bias); then + `residual` [B, T, C].
 pub fn group_norm_mish(
     x: &Tensor,

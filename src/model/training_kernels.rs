@@ -42,7 +42,7 @@ fn take(result: *mut Cv, what: &str) -> Tensor {
 }
 
 /// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with a Conv1d `weight` [C_out, C_in, k] and `bias`
-/// [C_out], differentiable in all three.
+/// \[C_out\], differentiable in all three.
 pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: i64, padding: i64) -> Tensor {
     let kernel = weight.size()[2];
     // SAFETY: the pointers are live tch tensors for the duration of the call; the result is a new tensor.
@@ -50,14 +50,14 @@ pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: i64, p
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with a
-/// ConvTranspose1d `weight` [C_in, C_out, k] and `bias` [C_out], differentiable in all three.
+/// ConvTranspose1d `weight` \[C_in, C_out, k\] and `bias` \[C_out\], differentiable in all three.
 pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, stride: i64, padding: i64) -> Tensor {
     let kernel = weight.size()[2];
     // SAFETY: as in `conv1d`.
     take(unsafe { pf_conv_transpose1d_time_major_trainable(ptr(x), ptr(weight), opt(bias), kernel, stride, padding) }, "conv_transpose1d")
 }
 
-/// Mish(GroupNorm(x)) for x [B, T, C] with `groups` groups and affine `gamma`, `beta` [C], differentiable
+/// Mish(GroupNorm(x)) for x \[B, T, C\] with `groups` groups and affine `gamma`, `beta` \[C\], differentiable
 /// in all three.
 pub fn group_norm_mish(x: &Tensor, gamma: &Tensor, beta: &Tensor, groups: i64, eps: f64) -> Tensor {
     // SAFETY: as in `conv1d`.

@@ -289,7 +289,7 @@ impl ConditionalUnet1d {
         }
     }
 
-    /// Predicts the noise in `sample` [B, H, action_dim] at diffusion steps `k` [B] given g [B, G], with
+    /// Predicts the noise in `sample` \[B, H, action_dim\] at diffusion steps `k` \[B\] given g \[B, G\], with
     /// the quantiser's losses: the training pass, on the training kernels on the CPU and on libtorch's
     /// operators elsewhere.
     pub fn forward(&mut self, sample: &Tensor, k: &Tensor, global_cond: &Tensor, train: bool) -> UnetOutput {
@@ -307,7 +307,7 @@ impl ConditionalUnet1d {
     }
 
     /// Every residual block's FiLM [N, 2, c, 1], in the order `walk` visits them, for N pairs of
-    /// diffusion step `k` [N] and g [N, G].
+    /// diffusion step `k` \[N\] and g \[N, G\].
     pub fn film(&self, k: &Tensor, global_cond: &Tensor) -> Vec<Tensor> {
         let cond = self.film_input(k, global_cond);
         self.blocks().map(|block| block.film(&cond)).collect()

@@ -79,7 +79,7 @@ pub fn transformed_weight(weight: &Tensor, m: i64) -> Tensor {
 }
 
 /// The 3 x 3 convolution with stride 1 and padding 1 of images x [N, C_in, H, W] -> [N, C_out, H, W]
-/// (channels-last in and out), with `u` from [`transformed_weight`] and `bias` [C_out].
+/// (channels-last in and out), with `u` from \[`transformed_weight`\] and `bias` \[C_out\].
 pub fn conv2d(x: &Tensor, u: &Tensor, bias: Option<&Tensor>, c_out: i64) -> Tensor {
     // SAFETY: the pointers are live tch tensors (or null for no bias) for the duration of the call.
     super::tensor_ffi::take(unsafe { pf_winograd_conv2d(ptr(x), ptr(u), opt(bias), c_out) }, "winograd conv2d", "winograd_conv2d.cpp")

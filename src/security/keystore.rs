@@ -63,7 +63,7 @@ fn common_prefix(a: &Path, b: &Path) -> usize {
     a.components().zip(b.components()).take_while(|(x, y)| x == y).count()
 }
 
-/// KEYSTORE/enclaves/<enclave>: where a participant of that enclave reads its files.
+/// `KEYSTORE/enclaves/<enclave>`: where a participant of that enclave reads its files.
 pub fn enclave_dir(keystore: &Path, enclave: &str) -> PathBuf {
     keystore.join("enclaves").join(enclave.trim_start_matches('/'))
 }

@@ -105,7 +105,7 @@ pub struct Heatmap<'a> {
     pub title: &'a str,
     pub row_labels: &'a [String],
     pub column_labels: &'a [String],
-    /// [rows][columns]
+    /// \[rows\]\[columns\]
     pub values: &'a [Vec<f64>],
 }
 

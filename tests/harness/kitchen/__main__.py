@@ -118,7 +118,12 @@ def main():
     v.add_argument("--policy", choices=["node", "expert"], default="node", help="the node with --checkpoint, or the scripted experts")
     v.add_argument("--instructions", required=True, help="eval_instructions.yaml (held-out phrases) from `generate`")
     v.add_argument("--episodes", type=int, default=14)
-    v.add_argument("--mode", choices=["single", "sequence"], default="single")
+    v.add_argument(
+        "--mode",
+        choices=["single", "sequence", "chain", "refuse"],
+        default="single",
+        help="the instructions file's list: single tasks, two-task sequences, longer chains, or instructions the node must refuse",
+    )
     v.add_argument("--tasks", nargs="*", help="only these tasks (single) or first tasks (sequence)")
     v.add_argument("--out", default="kitchen_eval")
     v.add_argument("--timeout-s", type=float, default=40.0, help="sim-time budget per episode")
@@ -187,6 +192,8 @@ def main():
     w.add_argument("--window-s", type=float, default=4.0)
     w.add_argument("--joints", type=int, nargs="*", default=[0, 1, 3], help="arm joints to draw (0-based)")
     w.add_argument("--out", default="seams.png")
+    f = sub.add_parser("instruction-forms", help="held-out sequences with order words, 5-task chains and instructions to refuse (YAML)")
+    f.add_argument("--out", help="default: kitchen/instruction_forms.yaml")
     t = sub.add_parser("table", help="the skills comparison as a Markdown table")
     t.add_argument(
         "--row",
@@ -205,9 +212,14 @@ def main():
     else:  # the other commands live in their own modules, imported only when used
         import importlib
 
-        module = {"eval": "evaluate", "merge": "evaluate", "sim": "sim_node", "rtc-table": "rtc_table", "bundle-detector": "bundle"}.get(
-            args.command, args.command
-        )
+        module = {
+            "eval": "evaluate",
+            "merge": "evaluate",
+            "sim": "sim_node",
+            "rtc-table": "rtc_table",
+            "bundle-detector": "bundle",
+            "instruction-forms": "instruction_forms",
+        }.get(args.command, args.command)
         mod = importlib.import_module(f".{module}", __package__)
         entry = {"merge": "merge", "bundle-detector": "run_detector"}.get(args.command, "run")
         getattr(mod, entry)(args)

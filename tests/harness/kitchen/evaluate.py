@@ -44,17 +44,18 @@ TOPICS = NodeTopics(robot="panda")
 def episodes_from(path, mode, n, tasks=None):
     items = yaml.safe_load(pathlib.Path(path).read_text())[mode]
     if tasks:  # only instructions whose (first) task is one of these
-        items = [it for it in items if (it["task"] if mode == "single" else it["tasks"][0]) in tasks]
+        items = [it for it in items if (it["task"] if mode in ("single", "refuse") else it["tasks"][0]) in tasks]
         if not items:
             sys.exit(f"kitchen eval: no {mode} instructions in {path} for tasks {tasks}")
     # Round robin over tasks (the file lists each task's phrases together), so a short run covers them all.
-    key = (lambda it: it["task"]) if mode == "single" else (lambda it: it["tasks"][0])
+    key = (lambda it: it["task"]) if mode in ("single", "refuse") else (lambda it: it["tasks"][0])
     seen = {}
     items = sorted(items, key=lambda it: (seen.setdefault(key(it), []).append(0) or len(seen[key(it)]), list(seen).index(key(it))))
     out = []
     for i in range(n):
         it = items[i % len(items)]
-        out.append({"tasks": [it["task"]] if mode == "single" else list(it["tasks"]), "instruction": it["instruction"]})
+        tasks = [it["task"]] if mode == "single" else [] if mode == "refuse" else list(it["tasks"])
+        out.append({"tasks": tasks, "instruction": it["instruction"]})
     return out
 
 
@@ -69,6 +70,7 @@ class Listener:
         self.node = rclpy.create_node("kitchen_eval")
         self.completed, self.chunks = [], []
         self.sim_time_s, self.joint_states, self.node_state, self.node_instruction = 0.0, 0, None, None
+        self.refusal = None
         self.node.create_subscription(Clock, TOPICS.clock, self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
         self.node.create_subscription(JointState, TOPICS.joint_states, self._js, 10)
@@ -84,6 +86,8 @@ class Listener:
 
     def _status(self, m):
         self.node_state, self.node_instruction = m.state_name, m.instruction
+        if m.state_name == "REFUSED_INSTRUCTION" and self.refusal is None:
+            self.refusal = m.last_error
 
     def _chunk(self, m):
         # Latency in sim time: from the observation the chunk was planned on to its arrival here.
@@ -106,7 +110,7 @@ class Listener:
     def reset(self):
         self.completed.clear()
         self.chunks.clear()
-        self.node_state = self.node_instruction = None
+        self.node_state = self.node_instruction = self.refusal = None
 
     def spin(self, seconds):
         end = time.monotonic() + seconds
@@ -216,8 +220,10 @@ def run_episode(ep, index, args, listener, out):
         while time.monotonic() - t0 < wall_budget and listener.sim_time_s - sim_t0 < args.timeout_s:
             listener.spin(0.05)
             done = [t for _, t in listener.completed]
-            if all(t in done for t in ep["tasks"]):
+            if ep["tasks"] and all(t in done for t in ep["tasks"]):
                 break
+            if listener.refusal is not None and listener.sim_time_s - sim_t0 > (5.0 if ep["tasks"] else 0.5 * args.timeout_s):
+                break  # refused: the arm holds (an instruction to refuse is watched a while longer for motion)
         listener.say("stop", subscribers=0, timeout_s=0)
         wall_s, sim_s = time.monotonic() - t0, listener.sim_time_s - sim_t0
     finally:
@@ -226,7 +232,9 @@ def run_episode(ep, index, args, listener, out):
     done = [(ts, t) for ts, t in listener.completed]
     names = [t for _, t in done]
     in_order = [t for t in names if t in ep["tasks"]]
-    success = in_order[: len(ep["tasks"])] == ep["tasks"]
+    refused = listener.refusal is not None
+    # An instruction to refuse succeeds when the node refused it and the arm did no task.
+    success = in_order[: len(ep["tasks"])] == ep["tasks"] if ep["tasks"] else refused and not names
     outcome = sequence_outcome(ep["tasks"], names)
     t_success = round(done[names.index(ep["tasks"][-1])][0] - sim_t0, 3) if success else None
     sim_status = json.loads((out / f"sim_{index:03d}.json").read_text()) if (out / f"sim_{index:03d}.json").exists() else {}
@@ -245,6 +253,8 @@ def run_episode(ep, index, args, listener, out):
         "success": success,
         "other_tasks": [t for t in names if t not in ep["tasks"]],
         **outcome,
+        "refused": refused,
+        "refusal": listener.refusal,
         "time_to_success_s": t_success,
         "instruction_delivery_ms": round(delivery_ms, 1) if delivery_ms is not None else None,
         "episode_sim_s": round(sim_s, 3),
@@ -310,7 +320,7 @@ def sequence_outcome(asked, completed):
         elif t in asked[row:]:
             break
     until_last = completed[: completed.index(asked[-1]) + 1] if asked and asked[-1] in completed else completed
-    strict = until_last == list(asked)
+    strict = until_last == list(asked) and bool(asked)
     return {"strict_success": strict, "unasked_tasks": [t for t in completed if t not in asked], "steps_in_a_row": row}
 
 
@@ -337,6 +347,7 @@ def summarise(results, mode):
     k, n = sum(r["success"] for r in results), len(results)
     strict = sum(r.get("strict_success", r["success"] and not r["other_tasks"]) for r in results)
     unasked = sum(bool(r["other_tasks"]) for r in results)
+    refused = sum(bool(r.get("refused")) for r in results)
     wrong = sum(bool(r["other_tasks"]) and not r["success"] for r in results)
     pick = lambda key: [r[key] for r in results if r.get(key) is not None]
     return {
@@ -345,6 +356,9 @@ def summarise(results, mode):
         "successes": k,
         "rate": k / n if n else 0.0,
         "ci95": wilson(k, n),
+        "refusals": refused,
+        "refusal_rate": refused / n if n else 0.0,
+        "refusal_ci95": wilson(refused, n),
         "strict_successes": strict,
         "strict_rate": strict / n if n else 0.0,
         "strict_ci95": wilson(strict, n),
@@ -377,7 +391,9 @@ def markdown(summary, label):
         f"(95 % CI {100 * summary['strict_ci95'][0]:.0f}-{100 * summary['strict_ci95'][1]:.0f} %); "
         f"episodes with an unasked task completed: {summary['unasked_task_episodes']}/{summary['episodes']} "
         f"(95 % CI {100 * summary['unasked_task_ci95'][0]:.0f}-{100 * summary['unasked_task_ci95'][1]:.0f} %); "
-        f"asked steps completed in a row: {summary['mean_steps_in_a_row']:.2f} on average.",
+        f"asked steps completed in a row: {summary['mean_steps_in_a_row']:.2f} on average; "
+        f"refused by the node: {summary['refusals']}/{summary['episodes']} "
+        f"(95 % CI {100 * summary['refusal_ci95'][0]:.0f}-{100 * summary['refusal_ci95'][1]:.0f} %).",
         "",
         "| task | episodes | success | 95 % CI | other task done | mean time to success |",
         "|---|---|---|---|---|---|",
