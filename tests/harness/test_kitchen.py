@@ -323,3 +323,14 @@ def test_sequence_outcome_counts_unasked_tasks_and_steps_in_a_row():
     assert sequence_outcome(asked, ["kettle", "microwave"])["steps_in_a_row"] == 0
     assert sequence_outcome(asked, ["microwave", "light switch", "kettle"])["steps_in_a_row"] == 1
     assert sequence_outcome(["microwave"], [])["strict_success"] is False
+
+
+def test_a_refused_instruction_is_summarised_as_a_refusal():
+    from kitchen.evaluate import markdown, summarise
+
+    base = {"other_tasks": [], "language_code": None, "time_to_success_s": None, "completed": []}
+    refused = dict(base, tasks=[], success=True, refused=True, strict_success=False, steps_in_a_row=0)
+    ran = dict(base, tasks=[], success=False, refused=False, completed=["microwave"], other_tasks=["microwave"], language_code=3)
+    s = summarise([refused, ran], "refuse")
+    assert (s["successes"], s["refusals"], s["unasked_task_episodes"]) == (1, 1, 1)
+    assert s["per_task"][0]["task"] == "(to refuse)" and "refused by the node: 1/2" in markdown(s, "test")

@@ -236,7 +236,7 @@ def run_episode(ep, index, args, listener, out):
     # An instruction to refuse succeeds when the node refused it and the arm did no task.
     success = in_order[: len(ep["tasks"])] == ep["tasks"] if ep["tasks"] else refused and not names
     outcome = sequence_outcome(ep["tasks"], names)
-    t_success = round(done[names.index(ep["tasks"][-1])][0] - sim_t0, 3) if success else None
+    t_success = round(done[names.index(ep["tasks"][-1])][0] - sim_t0, 3) if success and ep["tasks"] else None
     sim_status = json.loads((out / f"sim_{index:03d}.json").read_text()) if (out / f"sim_{index:03d}.json").exists() else {}
     chunks = listener.chunks
     codes = [c["language_code"] for c in chunks]
@@ -281,7 +281,7 @@ def confusion(results):
     """Asked task(s) -> what was completed first ("none" when nothing was), episode counts."""
     table = {}
     for r in results:
-        row = table.setdefault(" -> ".join(r["tasks"]), {})
+        row = table.setdefault(" -> ".join(r["tasks"]) or "(to refuse)", {})
         first = r["completed"][0] if r["completed"] else "none"
         row[first] = row.get(first, 0) + 1
     return table
@@ -292,7 +292,7 @@ def code_purity(results):
     episodes (1.0: the task owns its codes; lower: its instructions share codes with other tasks)."""
     by_code = {}  # codes < 0: no language VQ (GCBC, the ablation), no purity to report
     for r in results:
-        if r["language_code"] is not None and r["language_code"] >= 0:
+        if r["tasks"] and r["language_code"] is not None and r["language_code"] >= 0:
             by_code.setdefault(r["language_code"], []).append(r["tasks"][0])
     # A code's owner is the task with the most of its episodes; on a tie it has none (impure for all).
     owner = {}
@@ -302,7 +302,7 @@ def code_purity(results):
             owner[c] = counts[0][1]
     purity = {}
     for r in results:
-        if r["language_code"] is not None and r["language_code"] >= 0:
+        if r["tasks"] and r["language_code"] is not None and r["language_code"] >= 0:
             purity.setdefault(r["tasks"][0], []).append(owner.get(r["language_code"]) == r["tasks"][0])
     return {t: sum(v) / len(v) for t, v in purity.items()}
 
@@ -327,12 +327,12 @@ def sequence_outcome(asked, completed):
 def summarise(results, mode):
     rows = {}
     for r in results:
-        key = " -> ".join(r["tasks"])
+        key = " -> ".join(r["tasks"]) or "(to refuse)"
         rows.setdefault(key, []).append(r)
     table = []
     for key, rs in sorted(rows.items()):
         k, n = sum(r["success"] for r in rs), len(rs)
-        times = [r["time_to_success_s"] for r in rs if r["success"]]
+        times = [r["time_to_success_s"] for r in rs if r["success"] and r["time_to_success_s"] is not None]
         table.append(
             {
                 "task": key,
