@@ -9,7 +9,7 @@
 
 use super::instruction_acceptance::{AcceptanceModel, Features};
 use super::instruction_contrary::{self, Contrary, WordSides, OPPOSITES};
-use super::instruction_index::{InstructionIndex, Nearest};
+use super::instruction_index::{cosine, InstructionIndex, Nearest};
 use super::instruction_steps::{steps_with, TaskMatch, TaskRecognizer};
 use std::collections::HashMap;
 use std::fmt;
@@ -169,10 +169,10 @@ impl InstructionCheck {
     /// training instruction (to score a training instruction as if unseen).
     pub fn features(&self, embedding: &[f32], leave_out: Option<usize>) -> Features {
         let mut cos: Vec<f64> =
-            self.single_embeddings.iter().enumerate().filter(|(i, _)| Some(*i) != leave_out).map(|(_, e)| dot(e, embedding)).collect();
+            self.single_embeddings.iter().enumerate().filter(|(i, _)| Some(*i) != leave_out).map(|(_, e)| cosine(e, embedding)).collect();
         cos.sort_by(|a, b| b.total_cmp(a));
         let top3 = cos.iter().take(3).sum::<f64>() / cos.len().clamp(1, 3) as f64;
-        let refused = self.refused_embeddings.iter().map(|e| dot(e, embedding)).filter(|&c| c < 0.9999).fold(-1.0, f64::max);
+        let refused = self.refused_embeddings.iter().map(|e| cosine(e, embedding)).filter(|&c| c < 0.9999).fold(-1.0, f64::max);
         Features {
             embedding: embedding.to_vec(),
             nearest_cosine: cos.first().copied().unwrap_or(-1.0),
@@ -201,7 +201,7 @@ impl InstructionCheck {
         let nearest_singles = self.nearest_singles(embedding);
         let nearest = nearest_singles
             .first()
-            .map(|&i| Nearest { instruction: self.singles[i].clone(), cosine_similarity: dot(&self.single_embeddings[i], embedding) });
+            .map(|&i| Nearest { instruction: self.singles[i].clone(), cosine_similarity: cosine(&self.single_embeddings[i], embedding) });
         let sides = EmbeddingSides { listed: &self.listed, words: word_embeddings };
         let verdict = |accepted, score, reason| StepVerdict { step: step.to_string(), accepted, score, nearest: nearest.clone(), reason };
         if let Some(contrary) = instruction_contrary::contrary(step, &self.singles, &nearest_singles, &sides) {
@@ -219,7 +219,7 @@ impl InstructionCheck {
                     .refused_embeddings
                     .iter()
                     .zip(&a.refused_examples)
-                    .map(|(e, t)| Nearest { instruction: t.clone(), cosine_similarity: dot(e, embedding) })
+                    .map(|(e, t)| Nearest { instruction: t.clone(), cosine_similarity: cosine(e, embedding) })
                     .max_by(|x, y| x.cosine_similarity.total_cmp(&y.cosine_similarity));
                 verdict(
                     false,
@@ -237,7 +237,7 @@ impl InstructionCheck {
     }
 
     fn nearest_singles(&self, embedding: &[f32]) -> Vec<usize> {
-        let mut order: Vec<(usize, f64)> = self.single_embeddings.iter().enumerate().map(|(i, e)| (i, dot(e, embedding))).collect();
+        let mut order: Vec<(usize, f64)> = self.single_embeddings.iter().enumerate().map(|(i, e)| (i, cosine(e, embedding))).collect();
         order.sort_by(|a, b| b.1.total_cmp(&a.1));
         order.into_iter().map(|(i, _)| i).collect()
     }
@@ -297,14 +297,10 @@ const WORD_MIN_LEAD: f64 = 0.1;
 impl WordSides for EmbeddingSides<'_> {
     fn nearest_listed(&self, word: &str) -> Option<String> {
         let e = self.words.get(word)?;
-        let (best, cos) = self.listed.iter().map(|(w, le)| (w, dot(le, e))).max_by(|a, b| a.1.total_cmp(&b.1))?;
+        let (best, cos) = self.listed.iter().map(|(w, le)| (w, cosine(le, e))).max_by(|a, b| a.1.total_cmp(&b.1))?;
         let (pair, side) = instruction_contrary::side(best)?;
         let other: &[&str] = if side == 0 { OPPOSITES[pair].1 } else { OPPOSITES[pair].0 };
-        let other_best = self.listed.iter().filter(|(w, _)| other.contains(&w.as_str())).map(|(_, le)| dot(le, e)).fold(-1.0, f64::max);
+        let other_best = self.listed.iter().filter(|(w, _)| other.contains(&w.as_str())).map(|(_, le)| cosine(le, e)).fold(-1.0, f64::max);
         (cos >= WORD_MIN_COSINE && cos - other_best >= WORD_MIN_LEAD).then(|| best.clone())
     }
-}
-
-fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (*x as f64) * (*y as f64)).sum()
 }

@@ -103,7 +103,7 @@ impl InstructionIndex {
 }
 
 /// Cosine similarity of two L2-normalised embeddings (their dot product).
-fn cosine(a: &[f32], b: &[f32]) -> f64 {
+pub(crate) fn cosine(a: &[f32], b: &[f32]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x * y) as f64).sum()
 }
 
