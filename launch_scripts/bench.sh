@@ -10,12 +10,8 @@ source launch_scripts/env.sh
 cargo build --release --locked
 mkdir -p .cache/bench
 # LeRobot's DiffusionPolicy in its own environment (lerobot 0.4.4 pins torch < 2.11), made once.
+bash launch_scripts/lerobot_env.sh
 LEROBOT_PY=.cache/lerobot-venv/bin/python
-if [ ! -x "$LEROBOT_PY" ] || ! "$LEROBOT_PY" -c "import lerobot" 2>/dev/null; then
-  echo "creating .cache/lerobot-venv from launch_scripts/lerobot_bench.lock (a few GB, once)" >&2
-  python3 -m venv .cache/lerobot-venv
-  .cache/lerobot-venv/bin/pip install -q -r launch_scripts/lerobot_bench.lock
-fi
 for preset in cpu kitchen paper; do
   iters=15; [ "$preset" = paper ] && iters=3
   ./target/release/playfusion bench --model "config/model/$preset.yaml" --train-iters "$iters" --sample-iters "$iters" --json > ".cache/bench/policy_$preset.json"

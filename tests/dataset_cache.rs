@@ -27,7 +27,7 @@ fn cache_round_trip_and_windows() {
         SegmentSteps { start: 4, end: 5, instruction: "open and close".into() },
     ];
     let mut w = EpisodeWriter::new(dir.path()).unwrap();
-    w.write("b", &config, &states, &actions, &images, &segments, 100.0).unwrap();
+    w.write("b", &(&config).into(), &states, &actions, &images, &segments, 100.0).unwrap();
     w.finish().unwrap();
     let index = DatasetIndex::open(dir.path()).unwrap();
     assert_eq!(index.episodes, vec!["b".to_string()]);

@@ -1,8 +1,13 @@
-//! `playfusion dataset inspect|import`: rosbag2 play recordings, checked and imported for training.
+//! `playfusion dataset inspect|import|export`: rosbag2 play recordings checked and imported for
+//! training; LeRobotDatasets imported the same way; rosbag2 play exported as a LeRobotDataset.
 
 use crate::data::annotations::Annotations;
 use crate::data::import::import_dataset;
 use crate::data::inspect::inspect;
+use crate::data::lerobot::export::{export_lerobot, ExportOptions};
+use crate::data::lerobot::import::import_lerobot;
+use crate::data::lerobot::mapping::LeRobotMapping;
+use crate::data::lerobot::video::VideoCodec;
 use std::path::PathBuf;
 
 #[derive(clap::Subcommand)]
@@ -10,8 +15,12 @@ pub enum Command {
     /// Topics, types, counts, rates and time spans of rosbag2 recordings (MCAP or sqlite3), with a
     /// decode check of every image, joint-state and command message.
     Inspect(InspectArgs),
-    /// Align, resample and cache play recordings for training (see config/dataset/).
+    /// Align, resample and cache play recordings for training (see config/dataset/): rosbag2 bags
+    /// named by a dataset config, or a LeRobotDataset folder (v3.0 or v2.1) with --lerobot.
     Import(ImportArgs),
+    /// Write rosbag2 play and its annotations (a dataset config) as a LeRobotDataset v3.0, which
+    /// LeRobot's own LeRobotDataset loads and trains on.
+    Export(ExportArgs),
 }
 
 #[derive(clap::Args)]
@@ -29,12 +38,40 @@ pub struct InspectArgs {
 
 #[derive(clap::Args)]
 pub struct ImportArgs {
-    /// Dataset config (YAML): bags, annotations, topics, joints, dt.
+    /// Dataset config (YAML): bags, annotations, topics, joints, dt. With --lerobot: the optional
+    /// mapping of its features (config/dataset/lerobot_example.yaml).
+    #[arg(long, required_unless_present = "lerobot")]
+    config: Option<PathBuf>,
+    /// A local LeRobotDataset folder (with meta/info.json) to import instead of bags.
     #[arg(long)]
-    config: PathBuf,
+    lerobot: Option<PathBuf>,
     /// Cache folder to write.
     #[arg(long)]
     out: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// Dataset config (YAML) of the rosbag2 play to export, as `dataset import` takes it.
+    #[arg(long)]
+    config: PathBuf,
+    /// LeRobotDataset folder to write (replaced only once the export is complete).
+    #[arg(long)]
+    lerobot: PathBuf,
+    /// Video codec of the camera MP4s.
+    #[arg(long, value_enum, default_value = "h264")]
+    vcodec: VideoCodec,
+    /// Constant rate factor of the encoder: lower keeps frames closer, files larger.
+    #[arg(long, default_value_t = 18)]
+    crf: u32,
+    /// The task LeRobot records for frames no annotated segment covers.
+    #[arg(long, default_value = "play")]
+    unlabelled_task: String,
+    /// info.json's robot_type.
+    #[arg(long, default_value = "franka")]
+    robot_type: String,
     #[arg(long)]
     json: bool,
 }
@@ -43,7 +80,52 @@ pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
         Command::Inspect(a) => run_inspect(a),
         Command::Import(a) => run_import(a),
+        Command::Export(a) => run_export(a),
     }
+}
+
+fn run_export(a: ExportArgs) -> anyhow::Result<()> {
+    let o = ExportOptions { codec: a.vcodec, crf: a.crf, unlabelled_task: a.unlabelled_task, robot_type: a.robot_type };
+    let s = export_lerobot(&a.config, &a.lerobot, &o).map_err(anyhow::Error::msg)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    println!(
+        "{}: LeRobotDataset v3.0, {} episodes, {} frames at {} fps, {} tasks, {:.1} MiB of video",
+        a.lerobot.display(),
+        s.episodes,
+        s.frames,
+        s.fps,
+        s.tasks,
+        s.video_bytes as f64 / 1048576.0
+    );
+    Ok(())
+}
+
+fn run_import_lerobot(root: &std::path::Path, a: &ImportArgs) -> anyhow::Result<()> {
+    let mapping = match &a.config {
+        Some(p) => LeRobotMapping::from_yaml_file(p).map_err(anyhow::Error::msg)?,
+        None => LeRobotMapping::default(),
+    };
+    let s = import_lerobot(root, &mapping, &a.out).map_err(anyhow::Error::msg)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    let steps: usize = s.episodes.iter().map(|e| e.steps).sum();
+    let segments: usize = s.episodes.iter().map(|e| e.segments).sum();
+    let unlabelled: usize = s.episodes.iter().map(|e| e.unlabelled_frames).sum();
+    println!(
+        "{}: {} episodes from LeRobotDataset {} at {} fps, {steps} steps of {} s, {segments} segments, cameras {:?}, {unlabelled} unlabelled frames",
+        a.out.display(),
+        s.episodes.len(),
+        s.codebase_version,
+        s.fps,
+        s.dt_s,
+        s.cameras
+    );
+    Ok(())
 }
 
 fn run_inspect(a: InspectArgs) -> anyhow::Result<()> {
@@ -80,7 +162,11 @@ fn run_inspect(a: InspectArgs) -> anyhow::Result<()> {
 }
 
 fn run_import(a: ImportArgs) -> anyhow::Result<()> {
-    let summaries = import_dataset(&a.config, &a.out)?;
+    if let Some(root) = &a.lerobot {
+        return run_import_lerobot(root, &a);
+    }
+    let config = a.config.as_ref().expect("clap requires --config without --lerobot");
+    let summaries = import_dataset(config, &a.out)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summaries)?);
         return Ok(());

@@ -41,6 +41,25 @@ pub struct EpisodeWriter {
     index: Option<DatasetIndex>,
 }
 
+/// What every episode of a cache shares: the policy period, the arm's joints and the cameras' sizes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CacheLayout {
+    pub dt_s: f64,
+    pub arm_joint_names: Vec<String>,
+    /// Camera name -> [height, width].
+    pub cameras: BTreeMap<String, [u32; 2]>,
+}
+
+impl From<&DatasetConfig> for CacheLayout {
+    fn from(c: &DatasetConfig) -> Self {
+        Self {
+            dt_s: c.dt_s,
+            arm_joint_names: c.arm_joint_names.clone(),
+            cameras: c.cameras.iter().map(|(k, c)| (k.clone(), [c.height, c.width])).collect(),
+        }
+    }
+}
+
 fn write_f32(path: &Path, rows: &[Vec<f64>]) -> std::io::Result<()> {
     let bytes: Vec<u8> = rows.iter().flatten().flat_map(|&x| (x as f32).to_le_bytes()).collect();
     std::fs::write(path, bytes)
@@ -60,7 +79,7 @@ impl EpisodeWriter {
     pub fn write(
         &mut self,
         name: &str,
-        config: &DatasetConfig,
+        layout: &CacheLayout,
         states: &[Vec<f64>],
         actions: &[Vec<f64>],
         images: &BTreeMap<String, Vec<Vec<u8>>>,
@@ -79,9 +98,9 @@ impl EpisodeWriter {
         std::fs::write(ep.join("index.json"), serde_json::to_string_pretty(&index).expect("plain data")).map_err(io)?;
         let d = self.index.get_or_insert_with(|| DatasetIndex {
             episodes: Vec::new(),
-            dt_s: config.dt_s,
-            arm_joint_names: config.arm_joint_names.clone(),
-            cameras: config.cameras.iter().map(|(k, c)| (k.clone(), [c.height, c.width])).collect(),
+            dt_s: layout.dt_s,
+            arm_joint_names: layout.arm_joint_names.clone(),
+            cameras: layout.cameras.clone(),
             state_dim: states.first().map_or(0, Vec::len),
             action_dim: actions.first().map_or(0, Vec::len),
         });

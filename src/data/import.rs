@@ -152,7 +152,7 @@ pub fn import_bag(
         .map(|s| SegmentSteps { start: to_step(s.start), end: to_step(s.end), instruction: s.instruction.clone() })
         .collect();
     writer
-        .write(name, config, &grid.states, &grid.actions, &grid.images, &segments, streams.origin_ns as f64 * 1e-9 + grid.start)
+        .write(name, &config.into(), &grid.states, &grid.actions, &grid.images, &segments, streams.origin_ns as f64 * 1e-9 + grid.start)
         .map_err(|reason| ImportError::Write { path: writer.dir().into(), reason })?;
     let (steps, duration_s) = (grid.steps(), grid.end - grid.start);
     Ok(EpisodeSummary { bag: name.into(), steps, duration_s, segments: segments.len(), rates_hz: streams.rates_hz(config), warnings: w })

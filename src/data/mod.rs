@@ -11,6 +11,7 @@ pub mod cache;
 pub mod config;
 pub mod import;
 pub mod inspect;
+pub mod lerobot;
 pub mod play_set;
 pub mod synthetic;
 pub mod windows;

@@ -1,7 +1,7 @@
 """LeRobot 0.4.4's DiffusionPolicy at config/model/lerobot_small.yaml's configuration, timed per chunk.
 
 Runs in its own environment (.cache/lerobot-venv, made by launch_scripts/bench.sh from
-launch_scripts/lerobot_bench.lock): lerobot 0.4.4 needs torch < 2.11, which cannot sit beside the
+launch_scripts/lerobot.lock): lerobot 0.4.4 needs torch < 2.11, which cannot sit beside the
 project's torch 2.13. One 96x96 camera, ResNet-18 with GroupNorm (no crop, no pretrained weights), T_o 2,
 H 16, U-Net (64, 128, 256), timestep embedding 64, DDIM 10 over 100 training steps. Times
 `DiffusionModel.generate_actions` (vision once, then the denoising loop), batch 1, after warm-up.
