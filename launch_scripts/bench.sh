@@ -26,6 +26,7 @@ done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
 python tests/harness/bench_train.py > .cache/bench/train.txt
+python tests/harness/bench_lerobot.py > .cache/bench/lerobot_import.md
 python tests/harness/bench_distributed.py > .cache/bench/distributed.md
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
 cargo bench --locked --bench dds_security 2>/dev/null > .cache/bench/dds_security.md
@@ -66,4 +67,5 @@ print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")
 PY
 grep '^|' .cache/bench/train.txt
+cat .cache/bench/lerobot_import.md
 cat .cache/bench/node_table.md

@@ -9,10 +9,14 @@ project's, and talks to the tests through files only:
                                                           decoded images, tasks, stats and fps to DUMP.npz
   python lerobot_side.py train ROOT --steps 3             DiffusionPolicy training steps on ROOT
   python lerobot_side.py damage ROOT timestamps|task-index|short-video   one defect, made in place
+  python lerobot_side.py to-v21 ROOT OUT                  ROOT (v3.0) laid out as v2.1: one parquet and one
+                                                          MP4 per episode, jsonl metadata
+  python lerobot_side.py convert-v21 PARENT NAME          LeRobot's own v2.1 -> v3.0 converter, in place
 """
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -62,8 +66,9 @@ def write(out: Path, vcodec: str) -> None:
                 q = (q + rng.normal(0, 0.02, 8)).astype(np.float32)
                 a = (q + rng.normal(0, 0.01, 8)).astype(np.float32)
                 f, wr = frame(e, k, FRONT), frame(e + 0.5, k, WRIST)
-                ds.add_frame({"observation.state": q, "action": a, "observation.images.front": f,
-                              "observation.images.wrist": wr, "task": task})
+                ds.add_frame(
+                    {"observation.state": q, "action": a, "observation.images.front": f, "observation.images.wrist": wr, "task": task}
+                )
                 for key, v in (("states", q), ("actions", a), ("front", f), ("wrist", wr), ("episode", e), ("task", task)):
                     expected[key].append(v)
                 k += 1
@@ -91,11 +96,18 @@ def load(root: Path, dump: Path) -> None:
         for c in cams:  # LeRobot gives [C, H, W] floats in [0, 1]
             images[c].append((item[c].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8))
     stats = {k: {s: np.asarray(v).tolist() for s, v in d.items()} for k, d in ds.meta.stats.items()}
-    meta = {"fps": ds.fps, "total_frames": ds.meta.total_frames, "total_episodes": ds.meta.total_episodes,
-            "tasks": list(ds.meta.tasks.index), "cameras": cams, "stats": stats,
-            "codebase_version": ds.meta.info["codebase_version"]}
-    np.savez_compressed(dump, meta=json.dumps(meta), **{k: np.array(v) for k, v in rows.items()},
-                        **{f"image:{c}": np.stack(v) for c, v in images.items()})
+    meta = {
+        "fps": ds.fps,
+        "total_frames": ds.meta.total_frames,
+        "total_episodes": ds.meta.total_episodes,
+        "tasks": list(ds.meta.tasks.index),
+        "cameras": cams,
+        "stats": stats,
+        "codebase_version": ds.meta.info["codebase_version"],
+    }
+    np.savez_compressed(
+        dump, meta=json.dumps(meta), **{k: np.array(v) for k, v in rows.items()}, **{f"image:{c}": np.stack(v) for c, v in images.items()}
+    )
     print(json.dumps({"frames": len(ds), "episodes": ds.meta.total_episodes, "cameras": cams}))
 
 
@@ -114,10 +126,19 @@ def train(root: Path, steps: int) -> None:
     outputs = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
     inputs = {k: f for k, f in features.items() if k not in outputs}
     h, w = next(f.shape[1:] for f in inputs.values() if f.type is FeatureType.VISUAL)
-    cfg = DiffusionConfig(input_features=inputs, output_features=outputs, horizon=8, n_action_steps=4,
-                          n_obs_steps=2, down_dims=(64, 128, 256), crop_shape=(h - h // 8, w - w // 8),
-                          pretrained_backbone_weights=None, use_group_norm=True, num_train_timesteps=50,
-                          device="cpu")
+    cfg = DiffusionConfig(
+        input_features=inputs,
+        output_features=outputs,
+        horizon=8,
+        n_action_steps=4,
+        n_obs_steps=2,
+        down_dims=(64, 128, 256),
+        crop_shape=(h - h // 8, w - w // 8),
+        pretrained_backbone_weights=None,
+        use_group_norm=True,
+        num_train_timesteps=50,
+        device="cpu",
+    )
     policy = DiffusionPolicy(cfg)
     preprocess, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
     dt = 1.0 / meta.fps
@@ -176,6 +197,72 @@ def damage(root: Path, what: str) -> None:
         raise SystemExit(f"unknown defect {what}")
 
 
+def to_v21(src: Path, out: Path) -> None:
+    """The v2.1 layout LeRobot's converter reads (meta/*.jsonl, data/chunk-000/episode_*.parquet,
+    videos/chunk-000/KEY/episode_*.mp4, each video re-encoded with LeRobot's settings)."""
+    import av
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    info = json.loads((src / "meta" / "info.json").read_text())
+    episodes = pq.read_table(next((src / "meta" / "episodes").glob("*/*.parquet"))).to_pylist()
+    data = pq.read_table(next((src / "data").glob("*/*.parquet")))
+    video_keys = [k for k, f in info["features"].items() if f["dtype"] == "video"]
+    tasks = pq.read_table(src / "meta" / "tasks.parquet").to_pandas()
+    (out / "meta").mkdir(parents=True)
+    for e in episodes:
+        i = e["episode_index"]
+        path = out / "data" / "chunk-000" / f"episode_{i:06d}.parquet"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(data.filter(pc.equal(data["episode_index"], i)), path)
+        for k in video_keys:
+            with av.open(str(src / info["video_path"].format(video_key=k, chunk_index=0, file_index=0))) as vin:
+                s = vin.streams.video[0]
+                lo, hi = e[f"videos/{k}/from_timestamp"], e[f"videos/{k}/to_timestamp"]
+                frames = [f.to_ndarray(format="rgb24") for f in vin.decode(s) if lo - 1e-4 <= f.time < hi - 1e-4]
+            vpath = out / "videos" / "chunk-000" / k / f"episode_{i:06d}.mp4"
+            vpath.parent.mkdir(parents=True, exist_ok=True)
+            with av.open(str(vpath), "w") as vout:
+                st = vout.add_stream("libsvtav1", rate=info["fps"], options={"g": "2", "crf": "30"})
+                st.pix_fmt, st.height, st.width = "yuv420p", frames[0].shape[0], frames[0].shape[1]
+                for f in frames:
+                    for pkt in st.encode(av.VideoFrame.from_ndarray(f, format="rgb24")):
+                        vout.mux(pkt)
+                for pkt in st.encode():
+                    vout.mux(pkt)
+    lines = lambda rows: "".join(json.dumps(r) + "\n" for r in rows)  # noqa: E731
+    (out / "meta" / "tasks.jsonl").write_text(lines({"task_index": int(r.task_index), "task": t} for t, r in tasks.iterrows()))
+    (out / "meta" / "episodes.jsonl").write_text(
+        lines({"episode_index": e["episode_index"], "tasks": e["tasks"], "length": e["length"]} for e in episodes)
+    )
+    stats = []
+    for e in episodes:
+        per = {}
+        for key, v in e.items():
+            if key.startswith("stats/"):
+                _, feature, stat = key.split("/")
+                per.setdefault(feature, {})[stat] = v
+        stats.append({"episode_index": e["episode_index"], "stats": per})
+    (out / "meta" / "episodes_stats.jsonl").write_text(lines(stats))
+    for k in ("data_files_size_in_mb", "video_files_size_in_mb"):
+        info.pop(k)
+    info.update(
+        codebase_version="v2.1",
+        total_chunks=1,
+        total_videos=len(episodes) * len(video_keys),
+        data_path="data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        video_path="videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4",
+    )
+    (out / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    shutil.copy(src / "expected.npz", out / "expected.npz")
+
+
+def convert_v21(parent: Path, name: str) -> None:
+    from lerobot.datasets.v30.convert_dataset_v21_to_v30 import convert_dataset
+
+    convert_dataset(repo_id=name, root=parent, push_to_hub=False)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -191,8 +278,18 @@ def main() -> None:
     d = sub.add_parser("damage")
     d.add_argument("root", type=Path)
     d.add_argument("what", choices=["timestamps", "task-index", "short-video"])
+    v = sub.add_parser("to-v21")
+    v.add_argument("root", type=Path)
+    v.add_argument("out", type=Path)
+    c = sub.add_parser("convert-v21")
+    c.add_argument("parent", type=Path)
+    c.add_argument("name")
     a = p.parse_args()
-    if a.cmd == "damage":
+    if a.cmd == "to-v21":
+        to_v21(a.root, a.out)
+    elif a.cmd == "convert-v21":
+        convert_v21(a.parent, a.name)
+    elif a.cmd == "damage":
         damage(a.root, a.what)
     elif a.cmd == "write":
         write(a.out, a.vcodec)

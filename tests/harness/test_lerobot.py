@@ -57,8 +57,7 @@ def read_cache(cache: pathlib.Path) -> dict:
         ep = json.loads((cache / name / "index.json").read_text())
         n = ep["steps"]
         cams = {
-            c: np.fromfile(cache / name / f"camera_{c}.u8", dtype=np.uint8).reshape(n, h, w, 3)
-            for c, (h, w) in index["cameras"].items()
+            c: np.fromfile(cache / name / f"camera_{c}.u8", dtype=np.uint8).reshape(n, h, w, 3) for c, (h, w) in index["cameras"].items()
         }
         episodes.append(
             dict(
@@ -241,3 +240,24 @@ def test_a_damaged_lerobot_dataset_is_refused_with_where_and_what_to_do(run, rec
         assert e in p.stderr, f"{case}: '{e}' not in:\n{p.stderr}"
     assert not out.exists(), "nothing is written when the import is refused"
     assert not any(x.name.startswith(".cache.") for x in tmp_path.iterdir()), "no half-written cache is left beside it"
+
+
+def test_a_v21_dataset_imports_as_lerobots_own_conversion_of_it_to_v30(run, recorded, side, tmp_path):
+    """v2.1 (one file per episode, jsonl metadata) reads the same as LeRobot's converter's v3.0 of it."""
+    side("to-v21", recorded, tmp_path / "v21" / "fixture")
+    shutil.copytree(tmp_path / "v21" / "fixture", tmp_path / "converted" / "fixture")
+    side("convert-v21", tmp_path / "converted", "fixture")
+    assert json.loads((tmp_path / "converted" / "fixture" / "meta" / "info.json").read_text())["codebase_version"] == "v3.0"
+    caches = {}
+    for name in ("v21", "converted"):
+        p = run("dataset", "import", "--lerobot", str(tmp_path / name / "fixture"), "--out", str(tmp_path / f"cache_{name}"), "--json")
+        assert p.returncode == 0, p.stderr
+        assert json.loads(p.stdout)["codebase_version"] == ("v2.1" if name == "v21" else "v3.0")
+        caches[name] = read_cache(tmp_path / f"cache_{name}")
+    exp = np.load(recorded / "expected.npz")
+    assert np.array_equal(np.concatenate([e["states"] for e in caches["v21"]["episodes"]]), exp["states"])
+    for a, b in zip(caches["v21"]["episodes"], caches["converted"]["episodes"]):
+        assert a["name"] == b["name"] and a["segments"] == b["segments"]
+        assert a["states"].tobytes() == b["states"].tobytes() and a["actions"].tobytes() == b["actions"].tobytes()
+        for cam in ("front", "wrist"):
+            assert np.array_equal(a["cameras"][cam], b["cameras"][cam]), cam
