@@ -6,9 +6,10 @@
 //! - `data`: play from rosbag2 into the training cache; `optimizer` and `train`: the trainer;
 //! - `control`: the chunk scheduler and limit filter (no ROS, no tensors);
 //! - `security`: SROS2 keystores: certificates, governance and permissions, signed (no ROS);
-//! - `ros`: the ROS 2 node;
+//! - `ros`: the ROS 2 node; `annotate`: the local web tool for hindsight annotation (no ROS);
 //! - `cli`: one file per `playfusion` command.
 
+pub mod annotate;
 pub mod checkpoint;
 pub mod cli;
 pub mod control;

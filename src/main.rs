@@ -42,6 +42,9 @@ enum Command {
         #[command(subcommand)]
         command: cli::dataset::Command,
     },
+    /// Label play in hindsight in a local web page: frames, joint and gripper plots, proposed
+    /// boundaries, instruction suggestions, checks; saves the annotations YAML `dataset import` reads.
+    Annotate(cli::annotate::Args),
     /// Train PlayFusion or one of the paper's baselines on an imported play dataset (`policy:` in the
     /// config: playfusion | gcbc | cbet | play_lmp): progress bar, metrics CSV, PNG plots, checkpoints
     /// (EMA weights) every N steps plus last and best. Ctrl-C saves and stops.
@@ -88,6 +91,7 @@ fn main() -> anyhow::Result<()> {
         Command::Serve(a) => cli::serve::run(a),
         Command::Config(a) => cli::config::run(a),
         Command::Dataset { command } => cli::dataset::run(command),
+        Command::Annotate(a) => cli::annotate::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::TrainCompletion(a) => cli::train_completion::run(a),
         Command::Codebook(a) => cli::codebook::run(a),

@@ -155,6 +155,17 @@ pub fn read_config(path: &Path) -> Result<ModelConfig, CheckpointError> {
     parse_json(&meta, path, "model_config")
 }
 
+/// The instructions a checkpoint was trained on (empty for older files), without building the model.
+pub fn read_training_instructions(path: &Path) -> Result<Vec<String>, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
+    let meta = read_metadata(&bytes, path)?;
+    if meta.contains_key("training_instructions") {
+        parse_json(&meta, path, "training_instructions")
+    } else {
+        Ok(Vec::new())
+    }
+}
+
 fn read_metadata(bytes: &[u8], path: &Path) -> Result<HashMap<String, String>, CheckpointError> {
     read_metadata_of(bytes, path, FORMAT)
 }

@@ -1,6 +1,7 @@
 //! The `playfusion` commands, one file each: a clap `Args` struct (or subcommand enum) and `run`.
 //! main.rs only parses and dispatches.
 
+pub mod annotate;
 pub mod bench;
 pub mod bench_baselines;
 pub mod bench_language;
