@@ -3,7 +3,8 @@
 #   Debian packages (C toolchain, OSMesa for MuJoCo rendering, DejaVu fonts for plots, Gloo's headers
 #   for the c10d binding: build.rs, OpenSSL's headers for DDS security and the keystore tooling,
 #   FFmpeg's libraries and headers with libclang for ffmpeg-next's bindings: LeRobotDataset videos;
-#   libavdevice for torchcodec, LeRobot's video decoder in the tests),
+#   libavdevice for torchcodec, LeRobot's video decoder in the tests; Chromium for the annotation
+#   page's browser test),
 #   a project-local Python venv (.venv) from launch_scripts/requirements.lock,
 #   the playfusion_msgs ROS 2 interface package (msg/) built with colcon from PyPI wheels.
 # A second run checks stamps and finishes in seconds without changing anything.
@@ -15,7 +16,7 @@ log() { printf '[bootstrap] %s\n' "$*"; }
 # 1. Debian packages, only when missing.
 need=()
 for pkg in build-essential pkg-config libssl-dev libosmesa6 fonts-dejavu-core libgloo-dev \
-  libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev libavdevice59; do
+  libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev libavdevice59 chromium; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
@@ -83,6 +84,14 @@ if [ "$(cat msg_build/.msg.sha256 2>/dev/null)" != "$msg_sum" ] || [ ! -f msg_bu
   )
   echo "$msg_sum" > msg_build/.msg.sha256
 fi
-# 5. LeRobot's own environment, for the LeRobotDataset tests and the side-by-side benchmark.
+# 5. The browser test's driver (playwright-core, pinned in tests/browser/package-lock.json; it drives
+#    Debian's Chromium and downloads no browser of its own).
+if [ "$(cat tests/browser/node_modules/.lock.sha256 2>/dev/null)" != "$(sha256sum tests/browser/package-lock.json | cut -d' ' -f1)" ]; then
+  log "installing tests/browser (playwright-core) with npm ci"
+  npm ci --prefix tests/browser --no-audit --no-fund >/dev/null
+  sha256sum tests/browser/package-lock.json | cut -d' ' -f1 > tests/browser/node_modules/.lock.sha256
+fi
+
+# 6. LeRobot's own environment, for the LeRobotDataset tests and the side-by-side benchmark.
 bash launch_scripts/lerobot_env.sh
 log "ready: source launch_scripts/env.sh to build (cargo build --release) and run"

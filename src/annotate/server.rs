@@ -41,6 +41,7 @@ pub fn router(app: Shared) -> Router {
         .route("/", get(|| async { page("text/html; charset=utf-8", include_str!("page/index.html")) }))
         .route("/app.js", get(|| async { page("text/javascript; charset=utf-8", include_str!("page/app.js")) }))
         .route("/app.css", get(|| async { page("text/css; charset=utf-8", include_str!("page/app.css")) }))
+        .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
         .route("/api/state", get(state))
         .route("/api/frame", get(frame))
         .route("/api/annotations", put(save))
@@ -156,7 +157,7 @@ struct Saved {
 async fn save(State(app): State<Shared>, body: Result<Json<SaveBody>, axum::extract::rejection::JsonRejection>) -> Response {
     let Json(body) = match body {
         Ok(b) => b,
-        Err(e) => return bad(StatusCode::BAD_REQUEST, format!("not a segments document: {e}")),
+        Err(e) => return bad(e.status(), format!("not a segments document ({{\"segments\": [{{bag, start, end, instruction}}]}}): {e}")),
     };
     let mut session = app.session.lock().expect("session lock");
     match session.replace(body.segments) {

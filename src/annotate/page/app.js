@@ -96,13 +96,14 @@ function commit(change) {
 function undo() { if (st.undo.length) { st.redo.push(JSON.stringify(st.segments)); st.segments = JSON.parse(st.undo.pop()); save(); } }
 function redo() { if (st.redo.length) { st.undo.push(JSON.stringify(st.segments)); st.segments = JSON.parse(st.redo.pop()); save(); } }
 
-async function save() {
-  render();
+async function save(full = true) {
+  if (full) render();
   const r = await fetch("/api/annotations", { method: "PUT", headers: { "content-type": "application/json" }, body: JSON.stringify({ segments: st.segments }) });
   if (!r.ok) { $("saved").textContent = "NOT SAVED"; showError(`saving failed: ${await r.text()}`); return; }
   st.findings = (await r.json()).findings;
   $("saved").textContent = `saved ${new Date().toLocaleTimeString()}`;
   $("saved").dataset.count = String(st.segments.length);
+  $("saved").dataset.instructions = JSON.stringify(st.segments.map((s) => s.instruction));
   renderChecks();
 }
 
@@ -217,7 +218,7 @@ function drawTimeline() {
 
 // ---- panels ----
 
-let suggestTimer = null;
+let suggestTimer = null, typingTimer = null;
 function renderSegments() {
   const body = $("segments").querySelector("tbody");
   body.innerHTML = "";
@@ -238,9 +239,21 @@ function renderSegments() {
     instr.className = "instruction"; instr.value = s.instruction; instr.dataset.index = i;
     instr.setAttribute("list", `suggest${i}`); instr.placeholder = "what the arm did, as an instruction";
     const list = document.createElement("datalist"); list.id = `suggest${i}`;
-    instr.addEventListener("input", () => { clearTimeout(suggestTimer); suggestTimer = setTimeout(() => suggest(instr.value, list), 250); });
-    instr.addEventListener("change", () => commit(() => { st.segments[i].instruction = instr.value; }));
-    instr.addEventListener("focus", () => { st.selected = i; });
+    // Typing saves as it goes (one undo step per visit to the box), keeping the box and its focus.
+    const flush = () => {
+      clearTimeout(typingTimer);
+      if (st.segments[i].instruction === instr.value) return;
+      if (!st.editPushed) { st.undo.push(st.editBefore); if (st.undo.length > HISTORY) st.undo.shift(); st.redo = []; st.editPushed = true; }
+      st.segments[i].instruction = instr.value;
+      save(false);
+    };
+    instr.addEventListener("input", () => {
+      clearTimeout(suggestTimer); suggestTimer = setTimeout(() => suggest(instr.value, list), 250);
+      clearTimeout(typingTimer); typingTimer = setTimeout(flush, 400);
+    });
+    instr.addEventListener("change", flush);
+    instr.addEventListener("blur", flush);
+    instr.addEventListener("focus", () => { st.selected = i; st.editBefore = JSON.stringify(st.segments); st.editPushed = false; });
     const td = document.createElement("td"); td.append(instr, list);
     const del = document.createElement("button"); del.textContent = "delete";
     del.addEventListener("click", () => { st.selected = i; deleteSelected(); });
@@ -302,6 +315,7 @@ document.addEventListener("keydown", (e) => {
     " ": togglePlay, "[": () => markStart(st.t), "]": () => markEnd(st.t), n: () => nextProposal(1), p: () => nextProposal(-1),
     Enter: acceptProposal, d: dismissProposal, Delete: deleteSelected, Backspace: deleteSelected,
     ArrowRight: () => seek(st.t + (e.shiftKey ? 1 : frame)), ArrowLeft: () => seek(st.t - (e.shiftKey ? 1 : frame)),
+    Home: () => seek(0), End: () => seek(current().duration_s),
   };
   const f = keys[e.key];
   if (f) { e.preventDefault(); f(); }
