@@ -27,6 +27,7 @@ done
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
 python tests/harness/bench_train.py > .cache/bench/train.txt
 python tests/harness/bench_lerobot.py > .cache/bench/lerobot_import.md
+python tests/harness/bench_annotate.py > .cache/bench/annotate.md
 python tests/harness/bench_distributed.py > .cache/bench/distributed.md
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
 cargo bench --locked --bench dds_security 2>/dev/null > .cache/bench/dds_security.md
@@ -68,4 +69,5 @@ print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentenc
 PY
 grep '^|' .cache/bench/train.txt
 cat .cache/bench/lerobot_import.md
+cat .cache/bench/annotate.md
 cat .cache/bench/node_table.md
