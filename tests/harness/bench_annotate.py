@@ -40,7 +40,9 @@ def recording(path: pathlib.Path, width: int, height: int, seconds: float = 60.0
             bag.joint_state(t_ns, names, q.tolist())
             if k % 5 == 0:
                 cx = width / 2 + width / 3 * np.sin(k / 150)
-                img = np.stack([x / width * 200, y / height * 200, 100 + 100 * ((x - cx) ** 2 + (y - height / 2) ** 2 < (height / 5) ** 2)], -1)
+                img = np.stack(
+                    [x / width * 200, y / height * 200, 100 + 100 * ((x - cx) ** 2 + (y - height / 2) ** 2 < (height / 5) ** 2)], -1
+                )
                 img = np.clip(img + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
                 bag.image(t_ns, img)
     return path
@@ -74,7 +76,9 @@ def main():
             if w == 96:
                 out = tmp / "browser"
                 out.mkdir()
-                p = subprocess.run(["node", str(ROOT / "tests/browser/annotate.mjs"), s.url, str(out)], capture_output=True, text=True, timeout=180)
+                p = subprocess.run(
+                    ["node", str(ROOT / "tests/browser/annotate.mjs"), s.url, str(out)], capture_output=True, text=True, timeout=180
+                )
                 if p.returncode != 0:
                     sys.exit(p.stderr)
                 entry["label_ms"] = json.loads(p.stdout.strip().splitlines()[-1])["steps"]["label_ms"]
@@ -88,7 +92,9 @@ def main():
     print("|---|---|---|")
     for size, target in (("96x96", 50), ("640x480", 150)):
         r = result[size]
-        print(f"| frame request, {size} JPEG, 100 random times of 60 s | median {r['median_ms']:.1f} ms, p90 {r['p90_ms']:.1f} ms | {target} ms |")
+        print(
+            f"| frame request, {size} JPEG, 100 random times of 60 s | median {r['median_ms']:.1f} ms, p90 {r['p90_ms']:.1f} ms | {target} ms |"
+        )
     print(f"| Chromium labels 3 segments of a 60 s recording (Playwright) | {result['96x96']['label_ms'] / 1000:.1f} s | 10 s |")
 
 

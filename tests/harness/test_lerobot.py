@@ -14,6 +14,7 @@ import os
 import pathlib
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -261,3 +262,42 @@ def test_a_v21_dataset_imports_as_lerobots_own_conversion_of_it_to_v30(run, reco
         assert a["states"].tobytes() == b["states"].tobytes() and a["actions"].tobytes() == b["actions"].tobytes()
         for cam in ("front", "wrist"):
             assert np.array_equal(a["cameras"][cam], b["cameras"][cam]), cam
+
+
+def test_a_policy_trained_from_a_lerobot_import_does_a_kitchen_task_in_closed_loop(tmp_path):
+    """config/policies/kitchen_lerobot.safetensors was trained (config/train/kitchen_lerobot.yaml) on the
+    200-episode kitchen play after export to LeRobot and import back; the node serves it against the
+    simulator for its most reliable task from held-out phrases, in 3 seeded episodes."""
+    import node_process
+
+    card = json.loads((ROOT / "config" / "policies" / "kitchen_lerobot.json").read_text())
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
+    args = ["--checkpoint", str(ROOT / card["checkpoint"]), "--instructions", str(ROOT / card["data"]["eval_instructions"])]
+    args += [
+        "--tasks",
+        card["guard_task"],
+        "--episodes",
+        "3",
+        "--seed",
+        str(card["guard_seed"]),
+        "--timeout-s",
+        str(card["guard_timeout_s"]),
+    ]
+    args += ["--image-size", "32", "--out", str(tmp_path / "eval")]
+    p = subprocess.run(
+        [sys.executable, "-m", "kitchen", "eval", *args],
+        cwd=ROOT / "tests" / "harness",
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    r = json.loads((tmp_path / "eval" / "results.json").read_text())
+    done = [e["completed"] for e in r["episodes"]]
+    assert r["summary"]["successes"] >= card["guard_min_successes"], (
+        f"'{card['guard_task']}' completed in {r['summary']['successes']}/3 (completed: {done}); "
+        f"{card['evaluation']['single']['per_task'][card['guard_task']]} when it was bundled"
+    )
+    for e in r["episodes"]:
+        assert e["sim_counts"]["limit_violations"] == 0 and e["sim_counts"]["rejected_out_of_limits"] == 0
