@@ -60,6 +60,17 @@ impl Bag {
             let meta: Metadata =
                 serde_yaml::from_str(&text).map_err(|e| BagError::NotABag { path: meta_path.clone(), reason: e.to_string() })?;
             let info = meta.rosbag2_bagfile_information;
+            // A storage file lives in the bag's folder: a path that leaves it is refused, not read.
+            if let Some(f) = info
+                .relative_file_paths
+                .iter()
+                .find(|f| Path::new(f).is_absolute() || Path::new(f).components().any(|c| c == std::path::Component::ParentDir))
+            {
+                return Err(BagError::NotABag {
+                    path: meta_path,
+                    reason: format!("it names the storage file '{f}', outside the bag's folder"),
+                });
+            }
             info.relative_file_paths.iter().map(|f| (path.join(f), info.storage_identifier.clone())).collect()
         } else {
             let kind = match path.extension().and_then(|e| e.to_str()) {

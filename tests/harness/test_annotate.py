@@ -163,7 +163,12 @@ def test_paths_outside_the_recordings_and_oversize_bodies_are_refused(server, tm
     shutil.copy(BUNDLE / "kitchen_0003" / "metadata.yaml", linked / "metadata.yaml")
     shutil.copy(BUNDLE / "kitchen_0003" / "kitchen_0003.mcap", outside / "kitchen_0003.mcap")
     (linked / "kitchen_0003.mcap").symlink_to(outside / "kitchen_0003.mcap")
-    s = server([BUNDLE / "kitchen_0003", linked], tmp_path / "a.yaml", "--suggest", "false")
+    escaping = tmp_path / "escaping_0003"
+    escaping.mkdir()
+    meta = (BUNDLE / "kitchen_0003" / "metadata.yaml").read_text().replace("- kitchen_0003.mcap", "- ../outside/kitchen_0003.mcap")
+    assert "../outside" in meta
+    (escaping / "metadata.yaml").write_text(meta)
+    s = server([BUNDLE / "kitchen_0003", linked, escaping], tmp_path / "a.yaml", "--suggest", "false")
     for path in [
         "/../../etc/passwd",
         "/%2e%2e/%2e%2e/etc/passwd",
@@ -177,6 +182,7 @@ def test_paths_outside_the_recordings_and_oversize_bodies_are_refused(server, tm
         assert b"root:" not in body
     state = s.state()
     assert "outside the recording's folder" in state["recordings"][1]["error"], "the symlink out is not followed"
+    assert "outside the bag's folder" in state["recordings"][2]["error"], "metadata.yaml naming a file outside is refused"
     assert s.get("/api/frame?rec=1&cam=0&t=1.0")[0] == 404
     assert s.get("/api/frame?rec=0&cam=0&t=1.0")[0] == 200
     assert s.get("/api/frame?rec=0&cam=7&t=1.0")[0] == 404
