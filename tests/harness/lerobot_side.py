@@ -12,6 +12,9 @@ project's, and talks to the tests through files only:
   python lerobot_side.py to-v21 ROOT OUT                  ROOT (v3.0) laid out as v2.1: one parquet and one
                                                           MP4 per episode, jsonl metadata
   python lerobot_side.py convert-v21 PARENT NAME          LeRobot's own v2.1 -> v3.0 converter, in place
+  python lerobot_side.py add-subtasks ROOT                v3.0 subtask annotations (meta/subtasks.parquet and
+                                                          a subtask_index per frame), then read back by
+                                                          LeRobotDataset: prints each frame's subtask
 """
 
 import argparse
@@ -257,6 +260,26 @@ def to_v21(src: Path, out: Path) -> None:
     shutil.copy(src / "expected.npz", out / "expected.npz")
 
 
+def add_subtasks(root: Path) -> None:
+    """Splits every episode's first 8 frames off as the subtask "reach for it", the rest "do it"."""
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    pd.DataFrame({"subtask_index": [0, 1]}, index=["reach for it", "do it"]).to_parquet(root / "meta" / "subtasks.parquet")
+    data = next((root / "data").glob("*/*.parquet"))
+    t = pq.read_table(data)
+    sub = [0 if k < 8 else 1 for k in t.column("frame_index").to_pylist()]
+    pq.write_table(t.append_column("subtask_index", pa.array(sub, type=pa.int64())), data)
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["features"]["subtask_index"] = {"dtype": "int64", "shape": [1], "names": None}
+    info_path.write_text(json.dumps(info, indent=4))
+    ds = LeRobotDataset("playfusion/fixture", root=root)
+    print(json.dumps([ds[i]["subtask"] for i in range(len(ds))]))
+
+
 def convert_v21(parent: Path, name: str) -> None:
     from lerobot.datasets.v30.convert_dataset_v21_to_v30 import convert_dataset
 
@@ -281,11 +304,15 @@ def main() -> None:
     v = sub.add_parser("to-v21")
     v.add_argument("root", type=Path)
     v.add_argument("out", type=Path)
+    st = sub.add_parser("add-subtasks")
+    st.add_argument("root", type=Path)
     c = sub.add_parser("convert-v21")
     c.add_argument("parent", type=Path)
     c.add_argument("name")
     a = p.parse_args()
-    if a.cmd == "to-v21":
+    if a.cmd == "add-subtasks":
+        add_subtasks(a.root)
+    elif a.cmd == "to-v21":
         to_v21(a.root, a.out)
     elif a.cmd == "convert-v21":
         convert_v21(a.parent, a.name)

@@ -301,3 +301,37 @@ def test_a_policy_trained_from_a_lerobot_import_does_a_kitchen_task_in_closed_lo
     )
     for e in r["episodes"]:
         assert e["sim_counts"]["limit_violations"] == 0 and e["sim_counts"]["rejected_out_of_limits"] == 0
+
+
+def test_subtask_runs_become_segments_beside_the_task_runs(run, recorded, side, tmp_path):
+    root = tmp_path / "with_subtasks"
+    shutil.copytree(recorded, root)
+    p = side("add-subtasks", root)
+    lerobot_sees = json.loads(p.stdout.strip().splitlines()[-1])
+    assert lerobot_sees[:9] == ["reach for it"] * 8 + ["do it"], "LeRobot itself reads the subtasks"
+    p = run("dataset", "import", "--lerobot", str(root), "--out", str(tmp_path / "cache"))
+    assert p.returncode == 0, p.stderr
+    eps = read_cache(tmp_path / "cache")["episodes"]
+    exp = np.load(recorded / "expected.npz")
+    first = 0
+    for e in eps:
+        n = len(e["states"])
+        subs = [(0, 7, "reach for it"), (8, n - 1, "do it")]
+        assert sorted(e["segments"]) == sorted(task_runs(exp["task"][first : first + n]) + subs), e["name"]
+        first += n
+
+
+def test_a_policy_period_of_whole_frames_takes_every_nth_frame_and_any_other_is_refused(run, recorded, tmp_path):
+    cfg = tmp_path / "every_other.yaml"
+    cfg.write_text("dt_s: 0.2\n")
+    p = run("dataset", "import", "--lerobot", str(recorded), "--config", str(cfg), "--out", str(tmp_path / "cache"))
+    assert p.returncode == 0, p.stderr
+    c = read_cache(tmp_path / "cache")
+    exp = np.load(recorded / "expected.npz")
+    assert c["index"]["dt_s"] == pytest.approx(0.2)
+    assert np.array_equal(c["episodes"][0]["states"], exp["states"][:24][::2])
+    assert c["episodes"][1]["segments"][0][:2] == (0, 5), "12 frames of the first task are steps 0-5"
+    cfg.write_text("dt_s: 0.15\n")
+    p = run("dataset", "import", "--lerobot", str(recorded), "--config", str(cfg), "--out", str(tmp_path / "cache2"))
+    assert p.returncode != 0 and "not a whole number of its frames" in p.stderr and "multiple of 0.100000 s" in p.stderr, p.stderr
+    assert not (tmp_path / "cache2").exists()
