@@ -115,40 +115,71 @@ struct Rows {
     images: BTreeMap<String, Vec<Vec<u8>>>,
 }
 
-/// The data file being read, kept while consecutive episodes come from it.
+/// The data file being read, its columns converted once, kept while consecutive episodes come from it
+/// (a file is at most LeRobot's data_files_size_in_mb, 100 MB by default).
 struct DataFile {
     path: PathBuf,
-    table: Table,
     episode_of_row: Vec<i64>,
+    states: Vec<Vec<f64>>,
+    actions: Vec<Vec<f64>>,
+    timestamps: Vec<f64>,
+    tasks: Vec<i64>,
+    subtasks: Option<Vec<i64>>,
+    /// Image feature -> each row's encoded bytes.
+    images: BTreeMap<String, Vec<Vec<u8>>>,
 }
 
 impl Plan {
-    fn image_features(&self) -> Vec<&String> {
-        self.cameras.values().map(|c| &c.feature).filter(|f| self.info.features[*f].dtype == "image").collect()
+    fn read_data_file(&self, path: &std::path::Path) -> Result<DataFile, String> {
+        let mut cols = vec![self.state.0.as_str(), self.action.0.as_str(), "timestamp", "episode_index", "task_index"];
+        let has_subtasks = self.subtasks.is_some() && self.info.features.contains_key("subtask_index");
+        if has_subtasks {
+            cols.push("subtask_index");
+        }
+        let image_features: Vec<&String> =
+            self.cameras.values().map(|c| &c.feature).filter(|f| self.info.features[*f].dtype == "image").collect();
+        cols.extend(image_features.iter().map(|s| s.as_str()));
+        let t = Table::read(path, Some(&cols))?;
+        let mut images = BTreeMap::new();
+        for f in image_features {
+            images.insert(f.clone(), t.image_bytes(f)?);
+        }
+        // Every row as wide as info.json says, before any entry is picked out of it.
+        let vectors = |key: &str, sel: &Selection| -> Result<Vec<Vec<f64>>, String> {
+            let width = self.info.features[key].shape.iter().product::<usize>();
+            let rows = t.vectors(key)?;
+            if let Some(r) = rows.iter().position(|v| v.len() != width) {
+                return Err(format!(
+                    "{} row {r}: '{key}' has {} values, but meta/info.json gives it {width}",
+                    path.display(),
+                    rows[r].len()
+                ));
+            }
+            Ok(rows.iter().map(|v| sel.apply(v)).collect())
+        };
+        Ok(DataFile {
+            path: path.into(),
+            episode_of_row: t.ints("episode_index")?,
+            states: vectors(&self.state.0, &self.state.1)?,
+            actions: vectors(&self.action.0, &self.action.1)?,
+            timestamps: t.floats("timestamp")?,
+            tasks: t.ints("task_index")?,
+            subtasks: if has_subtasks { Some(t.ints("subtask_index")?) } else { None },
+            images,
+        })
     }
 
     fn rows(&self, e: &EpisodeMeta, file: &mut Option<DataFile>) -> Result<Rows, String> {
         if file.as_ref().is_none_or(|f| f.path != e.data_file) {
-            let mut cols = vec![self.state.0.as_str(), self.action.0.as_str(), "timestamp", "episode_index", "task_index"];
-            let has_subtasks = self.subtasks.is_some() && self.info.features.contains_key("subtask_index");
-            if has_subtasks {
-                cols.push("subtask_index");
-            }
-            let images = self.image_features();
-            cols.extend(images.iter().map(|s| s.as_str()));
-            let table = Table::read(&e.data_file, Some(&cols))?;
-            let episode_of_row = table.ints("episode_index")?;
-            *file = Some(DataFile { path: e.data_file.clone(), table, episode_of_row });
+            *file = Some(self.read_data_file(&e.data_file)?);
         }
         let f = file.as_ref().expect("read above");
-        let at: Vec<usize> = (0..f.table.rows).filter(|&r| f.episode_of_row[r] == e.index).collect();
+        let at: Vec<usize> = (0..f.episode_of_row.len()).filter(|&r| f.episode_of_row[r] == e.index).collect();
         let where_ = format!("{} episode {}", f.path.display(), e.index);
         if at.len() != e.length {
             return Err(format!("{where_}: {} rows, but the episodes metadata says {}", at.len(), e.length));
         }
-        let pick = |v: Vec<Vec<f64>>, sel: &Selection| -> Vec<Vec<f64>> { at.iter().map(|&r| sel.apply(&v[r])).collect() };
-        let ts = f.table.floats("timestamp")?;
-        let timestamps: Vec<f64> = at.iter().map(|&r| ts[r]).collect();
+        let timestamps: Vec<f64> = at.iter().map(|&r| f.timestamps[r]).collect();
         if let Some(k) = timestamps.windows(2).position(|w| w[1] <= w[0]) {
             return Err(format!(
                 "{where_}: timestamps go from {:.4} s (frame {k}) to {:.4} s (frame {}): they must increase; re-record or repair the episode",
@@ -157,30 +188,16 @@ impl Plan {
                 k + 1
             ));
         }
-        let all_tasks = f.table.ints("task_index")?;
-        let tasks: Vec<i64> = at.iter().map(|&r| all_tasks[r]).collect();
+        let tasks: Vec<i64> = at.iter().map(|&r| f.tasks[r]).collect();
         if let Some((k, t)) = tasks.iter().enumerate().find(|(_, t)| !self.tasks.contains_key(t)) {
             return Err(format!(
                 "{where_} frame {k}: task_index {t} has no task in meta/tasks ({} tasks); the tasks table is incomplete",
                 self.tasks.len()
             ));
         }
-        let subtasks = match f.table.has("subtask_index") {
-            true => Some(
-                f.table
-                    .ints("subtask_index")?
-                    .into_iter()
-                    .enumerate()
-                    .filter(|(r, _)| f.episode_of_row[*r] == e.index)
-                    .map(|(_, v)| v)
-                    .collect(),
-            ),
-            false => None,
-        };
         let mut images = BTreeMap::new();
         for (name, cam) in &self.cameras {
-            if self.info.features[&cam.feature].dtype == "image" {
-                let bytes = f.table.image_bytes(&cam.feature)?;
+            if let Some(bytes) = f.images.get(&cam.feature) {
                 let frames = at
                     .iter()
                     .enumerate()
@@ -190,11 +207,11 @@ impl Plan {
             }
         }
         Ok(Rows {
-            states: pick(f.table.vectors(&self.state.0)?, &self.state.1),
-            actions: pick(f.table.vectors(&self.action.0)?, &self.action.1),
+            states: at.iter().map(|&r| f.states[r].clone()).collect(),
+            actions: at.iter().map(|&r| f.actions[r].clone()).collect(),
             timestamps,
             tasks,
-            subtasks,
+            subtasks: f.subtasks.as_ref().map(|s| at.iter().map(|&r| s[r]).collect()),
             images,
         })
     }

@@ -97,6 +97,9 @@ impl LeRobotMapping {
             return Err(format!("feature '{key}' has shape {:?}: need a vector of the arm joints and the gripper", feature.shape));
         }
         let names = feature.entry_names();
+        if let Some(n) = names.as_ref().filter(|n| n.len() != width) {
+            return Err(format!("feature '{key}' has shape [{width}] but {} entry names: meta/info.json is inconsistent", n.len()));
+        }
         let find = |wanted: &[String]| -> Result<Vec<usize>, String> {
             let Some(names) = &names else {
                 return Err(format!("feature '{key}' has no entry names, so the mapping's names cannot be found in it: drop arm_joint_names and gripper_joint_names to take every entry but the last as the arm"));
