@@ -24,7 +24,7 @@ pub struct Camera {
 pub struct Signals {
     pub times_s: Vec<f64>,
     pub joint_names: Vec<String>,
-    /// [joint][sample]
+    /// Indexed `[joint][sample]`.
     pub positions: Vec<Vec<f64>>,
     pub gripper_width: Vec<f64>,
 }
