@@ -105,13 +105,31 @@ fn plan(root: &Path, m: &LeRobotMapping) -> Result<Plan, String> {
     })
 }
 
-/// One episode's rows out of its data file (a v3.0 file holds many episodes).
-struct Rows {
+/// The per-frame columns the import uses: a whole data file's, or one episode's picked out of them.
+struct Columns {
     states: Vec<Vec<f64>>,
     actions: Vec<Vec<f64>>,
     timestamps: Vec<f64>,
     tasks: Vec<i64>,
     subtasks: Option<Vec<i64>>,
+}
+
+impl Columns {
+    /// The rows `at`, in order.
+    fn pick(&self, at: &[usize]) -> Self {
+        Self {
+            states: at.iter().map(|&r| self.states[r].clone()).collect(),
+            actions: at.iter().map(|&r| self.actions[r].clone()).collect(),
+            timestamps: at.iter().map(|&r| self.timestamps[r]).collect(),
+            tasks: at.iter().map(|&r| self.tasks[r]).collect(),
+            subtasks: self.subtasks.as_ref().map(|s| at.iter().map(|&r| s[r]).collect()),
+        }
+    }
+}
+
+/// One episode's rows out of its data file (a v3.0 file holds many episodes), cameras decoded.
+struct Rows {
+    cols: Columns,
     images: BTreeMap<String, Vec<Vec<u8>>>,
 }
 
@@ -120,11 +138,7 @@ struct Rows {
 struct DataFile {
     path: PathBuf,
     episode_of_row: Vec<i64>,
-    states: Vec<Vec<f64>>,
-    actions: Vec<Vec<f64>>,
-    timestamps: Vec<f64>,
-    tasks: Vec<i64>,
-    subtasks: Option<Vec<i64>>,
+    cols: Columns,
     /// Image feature -> each row's encoded bytes.
     images: BTreeMap<String, Vec<Vec<u8>>>,
 }
@@ -160,11 +174,13 @@ impl Plan {
         Ok(DataFile {
             path: path.into(),
             episode_of_row: t.ints("episode_index")?,
-            states: vectors(&self.state.0, &self.state.1)?,
-            actions: vectors(&self.action.0, &self.action.1)?,
-            timestamps: t.floats("timestamp")?,
-            tasks: t.ints("task_index")?,
-            subtasks: if has_subtasks { Some(t.ints("subtask_index")?) } else { None },
+            cols: Columns {
+                states: vectors(&self.state.0, &self.state.1)?,
+                actions: vectors(&self.action.0, &self.action.1)?,
+                timestamps: t.floats("timestamp")?,
+                tasks: t.ints("task_index")?,
+                subtasks: if has_subtasks { Some(t.ints("subtask_index")?) } else { None },
+            },
             images,
         })
     }
@@ -179,7 +195,8 @@ impl Plan {
         if at.len() != e.length {
             return Err(format!("{where_}: {} rows, but the episodes metadata says {}", at.len(), e.length));
         }
-        let timestamps: Vec<f64> = at.iter().map(|&r| f.timestamps[r]).collect();
+        let cols = f.cols.pick(&at);
+        let timestamps = &cols.timestamps;
         if let Some(k) = timestamps.windows(2).position(|w| w[1] <= w[0]) {
             return Err(format!(
                 "{where_}: timestamps go from {:.4} s (frame {k}) to {:.4} s (frame {}): they must increase; re-record or repair the episode",
@@ -188,8 +205,7 @@ impl Plan {
                 k + 1
             ));
         }
-        let tasks: Vec<i64> = at.iter().map(|&r| f.tasks[r]).collect();
-        if let Some((k, t)) = tasks.iter().enumerate().find(|(_, t)| !self.tasks.contains_key(t)) {
+        if let Some((k, t)) = cols.tasks.iter().enumerate().find(|(_, t)| !self.tasks.contains_key(t)) {
             return Err(format!(
                 "{where_} frame {k}: task_index {t} has no task in meta/tasks ({} tasks); the tasks table is incomplete",
                 self.tasks.len()
@@ -206,14 +222,7 @@ impl Plan {
                 images.insert(name.clone(), frames);
             }
         }
-        Ok(Rows {
-            states: at.iter().map(|&r| f.states[r].clone()).collect(),
-            actions: at.iter().map(|&r| f.actions[r].clone()).collect(),
-            timestamps,
-            tasks,
-            subtasks: f.subtasks.as_ref().map(|s| at.iter().map(|&r| s[r]).collect()),
-            images,
-        })
+        Ok(Rows { cols, images })
     }
 }
 
@@ -303,8 +312,8 @@ impl Plan {
                 .map(|r| (from[r].max(0) as usize, (to[r].max(0) as usize).min(e.length.saturating_sub(1)), text[r].clone()))
                 .collect());
         }
-        let mut segs = runs(&rows.tasks, &self.tasks, &self.unlabelled);
-        if let (Some(sub), Some(names)) = (&rows.subtasks, &self.subtasks) {
+        let mut segs = runs(&rows.cols.tasks, &self.tasks, &self.unlabelled);
+        if let (Some(sub), Some(names)) = (&rows.cols.subtasks, &self.subtasks) {
             for s in runs(sub, names, &self.unlabelled) {
                 if !segs.contains(&s) {
                     segs.push(s);
@@ -324,11 +333,11 @@ impl Plan {
         let mut rows = self.rows(e, file)?;
         for (name, cam) in &self.cameras {
             if self.info.features[&cam.feature].dtype == "video" {
-                let frames = videos.frames(e, &cam.feature, cam, &rows.timestamps, self.info.fps)?;
+                let frames = videos.frames(e, &cam.feature, cam, &rows.cols.timestamps, self.info.fps)?;
                 rows.images.insert(name.clone(), frames);
             }
         }
-        let keep: Vec<usize> = (0..rows.states.len()).step_by(self.stride).collect();
+        let keep: Vec<usize> = (0..rows.cols.states.len()).step_by(self.stride).collect();
         let every = |v: &Vec<Vec<f64>>| keep.iter().map(|&k| v[k].clone()).collect::<Vec<_>>();
         let images: BTreeMap<String, Vec<Vec<u8>>> =
             rows.images.iter().map(|(k, v)| (k.clone(), keep.iter().map(|&i| v[i].clone()).collect())).collect();
@@ -339,11 +348,11 @@ impl Plan {
             .into_iter()
             .map(|(a, b, instruction)| SegmentSteps { start: to_step(a), end: to_step(b), instruction })
             .collect();
-        let unlabelled_frames = rows.tasks.iter().filter(|t| self.tasks.get(t).is_some_and(|s| self.unlabelled.contains(s))).count();
+        let unlabelled_frames = rows.cols.tasks.iter().filter(|t| self.tasks.get(t).is_some_and(|s| self.unlabelled.contains(s))).count();
         let name = format!("episode_{:06}", e.index);
-        let t0 = rows.timestamps.first().copied().unwrap_or(0.0);
-        writer.write(&name, &self.layout, &every(&rows.states), &every(&rows.actions), &images, &segments, t0)?;
-        Ok(LeRobotEpisodeSummary { episode: name, frames: rows.states.len(), steps, segments: segments.len(), unlabelled_frames })
+        let t0 = rows.cols.timestamps.first().copied().unwrap_or(0.0);
+        writer.write(&name, &self.layout, &every(&rows.cols.states), &every(&rows.cols.actions), &images, &segments, t0)?;
+        Ok(LeRobotEpisodeSummary { episode: name, frames: rows.cols.states.len(), steps, segments: segments.len(), unlabelled_frames })
     }
 }
 
