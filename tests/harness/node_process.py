@@ -27,6 +27,16 @@ def fresh_domain() -> int:
     return domain
 
 
+def kitchen_eval(*args, timeout=900) -> subprocess.CompletedProcess:
+    """`python -m kitchen eval ARGS` from the harness folder on a fresh ROS domain (never raises on exit)."""
+    import sys
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()))
+    harness = pathlib.Path(__file__).resolve().parent
+    cmd = [sys.executable, "-m", "kitchen", "eval", *map(str, args)]
+    return subprocess.run(cmd, cwd=harness, env=env, capture_output=True, text=True, timeout=timeout)
+
+
 def start_node(checkpoint, preset=DEFAULT_PRESET, *serve_args, ros_args=(), domain=None, log=None, rust_log=RUST_LOG, env_extra=None):
     """Starts the node; returns its Popen. `serve_args` are `serve` options (`--run-for-s 5`,
     `--completion-detector FILE`, ...), `ros_args` what follows `--ros-args`. With `log` (an open file)

@@ -32,35 +32,23 @@ def test_the_bundled_policy_checkpoint_loads_and_names_its_provenance(run):
 def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path):
     card = json.loads(CARD.read_text())
     task = card["guard_task"]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "kitchen",
-            "eval",
-            "--checkpoint",
-            str(POLICY),
-            "--instructions",
-            str(ROOT / card["data"]["eval_instructions"]),
-            "--tasks",
-            task,
-            "--episodes",
-            "3",
-            "--seed",
-            "5000",
-            "--timeout-s",
-            str(card.get("guard_timeout_s", 30)),
-            "--image-size",
-            "32",
-            "--out",
-            str(tmp_path / "eval"),
-        ],
-        cwd=HARNESS,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
+    proc = node_process.kitchen_eval(
+        "--checkpoint",
+        POLICY,
+        "--instructions",
+        ROOT / card["data"]["eval_instructions"],
+        "--tasks",
+        task,
+        "--episodes",
+        3,
+        "--seed",
+        5000,
+        "--timeout-s",
+        card.get("guard_timeout_s", 30),
+        "--image-size",
+        32,
+        "--out",
+        tmp_path / "eval",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())

@@ -14,7 +14,6 @@ import os
 import pathlib
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -271,27 +270,9 @@ def test_a_policy_trained_from_a_lerobot_import_does_a_kitchen_task_in_closed_lo
     import node_process
 
     card = json.loads((ROOT / "config" / "policies" / "kitchen_lerobot.json").read_text())
-    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
-    args = ["--checkpoint", str(ROOT / card["checkpoint"]), "--instructions", str(ROOT / card["data"]["eval_instructions"])]
-    args += [
-        "--tasks",
-        card["guard_task"],
-        "--episodes",
-        "3",
-        "--seed",
-        str(card["guard_seed"]),
-        "--timeout-s",
-        str(card["guard_timeout_s"]),
-    ]
-    args += ["--image-size", "32", "--out", str(tmp_path / "eval")]
-    p = subprocess.run(
-        [sys.executable, "-m", "kitchen", "eval", *args],
-        cwd=ROOT / "tests" / "harness",
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    args = ["--checkpoint", ROOT / card["checkpoint"], "--instructions", ROOT / card["data"]["eval_instructions"]]
+    args += ["--tasks", card["guard_task"], "--episodes", 3, "--seed", card["guard_seed"], "--timeout-s", card["guard_timeout_s"]]
+    p = node_process.kitchen_eval(*args, "--image-size", 32, "--out", tmp_path / "eval")
     assert p.returncode == 0, p.stderr[-3000:]
     r = json.loads((tmp_path / "eval" / "results.json").read_text())
     done = [e["completed"] for e in r["episodes"]]
