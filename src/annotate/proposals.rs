@@ -1,7 +1,8 @@
 //! Proposed segment boundaries, from what the arm did: the gripper closing or opening (the width
 //! crossing between its low and high levels, with hysteresis), and the arm slowing to a near stop
-//! between motions (minima of the joint speed). The annotator accepts,
-//! moves or dismisses them; they never become segments by themselves.
+//! between motions (minima of the joint speed), and, with a completion detector, where a task became
+//! done (completion.rs). The annotator accepts, moves or dismisses them; they never become segments
+//! by themselves.
 
 use super::recording::Signals;
 use serde::Serialize;
@@ -10,6 +11,9 @@ use serde::Serialize;
 pub struct Proposal {
     pub t_s: f64,
     pub kind: &'static str,
+    /// The task a "looks done" proposal saw completed (a segment ending there is labelled with it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
 }
 
 /// A slow-down counts when the joint speed's local minimum is under this fraction of its 90th percentile.
@@ -41,10 +45,10 @@ fn gripper_events(s: &Signals) -> Vec<Proposal> {
     for (k, &x) in w.iter().enumerate() {
         if open && x < close_below {
             open = false;
-            out.push(Proposal { t_s: s.times_s[k], kind: "gripper closes" });
+            out.push(Proposal { t_s: s.times_s[k], kind: "gripper closes", instruction: None });
         } else if !open && x > open_above {
             open = true;
-            out.push(Proposal { t_s: s.times_s[k], kind: "gripper opens" });
+            out.push(Proposal { t_s: s.times_s[k], kind: "gripper opens", instruction: None });
         }
     }
     out
@@ -87,21 +91,28 @@ fn slow_downs(s: &Signals) -> Vec<Proposal> {
             kept.push(k);
         }
     }
-    kept.into_iter().map(|k| Proposal { t_s: s.times_s[k], kind: "arm slows" }).collect()
+    kept.into_iter().map(|k| Proposal { t_s: s.times_s[k], kind: "arm slows", instruction: None }).collect()
 }
 
-/// Every proposal of a recording, in time order, near-duplicates merged.
-pub fn propose(s: &Signals) -> Vec<Proposal> {
-    if s.times_s.len() < 3 {
-        return Vec::new();
+/// Every proposal of a recording, in time order, near-duplicates merged: with `completions` (a
+/// completion detector's "looks done"), a completion replaces a signal proposal near it, since it
+/// also names the task.
+pub fn propose(s: &Signals, completions: Vec<Proposal>) -> Vec<Proposal> {
+    let mut all = if s.times_s.len() < 3 { Vec::new() } else { gripper_events(s) };
+    if s.times_s.len() >= 3 {
+        all.extend(slow_downs(s));
     }
-    let mut all = gripper_events(s);
-    all.extend(slow_downs(s));
+    all.extend(completions);
     all.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     let mut out: Vec<Proposal> = Vec::new();
     for p in all {
-        if out.last().is_none_or(|q| p.t_s - q.t_s >= MERGE_S) {
-            out.push(p);
+        match out.last_mut() {
+            Some(q) if p.t_s - q.t_s < MERGE_S => {
+                if p.instruction.is_some() && q.instruction.is_none() {
+                    *q = p;
+                }
+            }
+            _ => out.push(p),
         }
     }
     out
@@ -132,7 +143,7 @@ mod tests {
 
     #[test]
     fn a_pause_and_a_grasp_are_proposed_where_they_happen() {
-        let p = propose(&signals());
+        let p = propose(&signals(), Vec::new());
         let near = |t: f64, kind: &str| p.iter().any(|x| (x.t_s - t).abs() < 0.15 && x.kind == kind);
         assert!(p.iter().any(|x| (2.0..=3.0).contains(&x.t_s) && x.kind == "arm slows"), "{p:?}");
         assert!(near(4.5, "gripper closes"), "{p:?}");
@@ -140,10 +151,18 @@ mod tests {
     }
 
     #[test]
+    fn a_completion_replaces_the_signal_proposal_beside_it_and_keeps_its_task() {
+        let done = Proposal { t_s: 4.6, kind: "looks done", instruction: Some("close the gripper".into()) };
+        let p = propose(&signals(), vec![done.clone()]);
+        assert_eq!(p.len(), 2, "{p:?}");
+        assert_eq!(p[1], done, "the grasp at 4.5 s gives way to the completion at 4.6 s: {p:?}");
+    }
+
+    #[test]
     fn a_still_recording_proposes_nothing() {
         let mut s = signals();
         s.positions[0] = vec![0.5; 300];
         s.gripper_width = vec![0.04; 300];
-        assert!(propose(&s).is_empty());
+        assert!(propose(&s, Vec::new()).is_empty());
     }
 }

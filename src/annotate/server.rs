@@ -4,6 +4,7 @@
 //! path: nothing outside the given recordings and the annotations file can be reached. Request bodies
 //! are bounded.
 
+use super::completion::CompletionProposer;
 use super::proposals::{propose, Proposal};
 use super::recording::{Camera, Recording, Signals};
 use super::session::{Finding, Session};
@@ -194,14 +195,25 @@ async fn suggest(State(app): State<Shared>, Json(body): Json<SuggestBody>) -> Re
     }
 }
 
-/// Opens every recording (a failure is kept and shown, not fatal) and proposes boundaries.
-pub fn open_recordings(paths: &[std::path::PathBuf]) -> Vec<Opened> {
+/// Opens every recording (a failure is kept and shown, not fatal) and proposes boundaries, with the
+/// completion detector's too when there is one (its failure on a recording is logged, and that
+/// recording keeps its signal proposals).
+pub fn open_recordings(paths: &[std::path::PathBuf], mut completion: Option<&mut CompletionProposer>) -> Vec<Opened> {
     paths
         .iter()
         .map(|p| match Recording::open(p) {
             Ok(r) => {
-                let proposals = propose(&r.signals);
-                tracing::info!(target: "annotate", "{}: {:.1} s, {} cameras, {} proposals", r.name, r.duration_s, r.cameras.len(), proposals.len());
+                let done = match completion.as_deref_mut().map(|c| c.propose(&r)) {
+                    Some(Ok(done)) => done,
+                    Some(Err(e)) => {
+                        tracing::warn!(target: "annotate", "{}: no completion proposals: {e}", r.name);
+                        Vec::new()
+                    }
+                    None => Vec::new(),
+                };
+                let completions = done.len();
+                let proposals = propose(&r.signals, done);
+                tracing::info!(target: "annotate", "{}: {:.1} s, {} cameras, {} proposals ({completions} from the completion detector)", r.name, r.duration_s, r.cameras.len(), proposals.len());
                 Opened::Ok(Box::new(r), proposals)
             }
             Err(error) => {

@@ -134,25 +134,58 @@ def test_a_person_labels_a_recording_in_a_real_browser_and_dataset_import_takes_
 
 
 def test_proposals_cover_the_kitchen_generators_boundaries(server, tmp_path):
+    from score_proposals import score
+
     bags = sorted(BUNDLE.glob("kitchen_0*"))
     s = server(bags, tmp_path / "x.yaml", "--suggest", "false")
-    truth = yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"]
-    hit = total = proposals = 0
-    minutes = 0.0
-    for rec in s.state()["recordings"]:
-        ts = [p["t_s"] for p in rec["proposals"]]
-        bounds = {round(x["start"], 2) for x in truth if x["bag"] == rec["name"]} | {
-            round(x["end"], 2) for x in truth if x["bag"] == rec["name"]
-        }
-        total += len(bounds)
-        hit += sum(any(abs(b - t) <= 0.5 for t in ts) for b in bounds)
-        proposals += len(ts)
-        minutes += rec["duration_s"] / 60
+    r = score(s.state()["recordings"], yaml.safe_load((BUNDLE / "annotations.yaml").read_text())["segments"])
     print(
-        f"proposals: {hit}/{total} = {hit / total:.0%} of true boundaries within 0.5 s; {proposals} proposals = {proposals / total:.1f}x the boundaries, {proposals / minutes:.0f} a minute"
+        f"proposals: {r['boundaries_found']}/{r['boundaries']} = {r['recall']:.0%} of true boundaries within 0.5 s;"
+        f" {r['proposals']} proposals = {r['per_boundary']:.1f}x the boundaries, {r['per_minute']:.0f} a minute"
     )
-    assert hit / total >= 0.7, "measured 78 % (28 of 36) on the bundled play"
-    assert proposals / total <= 6.0, "measured 5.1x"
+    assert r["recall"] >= 0.7, "measured 78 % (28 of 36) on the bundled play"
+    assert r["per_boundary"] <= 6.0, "measured 5.1x"
+
+
+def test_the_completion_detector_proposes_where_a_task_became_done_and_names_it(server, tmp_path):
+    """kitchen_0007 is held out of the bundled detector's training (its report's held_out_recordings)."""
+    ckpt = ROOT / "config" / "policies" / "kitchen.safetensors"
+    bag = BUNDLE / "kitchen_0007"
+    s = server([bag], tmp_path / "d.yaml", "--suggest", "false", "--checkpoint", str(ckpt))
+    done = [p for p in s.state()["recordings"][0]["proposals"] if p.get("instruction")]
+    truth = [x for x in json.loads((BUNDLE / "completions.json").read_text()) if x["bag"] == "kitchen_0007"][0]["completions"]
+    print(f"looks done: {[(p['t_s'], p['instruction']) for p in done]}; completed: {truth}")
+    for c in truth:
+        near = min(done, key=lambda p: abs(p["t_s"] - c["time_s"]), default=None)
+        assert near and abs(near["t_s"] - c["time_s"]) <= 1.0, f"no 'looks done' within 1 s of the {c['task']} completed at {c['time_s']} s: {done}"
+        assert c["task"].split()[-1] in near["instruction"], f"the {c['task']} completion is named {near['instruction']!r}"
+    assert len(done) <= 6, f"{len(done)} 'looks done' in a recording with {len(truth)} completion(s)"
+    # Accepted as an end in the browser, the proposal's task becomes the segment's instruction.
+    p = subprocess.run(["node", str(BROWSER / "looks_done.mjs"), s.url], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["page_errors"] == [] and "looks done" in r["shown"]
+    assert abs(r["segment"]["end"] - r["target"]["t_s"]) < 1e-3 and r["segment"]["instruction"] == r["target"]["instruction"]
+    assert r["saved"] == [r["target"]["instruction"]]
+    assert "watching" in s.stop()
+    # --no-completion: the signal proposals only.
+    s = server([bag], tmp_path / "e.yaml", "--suggest", "false", "--checkpoint", str(ckpt), "--no-completion")
+    assert not any(p.get("instruction") for p in s.state()["recordings"][0]["proposals"])
+
+
+def test_a_recording_the_detector_cannot_read_keeps_its_signal_proposals_and_says_why(server, tmp_path, run):
+    from bench_annotate import recording
+
+    other = recording(tmp_path / "fr3_arm", 32, 32, seconds=12.0)  # an FR3's joint names, not the Panda's
+    ckpt = ROOT / "config" / "policies" / "kitchen.safetensors"
+    s = server([other], tmp_path / "f.yaml", "--suggest", "false", "--checkpoint", str(ckpt))
+    rec = s.state()["recordings"][0]
+    assert rec["error"] is None and rec["proposals"] and not any(p.get("instruction") for p in rec["proposals"])
+    log = s.stop()
+    assert "no completion proposals" in log and "panda_joint1" in log, log
+    # A policy given as the detector is refused before serving, with what the file is.
+    p = run("annotate", str(other), "--checkpoint", str(ckpt), "--completion-detector", str(ckpt), "--port", "1")
+    assert p.returncode != 0 and "playfusion-completion" in p.stderr, p.stderr
 
 
 def test_paths_outside_the_recordings_and_oversize_bodies_are_refused(server, tmp_path):

@@ -111,12 +111,12 @@ function round(t) { return Math.round(t * 1000) / 1000; }
 
 function markStart(t) { st.pendingStart = round(t); render(); }
 
-function markEnd(t) {
+function markEnd(t, instruction = "") {
   if (st.pendingStart === null) { markStart(t); return; }
   const [a, b] = [st.pendingStart, round(t)].sort((x, y) => x - y);
   st.pendingStart = null;
   if (b - a < 1e-3) { render(); return; }
-  commit(() => { st.segments.push({ bag: current().name, start: a, end: b, instruction: "" }); st.selected = st.segments.length - 1; });
+  commit(() => { st.segments.push({ bag: current().name, start: a, end: b, instruction }); st.selected = st.segments.length - 1; });
   const input = document.querySelector(`input.instruction[data-index="${st.selected}"]`);
   if (input) input.focus();
 }
@@ -135,7 +135,8 @@ function nextProposal(dir) {
 function acceptProposal() {
   const p = proposals()[st.proposal];
   if (!p) return;
-  if (st.pendingStart === null) markStart(p.t_s); else markEnd(p.t_s);
+  // A "looks done" proposal names the task it saw completed: the segment ending there gets it.
+  if (st.pendingStart === null) markStart(p.t_s); else markEnd(p.t_s, p.instruction || "");
 }
 
 function dismissProposal() {
@@ -186,7 +187,9 @@ function drawTimeline() {
   if (!rec || rec.error) return;
   const plotH = h - 70, gripTop = plotH + 10, gripH = 40;
   rec.proposals && proposals().forEach((p, k) => {
-    g.strokeStyle = k === st.proposal ? "#e06d00" : "#f3b37a"; g.lineWidth = k === st.proposal ? 2 : 1;
+    const done = Boolean(p.instruction);
+    g.strokeStyle = k === st.proposal ? (done ? "#1a8a3a" : "#e06d00") : (done ? "#8fd19e" : "#f3b37a");
+    g.lineWidth = k === st.proposal ? 2 : 1;
     g.beginPath(); g.moveTo(xOf(p.t_s, w), 0); g.lineTo(xOf(p.t_s, w), h); g.stroke();
   });
   st.segments.forEach((s, i) => {
@@ -262,6 +265,8 @@ function renderSegments() {
     tr.append(num, time("start"), time("end"), td, tdDel);
     body.appendChild(tr);
   });
+  const cur = proposals()[st.proposal];
+  $("proposal").textContent = cur ? `proposal ${st.proposal + 1}/${proposals().length} at ${cur.t_s.toFixed(2)} s: ${cur.kind}${cur.instruction ? ` ("${cur.instruction}")` : ""}` : "";
   $("pending").textContent = st.pendingStart !== null ? `(start marked at ${st.pendingStart.toFixed(2)} s: press ] to end)` : "";
 }
 
