@@ -1,16 +1,23 @@
 //! One recording opened for annotation: its cameras' frames (decoded on request, as JPEG), the joint
-//! positions and gripper width over time, all on the bag's clock (s from its first message, the time
-//! the annotations YAML uses). Topics are found by type: every `sensor_msgs/msg/Image` or
-//! `CompressedImage` topic is a camera, the `sensor_msgs/msg/JointState` topic gives the joints.
+//! positions and gripper width over time, all on the recording's clock (the time the annotations YAML
+//! uses). A rosbag2 recording is read as it is, on the bag's clock (s from its first message); topics
+//! are found by type: every `sensor_msgs/msg/Image` or `CompressedImage` topic is a camera, the
+//! `sensor_msgs/msg/JointState` topic gives the joints. A LeRobotDataset is imported first (as
+//! `dataset import --lerobot` does, into a scratch cache) and each episode is a recording named as the
+//! import names it (`episode_000003`), on the policy grid (step k at k * dt_s).
 
 use crate::data::bag::Bag;
+use crate::data::cache::{DatasetIndex, Episode};
+use crate::data::lerobot::import::import_lerobot;
+use crate::data::lerobot::mapping::LeRobotMapping;
 use crate::msgs::cdr::decode;
 use crate::msgs::convert::{image_to_rgb, DEFAULT_MAX_IMAGE_PIXELS};
 use crate::msgs::messages::{CompressedImage, Image, JointState};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-/// A camera topic: each frame's time and the index of its message in the bag.
+/// A camera topic (a camera name for a LeRobotDataset): each frame's time and where it is (the index
+/// of its message in the bag, or its step in the episode).
 #[derive(Debug, Clone, Serialize)]
 pub struct Camera {
     pub topic: String,
@@ -35,7 +42,14 @@ pub struct Recording {
     pub duration_s: f64,
     pub cameras: Vec<Camera>,
     pub signals: Signals,
-    bag: Bag,
+    frames: Frames,
+}
+
+/// Where the frames come from.
+enum Frames {
+    Bag(Bag),
+    /// An imported episode; per camera its cache name and [height, width].
+    Episode(Episode, Vec<(String, [u32; 2])>),
 }
 
 /// Refuses a recording path that is, or holds, a symbolic link leaving its folder.
@@ -56,6 +70,30 @@ fn check_links(path: &Path) -> Result<(), String> {
                 real.display(),
                 folder.display()
             ));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a dataset folder holding, at any depth, a symbolic link that leaves it.
+fn check_tree_links(root: &Path) -> Result<(), String> {
+    let real_root = root.canonicalize().map_err(|e| format!("{}: {e}", root.display()))?;
+    let mut stack = vec![real_root.clone()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).map_err(|e| format!("{}: {e}", dir.display()))? {
+            let p = entry.map_err(|e| format!("{}: {e}", dir.display()))?.path();
+            let real = p.canonicalize().map_err(|e| format!("{}: {e}", p.display()))?;
+            if !real.starts_with(&real_root) {
+                return Err(format!(
+                    "{} is a link to {}, outside the dataset's folder {}: copy the file in instead",
+                    p.display(),
+                    real.display(),
+                    real_root.display()
+                ));
+            }
+            if real.is_dir() && p.symlink_metadata().is_ok_and(|m| m.is_dir()) {
+                stack.push(real);
+            }
         }
     }
     Ok(())
@@ -113,14 +151,56 @@ impl Recording {
                 path.display()
             ));
         }
-        Ok(Self { name, duration_s, cameras, signals, bag })
+        Ok(Self { name, duration_s, cameras, signals, frames: Frames::Bag(bag) })
+    }
+
+    /// Whether `path` is a LeRobotDataset folder (it has meta/info.json).
+    pub fn is_lerobot(path: &Path) -> bool {
+        crate::data::lerobot::info::Info::path(path).is_file()
+    }
+
+    /// Every episode of the LeRobotDataset at `root`, imported with `mapping` into `scratch` (a
+    /// folder this call may replace).
+    pub fn open_lerobot(root: &Path, mapping: &LeRobotMapping, scratch: &Path) -> Result<Vec<Self>, String> {
+        check_tree_links(root)?;
+        import_lerobot(root, mapping, None, scratch)?;
+        let index = DatasetIndex::open(scratch).map_err(|e| format!("{}: {e}", scratch.display()))?;
+        let mut out = Vec::with_capacity(index.episodes.len());
+        for name in &index.episodes {
+            let ep = Episode::open(&index, scratch, name).map_err(|e| format!("{}: {e}", scratch.join(name).display()))?;
+            let steps = ep.index.steps;
+            let times_s: Vec<f64> = (0..steps).map(|k| k as f64 * index.dt_s).collect();
+            let arm = index.arm_joint_names.len();
+            let rows: Vec<Vec<f32>> = (0..steps).map(|k| ep.state(k)).collect();
+            let signals = Signals {
+                times_s: times_s.clone(),
+                joint_names: index.arm_joint_names.clone(),
+                positions: (0..arm).map(|j| rows.iter().map(|r| r[j] as f64).collect()).collect(),
+                gripper_width: rows.iter().map(|r| r.get(arm).copied().unwrap_or(0.0) as f64).collect(),
+            };
+            let cams: Vec<(String, [u32; 2])> = index.cameras.iter().map(|(k, v)| (k.clone(), *v)).collect();
+            if cams.is_empty() {
+                return Err(format!("{}: no camera feature to annotate by", root.display()));
+            }
+            let cameras = cams.iter().map(|(k, _)| Camera { topic: k.clone(), times_s: times_s.clone(), messages: (0..steps).collect() }).collect();
+            let duration_s = steps.saturating_sub(1) as f64 * index.dt_s;
+            out.push(Self { name: name.clone(), duration_s, cameras, signals, frames: Frames::Episode(ep, cams) });
+        }
+        Ok(out)
     }
 
     /// The frame of `camera` shown at time `t_s` (the newest at or before it), as RGB and its size.
     pub fn frame_at(&self, camera: usize, t_s: f64) -> Result<(Vec<u8>, u32, u32), String> {
         let cam = self.cameras.get(camera).ok_or_else(|| format!("no camera {camera} (this recording has {})", self.cameras.len()))?;
         let k = cam.times_s.partition_point(|&x| x <= t_s + 1e-6).saturating_sub(1);
-        let m = &self.bag.messages[cam.messages[k]];
+        let bag = match &self.frames {
+            Frames::Bag(bag) => bag,
+            Frames::Episode(ep, cams) => {
+                let (name, [h, w]) = &cams[camera];
+                return Ok((ep.image(name, cam.messages[k], (*h * *w * 3) as usize).to_vec(), *w, *h));
+            }
+        };
+        let m = &bag.messages[cam.messages[k]];
         let err = |e: String| format!("{} {} at {:.3} s: {e}", self.name, cam.topic, cam.times_s[k]);
         if m.type_name.ends_with("CompressedImage") {
             let c: CompressedImage = decode(&m.data).map_err(|e| err(e.to_string()))?;

@@ -15,7 +15,9 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
+use crate::data::lerobot::mapping::LeRobotMapping;
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 /// The largest request body accepted (a save of many thousand segments fits).
@@ -195,31 +197,61 @@ async fn suggest(State(app): State<Shared>, Json(body): Json<SuggestBody>) -> Re
     }
 }
 
+/// How the LeRobotDatasets among the recordings are opened: the mapping of their features and the
+/// scratch folder their imports go to (one sub-folder each).
+pub struct LeRobotOpen<'a> {
+    pub mapping: &'a LeRobotMapping,
+    pub scratch: &'a Path,
+}
+
 /// Opens every recording (a failure is kept and shown, not fatal) and proposes boundaries, with the
 /// completion detector's too when there is one (its failure on a recording is logged, and that
-/// recording keeps its signal proposals).
-pub fn open_recordings(paths: &[std::path::PathBuf], mut completion: Option<&mut CompletionProposer>) -> Vec<Opened> {
-    paths
-        .iter()
-        .map(|p| match Recording::open(p) {
-            Ok(r) => {
-                let done = match completion.as_deref_mut().map(|c| c.propose(&r)) {
-                    Some(Ok(done)) => done,
-                    Some(Err(e)) => {
-                        tracing::warn!(target: "annotate", "{}: no completion proposals: {e}", r.name);
-                        Vec::new()
-                    }
-                    None => Vec::new(),
-                };
-                let completions = done.len();
-                let proposals = propose(&r.signals, done);
-                tracing::info!(target: "annotate", "{}: {:.1} s, {} cameras, {} proposals ({completions} from the completion detector)", r.name, r.duration_s, r.cameras.len(), proposals.len());
-                Opened::Ok(Box::new(r), proposals)
+/// recording keeps its signal proposals). A LeRobotDataset gives one recording per episode. Two
+/// recordings of one name cannot both be annotated (segments name them): the second is refused.
+pub fn open_recordings(paths: &[PathBuf], lerobot: &LeRobotOpen, mut completion: Option<&mut CompletionProposer>) -> Vec<Opened> {
+    let failed = |p: &Path, error: String| {
+        tracing::error!(target: "annotate", "{error}");
+        Opened::Failed { name: p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(), error }
+    };
+    let mut out: Vec<Opened> = Vec::new();
+    for (i, p) in paths.iter().enumerate() {
+        let opened = if Recording::is_lerobot(p) {
+            Recording::open_lerobot(p, lerobot.mapping, &lerobot.scratch.join(i.to_string()))
+        } else {
+            Recording::open(p).map(|r| vec![r])
+        };
+        let recordings = match opened {
+            Ok(r) => r,
+            Err(e) => {
+                out.push(failed(p, e));
+                continue;
             }
-            Err(error) => {
-                tracing::error!(target: "annotate", "{error}");
-                Opened::Failed { name: p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default(), error }
+        };
+        for r in recordings {
+            if out.iter().any(|o| matches!(o, Opened::Ok(q, _) if q.name == r.name)) {
+                out.push(failed(p, format!("{}: a recording named '{}' is already open; annotate them one at a time", p.display(), r.name)));
+                continue;
             }
-        })
-        .collect()
+            let done = match completion.as_deref_mut().map(|c| c.propose(&r)) {
+                Some(Ok(done)) => done,
+                Some(Err(e)) => {
+                    tracing::warn!(target: "annotate", "{}: no completion proposals: {e}", r.name);
+                    Vec::new()
+                }
+                None => Vec::new(),
+            };
+            let completions = done.len();
+            let proposals = propose(&r.signals, done);
+            tracing::info!(
+                target: "annotate",
+                "{}: {:.1} s, {} cameras, {} proposals ({completions} from the completion detector)",
+                r.name,
+                r.duration_s,
+                r.cameras.len(),
+                proposals.len()
+            );
+            out.push(Opened::Ok(Box::new(r), proposals));
+        }
+    }
+    out
 }

@@ -2,7 +2,8 @@
 //! recordings, served on localhost (docs/annotate.md).
 
 use crate::annotate::completion::{CompletionProposer, DoneRule};
-use crate::annotate::server::{open_recordings, router, App, Opened};
+use crate::annotate::server::{open_recordings, router, App, LeRobotOpen, Opened};
+use crate::data::lerobot::mapping::LeRobotMapping;
 use crate::annotate::session::Session;
 use crate::annotate::suggest::Suggester;
 use crate::model::completion::CompletionRule;
@@ -14,10 +15,15 @@ use std::sync::{Arc, Mutex};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// rosbag2 recordings to label (bag folders, .mcap or .db3 files); segments name them by their
-    /// folder or file name, as `dataset import` does.
+    /// Recordings to label: rosbag2 bag folders, .mcap or .db3 files (segments name them by their
+    /// folder or file name, as `dataset import` does), or a LeRobotDataset folder (each episode is a
+    /// recording, named `episode_000003` as `dataset import --lerobot --annotations` reads them).
     #[arg(required = true)]
     recordings: Vec<PathBuf>,
+    /// How a LeRobotDataset's features map to joints and cameras (config/dataset/lerobot_example.yaml);
+    /// default: `observation.state` and every camera at its own size.
+    #[arg(long)]
+    lerobot_mapping: Option<PathBuf>,
     /// The annotations YAML to write (continued when it exists); saved on every change.
     #[arg(long, default_value = "annotations.yaml")]
     annotations: PathBuf,
@@ -102,7 +108,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let recordings = open_recordings(&a.recordings, proposer.as_mut());
+    let mapping = match &a.lerobot_mapping {
+        Some(p) => LeRobotMapping::from_yaml_file(p).map_err(anyhow::Error::msg)?,
+        None => LeRobotMapping::default(),
+    };
+    // LeRobotDatasets are imported here for the page; removed when the server stops.
+    let scratch = tempfile::Builder::new().prefix("playfusion-annotate-").tempdir()?;
+    let recordings = open_recordings(&a.recordings, &LeRobotOpen { mapping: &mapping, scratch: scratch.path() }, proposer.as_mut());
     let durations: BTreeMap<String, f64> = recordings
         .iter()
         .filter_map(|o| match o {

@@ -45,6 +45,10 @@ pub struct ImportArgs {
     /// A local LeRobotDataset folder (with meta/info.json) to import instead of bags.
     #[arg(long)]
     lerobot: Option<PathBuf>,
+    /// With --lerobot: hindsight annotations (`playfusion annotate` on the dataset writes them) whose
+    /// segments replace the dataset's own task labels for the episodes they name (`episode_000003`).
+    #[arg(long, requires = "lerobot")]
+    annotations: Option<PathBuf>,
     /// Cache folder to write.
     #[arg(long)]
     out: PathBuf,
@@ -108,7 +112,7 @@ fn run_import_lerobot(root: &std::path::Path, a: &ImportArgs) -> anyhow::Result<
         Some(p) => LeRobotMapping::from_yaml_file(p).map_err(anyhow::Error::msg)?,
         None => LeRobotMapping::default(),
     };
-    let s = import_lerobot(root, &mapping, &a.out).map_err(anyhow::Error::msg)?;
+    let s = import_lerobot(root, &mapping, a.annotations.as_deref(), &a.out).map_err(anyhow::Error::msg)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());

@@ -316,3 +316,38 @@ def test_a_policy_period_of_whole_frames_takes_every_nth_frame_and_any_other_is_
     p = run("dataset", "import", "--lerobot", str(recorded), "--config", str(cfg), "--out", str(tmp_path / "cache2"))
     assert p.returncode != 0 and "not a whole number of its frames" in p.stderr and "multiple of 0.100000 s" in p.stderr, p.stderr
     assert not (tmp_path / "cache2").exists()
+
+
+def test_annotate_labels_a_lerobot_dataset_and_the_import_takes_its_labels(playfusion_bin, run, recorded, tmp_path):
+    """The dataset LeRobot wrote, opened in `playfusion annotate`: each episode is a recording with its
+    frames and joints; the segments saved there replace the dataset's own labels for that episode on
+    `dataset import --lerobot --annotations`, and the other episodes keep theirs."""
+    from test_annotate import Server
+
+    ann = tmp_path / "labels.yaml"
+    s = Server(playfusion_bin, [recorded], ann, "--suggest", "false")
+    try:
+        recs = s.state()["recordings"]
+        assert [r["name"] for r in recs] == ["episode_000000", "episode_000001", "episode_000002"]
+        assert all(r["error"] is None for r in recs)
+        r1 = recs[1]
+        assert [c["topic"] for c in r1["cameras"]] == ["front", "wrist"] and len(r1["signals"]["joint_names"]) == 7
+        status, body = s.get("/api/frame?rec=1&cam=0&t=0.5")
+        assert status == 200 and body[:2] == b"\xff\xd8"
+        segs = [{"bag": "episode_000001", "start": 0.2, "end": 1.0, "instruction": "wipe the table"}]
+        status, _ = s.request("PUT", "/api/annotations", json.dumps({"segments": segs}), {"content-type": "application/json"})
+        assert status == 200
+    finally:
+        s.stop()
+    p = run("dataset", "import", "--lerobot", str(recorded), "--out", str(tmp_path / "plain"))
+    assert p.returncode == 0, p.stderr
+    plain = read_cache(tmp_path / "plain")
+    p = run("dataset", "import", "--lerobot", str(recorded), "--annotations", str(ann), "--out", str(tmp_path / "labelled"))
+    assert p.returncode == 0, p.stderr
+    labelled = read_cache(tmp_path / "labelled")
+    assert labelled["episodes"][1]["segments"] == [(2, 10, "wipe the table")]
+    assert [e["segments"] for e in labelled["episodes"][::2]] == [e["segments"] for e in plain["episodes"][::2]]
+    # A segment naming an episode the dataset does not have is refused, with the names it has.
+    ann.write_text(json.dumps({"segments": [{"bag": "episode_000009", "start": 0.0, "end": 0.5, "instruction": "x"}]}))
+    p = run("dataset", "import", "--lerobot", str(recorded), "--annotations", str(ann), "--out", str(tmp_path / "bad"))
+    assert p.returncode != 0 and "episode_000009" in p.stderr and "episode_000001" in p.stderr, p.stderr

@@ -10,6 +10,7 @@ use super::info::{Feature, Info, Version};
 use super::mapping::{CameraFeature, LeRobotMapping, Selection};
 use super::table::Table;
 use super::video::VideoReader;
+use crate::data::annotations::{Annotations, Segment};
 use crate::data::cache::{CacheLayout, EpisodeWriter, SegmentSteps};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -50,9 +51,17 @@ struct Plan {
     segments: Option<Table>,
     episodes: Vec<EpisodeMeta>,
     unlabelled: Vec<String>,
+    /// Hindsight annotations by episode name (`episode_000003`): they replace the dataset's own
+    /// labels for the episodes they name (`playfusion annotate` writes them).
+    annotations: BTreeMap<String, Vec<Segment>>,
 }
 
-fn plan(root: &Path, m: &LeRobotMapping) -> Result<Plan, String> {
+/// The cache's name for episode `index` (LeRobot's own file naming).
+pub fn episode_name(index: i64) -> String {
+    format!("episode_{index:06}")
+}
+
+fn plan(root: &Path, m: &LeRobotMapping, annotations: Option<&Path>) -> Result<Plan, String> {
     let (info, version) = Info::read(root).map_err(|e| e.to_string())?;
     let feature = |k: &str| -> Result<&Feature, String> { info.feature(k, root).map_err(|e| e.to_string()) };
     let (sf, af) = (feature(&m.state_feature)?, feature(&m.action_feature)?);
@@ -90,14 +99,20 @@ fn plan(root: &Path, m: &LeRobotMapping) -> Result<Plan, String> {
             ));
         }
     }
+    let stride = ratio.round() as usize;
+    let annotations = match annotations {
+        Some(path) => by_episode(path, &episodes, stride, dt_s)?,
+        None => BTreeMap::new(),
+    };
     Ok(Plan {
+        annotations,
         tasks: episodes::tasks(root, version)?,
         subtasks: if version == Version::V30 { episodes::subtasks(root)? } else { None },
         info,
         state: (m.state_feature.clone(), ss),
         action: (m.action_feature.clone(), sa),
         cameras,
-        stride: ratio.round() as usize,
+        stride,
         layout,
         segments,
         episodes,
@@ -343,22 +358,43 @@ impl Plan {
             rows.images.iter().map(|(k, v)| (k.clone(), keep.iter().map(|&i| v[i].clone()).collect())).collect();
         let steps = keep.len();
         let to_step = |frame: usize| (frame / self.stride).min(steps.saturating_sub(1));
-        let segments: Vec<SegmentSteps> = self
-            .frame_segments(e, &rows)?
-            .into_iter()
-            .map(|(a, b, instruction)| SegmentSteps { start: to_step(a), end: to_step(b), instruction })
-            .collect();
+        let name = episode_name(e.index);
+        let segments: Vec<SegmentSteps> = match self.annotations.get(&name) {
+            Some(annotated) => {
+                let grid = |t: f64| ((t / self.layout.dt_s).round() as usize).min(steps.saturating_sub(1));
+                annotated.iter().map(|s| SegmentSteps { start: grid(s.start), end: grid(s.end), instruction: s.instruction.clone() }).collect()
+            }
+            None => self
+                .frame_segments(e, &rows)?
+                .into_iter()
+                .map(|(a, b, instruction)| SegmentSteps { start: to_step(a), end: to_step(b), instruction })
+                .collect(),
+        };
         let unlabelled_frames = rows.cols.tasks.iter().filter(|t| self.tasks.get(t).is_some_and(|s| self.unlabelled.contains(s))).count();
-        let name = format!("episode_{:06}", e.index);
         let t0 = rows.cols.timestamps.first().copied().unwrap_or(0.0);
         writer.write(&name, &self.layout, &every(&rows.cols.states), &every(&rows.cols.actions), &images, &segments, t0)?;
         Ok(LeRobotEpisodeSummary { episode: name, frames: rows.cols.states.len(), steps, segments: segments.len(), unlabelled_frames })
     }
 }
 
+/// The annotations file's segments by episode, checked against the episodes' lengths on the policy
+/// grid (step k at k * dt_s, as `playfusion annotate` shows them); a name not in the dataset is an error.
+fn by_episode(path: &Path, episodes: &[EpisodeMeta], stride: usize, dt_s: f64) -> Result<BTreeMap<String, Vec<Segment>>, String> {
+    let a = Annotations::from_yaml_file(path).map_err(|e| e.to_string())?;
+    let durations: BTreeMap<String, f64> =
+        episodes.iter().map(|e| (episode_name(e.index), e.length.div_ceil(stride).saturating_sub(1) as f64 * dt_s)).collect();
+    a.validate(path, &durations).map_err(|e| e.to_string())?;
+    let mut out: BTreeMap<String, Vec<Segment>> = BTreeMap::new();
+    for s in a.segments {
+        out.entry(s.bag.clone()).or_default().push(s);
+    }
+    Ok(out)
+}
+
 /// Imports the LeRobotDataset at `root` into the cache at `out`, replacing it only when complete.
-pub fn import_lerobot(root: &Path, mapping: &LeRobotMapping, out: &Path) -> Result<LeRobotImportSummary, String> {
-    let p = plan(root, mapping)?;
+/// With `annotations`, their segments replace the dataset's labels for the episodes they name.
+pub fn import_lerobot(root: &Path, mapping: &LeRobotMapping, annotations: Option<&Path>, out: &Path) -> Result<LeRobotImportSummary, String> {
+    let p = plan(root, mapping, annotations)?;
     let io = |e: std::io::Error| format!("writing the cache {}: {e}", out.display());
     let episodes = crate::util::durable::replace_dir(
         out,
