@@ -92,12 +92,15 @@ impl CompletionProposer {
         let replay = self.replay(rec)?;
         let mut fired: Vec<(f64, f64, usize)> = Vec::new(); // (t, p, instruction)
         let hold = (self.rule.hold_s / self.detector.config.dt_s).round() as usize;
+        // Every watched instruction sees the same frames: encode each once (frame_cache.rs).
+        self.detector.conditioning.cache_frames(replay.times_s.len() + 1);
         for i in 0..self.watched.len() {
             let p = self.probabilities(&replay, i);
             for k in becomes_done(&p, self.rule.threshold, hold) {
                 fired.push((replay.times_s[k], p[k], i));
             }
         }
+        self.detector.conditioning.frame_caches = None;
         fired.sort_by(|a, b| a.0.total_cmp(&b.0));
         // Clusters of firings: (first time, best p, its instruction, instructions that fired).
         let mut clusters: Vec<(f64, f64, usize, usize)> = Vec::new();

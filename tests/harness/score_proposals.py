@@ -18,6 +18,7 @@ import json
 import pathlib
 import struct
 import sys
+import time
 
 import yaml
 
@@ -74,9 +75,14 @@ def score(recordings: list[dict], truth: list[dict]) -> dict:
 
 def run(play: pathlib.Path, names: list[str], *extra: str) -> dict:
     truth = yaml.safe_load((play / "annotations.yaml").read_text())["segments"]
+    t0 = time.perf_counter()
     s = Server(BIN, [play / n for n in names], pathlib.Path("/tmp") / f"pf_score_{play.name}.yaml", "--suggest", "false", *extra)
     try:
-        return score(s.state()["recordings"], truth)
+        state = s.state()
+        out = score(state["recordings"], truth)
+        out["open_s"] = time.perf_counter() - t0
+        out["recorded_min"] = sum(r["duration_s"] for r in state["recordings"]) / 60
+        return out
     finally:
         s.stop()
 
@@ -99,14 +105,18 @@ def main():
         print(json.dumps(result, indent=1))
         return
     n = result["signals"]["boundaries"]
-    print(f"{len(names)} held-out recordings of {args.play}, {n} true boundaries")
-    print("| proposals | true boundaries within 0.5 s | proposals per boundary | single-step ends found by 'looks done' | 'looks done' near a boundary |")
-    print("|---|---|---|---|---|")
+    print(f"{len(names)} held-out recordings of {args.play} ({result['signals']['recorded_min']:.1f} min), {n} true boundaries")
+    print(
+        "| proposals | true boundaries within 0.5 s | proposals per boundary | single-step ends found by 'looks done' |"
+        " 'looks done' near a boundary | time to open |"
+    )
+    print("|---|---|---|---|---|---|")
     for key, label in (("signals", "gripper and speed"), ("with_detector", "+ completion detector")):
         r = result[key]
         print(
             f"| {label} | {r['boundaries_found']}/{r['boundaries']} = {r['recall']:.0%} | {r['per_boundary']:.1f}x |"
             f" {r['ends_found_by_looks_done']}/{r['single_step_ends']} | {r['looks_done_near_a_boundary']}/{r['looks_done']} |"
+            f" {r['open_s']:.1f} s |"
         )
 
 

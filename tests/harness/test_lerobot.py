@@ -351,3 +351,21 @@ def test_annotate_labels_a_lerobot_dataset_and_the_import_takes_its_labels(playf
     ann.write_text(json.dumps({"segments": [{"bag": "episode_000009", "start": 0.0, "end": 0.5, "instruction": "x"}]}))
     p = run("dataset", "import", "--lerobot", str(recorded), "--annotations", str(ann), "--out", str(tmp_path / "bad"))
     assert p.returncode != 0 and "episode_000009" in p.stderr and "episode_000001" in p.stderr, p.stderr
+
+
+def test_annotate_refuses_a_lerobot_dataset_with_a_link_out_of_its_folder(playfusion_bin, recorded, tmp_path):
+    from test_annotate import Server
+
+    root = tmp_path / "linked"
+    shutil.copytree(recorded, root)
+    data = sorted((root / "data").rglob("*.parquet"))[0]
+    outside = tmp_path / "outside.parquet"
+    shutil.move(data, outside)
+    data.symlink_to(outside)
+    s = Server(playfusion_bin, [root], tmp_path / "l.yaml", "--suggest", "false")
+    try:
+        recs = s.state()["recordings"]
+        assert len(recs) == 1 and "outside the dataset's folder" in recs[0]["error"], recs
+    finally:
+        log = s.stop()
+    assert "outside the dataset's folder" in log
