@@ -138,7 +138,8 @@ impl CompletionProposer {
                 .iter()
                 .enumerate()
                 .map(|(cam, cc)| {
-                    let v: Vec<f32> = ks.iter().flat_map(|&k| observation_steps(k, to)).flat_map(|s| r.frames[s][cam].iter().copied()).collect();
+                    let v: Vec<f32> =
+                        ks.iter().flat_map(|&k| observation_steps(k, to)).flat_map(|s| r.frames[s][cam].iter().copied()).collect();
                     Tensor::from_slice(&v).view([b, c.obs_horizon, 3, cc.height, cc.width])
                 })
                 .collect();
@@ -179,11 +180,18 @@ impl CompletionProposer {
             .joint_names
             .iter()
             .map(|j| {
-                s.joint_names.iter().position(|n| n == j).ok_or_else(|| format!("{}: the joint states have no '{j}' (they have {:?})", rec.name, s.joint_names))
+                s.joint_names
+                    .iter()
+                    .position(|n| n == j)
+                    .ok_or_else(|| format!("{}: the joint states have no '{j}' (they have {:?})", rec.name, s.joint_names))
             })
             .collect::<Result<_, _>>()?;
         if joints.len() + 1 != c.state_dim as usize {
-            return Err(format!("the detector's state has {} values, not its {} arm joints and the gripper width", c.state_dim, joints.len()));
+            return Err(format!(
+                "the detector's state has {} values, not its {} arm joints and the gripper width",
+                c.state_dim,
+                joints.len()
+            ));
         }
         let dt = c.dt_s;
         let steps = (rec.duration_s / dt).floor() as usize + 1;

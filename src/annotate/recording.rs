@@ -182,7 +182,8 @@ impl Recording {
             if cams.is_empty() {
                 return Err(format!("{}: no camera feature to annotate by", root.display()));
             }
-            let cameras = cams.iter().map(|(k, _)| Camera { topic: k.clone(), times_s: times_s.clone(), messages: (0..steps).collect() }).collect();
+            let cameras =
+                cams.iter().map(|(k, _)| Camera { topic: k.clone(), times_s: times_s.clone(), messages: (0..steps).collect() }).collect();
             let duration_s = steps.saturating_sub(1) as f64 * index.dt_s;
             out.push(Self { name: name.clone(), duration_s, cameras, signals, frames: Frames::Episode(ep, cams) });
         }

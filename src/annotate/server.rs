@@ -10,12 +10,12 @@ use super::recording::{Camera, Recording, Signals};
 use super::session::{Finding, Session};
 use super::suggest::Suggester;
 use crate::data::annotations::Segment;
+use crate::data::lerobot::mapping::LeRobotMapping;
 use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
-use crate::data::lerobot::mapping::LeRobotMapping;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -229,7 +229,10 @@ pub fn open_recordings(paths: &[PathBuf], lerobot: &LeRobotOpen, mut completion:
         };
         for r in recordings {
             if out.iter().any(|o| matches!(o, Opened::Ok(q, _) if q.name == r.name)) {
-                out.push(failed(p, format!("{}: a recording named '{}' is already open; annotate them one at a time", p.display(), r.name)));
+                out.push(failed(
+                    p,
+                    format!("{}: a recording named '{}' is already open; annotate them one at a time", p.display(), r.name),
+                ));
                 continue;
             }
             let done = match completion.as_deref_mut().map(|c| c.propose(&r)) {

@@ -3,9 +3,9 @@
 
 use crate::annotate::completion::{CompletionProposer, DoneRule};
 use crate::annotate::server::{open_recordings, router, App, LeRobotOpen, Opened};
-use crate::data::lerobot::mapping::LeRobotMapping;
 use crate::annotate::session::Session;
 use crate::annotate::suggest::Suggester;
+use crate::data::lerobot::mapping::LeRobotMapping;
 use crate::model::completion::CompletionRule;
 use crate::model::sentence_encoder::SentenceEncoder;
 use std::collections::BTreeMap;

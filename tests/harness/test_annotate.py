@@ -157,7 +157,9 @@ def test_the_completion_detector_proposes_where_a_task_became_done_and_names_it(
     print(f"looks done: {[(p['t_s'], p['instruction']) for p in done]}; completed: {truth}")
     for c in truth:
         near = min(done, key=lambda p: abs(p["t_s"] - c["time_s"]), default=None)
-        assert near and abs(near["t_s"] - c["time_s"]) <= 1.0, f"no 'looks done' within 1 s of the {c['task']} completed at {c['time_s']} s: {done}"
+        assert near and abs(near["t_s"] - c["time_s"]) <= 1.0, (
+            f"no 'looks done' within 1 s of the {c['task']} completed at {c['time_s']} s: {done}"
+        )
         assert c["task"].split()[-1] in near["instruction"], f"the {c['task']} completion is named {near['instruction']!r}"
     assert len(done) <= 6, f"{len(done)} 'looks done' in a recording with {len(truth)} completion(s)"
     # Accepted as an end in the browser, the proposal's task becomes the segment's instruction.

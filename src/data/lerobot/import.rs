@@ -362,7 +362,10 @@ impl Plan {
         let segments: Vec<SegmentSteps> = match self.annotations.get(&name) {
             Some(annotated) => {
                 let grid = |t: f64| ((t / self.layout.dt_s).round() as usize).min(steps.saturating_sub(1));
-                annotated.iter().map(|s| SegmentSteps { start: grid(s.start), end: grid(s.end), instruction: s.instruction.clone() }).collect()
+                annotated
+                    .iter()
+                    .map(|s| SegmentSteps { start: grid(s.start), end: grid(s.end), instruction: s.instruction.clone() })
+                    .collect()
             }
             None => self
                 .frame_segments(e, &rows)?
@@ -393,7 +396,12 @@ fn by_episode(path: &Path, episodes: &[EpisodeMeta], stride: usize, dt_s: f64) -
 
 /// Imports the LeRobotDataset at `root` into the cache at `out`, replacing it only when complete.
 /// With `annotations`, their segments replace the dataset's labels for the episodes they name.
-pub fn import_lerobot(root: &Path, mapping: &LeRobotMapping, annotations: Option<&Path>, out: &Path) -> Result<LeRobotImportSummary, String> {
+pub fn import_lerobot(
+    root: &Path,
+    mapping: &LeRobotMapping,
+    annotations: Option<&Path>,
+    out: &Path,
+) -> Result<LeRobotImportSummary, String> {
     let p = plan(root, mapping, annotations)?;
     let io = |e: std::io::Error| format!("writing the cache {}: {e}", out.display());
     let episodes = crate::util::durable::replace_dir(
