@@ -61,6 +61,16 @@ impl AxisLimits {
         ((target - s.a) / dt).clamp(-self.jerk, self.jerk)
     }
 
+    /// The next state of the braking law from `s`.
+    pub fn braking_step(&self, s: AxisState, dt: f64) -> AxisState {
+        self.step(s, self.brake(s, dt), dt)
+    }
+
+    /// Whether braking from `s` has finished.
+    pub fn at_rest(&self, s: AxisState, dt: f64) -> bool {
+        s.v.abs() <= REST_VELOCITY && s.a.abs() <= self.jerk * dt
+    }
+
     /// True if braking from `s` reaches rest without breaking a limit.
     pub fn viable(&self, s: AxisState, dt: f64) -> bool {
         let mut s = s;

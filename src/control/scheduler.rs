@@ -8,6 +8,8 @@
 use super::limits::{ArmLimits, AxisState};
 use super::prefix::Prefix;
 use super::trajectory::{ChunkError, TimedChunk};
+use super::workspace::Violation;
+use super::workspace_guard::WorkspaceGuard;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -108,7 +110,16 @@ pub struct ChunkScheduler {
     /// Reference before the latest switch and the blend's [start, end].
     previous: Option<(Reference, f64, f64)>,
     holding: bool,
+    workspace: Option<WorkspaceGuard>,
+    /// The latest step the workspace refused (its time and why) and how many it refused in all.
+    workspace_stop: Option<(f64, Violation)>,
+    pub workspace_stops: u64,
 }
+
+/// A stream cannot start from a measured pose that puts a checked point outside the workspace.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the measured pose puts {0}: no command stream is started from there (move the arm inside the workspace, or widen the node config's `workspace`)")]
+pub struct OutsideWorkspace(pub Violation);
 
 impl ChunkScheduler {
     /// Starts from the measured joint positions and gripper width, at rest (no jump at start-up), or
@@ -135,7 +146,40 @@ impl ChunkScheduler {
             .collect();
         let gripper_m =
             if gripper_m.is_finite() { gripper_m.clamp(limits.gripper_min_m, limits.gripper_max_m) } else { limits.gripper_min_m };
-        Ok(Self { limits, config, dt_s: 1.0 / control_rate_hz, axes, gripper_m, chunks: VecDeque::new(), previous: None, holding: true })
+        Ok(Self {
+            limits,
+            config,
+            dt_s: 1.0 / control_rate_hz,
+            axes,
+            gripper_m,
+            chunks: VecDeque::new(),
+            previous: None,
+            holding: true,
+            workspace: None,
+            workspace_stop: None,
+            workspace_stops: 0,
+        })
+    }
+
+    /// Keeps every commanded configuration inside `guard`'s workspace (workspace_guard.rs), or
+    /// refuses when the starting pose is already outside it.
+    pub fn with_workspace(mut self, mut guard: WorkspaceGuard) -> Result<Self, OutsideWorkspace> {
+        let c = guard.clearance(&self.commanded());
+        if c.clearance_m < 0.0 {
+            return Err(OutsideWorkspace(c));
+        }
+        self.workspace = Some(guard);
+        Ok(self)
+    }
+
+    /// The latest step the workspace refused: its time and the boundary.
+    pub fn workspace_stop(&self) -> Option<&(f64, Violation)> {
+        self.workspace_stop.as_ref()
+    }
+
+    /// Forward-kinematics evaluations of the workspace guard so far.
+    pub fn workspace_evaluations(&self) -> u64 {
+        self.workspace.as_ref().map_or(0, |g| g.evaluations)
     }
 
     /// The commanded arm positions (the last tick's output, or the start pose).
@@ -309,6 +353,7 @@ impl ChunkScheduler {
         let dt = self.dt_s;
         let omega = std::f64::consts::TAU * self.config.tracking_bandwidth_hz;
         let t_next = t + dt;
+        let mut next = Vec::with_capacity(self.axes.len());
         for i in 0..self.axes.len() {
             let l = self.limits.joints[i];
             let s = self.axes[i];
@@ -319,8 +364,17 @@ impl ChunkScheduler {
                 let a_t = (omega * omega * (p - s.q) + 2.0 * omega * (v - s.v)).clamp(-l.acceleration, l.acceleration);
                 (a_t - s.a) / dt
             };
-            self.axes[i] = l.filter(s, j_des, dt).0;
+            next.push(l.filter(s, j_des, dt).0);
         }
+        if let Some(guard) = self.workspace.as_mut() {
+            if let Err(v) = guard.braking_path_inside(&next, &self.limits, dt) {
+                // Brake from where the arm is: that path was checked when this state was accepted.
+                next = self.axes.iter().zip(&self.limits.joints).map(|(s, l)| l.braking_step(*s, dt)).collect();
+                self.workspace_stop = Some((t_next, v));
+                self.workspace_stops += 1;
+            }
+        }
+        self.axes = next;
         let (g, _) = self.reference(t_next, self.axes.len());
         let g = g.clamp(self.limits.gripper_min_m, self.limits.gripper_max_m);
         let step = self.limits.gripper_speed_m_s * dt;
