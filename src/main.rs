@@ -37,6 +37,9 @@ enum Command {
     /// Print the node's resolved configuration as JSON: its name, topics, parameters and joint limits,
     /// from the same preset, params files, -p overrides and remaps `serve` takes.
     Config(cli::config::Args),
+    /// The arm's link poses from joint positions, by the forward kinematics the workspace guard uses
+    /// (a URDF's chain; default the bundled Panda / FR3 one).
+    Kinematics(cli::kinematics::Args),
     /// Play-data tools.
     Dataset {
         #[command(subcommand)]
@@ -92,6 +95,7 @@ fn main() -> anyhow::Result<()> {
         Command::Config(a) => cli::config::run(a),
         Command::Dataset { command } => cli::dataset::run(command),
         Command::Annotate(a) => cli::annotate::run(a),
+        Command::Kinematics(a) => cli::kinematics::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::TrainCompletion(a) => cli::train_completion::run(a),
         Command::Codebook(a) => cli::codebook::run(a),

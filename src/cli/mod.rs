@@ -14,6 +14,7 @@ pub mod demo;
 pub mod embed;
 pub mod inspect_checkpoint;
 pub mod inspect_scheduler;
+pub mod kinematics;
 pub mod security;
 pub mod serve;
 pub mod train;
