@@ -18,6 +18,7 @@ fn main() {
         ("src/control/scheduler.rs", "SchedulerConfig", "scheduler."),
         ("src/control/tracking_monitor.rs", "TrackingConfig", "tracking."),
         ("src/model/completion.rs", "CompletionRule", "completion."),
+        ("src/control/workspace.rs", "WorkspaceConfig", "workspace."),
     ]);
 }
 

@@ -43,3 +43,15 @@
       blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (docs/realtime-chunking.md "Real-time chunking") | linear {window_s} | ensemble {decay} | none
       tracking_bandwidth_hz: 4.0
       max_chunks: 8
+    workspace:                       # where the arm's links may be, checked by forward kinematics at the command path's last step (docs/workspace.md)
+      enabled: true
+      urdf: kitchen_panda              # the sim's own Panda chain (bundled); a URDF file, or panda for the real Panda / FR3
+      tip_link: panda_hand_tcp
+      box_min_m: [-0.6, -0.6, -0.45]   # base frame, m; the kitchen play's TCP spans x -0.34..0.67, y -0.42..0.89, z -0.27..1.07
+      box_max_m: [0.85, 1.05, 1.25]
+      box_links: [panda_link8, panda_hand_tcp]
+      keep_out_planes: [0, 0, 1, -0.40] # four numbers a plane: normal (into the allowed side) and d; allowed where n . p >= d + margin
+      keep_out_margin_m: 0.02
+      keep_out_links: [panda_link4, panda_link8, panda_hand_tcp]
+      min_flange_radius_m: 0.0         # the flange's least distance from the base's vertical axis (0: none)
+      flange_link: panda_link8

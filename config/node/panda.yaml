@@ -42,3 +42,15 @@
       blend: {mode: inpaint, overlap_s: 0.4}   # inpaint {overlap_s}: real-time chunking, the measured best (docs/realtime-chunking.md "Real-time chunking") | linear {window_s} | ensemble {decay} | none
       tracking_bandwidth_hz: 4.0
       max_chunks: 8
+    workspace:                       # where the arm's links may be, checked by forward kinematics at the command path's last step (docs/workspace.md)
+      enabled: false                   # set true once the box and planes below match the cell (they describe an arm on a table, base at the origin)
+      urdf: panda                      # the bundled Panda / FR3 chain; or a URDF file of this arm
+      tip_link: panda_hand_tcp
+      box_min_m: [-0.95, -0.95, -0.05] # base frame, m: the arm's reach
+      box_max_m: [0.95, 0.95, 1.3]
+      box_links: [panda_link8, panda_hand_tcp]
+      keep_out_planes: [0, 0, 1, 0]    # four numbers a plane: normal (into the allowed side) and d; allowed where n . p >= d + margin: the table top
+      keep_out_margin_m: 0.02
+      keep_out_links: [panda_link4, panda_link8, panda_hand_tcp]
+      min_flange_radius_m: 0.0         # the flange's least distance from the base's vertical axis (0: none)
+      flange_link: panda_link8

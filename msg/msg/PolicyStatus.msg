@@ -17,6 +17,10 @@ uint8 TRACKING_ERROR=7
 uint8 OUT_OF_LIMITS=8
 # Unrecoverable (inference thread died, DDS stopped delivering): the stream brakes, the node exits non-zero.
 uint8 FAULT=9
+# The workspace (node config `workspace`) stopped the arm: a step would have put a checked link past a
+# boundary, so the stream braked to rest before it (last_error names the link, the boundary and the
+# position); or the measured pose is outside it and no stream is started. A new instruction may move away.
+uint8 WORKSPACE_LIMIT=10
 
 # header.stamp: the node's clock (sim time with use_sim_time) when the status was taken.
 std_msgs/Header header

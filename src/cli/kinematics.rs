@@ -1,14 +1,15 @@
 //! `playfusion kinematics`: the arm's link poses from its joint positions, by the same forward
 //! kinematics the workspace guard uses (control/kinematics.rs), for checking a URDF or a pose.
 
-use crate::control::kinematics::{Chain, PANDA_KINEMATICS_URDF};
+use crate::control::kinematics::{urdf_text, Chain};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// The URDF (default: the bundled Panda / FR3 chain, config/robots/panda_kinematics.urdf).
-    #[arg(long)]
-    urdf: Option<PathBuf>,
+    /// A URDF file, or a bundled chain: `panda` (the Panda's and FR3's) or `kitchen_panda` (the
+    /// Franka Kitchen simulation's).
+    #[arg(long, default_value = "panda")]
+    urdf: String,
     /// The link the chain ends at.
     #[arg(long, default_value = "panda_hand_tcp")]
     tip: String,
@@ -21,10 +22,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let xml = match &a.urdf {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-        None => PANDA_KINEMATICS_URDF.to_string(),
-    };
+    let xml = urdf_text(&a.urdf).map_err(anyhow::Error::msg)?;
     let chain = Chain::from_urdf(&xml, &a.tip)?;
     let configurations: Vec<Vec<f64>> = match (&a.configurations, &a.joints) {
         (Some(p), _) => serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?)

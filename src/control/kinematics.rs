@@ -10,6 +10,17 @@ use std::collections::BTreeMap;
 
 /// The chain of the Franka Panda and FR3 (config/robots/panda_kinematics.urdf).
 pub const PANDA_KINEMATICS_URDF: &str = include_str!("../../config/robots/panda_kinematics.urdf");
+/// The Franka Kitchen simulation's Panda (config/robots/kitchen_panda_kinematics.urdf).
+pub const KITCHEN_PANDA_KINEMATICS_URDF: &str = include_str!("../../config/robots/kitchen_panda_kinematics.urdf");
+
+/// A bundled chain by name (`panda`, also the FR3's, or `kitchen_panda`), else the URDF file at `name`.
+pub fn urdf_text(name: &str) -> Result<String, String> {
+    match name.trim() {
+        "" | "panda" => Ok(PANDA_KINEMATICS_URDF.into()),
+        "kitchen_panda" => Ok(KITCHEN_PANDA_KINEMATICS_URDF.into()),
+        path => std::fs::read_to_string(path).map_err(|e| format!("{path}: {e} (a URDF file, or a bundled chain: panda, kitchen_panda)")),
+    }
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Motion {

@@ -1,7 +1,7 @@
 //! The workspace: where the arm's checked points may be, in the base frame (m). A box for the points it
 //! names (the flange and the TCP, say), keep-out half-spaces (the table top with a margin) for the points
 //! each names, and a least distance of the flange from the base's vertical axis (the column). Points are
-//! links of the kinematic chain (kinematics.rs), each with an offset in its link's frame (a fingertip).
+//! links of the kinematic chain (kinematics.rs); a fingertip is a fixed link of the URDF.
 //! `clearance` is the signed distance to the nearest boundary (positive inside), which the command
 //! guard (workspace_guard.rs) uses to skip configurations that cannot reach a boundary.
 
@@ -9,52 +9,56 @@ use super::kinematics::Chain;
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// A point of the arm: a link of the chain and an offset in that link's frame (m).
+/// The `workspace` block of the node config: plain numbers and link names, as ROS parameters hold
+/// them (config/node/*.yaml documents each field). Points are links of the kinematic chain.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CheckedPoint {
-    pub name: String,
-    pub link: String,
-    #[serde(default)]
-    pub offset_m: [f64; 3],
-}
-
-/// Points must stay where `normal . p >= offset_m + margin_m` (normal pointing into the allowed side).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct KeepOut {
-    pub name: String,
-    pub normal: [f64; 3],
-    pub offset_m: f64,
-    #[serde(default)]
-    pub margin_m: f64,
-    /// Names of `points` this plane applies to.
-    pub points: Vec<String>,
-}
-
-/// The `workspace` block of the node config (config/node/*.yaml documents each field).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct WorkspaceConfig {
+    /// Check the workspace at the command path's last step (control/workspace_guard.rs).
     pub enabled: bool,
-    /// The arm's points the checks use.
-    pub points: Vec<CheckedPoint>,
-    /// The box's corners, base frame, m.
-    pub box_min_m: [f64; 3],
-    pub box_max_m: [f64; 3],
-    /// Names of `points` kept inside the box.
-    pub box_points: Vec<String>,
-    pub keep_out: Vec<KeepOut>,
-    /// The flange's least distance from the base's vertical axis, m (0: none).
-    #[serde(default)]
+    /// The URDF whose chain gives the link poses: a file, or a bundled chain, `panda` (the Panda's and
+    /// FR3's, config/robots/panda_kinematics.urdf; also when empty) or `kitchen_panda` (the Franka
+    /// Kitchen simulation's).
+    pub urdf: String,
+    /// The link the chain ends at.
+    pub tip_link: String,
+    /// The box's lower corner (x, y, z), base frame, m.
+    pub box_min_m: Vec<f64>,
+    /// The box's upper corner (x, y, z), base frame, m.
+    pub box_max_m: Vec<f64>,
+    /// Links kept inside the box.
+    pub box_links: Vec<String>,
+    /// Keep-out half-spaces, four numbers each: a normal (nx, ny, nz) pointing into the allowed side
+    /// and an offset d; allowed where n . p >= d + keep_out_margin_m (base frame, m).
+    pub keep_out_planes: Vec<f64>,
+    /// How far the links must stay on the allowed side of every plane, m.
+    pub keep_out_margin_m: f64,
+    /// Links kept on the allowed side of every plane.
+    pub keep_out_links: Vec<String>,
+    /// `flange_link`'s least distance from the base's vertical axis (the column), m; 0: none.
     pub min_flange_radius_m: f64,
-    /// The point `min_flange_radius_m` applies to.
-    #[serde(default = "flange")]
-    pub flange_point: String,
+    /// The link `min_flange_radius_m` applies to.
+    pub flange_link: String,
 }
 
-fn flange() -> String {
-    "flange".into()
+impl Default for WorkspaceConfig {
+    /// Off; when enabled as it stands, a Panda or FR3 on a table: the flange and the TCP within the
+    /// arm's reach, and they and the elbow 2 cm above the mounting plane.
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            urdf: String::new(),
+            tip_link: "panda_hand_tcp".into(),
+            box_min_m: vec![-0.95, -0.95, -0.05],
+            box_max_m: vec![0.95, 0.95, 1.3],
+            box_links: vec!["panda_link8".into(), "panda_hand_tcp".into()],
+            keep_out_planes: vec![0.0, 0.0, 1.0, 0.0],
+            keep_out_margin_m: 0.02,
+            keep_out_links: vec!["panda_link4".into(), "panda_link8".into(), "panda_hand_tcp".into()],
+            min_flange_radius_m: 0.0,
+            flange_link: "panda_link8".into(),
+        }
+    }
 }
 
 /// Which boundary a point crossed, and by how much (m, negative: outside).
@@ -95,44 +99,57 @@ pub struct Workspace {
 impl Workspace {
     pub fn new(config: &WorkspaceConfig, chain: &Chain) -> Result<Self, String> {
         let links = chain.links();
-        let mut points = Vec::new();
-        for p in &config.points {
+        let mut points: Vec<Resolved> = Vec::new();
+        let mut index = |what: &str, link: &str| -> Result<usize, String> {
+            if let Some(k) = points.iter().position(|p| p.name == link) {
+                return Ok(k);
+            }
             let frame = links
                 .iter()
-                .position(|l| *l == p.link)
-                .ok_or_else(|| format!("workspace point '{}': link '{}' is not on the kinematic chain ({links:?})", p.name, p.link))?;
-            points.push(Resolved { name: p.name.clone(), frame, offset: Vector3::from(p.offset_m) });
-        }
-        let index = |what: &str, name: &str| {
-            points.iter().position(|p| p.name == name).ok_or_else(|| {
-                format!(
-                    "workspace {what} names point '{name}', which `points` does not define ({:?})",
-                    config.points.iter().map(|p| &p.name).collect::<Vec<_>>()
-                )
-            })
+                .position(|l| *l == link)
+                .ok_or_else(|| format!("workspace.{what} names link '{link}', which is not on the kinematic chain {links:?}"))?;
+            points.push(Resolved { name: link.into(), frame, offset: Vector3::zeros() });
+            Ok(points.len() - 1)
         };
-        let boxed = config.box_points.iter().map(|n| index("box_points", n)).collect::<Result<_, _>>()?;
-        if (0..3).any(|i| !(config.box_min_m[i] < config.box_max_m[i])) {
+        let boxed = config.box_links.iter().map(|l| index("box_links", l)).collect::<Result<Vec<_>, _>>()?;
+        let corner = |name: &str, v: &[f64]| -> Result<Vector3<f64>, String> {
+            match v {
+                [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok(Vector3::new(*x, *y, *z)),
+                _ => Err(format!("workspace.{name} must be three finite numbers (x, y, z in m), not {v:?}")),
+            }
+        };
+        let (box_min, box_max) = (corner("box_min_m", &config.box_min_m)?, corner("box_max_m", &config.box_max_m)?);
+        if (0..3).any(|i| !(box_min[i] < box_max[i])) {
+            return Err(format!("workspace: box_min_m {box_min:?} must be below box_max_m {box_max:?} on every axis"));
+        }
+        if config.keep_out_planes.len() % 4 != 0 || !config.keep_out_margin_m.is_finite() {
             return Err(format!(
-                "workspace box: box_min_m {:?} must be below box_max_m {:?} on every axis",
-                config.box_min_m, config.box_max_m
+                "workspace.keep_out_planes holds {} numbers: it takes four per plane (nx, ny, nz, d), and keep_out_margin_m a finite number",
+                config.keep_out_planes.len()
             ));
         }
+        let plane_points = config.keep_out_links.iter().map(|l| index("keep_out_links", l)).collect::<Result<Vec<_>, _>>()?;
         let mut planes = Vec::new();
-        for k in &config.keep_out {
-            let n = Vector3::from(k.normal);
-            if !(n.norm() > 1e-9) || !k.offset_m.is_finite() || !k.margin_m.is_finite() {
-                return Err(format!("workspace keep_out '{}': needs a non-zero normal and finite offset_m, margin_m", k.name));
+        for (k, p) in config.keep_out_planes.chunks(4).enumerate() {
+            let n = Vector3::new(p[0], p[1], p[2]);
+            if !(n.norm() > 1e-9) || !p[3].is_finite() {
+                return Err(format!("workspace.keep_out_planes plane {k} ({p:?}): needs a non-zero normal and a finite offset"));
             }
-            let pts = k.points.iter().map(|p| index(&format!("keep_out '{}'", k.name), p)).collect::<Result<_, _>>()?;
-            planes.push((k.name.clone(), n.normalize(), k.offset_m / n.norm() + k.margin_m, pts));
+            let name = format!(
+                "keep-out plane {k} ({:.3} x + {:.3} y + {:.3} z >= {:.3} m)",
+                p[0] / n.norm(),
+                p[1] / n.norm(),
+                p[2] / n.norm(),
+                p[3] / n.norm() + config.keep_out_margin_m
+            );
+            planes.push((name, n.normalize(), p[3] / n.norm() + config.keep_out_margin_m, plane_points.clone()));
         }
         let radius = if config.min_flange_radius_m > 0.0 {
-            Some((index("flange_point", &config.flange_point)?, config.min_flange_radius_m))
+            Some((index("flange_link", &config.flange_link)?, config.min_flange_radius_m))
         } else {
             None
         };
-        Ok(Self { points, boxed, box_min: Vector3::from(config.box_min_m), box_max: Vector3::from(config.box_max_m), planes, radius })
+        Ok(Self { points, boxed, box_min, box_max, planes, radius })
     }
 
     /// The longest offset of a checked point from its link, m (for the chain's reach bound).

@@ -78,26 +78,16 @@ mod tests {
     use super::*;
     use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
     use crate::control::trajectory::TimedChunk;
-    use crate::control::workspace::{CheckedPoint, KeepOut, WorkspaceConfig};
+    use crate::control::workspace::WorkspaceConfig;
 
     /// A table plane at z = `table_m` for the TCP and the flange; a box that the ready pose is well inside.
     pub fn table(table_m: f64) -> WorkspaceConfig {
-        let point = |name: &str, link: &str| CheckedPoint { name: name.into(), link: link.into(), offset_m: [0.0; 3] };
         WorkspaceConfig {
             enabled: true,
-            points: vec![point("flange", "panda_link8"), point("tcp", "panda_hand_tcp"), point("elbow", "panda_link4")],
-            box_min_m: [-0.9, -0.9, -0.2],
-            box_max_m: [0.9, 0.9, 1.3],
-            box_points: vec!["flange".into(), "tcp".into()],
-            keep_out: vec![KeepOut {
-                name: "table".into(),
-                normal: [0.0, 0.0, 1.0],
-                offset_m: table_m,
-                margin_m: 0.0,
-                points: vec!["tcp".into(), "flange".into()],
-            }],
-            min_flange_radius_m: 0.0,
-            flange_point: "flange".into(),
+            keep_out_planes: vec![0.0, 0.0, 1.0, table_m],
+            keep_out_margin_m: 0.0,
+            keep_out_links: vec!["panda_hand_tcp".into(), "panda_link8".into()],
+            ..WorkspaceConfig::default()
         }
     }
 
@@ -147,7 +137,7 @@ mod tests {
         }
         ArmLimits::panda().audit(&commands, 0.001).unwrap();
         let (_, why) = s.workspace_stop().expect("the workspace stopped the plan");
-        assert!(why.boundary.contains("table"), "{why:?}");
+        assert!(why.boundary.contains("keep-out plane 0"), "{why:?}");
         assert!(lowest < 0.05, "it stopped near the table, not far above it: {lowest} m");
         assert!(s.at_rest(), "at rest by the table");
         // Back up: allowed (steps still blended with the old plan's push down are refused until the
@@ -173,6 +163,6 @@ mod tests {
             .err()
             .unwrap();
         let text = e.to_string();
-        assert!(text.contains("tcp") && text.contains("table"), "{text}");
+        assert!(text.contains("panda_hand_tcp") && text.contains("keep-out plane 0"), "{text}");
     }
 }

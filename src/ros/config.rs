@@ -3,11 +3,14 @@
 //! and `-p` (parameters.rs); names and topics come from `--ros-args` (ros_args.rs, topics.rs).
 
 use super::parameter_bounds::BOUNDS;
+use crate::control::kinematics::{urdf_text, Chain};
 use crate::control::limits::ArmLimits;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
 use crate::control::tracking_monitor::TrackingConfig;
+use crate::control::workspace::{Workspace, WorkspaceConfig};
+use crate::control::workspace_guard::WorkspaceGuard;
 use crate::model::completion::CompletionRule;
 use crate::model::config::{ConfigError, SamplerKind};
 use crate::model::instruction_index::InstructionGrounding;
@@ -136,6 +139,10 @@ pub struct NodeConfig {
     /// How the completion detector (`serve --completion-detector`) decides that a step of a compound
     /// instruction is done; unused without a detector.
     pub completion: CompletionRule,
+    /// Where the arm's links may be (a box, keep-out planes, the column), checked by forward kinematics
+    /// at the command path's last step (docs/workspace.md); a step that would leave it is not sent and
+    /// the arm brakes (WORKSPACE_LIMIT).
+    pub workspace: WorkspaceConfig,
 }
 
 impl Default for NodeConfig {
@@ -177,6 +184,7 @@ impl Default for NodeConfig {
             realtime_priority: 80,
             scheduler: SchedulerConfig::default(),
             completion: CompletionRule::default(),
+            workspace: WorkspaceConfig::default(),
         }
     }
 }
@@ -208,6 +216,28 @@ impl NodeConfig {
             notes.extend(n);
         }
         Ok((limits, notes))
+    }
+
+    /// The workspace guard of `workspace`, or None when it is off; the chain is `workspace.urdf`'s (the
+    /// bundled Panda / FR3 chain when empty) to `workspace.tip_link`, and must move the 7 arm joints.
+    pub fn workspace_guard(&self) -> anyhow::Result<Option<WorkspaceGuard>> {
+        let w = &self.workspace;
+        if !w.enabled {
+            return Ok(None);
+        }
+        let xml = urdf_text(&w.urdf).map_err(|e| anyhow::anyhow!("workspace.urdf: {e}"))?;
+        let chain = Chain::from_urdf(&xml, &w.tip_link).map_err(|e| anyhow::anyhow!("workspace: {e}"))?;
+        if chain.dof() != self.arm_joint_names.len() {
+            anyhow::bail!(
+                "workspace: the chain {} -> {} moves {} joints, the arm has {} (arm_joint_names): name the URDF and tip_link of this arm",
+                chain.base,
+                w.tip_link,
+                chain.dof(),
+                self.arm_joint_names.len()
+            );
+        }
+        let workspace = Workspace::new(w, &chain).map_err(anyhow::Error::msg)?;
+        Ok(Some(WorkspaceGuard::new(chain, workspace)))
     }
 
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {

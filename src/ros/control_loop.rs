@@ -20,6 +20,7 @@ use crate::control::scheduler::{ChunkScheduler, SchedulerConfig};
 use crate::control::stop_words::StopWords;
 use crate::control::tracking_monitor::TrackingMonitor;
 use crate::control::trajectory::ChunkError;
+use crate::control::workspace_guard::WorkspaceGuard;
 use crate::model::config::ModelConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Mutex};
@@ -79,6 +80,10 @@ pub struct ControlLoop<'a> {
     pub secured_dds: bool,
     /// statuses_without_loopback when RustDDS's threads were last looked for.
     thread_checked_at: u64,
+    /// The workspace every new stream is held to (node config `workspace`); None: off.
+    pub workspace: Option<WorkspaceGuard>,
+    /// The current stream's refused steps already counted.
+    workspace_stops_seen: u64,
     /// Plans received and not yet released (inference_delay_ms), with their release time.
     delayed: std::collections::VecDeque<(f64, anyhow::Result<Outcome>)>,
 }
@@ -115,6 +120,8 @@ impl<'a> ControlLoop<'a> {
             secured_dds: false,
             thread_checked_at: 0,
             delayed: std::collections::VecDeque::new(),
+            workspace: None,
+            workspace_stops_seen: 0,
         }
     }
 
@@ -359,7 +366,8 @@ impl<'a> ControlLoop<'a> {
                 return state;
             }
         }
-        self.plan(s, now, text)
+        let state = self.plan(s, now, text);
+        self.workspace_limited(s, now).unwrap_or(state)
     }
 
     /// The tracking monitor; Some(state) while a tracking error stops the arm.
@@ -387,28 +395,50 @@ impl<'a> ControlLoop<'a> {
     fn start_stream(&mut self, s: &mut Shared) -> Result<(), NodeState> {
         let j = s.buffer.latest_state().expect("fresh inputs include a joint state");
         let (arm, grip) = j.state.split_at(j.state.len() - 1);
-        match ChunkScheduler::new(
+        let started = ChunkScheduler::new(
             self.lim.clone(),
             SchedulerConfig { blend: self.live.blend(), ..self.cfg.scheduler.clone() },
             self.cfg.control_rate_hz,
             arm,
             grip[0],
             self.cfg.start_pose_tolerance_rad,
-        ) {
+        )
+        .map_err(|e| (e.to_string(), NodeState::OutOfLimits))
+        .and_then(|sch| match self.workspace.clone() {
+            Some(guard) => sch.with_workspace(guard).map_err(|e| (e.to_string(), NodeState::WorkspaceLimit)),
+            None => Ok(sch),
+        });
+        match started {
             Ok(sch) => {
                 tracing::info!("command stream starts from the measured pose {arm:.3?}");
                 self.scheduler = Some(sch);
+                self.workspace_stops_seen = 0;
                 self.monitor.reset();
                 Ok(())
             }
-            Err(e) => {
-                if self.state != NodeState::OutOfLimits {
+            Err((e, state)) => {
+                if self.state != state {
                     tracing::warn!("{e}");
                 }
-                s.last_error = e.to_string();
-                Err(NodeState::OutOfLimits)
+                s.last_error = e;
+                Err(state)
             }
         }
+    }
+
+    /// WORKSPACE_LIMIT while the workspace refused a step within the last half second, with why.
+    fn workspace_limited(&mut self, s: &mut Shared, now: f64) -> Option<NodeState> {
+        let sch = self.scheduler.as_ref()?;
+        s.counters.workspace_stops += sch.workspace_stops - self.workspace_stops_seen;
+        self.workspace_stops_seen = sch.workspace_stops;
+        let (t, why) = sch.workspace_stop()?;
+        let msg = format!("workspace: {why}; the arm braked before it");
+        if now - t > 0.5 {
+            return None;
+        }
+        s.warn.warn(WarningKind::Workspace, &msg);
+        s.last_error = msg;
+        Some(NodeState::WorkspaceLimit)
     }
 
     fn plan(&mut self, s: &mut Shared, now: f64, text: String) -> NodeState {

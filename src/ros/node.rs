@@ -148,6 +148,16 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     for d in &disagreements {
         tracing::info!("joint limits: {d}");
     }
+    let workspace = cfg.workspace_guard()?;
+    if workspace.is_some() {
+        tracing::info!(
+            "workspace on: box {:?} to {:?} m for {:?}, {} keep-out planes",
+            cfg.workspace.box_min_m,
+            cfg.workspace.box_max_m,
+            cfg.workspace.box_links,
+            cfg.workspace.keep_out_planes.len() / 4
+        );
+    }
     let Endpoints { out, subs, names } = endpoints::create(&mut node, ros_args, &cfg, &model)?;
     // The parameter services are the node's own, for descriptors (parameter_services.rs).
     let service_live = live.clone();
@@ -181,6 +191,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop, live: &live };
     let node_fqn = node.fully_qualified_name();
     let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
+    control.workspace = workspace;
     let secured = matches!(security, Security::Enclave { .. });
     control.secured_dds = secured;
     let result = control.run(opts.run_for_s);

@@ -50,6 +50,8 @@ pub const BOUNDS: &[Bound] = &[
     positive("tracking.max_error_rad"),
     positive("tracking.max_duration_ms"),
     closed("tracking.lag_ms", 0.0, MAX, "must be a number >= 0"),
+    closed("workspace.keep_out_margin_m", -1.0, 1.0, "must be in -1..=1 m"),
+    closed("workspace.min_flange_radius_m", 0.0, 2.0, "must be in 0..=2 m (0: no column check)"),
     positive("exit_brake_timeout_s"),
     closed("dds_liveness_timeout_s", 0.0, MAX, "must be >= 0 (0 disables the check)"),
     closed("min_instruction_similarity", -1.0, 1.0, "must be a cosine similarity in -1..=1 (-1 accepts every instruction)"),

@@ -33,6 +33,8 @@ pub struct Counters {
     /// Chunks older than their horizon on arrival, dropped.
     pub stale_chunks: u64,
     pub tracking_errors: u64,
+    /// Steps the workspace refused (the arm braked instead).
+    pub workspace_stops: u64,
     /// Accepted inputs, per camera (model order) and joint states: diagnostics report their rates.
     pub images_accepted: Vec<u64>,
     pub joint_states_accepted: u64,
@@ -173,7 +175,7 @@ impl Reporter {
             use NodeState as S;
             let level = match r.state {
                 S::Running | S::Holding | S::WaitingForInstruction => DiagnosticStatus::OK,
-                S::RefusedInstruction | S::StaleInput => DiagnosticStatus::WARN,
+                S::RefusedInstruction | S::StaleInput | S::WorkspaceLimit => DiagnosticStatus::WARN,
                 S::TrackingError | S::OutOfLimits | S::Fault => DiagnosticStatus::ERROR,
                 S::WaitingForObservations | S::WaitingForClock => DiagnosticStatus::STALE,
             };
@@ -194,6 +196,7 @@ impl Reporter {
                 kv("undecodable_messages", c.undecodable_messages.to_string()),
                 kv("stale_chunks", c.stale_chunks.to_string()),
                 kv("tracking_errors", c.tracking_errors.to_string()),
+                kv("workspace_stops", c.workspace_stops.to_string()),
                 // RustDDS warnings held back by the log limit (one line per message and 5 s), e.g. the
                 // packets an unauthenticated participant sends to a secured domain.
                 kv("dds_log_lines_suppressed", crate::util::log_limiter::suppressed().to_string()),

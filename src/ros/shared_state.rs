@@ -26,6 +26,8 @@ pub enum WarningKind {
     Watchdog,
     /// Commanded and measured joints drifted apart.
     Tracking,
+    /// The workspace refused a step: the arm braked before a boundary.
+    Workspace,
     /// The observation window could not be assembled.
     Window,
 }
