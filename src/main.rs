@@ -27,6 +27,9 @@ enum Command {
     Bench(cli::bench::Args),
     /// Measure the sentence encoder: one instruction's latency and the throughput of batches.
     BenchLanguage(cli::bench_language::Args),
+    /// Measure what the workspace costs the command path at 1 kHz: forward kinematics and checks, and a
+    /// control tick with and without it (medians).
+    BenchWorkspace(cli::bench_workspace::Args),
     /// Embed instructions with all-MiniLM-L6-v2 (384-d); with --checkpoint, also the policy's language
     /// code, the distance to it and the nearest instruction seen in training.
     Embed(cli::embed::Args),
@@ -90,6 +93,7 @@ fn main() -> anyhow::Result<()> {
         Command::InspectScheduler(a) => cli::inspect_scheduler::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::BenchLanguage(a) => cli::bench_language::run(a),
+        Command::BenchWorkspace(a) => cli::bench_workspace::run(a),
         Command::Embed(a) => cli::embed::run(a),
         Command::Serve(a) => cli::serve::run(a),
         Command::Config(a) => cli::config::run(a),

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod bench_baselines;
 pub mod bench_language;
 pub mod bench_sampling;
+pub mod bench_workspace;
 pub mod calibrate_instructions;
 pub mod codebook;
 pub mod config;
