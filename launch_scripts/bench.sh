@@ -25,6 +25,7 @@ for threads in 2 1; do
   done
 done
 ./target/release/playfusion bench-language --json > .cache/bench/language.json
+./target/release/playfusion bench-workspace --json > .cache/bench/workspace.json
 python tests/harness/reference_bench.py --model config/model/cpu.yaml > .cache/bench/reference_pytorch.json
 python tests/harness/bench_train.py > .cache/bench/train.txt
 python tests/harness/bench_lerobot.py > .cache/bench/lerobot_import.md
