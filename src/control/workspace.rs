@@ -74,7 +74,7 @@ pub struct Violation {
 impl std::fmt::Display for Violation {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let [x, y, z] = self.position_m;
-        write!(f, "{} at ({x:.3}, {y:.3}, {z:.3}) m is {:.3} m past {}", self.point, -self.clearance_m, self.boundary)
+        write!(f, "{} at ({x:.3}, {y:.3}, {z:.3}) m: {:.3} m past {}", self.point, -self.clearance_m, self.boundary)
     }
 }
 
@@ -186,7 +186,7 @@ impl Workspace {
         for (name, n, offset, pts) in &self.planes {
             for &p in pts {
                 let at = self.position(frames, p);
-                consider(p, &at, format!("the plane '{name}'"), n.dot(&at.coords) - offset);
+                consider(p, &at, name.clone(), n.dot(&at.coords) - offset);
             }
         }
         if let Some((p, r)) = self.radius {

@@ -136,6 +136,12 @@ def main():
         "--blend", choices=["none", "linear", "ensemble", "inpaint"], help="the scheduler's blend mode (default: the node config's)"
     )
     v.add_argument("--completion-detector", help="serve with this completion detector: compound instructions run step by step")
+    v.add_argument(
+        "--node-param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a node parameter (dotted name, YAML value), e.g. workspace.keep_out_planes=[0,0,1,-0.1]; repeatable",
+    )
     v.add_argument("--inference-delay-ms", type=float, help="hold each chunk this long before use (node clock): a slower robot computer")
     v.add_argument(
         "--instruction-grounding",

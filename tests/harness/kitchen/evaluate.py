@@ -71,6 +71,7 @@ class Listener:
         self.completed, self.chunks = [], []
         self.sim_time_s, self.joint_states, self.node_state, self.node_instruction = 0.0, 0, None, None
         self.refusal = None
+        self.states_seen, self.workspace_error = set(), None
         self.node.create_subscription(Clock, TOPICS.clock, self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
         self.node.create_subscription(JointState, TOPICS.joint_states, self._js, 10)
@@ -86,6 +87,9 @@ class Listener:
 
     def _status(self, m):
         self.node_state, self.node_instruction = m.state_name, m.instruction
+        self.states_seen.add(m.state_name)
+        if m.state_name == "WORKSPACE_LIMIT":
+            self.workspace_error = m.last_error
         if m.state_name == "REFUSED_INSTRUCTION" and self.refusal is None:
             self.refusal = m.last_error
 
@@ -271,6 +275,9 @@ def run_episode(ep, index, args, listener, out):
         "frozen_steps_median": _median([c["frozen_steps"] for c in later]),
         "command_mean_abs_jerk": sim_status.get("command_mean_abs_jerk"),
         "sim_counts": sim_status.get("counts"),
+        "lowest_link_z_m": sim_status.get("lowest_link_z_m"),
+        "node_states": sorted(listener.states_seen),
+        "workspace_error": listener.workspace_error,
         "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
         "step_switches": switches,
         "steps": max((c["steps"] for c in chunks), default=None),
@@ -468,6 +475,13 @@ def node_overrides(args):
         o["inference_delay_ms"] = args.inference_delay_ms
     if args.instruction_grounding is not None:
         o["instruction_grounding"] = args.instruction_grounding
+    for item in args.node_param or []:
+        name, _, value = item.partition("=")
+        at = o
+        *groups, last = name.split(".")
+        for g in groups:
+            at = at.setdefault(g, {})
+        at[last] = yaml.safe_load(value)
     return o
 
 

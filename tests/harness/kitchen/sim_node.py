@@ -118,6 +118,9 @@ class KitchenSim(Node):
         # Without lockstep, as on a real controller, the newest command wins.
         self.pending = deque()
         self.completions = []
+        # The robot side's own pose audit: the lowest point, in the arm's base frame, that the elbow, the
+        # flange and the TCP reached while a command stream ran (MuJoCo's body poses, not the commands).
+        self.lowest_link_z_m = None
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.js_pub = self.create_publisher(JointState, TOPICS.joint_states, reliable)
@@ -242,6 +245,9 @@ class KitchenSim(Node):
             if self.counts["commands"]:
                 self.targets.append(self.target_q.copy())
             done = self.world.tick()
+            if self.counts["commands"]:
+                z = self.world.link_heights()
+                self.lowest_link_z_m = z if self.lowest_link_z_m is None else min(self.lowest_link_z_m, z)
             ticks += 1
             self.ticks = ticks
             self.wall_s = time.monotonic() - start
@@ -260,6 +266,7 @@ class KitchenSim(Node):
             "lockstep": self.lockstep,
             "command_mean_abs_jerk": self.mean_abs_jerk(),
             "counts": dict(self.counts) | limit_audit(self.targets),
+            "lowest_link_z_m": self.lowest_link_z_m,
             "completions": list(self.completions),
         }
 

@@ -89,6 +89,21 @@ class KitchenWorld:
     def gripper_width(self):
         return float(self.data.qpos[7] + self.data.qpos[8])
 
+    def link_heights(self):
+        """The lowest of the elbow (link 4's origin), the flange (0.107 m along link 7's axis) and the TCP
+        (0.2104 m along it), in the arm's base frame (its z up), from MuJoCo's body poses, m."""
+        d, ids = self.data, self._audit_ids
+        r0, p0 = d.xmat[ids[0]].reshape(3, 3), d.xpos[ids[0]]
+        r7, p7 = d.xmat[ids[2]].reshape(3, 3), d.xpos[ids[2]]
+        points = [d.xpos[ids[1]], p7 + r7[:, 2] * 0.107, p7 + r7[:, 2] * 0.2104]
+        return float(min((r0.T @ (p - p0))[2] for p in points))
+
+    @property
+    def _audit_ids(self):
+        import mujoco
+
+        return [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("panda0_link0", "panda0_link4", "panda0_link7")]
+
     def command(self, arm_q, width):
         """Sets the position targets: arm joints (rad) clipped to their range, gripper width (m) 0..0.08."""
         self.data.ctrl[:7] = np.clip(arm_q, self.arm_q_limits[:, 0], self.arm_q_limits[:, 1])
