@@ -41,7 +41,8 @@ fn config() -> WorkspaceConfig {
 
 /// Per-tick microseconds of a 1 kHz stream that sweeps the shoulder forward (toward the plane) and back.
 fn ticks(guard: Option<WorkspaceGuard>, n: usize) -> (Vec<f64>, u64, u64) {
-    let s = ChunkScheduler::new(ArmLimits::panda(), SchedulerConfig::default(), 1000.0, &READY, 0.04, 0.0).expect("the ready pose is in limits");
+    let s = ChunkScheduler::new(ArmLimits::panda(), SchedulerConfig::default(), 1000.0, &READY, 0.04, 0.0)
+        .expect("the ready pose is in limits");
     let mut s = match guard {
         Some(g) => s.with_workspace(g).expect("the ready pose is inside"),
         None => s,

@@ -119,10 +119,10 @@ impl Workspace {
             }
         };
         let (box_min, box_max) = (corner("box_min_m", &config.box_min_m)?, corner("box_max_m", &config.box_max_m)?);
-        if (0..3).any(|i| !(box_min[i] < box_max[i])) {
+        if (0..3).any(|i| box_min[i] >= box_max[i]) {
             return Err(format!("workspace: box_min_m {box_min:?} must be below box_max_m {box_max:?} on every axis"));
         }
-        if config.keep_out_planes.len() % 4 != 0 || !config.keep_out_margin_m.is_finite() {
+        if !config.keep_out_planes.len().is_multiple_of(4) || !config.keep_out_margin_m.is_finite() {
             return Err(format!(
                 "workspace.keep_out_planes holds {} numbers: it takes four per plane (nx, ny, nz, d), and keep_out_margin_m a finite number",
                 config.keep_out_planes.len()
@@ -132,7 +132,7 @@ impl Workspace {
         let mut planes = Vec::new();
         for (k, p) in config.keep_out_planes.chunks(4).enumerate() {
             let n = Vector3::new(p[0], p[1], p[2]);
-            if !(n.norm() > 1e-9) || !p[3].is_finite() {
+            if n.norm() <= 1e-9 || !n.norm().is_finite() || !p[3].is_finite() {
                 return Err(format!("workspace.keep_out_planes plane {k} ({p:?}): needs a non-zero normal and a finite offset"));
             }
             let name = format!(
