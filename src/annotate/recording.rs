@@ -52,47 +52,34 @@ enum Frames {
     Episode(Episode, Vec<(String, [u32; 2])>),
 }
 
-/// Refuses a recording path that is, or holds, a symbolic link leaving its folder.
-fn check_links(path: &Path) -> Result<(), String> {
-    let root = path.canonicalize().map_err(|e| format!("{}: {e}", path.display()))?;
+/// Refuses `path` when it is, or holds (in its folder, or at any depth with `recursive`), a symbolic
+/// link leaving its folder; `what` names the folder in the error.
+fn check_links(path: &Path, what: &str, recursive: bool) -> Result<(), String> {
+    let io = |p: &Path, e: std::io::Error| format!("{}: {e}", p.display());
+    let root = path.canonicalize().map_err(|e| io(path, e))?;
     let folder = if root.is_dir() { root.clone() } else { root.parent().map(Path::to_path_buf).unwrap_or_default() };
-    let entries: Vec<PathBuf> = if root.is_dir() {
-        std::fs::read_dir(&root).map_err(|e| format!("{}: {e}", root.display()))?.filter_map(|e| e.ok().map(|e| e.path())).collect()
-    } else {
-        vec![path.to_path_buf()]
-    };
-    for p in entries {
-        let real = p.canonicalize().map_err(|e| format!("{}: {e}", p.display()))?;
-        if !real.starts_with(&folder) {
-            return Err(format!(
-                "{} is a link to {}, outside the recording's folder {}: copy the file in instead",
-                p.display(),
-                real.display(),
-                folder.display()
-            ));
+    let inside = |p: &Path| -> Result<PathBuf, String> {
+        let real = p.canonicalize().map_err(|e| io(p, e))?;
+        if real.starts_with(&folder) {
+            return Ok(real);
         }
+        Err(format!(
+            "{} is a link to {}, outside the {what}'s folder {}: copy the file in instead",
+            p.display(),
+            real.display(),
+            folder.display()
+        ))
+    };
+    if !root.is_dir() {
+        return inside(path).map(drop);
     }
-    Ok(())
-}
-
-/// Refuses a dataset folder holding, at any depth, a symbolic link that leaves it.
-fn check_tree_links(root: &Path) -> Result<(), String> {
-    let real_root = root.canonicalize().map_err(|e| format!("{}: {e}", root.display()))?;
-    let mut stack = vec![real_root.clone()];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(&dir).map_err(|e| format!("{}: {e}", dir.display()))? {
-            let p = entry.map_err(|e| format!("{}: {e}", dir.display()))?.path();
-            let real = p.canonicalize().map_err(|e| format!("{}: {e}", p.display()))?;
-            if !real.starts_with(&real_root) {
-                return Err(format!(
-                    "{} is a link to {}, outside the dataset's folder {}: copy the file in instead",
-                    p.display(),
-                    real.display(),
-                    real_root.display()
-                ));
-            }
-            if real.is_dir() && p.symlink_metadata().is_ok_and(|m| m.is_dir()) {
-                stack.push(real);
+    let mut dirs = vec![root.clone()];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).map_err(|e| io(&dir, e))? {
+            let p = entry.map_err(|e| io(&dir, e))?.path();
+            let real = inside(&p)?;
+            if recursive && real.is_dir() && p.symlink_metadata().is_ok_and(|m| m.is_dir()) {
+                dirs.push(real);
             }
         }
     }
@@ -101,7 +88,7 @@ fn check_tree_links(root: &Path) -> Result<(), String> {
 
 impl Recording {
     pub fn open(path: &Path) -> Result<Self, String> {
-        check_links(path)?;
+        check_links(path, "recording", false)?;
         let bag = Bag::open(path).map_err(|e| e.to_string())?;
         let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
         let origin = bag.messages.first().map_or(0, |m| m.log_time_ns);
@@ -162,7 +149,7 @@ impl Recording {
     /// Every episode of the LeRobotDataset at `root`, imported with `mapping` into `scratch` (a
     /// folder this call may replace).
     pub fn open_lerobot(root: &Path, mapping: &LeRobotMapping, scratch: &Path) -> Result<Vec<Self>, String> {
-        check_tree_links(root)?;
+        check_links(root, "dataset", true)?;
         import_lerobot(root, mapping, None, scratch)?;
         let index = DatasetIndex::open(scratch).map_err(|e| format!("{}: {e}", scratch.display()))?;
         let mut out = Vec::with_capacity(index.episodes.len());

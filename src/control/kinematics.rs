@@ -161,15 +161,15 @@ impl Chain {
         out
     }
 
-    /// For each movable joint, an upper bound on how far any point `offset_m` beyond the tip's
-    /// links can be from that joint (the lengths of the joint origins after it plus the offset): a
-    /// point moves at most this many metres per radian (or metre) of that joint.
+    /// For each movable joint, how far a checked point (at most `offset_m` from its link) moves at
+    /// most per unit of that joint: for a revolute one, the lengths of the joint origins after it plus
+    /// the offset (m per rad); for a prismatic one, 1 (m per m).
     pub fn reach_after(&self, offset_m: f64) -> Vec<f64> {
         let mut out = Vec::new();
         for (i, j) in self.joints.iter().enumerate() {
             if j.motion != Motion::Fixed {
                 let rest: f64 = self.joints[i + 1..].iter().map(|n| n.origin.translation.vector.norm()).sum();
-                out.push(rest + offset_m + if matches!(j.motion, Motion::Prismatic(_)) { 1.0 } else { 0.0 });
+                out.push(if matches!(j.motion, Motion::Prismatic(_)) { 1.0 } else { rest + offset_m });
             }
         }
         out

@@ -51,6 +51,9 @@ class KitchenWorld:
         self.env = gym.make("FrankaKitchen-v1", tasks_to_complete=TASKS)
         self.u = self.env.unwrapped
         self.model, self.data = self.u.model, self.u.data
+        # The bodies link_heights reads every sim tick: the base, the elbow, link 7.
+        names = ("panda0_link0", "panda0_link4", "panda0_link7")
+        self._audit_ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
         self.ticks_per_step = int(round(TICK_S / self.model.opt.timestep))
         r = self.model.jnt_range[:7]
         self.arm_q_limits = np.stack([np.maximum(r[:, 0], PANDA_POS[:, 0]), np.minimum(r[:, 1], PANDA_POS[:, 1])], 1)
@@ -97,12 +100,6 @@ class KitchenWorld:
         r7, p7 = d.xmat[ids[2]].reshape(3, 3), d.xpos[ids[2]]
         points = [d.xpos[ids[1]], p7 + r7[:, 2] * 0.107, p7 + r7[:, 2] * 0.2104]
         return float(min((r0.T @ (p - p0))[2] for p in points))
-
-    @property
-    def _audit_ids(self):
-        import mujoco
-
-        return [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("panda0_link0", "panda0_link4", "panda0_link7")]
 
     def command(self, arm_q, width):
         """Sets the position targets: arm joints (rad) clipped to their range, gripper width (m) 0..0.08."""
