@@ -16,7 +16,7 @@ log() { printf '[bootstrap] %s\n' "$*"; }
 # 1. Debian packages, only when missing.
 need=()
 for pkg in build-essential pkg-config libssl-dev libosmesa6 fonts-dejavu-core libgloo-dev \
-  libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev libavdevice59 chromium; do
+  libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev libavdevice59 chromium gdb; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -187,58 +187,62 @@ fn a_tampered_permissions_document_or_a_missing_enclave_stops_start_up() {
     assert!(text.contains("enclave /playfusion") && text.contains("lacks identity_ca.cert.pem, cert.pem, key.pem"), "{text}");
 }
 
+/// The Panda's joint velocity limits (rad/s), which the kitchen preset's arm has.
+const PANDA_VEL: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
+
+/// The largest step between consecutive commands, per joint, over the velocity limit for one period.
+fn worst_step_over_limit(commands: &[Float64MultiArray], period_s: f64) -> f64 {
+    commands
+        .windows(2)
+        .flat_map(|w| (0..7).map(move |j| (w[1].data[j] - w[0].data[j]).abs() / (PANDA_VEL[j] * period_s)))
+        .fold(0.0, f64::max)
+}
+
 #[test]
-fn a_secured_node_stopped_and_continued_streams_again_or_exits_non_zero() {
+fn a_secured_node_stopped_and_continued_goes_on_streaming_and_a_dead_middleware_is_a_fault() {
     // Secured, the node cannot hear its own status (RustDDS 0.15), so liveness watches RustDDS's
-    // threads: after SIGSTOP/SIGCONT (Ctrl-Z, fg) it must never stay up deaf.
+    // threads. A stop and continue (Ctrl-Z, fg) must not end them; a dead middleware must end the node.
     let sd = SecuredDomain::new(3);
     let mut robot_node = sd.participant(Some("robot"), "robot");
     let mut robot = Arm::new(&mut robot_node, &sd.topics);
     let mut operator = Operator::new(sd.participant(Some("operator"), "operator"), &sd.topics);
-    let mut outcomes = Vec::new();
-    let mut node: Option<(std::process::Child, std::path::PathBuf)> = None;
-    for (i, pause_s) in [0.06, 0.3, 1.0, 2.0].into_iter().enumerate() {
-        if node.as_mut().is_none_or(|(n, _)| n.try_wait().unwrap().is_some()) {
-            let (child, _, log) = sd.node(&format!("node{i}"), true, 120.0, &[]);
-            node = Some((child, log.clone()));
-            let text = ["open the microwave", "move the kettle"][i % 2];
-            assert!(
-                operator.instruct_until_running(text, Some(&mut robot), 40.0),
-                "never ran:\n{}",
-                std::fs::read_to_string(&log).unwrap()
-            );
-        }
-        let (n, log) = node.as_mut().unwrap();
-        signal(n, libc::SIGSTOP);
-        std::thread::sleep(Duration::from_secs_f64(pause_s));
-        signal(n, libc::SIGCONT);
-        operator.poll();
-        let (statuses_before, mut exited) = (operator.statuses, None);
-        run_for(15.0, Some(&mut robot), |_, _| {
-            exited = n.try_wait().unwrap();
-            operator.poll();
-            exited.is_some() || operator.statuses >= statuses_before + 5
+    let (mut node, _, log) = sd.node("node", true, 120.0, &[]);
+    let log_text = || std::fs::read_to_string(&log).unwrap();
+    for (i, pause_s) in [0.01, 0.06, 0.3, 2.0].into_iter().enumerate() {
+        let text = ["open the microwave", "move the kettle"][i % 2];
+        assert!(operator.instruct_until_running(text, Some(&mut robot), 40.0), "never ran:\n{}", log_text());
+        let mut commands = Vec::new();
+        run_for(0.5, Some(&mut robot), |_, c| {
+            commands.extend(c);
+            false
         });
-        let outcome = match exited {
-            Some(code) => {
-                assert!(!code.success(), "a node that stops working exits non-zero");
-                let text = std::fs::read_to_string(&log).unwrap();
-                assert!(text.contains("DDS stopped delivering"), "{text}");
-                "exited"
-            }
-            None => {
-                assert!(
-                    operator.statuses >= statuses_before + 5,
-                    "after a {pause_s} s stop the node is up but its status no longer arrives"
-                );
-                "running"
-            }
-        };
-        outcomes.push((pause_s, outcome));
+        signal(&node, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_secs_f64(pause_s));
+        signal(&node, libc::SIGCONT);
+        operator.poll();
+        let statuses_before = operator.statuses;
+        run_for(10.0, Some(&mut robot), |_, c| {
+            commands.extend(c);
+            operator.poll();
+            assert!(node.try_wait().unwrap().is_none(), "the node exited after a {pause_s} s stop:\n{}", log_text());
+            operator.statuses >= statuses_before + 5
+        });
+        assert!(operator.statuses >= statuses_before + 5, "after a {pause_s} s stop the status no longer arrives");
+        // 50 Hz commands; 1.05: rounding of the braking profile.
+        let worst = worst_step_over_limit(&commands, 0.02);
+        assert!(worst <= 1.05, "around a {pause_s} s stop a command stepped {worst:.2}x the velocity limit");
     }
-    println!("secured SIGSTOP/SIGCONT outcomes: {outcomes:?}");
-    if let Some((mut n, _)) = node {
-        sigint(&n);
-        n.wait().unwrap();
-    }
+    run_for(10.0, Some(&mut robot), |_, _| false);
+    assert!(node.try_wait().unwrap().is_none(), "the node still runs 10 s after the last stop");
+
+    // The middleware really dies: both RustDDS loops end on EBADF; the node faults and exits 1.
+    close_event_polls(node.id());
+    let mut exited = None;
+    run_for(15.0, Some(&mut robot), |_, _| {
+        exited = node.try_wait().unwrap();
+        exited.is_some()
+    });
+    let code = exited.expect("a node whose middleware died exits");
+    assert_eq!(code.code(), Some(1), "{}", log_text());
+    assert!(log_text().contains("DDS stopped delivering"), "{}", log_text());
 }

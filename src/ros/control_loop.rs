@@ -289,7 +289,7 @@ impl<'a> ControlLoop<'a> {
         let allowed = (self.cfg.dds_liveness_timeout_s * self.cfg.status_rate_hz).ceil() as u64;
         if self.cfg.dds_liveness_timeout_s > 0.0 && s.statuses_without_loopback > allowed.max(3) {
             let msg = format!(
-                "DDS stopped delivering: {} statuses published without receiving one back (dds_liveness_timeout_s {}); the middleware's event loop has died (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node",
+                "DDS stopped delivering: {} statuses published without receiving one back (dds_liveness_timeout_s {}); the middleware's event loop has died (RustDDS's error above says why): braking and exiting non-zero so a supervisor restarts the node",
                 s.statuses_without_loopback, self.cfg.dds_liveness_timeout_s
             );
             s.last_error = msg.clone();
@@ -297,15 +297,16 @@ impl<'a> ControlLoop<'a> {
         }
     }
 
-    /// RustDDS's event loop and discovery end their threads on EINTR (FACTS.md), so a missing one is the
-    /// dead middleware; looked for once per published status, not per tick.
+    /// RustDDS's event loop and discovery end their threads when a poll fails (anything but EINTR,
+    /// which vendor/rustdds retries), so a missing one is the dead middleware; looked for once per
+    /// published status, not per tick.
     fn check_dds_threads(&mut self, s: &mut Shared) {
         if self.cfg.dds_liveness_timeout_s <= 0.0 || s.statuses_without_loopback == self.thread_checked_at {
             return;
         }
         self.thread_checked_at = s.statuses_without_loopback;
         if let Some(gone) = DDS_THREADS.iter().find(|(name, _)| crate::util::threads::count_named(name) == 0) {
-            let msg = format!("DDS stopped delivering: the RustDDS {} thread has ended (RustDDS leaves it on EINTR, e.g. after SIGSTOP/SIGCONT): braking and exiting non-zero so a supervisor restarts the node", gone.1);
+            let msg = format!("DDS stopped delivering: the RustDDS {} thread has ended (RustDDS's error above says why): braking and exiting non-zero so a supervisor restarts the node", gone.1);
             s.last_error = msg.clone();
             self.fault = Some(msg);
         }

@@ -48,9 +48,7 @@ pub struct ServeOptions {
 }
 
 /// Declares every config field as a ROS 2 parameter (nested fields joined with '.'), except the
-/// dynamic ones, which live_parameters.rs declares, and the `workspace` block: its 11 names would take
-/// `ros2 param list`'s reply past the size RustDDS delivers to rclpy (docs/known-limits.md); it is set
-/// from the params file and `-p` like any other, and `playfusion config` prints it.
+/// dynamic ones, which live_parameters.rs declares.
 fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json::Value) -> NodeOptions {
     use serde_json::Value as V;
     let name = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
@@ -58,7 +56,7 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
         V::Object(map) => {
             for (k, v) in map {
                 let n = name(k);
-                if !(LiveParameters::is_dynamic(&n) || n == "scheduler.blend" || n == "workspace") {
+                if !(LiveParameters::is_dynamic(&n) || n == "scheduler.blend") {
                     options = declare_parameters(options, &n, v);
                 }
             }

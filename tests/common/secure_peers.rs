@@ -173,6 +173,26 @@ pub fn sigint(child: &Child) {
     signal(child, libc::SIGINT);
 }
 
+/// Kills a process's middleware the way a broken one dies: gdb closes every epoll descriptor it has
+/// (RustDDS's event loop and discovery each poll one), so their next `epoll_wait` fails with EBADF and
+/// both loops end. Panics, saying what to install, when gdb is missing.
+pub fn close_event_polls(pid: u32) {
+    let fds: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| std::fs::read_link(e.path()).is_ok_and(|l| l.to_string_lossy() == "anon_inode:[eventpoll]"))
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!fds.is_empty(), "process {pid} has no epoll descriptor");
+    let mut gdb = Command::new("gdb");
+    gdb.args(["-p", &pid.to_string(), "-batch", "-nx"]);
+    for fd in &fds {
+        gdb.args(["-ex", &format!("call (int)close({fd})")]);
+    }
+    let out = gdb.output().expect("gdb (launch_scripts/bootstrap.sh installs it)");
+    assert!(out.status.success(), "gdb: {}", String::from_utf8_lossy(&out.stderr));
+}
+
 pub fn signal(child: &Child, sig: i32) {
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(child.id() as i32, sig) };

@@ -63,3 +63,20 @@ def stop_node(proc, sig=signal.SIGINT, timeout=15):
             proc.kill()
             proc.wait()
     return proc.returncode, time.monotonic() - t0
+
+
+def close_event_polls(pid):
+    """Kills a process's middleware the way a broken one dies: gdb closes its epoll descriptors (RustDDS's
+    event loop and discovery each poll one), so both loops end on EBADF at their next poll."""
+    fds = [f for f in os.listdir(f"/proc/{pid}/fd") if _link(f"/proc/{pid}/fd/{f}") == "anon_inode:[eventpoll]"]
+    assert fds, f"process {pid} has no epoll descriptor"
+    closes = [a for fd in fds for a in ("-ex", f"call (int)close({fd})")]
+    done = subprocess.run(["gdb", "-p", str(pid), "-batch", "-nx", *closes], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, f"gdb (launch_scripts/bootstrap.sh installs it): {done.stderr[-2000:]}"
+
+
+def _link(path):
+    try:
+        return os.readlink(path)
+    except OSError:
+        return None

@@ -1,7 +1,7 @@
 """Leaving and output paths of the node, measured at the robot's side (robot.py over DDS), each with a
 node process of its own: every exit (SIGINT, SIGTERM) brakes the stream to rest within the limits; a
-stopped-and-continued process (SIGSTOP/SIGCONT, 10 ms to 2 s) either streams again or exits non-zero
-(FAULT); `output: both` sends trajectories that keep the limits and a braking trajectory on a hold."""
+stopped-and-continued process (SIGSTOP/SIGCONT, 10 ms to 2 s) streams again; a dead middleware is a
+FAULT that brakes and exits non-zero; `output: both` sends trajectories that keep the limits and a braking trajectory on a hold."""
 
 import re
 import signal
@@ -75,49 +75,67 @@ def test_a_dead_inference_thread_is_a_fault_that_brakes_and_exits_non_zero(playf
         assert np.abs(np.diff(q, axis=0)).max() < 1e-6, "the last commands are at rest"
 
 
-def test_a_stopped_and_continued_node_keeps_working_or_exits_non_zero(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
-    """SIGSTOP/SIGCONT of 10 ms to 2 s while streaming (Ctrl-Z then fg): afterwards the node either
-    streams again, with its status fresh, or exits non-zero within the liveness timeout (FAULT)."""
+def test_a_stopped_and_continued_node_goes_on_streaming(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    """SIGSTOP/SIGCONT of 10 ms to 2 s while streaming (Ctrl-Z then fg, a debugger, a stalled VM): the
+    same node streams again each time, from where the arm is and within the limits at the robot's side,
+    its status arrives again, and it is still running 10 s after the last stop."""
     domain = node_process.fresh_domain()
     runner = RobotRunner()
     robot = runner.robot
-    outcomes = []
-    node = None
+    log = open(tmp_path / "node.log", "w+")
+    started = time.monotonic()
+    node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
+    step = np.array(FR3_VEL) * 0.01 * 1.25  # one 100 Hz control period at the velocity limit
     try:
-        for i, pause in enumerate([0.01, 0.06, 0.3, 1.0, 2.0]):
-            if node is None or node.poll() is not None:
-                log = open(tmp_path / f"node_{i}.log", "w+")
-                started = time.monotonic()
-                node = start_node(playfusion_bin, root, checkpoint, domain, log=log)
-                wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+        wait_for(state_is(robot, "WAITING_FOR_INSTRUCTION", after=started), 30, "the node ready")
+        for i, pause in enumerate([0.01, 0.06, 0.3, 2.0]):
             run_task(robot, ["open the microwave", "move the kettle"][i % 2])
             node.send_signal(signal.SIGSTOP)
             time.sleep(pause)
             node.send_signal(signal.SIGCONT)
             t_cont = time.monotonic()
 
-            def resolved():  # waited on within this iteration, so the loop variables are current
-                if node.poll() is not None:  # noqa: B023
-                    return "exited"
+            def streaming():  # waited on within this iteration, so t_cont is current
+                assert node.poll() is None, f"the node exited ({node.returncode}) after a {pause} s stop"  # noqa: B023
                 fresh = [s for t, s in robot.snapshot(robot.statuses) if t > t_cont + 0.5 and s.state_name == "RUNNING"]  # noqa: B023
-                return "running" if len(fresh) >= 3 else None
+                return len(fresh) >= 3
 
-            outcome = wait_for(resolved, 10, f"the node to stream again or exit after a {pause} s stop")
-            if outcome == "exited":
-                assert node.returncode != 0, "a node that stops working exits non-zero"
-                log.seek(0)
-                assert "DDS stopped delivering" in log.read()
-            outcomes.append((pause, outcome))
+            wait_for(streaming, 10, f"the node to stream again after a {pause} s stop")
+            commands = robot.snapshot(robot.commands)
+            first = next((i for i, c in enumerate(commands) if c[0] >= t_cont), None)
+            assert first, f"no command after a {pause} s stop"
+            # The arm follows its commands, so the last one before the resume is its measured pose.
+            jump = np.abs(np.array(commands[first][1].data) - np.array(commands[first - 1][1].data))
+            assert np.all(jump <= step + 1e-9), f"after a {pause} s stop the stream jumped {jump} from the arm's pose"
             assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_cont - pause], f"after a {pause} s stop")
             with robot.lock:
                 robot.commands.clear()
                 robot.command_sim_s.clear()
-        print("SIGSTOP/SIGCONT outcomes:", outcomes)
+        time.sleep(10)
+        assert node.poll() is None, "the node still runs 10 s after the last stop"
+        log.seek(0)
+        assert "DDS stopped delivering" not in log.read()
     finally:
-        if node is not None and node.poll() is None:
+        if node.poll() is None:
             node.send_signal(signal.SIGINT)
             node.wait(timeout=10)
         runner.close()
+
+
+def test_a_dead_middleware_is_a_fault_that_brakes_and_exits_non_zero(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
+    """The middleware really dies (its epoll descriptors closed, so both RustDDS loops end on EBADF):
+    the node no longer hears its own status, brakes and exits 1 with the reason for a supervisor."""
+    with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain()) as (node, robot, log):
+        run_task(robot)
+        t_kill = time.monotonic()
+        node_process.close_event_polls(node.pid)
+        assert node.wait(timeout=20) == 1, "a node whose middleware died exits 1"
+        exit_s = time.monotonic() - t_kill
+        log.seek(0)
+        text = log.read()
+        assert "DDS stopped delivering" in text and re.search(r"braked to rest in \d+ ticks", text), text[-3000:]
+        assert exit_s < 10, f"the fault took {exit_s:.1f} s"
+        assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_kill - 1], "until the middleware died")
 
 
 def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
