@@ -71,7 +71,7 @@ link "$py_include" /opt/python/cp311-cp311/include/python3.11
 link "$np_include" /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include
 
 # 4. playfusion_msgs with colcon (rebuilt only when msg/ changes).
-msg_sum="$(cat msg/package.xml msg/CMakeLists.txt msg/msg/*.msg | sha256sum | cut -d' ' -f1)"
+msg_sum="$(cat msg/package.xml msg/CMakeLists.txt msg/msg/*.msg msg/action/*.action | sha256sum | cut -d' ' -f1)"
 if [ "$(cat msg_build/.msg.sha256 2>/dev/null)" != "$msg_sum" ] || [ ! -f msg_build/install/setup.bash ]; then
   log "building msg/ (playfusion_msgs) with colcon"
   rm -rf msg_build; mkdir -p msg_build

@@ -5,11 +5,13 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActionChunk.msg"
   "msg/PolicyStatus.msg"
-  DEPENDENCIES builtin_interfaces std_msgs
+  "action/ExecuteInstruction.action"
+  DEPENDENCIES builtin_interfaces std_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -3,7 +3,7 @@
 <package format="3">
   <name>playfusion_msgs</name>
   <version>0.1.0</version>
-  <description>Messages of the playfusion policy node: planned action chunks and policy status.</description>
+  <description>Interfaces of the playfusion policy node: planned action chunks, policy status, and the ExecuteInstruction action.</description>
   <maintainer email="maintainers@playfusion.dev">playfusion maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,7 @@
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
+  <depend>action_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -13,6 +13,8 @@ pub struct StepPlan {
     pub version: u64,
     pub steps: Vec<String>,
     pub current: usize,
+    /// The detector confirmed the last step: the whole instruction is done.
+    pub done: bool,
     watch: CompletionWatch,
     rule: CompletionRule,
 }
@@ -25,7 +27,7 @@ impl StepPlan {
     /// A plan over given steps (read with a task recogniser: instruction_steps::steps_with).
     pub fn with_steps(instruction: &str, version: u64, rule: CompletionRule, steps: Vec<String>) -> Self {
         assert!(!steps.is_empty(), "a plan has at least one step");
-        Self { instruction: instruction.to_string(), version, steps, current: 0, watch: CompletionWatch::new(rule), rule }
+        Self { instruction: instruction.to_string(), version, steps, current: 0, done: false, watch: CompletionWatch::new(rule), rule }
     }
 
     pub fn step(&self) -> &str {
@@ -37,14 +39,19 @@ impl StepPlan {
     }
 
     /// Feeds the current step's p(done); moves to the next step when the watch fires. The last step
-    /// is never left: the policy keeps executing it. True if the step changed.
+    /// is never left: the policy keeps executing it, and its firing marks the plan `done`. True if the
+    /// step changed.
     pub fn observe(&mut self, p_done: f64) -> bool {
-        if self.watch.update(p_done) && !self.is_last() {
-            self.current += 1;
-            self.watch = CompletionWatch::new(self.rule);
-            return true;
+        if !self.watch.update(p_done) {
+            return false;
         }
-        false
+        if self.is_last() {
+            self.done = true;
+            return false;
+        }
+        self.current += 1;
+        self.watch = CompletionWatch::new(self.rule);
+        true
     }
 }
 

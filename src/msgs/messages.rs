@@ -193,3 +193,39 @@ pub struct CompressedImage {
     pub data: Vec<u8>,
 }
 impl Message for CompressedImage {}
+
+/// The goal of playfusion_msgs/action/ExecuteInstruction (msg/action/ExecuteInstruction.action).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ExecuteInstructionGoal {
+    pub instruction: String,
+    /// Seconds the goal may run before it is aborted (0: no budget).
+    pub time_budget_s: f64,
+}
+impl Message for ExecuteInstructionGoal {}
+
+/// The result of playfusion_msgs/action/ExecuteInstruction.
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct ExecuteInstructionResult {
+    pub reason: String,
+    pub state: u8,
+    pub state_name: String,
+    pub steps_completed: u32,
+    pub steps: u32,
+    pub elapsed_s: f64,
+    pub chunks_executed: u64,
+}
+impl Message for ExecuteInstructionResult {}
+
+/// The feedback of playfusion_msgs/action/ExecuteInstruction.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ExecuteInstructionFeedback {
+    pub state: u8,
+    pub state_name: String,
+    pub step: u32,
+    pub steps: u32,
+    pub step_instruction: String,
+    pub done_probability: f64,
+    pub elapsed_s: f64,
+    pub chunks_executed: u64,
+}
+impl Message for ExecuteInstructionFeedback {}

@@ -156,6 +156,7 @@ impl<'a> ControlLoop<'a> {
         } else {
             self.state = NodeState::WaitingForClock;
         }
+        s.state = self.state;
         let report = self.reporter.due().then(|| SharedReport::of(s));
         drop(guard);
         if control_tick && self.io.clock.started() {
@@ -358,7 +359,7 @@ impl<'a> ControlLoop<'a> {
             self.hold();
             return NodeState::RefusedInstruction;
         }
-        if self.stop_words.is_stop(&text) {
+        if self.stop_words.is_stop(&text) || s.hold_version == Some(s.instruction_version) {
             self.hold();
             return NodeState::Holding;
         }

@@ -59,6 +59,8 @@ pub struct StepProgress {
     pub step_instruction: String,
     /// p(done) of this step from the completion detector; NaN without one.
     pub done_probability: f64,
+    /// The detector confirmed the last step (never without a detector).
+    pub done: bool,
 }
 
 /// The completion detector and the rule the node applies to it (`completion` block of the node config).
@@ -220,7 +222,13 @@ impl Planner {
         cache: &mut EmbeddingCache,
     ) -> anyhow::Result<StepProgress> {
         let Some(completion) = self.completion.as_mut() else {
-            return Ok(StepProgress { step: 0, steps: 1, step_instruction: r.instruction.clone(), done_probability: f64::NAN });
+            return Ok(StepProgress {
+                step: 0,
+                steps: 1,
+                step_instruction: r.instruction.clone(),
+                done_probability: f64::NAN,
+                done: false,
+            });
         };
         let plan = match self.step_plan.as_mut() {
             Some(p) if p.version == r.instruction_version && p.instruction == r.instruction => p,
@@ -234,7 +242,13 @@ impl Planner {
             obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
-        Ok(StepProgress { step: plan.current, steps: plan.steps.len(), step_instruction: plan.step().to_string(), done_probability: p })
+        Ok(StepProgress {
+            step: plan.current,
+            steps: plan.steps.len(),
+            step_instruction: plan.step().to_string(),
+            done_probability: p,
+            done: plan.done,
+        })
     }
 }
 

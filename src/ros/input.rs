@@ -160,18 +160,13 @@ fn on_joint_state(s: &mut Shared, msg: &JointState, clock: &NodeClock, cfg: &Nod
     }
 }
 
-/// An instruction: cleaned (clean_instruction), and a new one replaces the current one; the same text
-/// again changes nothing.
+/// An instruction: cleaned (clean_instruction), and a new one replaces the current one.
 fn on_instruction(s: &mut Shared, data: &str, max_bytes: usize, topic: &str) {
     match clean_instruction(data, max_bytes) {
-        Ok(text) if s.instruction.as_deref() == Some(text.as_str()) => {}
+        // The same text again changes nothing, unless the arm holds on it (a goal was cancelled).
+        Ok(text) if s.instruction.as_deref() == Some(text.as_str()) && s.hold_version != Some(s.instruction_version) => {}
         Ok(text) => {
-            tracing::info!("instruction: {text:?}");
-            s.instruction = Some(text);
-            s.instruction_version += 1;
-            s.counters.instructions_accepted += 1;
-            s.nearest = None;
-            s.progress = None;
+            s.instruct(text);
         }
         Err(e) => s.reject(Input::Instruction, format!("{topic}: {e}; instruction dropped")),
     }

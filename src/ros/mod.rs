@@ -1,5 +1,5 @@
 //! The ROS 2 policy node (ros2-client, no ROS install needed). In: camera images, joint states and
-//! instruction strings. Out: the control-rate command stream, per-chunk trajectories and metadata,
+//! instruction strings (a topic, or goals of the ExecuteInstruction action). Out: the control-rate command stream, per-chunk trajectories and metadata,
 //! status and diagnostics. Tensors appear only in `inference.rs`, the node's one boundary to the model.
 
 pub mod config;
@@ -7,6 +7,7 @@ pub mod control_loop;
 pub mod dds_security;
 pub mod enclave_grants;
 pub mod endpoints;
+pub mod execute_instruction;
 pub mod hold_trajectory;
 pub mod inference;
 pub mod input;

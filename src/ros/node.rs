@@ -9,6 +9,7 @@ use super::config::NodeConfig;
 use super::control_loop::{ControlLoop, LoopIo};
 use super::dds_security::{self, Security};
 use super::endpoints::{self, Endpoints};
+use super::execute_instruction;
 use super::inference::{self, Planner, RequestSlot};
 use super::input;
 use super::live_parameters::LiveParameters;
@@ -163,6 +164,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let service_live = live.clone();
     let check: parameter_services::Check = Box::new(move |name, value| service_live.lock().expect("parameter lock").check(name, value));
     let services = ParameterServices::create(&mut node, check)?;
+    let action = execute_instruction::create(&mut node)?;
     let spinner = node.spinner()?;
     let spinner_thread =
         std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
@@ -177,6 +179,15 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let counters = Counters { images_accepted: vec![0; model.cameras.len()], ..Counters::default() };
     let shared = Arc::new(Mutex::new(Shared::new(buffer, counters, cfg.warn_interval_s)));
     input::spawn(subs, names, shared.clone(), clock.clone(), &cfg, &model)?;
+    let active = Arc::new(AtomicBool::new(true));
+    let action_thread = execute_instruction::spawn(
+        action,
+        shared.clone(),
+        active.clone(),
+        clock.clone(),
+        services_stop.clone(),
+        cfg.max_instruction_bytes,
+    )?;
 
     let slot = Arc::new(RequestSlot::default());
     let (plan_tx, plan_rx) = mpsc::channel();
@@ -213,6 +224,9 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     services_stop.store(true, Ordering::Relaxed);
     if services_thread.join().is_err() {
         tracing::warn!("the parameter services thread panicked (see its message above)");
+    }
+    if action_thread.join().is_err() {
+        tracing::warn!("the execute_instruction action thread panicked (see its message above)");
     }
     drop(node);
     wait_for_spinner(&spinner_thread);

@@ -3,7 +3,7 @@
 //! interval, with the count of those suppressed, so a flood of bad messages never floods the log).
 
 use super::inference::StepProgress;
-use super::reports::Counters;
+use super::reports::{Counters, NodeState};
 use crate::control::observation::ObservationBuffer;
 use crate::model::instruction_index::Nearest;
 use std::collections::HashMap;
@@ -89,6 +89,11 @@ pub struct Shared {
     pub warn: WarnLimiter,
     /// Statuses published since the node last received one of its own back (the DDS liveness check).
     pub statuses_without_loopback: u64,
+    /// The node's state as the control loop last decided it (the action server reports it).
+    pub state: NodeState,
+    /// The arm holds while this is the instruction version (a goal cancelled, done or out of time)
+    /// until a new instruction arrives, as after a stop word.
+    pub hold_version: Option<u64>,
 }
 
 impl Shared {
@@ -104,7 +109,25 @@ impl Shared {
             last_error: String::new(),
             warn: WarnLimiter::new(warn_interval_s),
             statuses_without_loopback: 0,
+            state: NodeState::WaitingForObservations,
+            hold_version: None,
         }
+    }
+
+    /// Makes `text` (already cleaned) the current instruction, from the topic or a goal; returns its version.
+    pub fn instruct(&mut self, text: String) -> u64 {
+        tracing::info!("instruction: {text:?}");
+        self.instruction = Some(text);
+        self.instruction_version += 1;
+        self.counters.instructions_accepted += 1;
+        self.nearest = None;
+        self.progress = None;
+        self.instruction_version
+    }
+
+    /// Holds the arm on the current instruction until a new one arrives.
+    pub fn hold_current(&mut self) {
+        self.hold_version = Some(self.instruction_version);
     }
 
     /// Counts a rejected message, warns (rate-limited) and makes it the last error.
