@@ -126,11 +126,12 @@ def test_a_second_goal_preempts_and_a_cancel_holds_the_arm_within_the_limits(kit
     _, first = send(listener, client, "move the kettle", feedback=lambda m: first_feedback.append(m.feedback))
     assert listener.spin_until(lambda: any(f.state_name == "RUNNING" for f in first_feedback), 60), first_feedback[-1:]
     listener.spin(1.0)
-    second, second_done = send(listener, client, "turn on the light switch")
+    second_feedback = []
+    second, second_done = send(listener, client, "open the hinge cabinet", feedback=lambda m: second_feedback.append(m.feedback))
     r = result(listener, first, 10)
     assert r.status == GoalStatus.STATUS_ABORTED and r.result.reason.startswith("preempted"), (r.status, r.result.reason)
-    assert listener.spin_until(lambda: listener.node_state == "RUNNING" and listener.node_instruction == "turn on the light switch", 30)
-    listener.spin(1.5)
+    # Cancelled while it moves, well before the task is done.
+    assert listener.spin_until(lambda: any(f.chunks_executed >= 2 for f in second_feedback), 30), second_feedback[-1:]
     t_cancel = time.monotonic()
     cancel = second.cancel_goal_async()
     assert listener.spin_until(cancel.done, 10) and len(cancel.result().goals_canceling) == 1
