@@ -21,6 +21,9 @@ uint8 FAULT=9
 # boundary, so the stream braked to rest before it (last_error names the link, the boundary and the
 # position); or the measured pose is outside it and no stream is started. A new instruction may move away.
 uint8 WORKSPACE_LIMIT=10
+# A managed node (serve --lifecycle) that is not active (unconfigured, inactive, or between states):
+# instructions are refused and counted, the arm holds (`ros2 lifecycle set NODE activate`).
+uint8 INACTIVE=11
 
 # header.stamp: the node's clock (sim time with use_sim_time) when the status was taken.
 std_msgs/Header header

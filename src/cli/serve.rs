@@ -25,6 +25,11 @@ pub struct Args {
     /// Write control-loop timing statistics (JSON) here on exit.
     #[arg(long)]
     stats_json: Option<PathBuf>,
+    /// Start as a managed (lifecycle) node, unconfigured: `ros2 lifecycle set NODE configure` loads
+    /// the policy, `activate` lets instructions move the arm, `deactivate` brakes to a hold
+    /// (docs/lifecycle.md).
+    #[arg(long)]
+    lifecycle: bool,
     /// ROS arguments (everything after --ros-args).
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
     ros_args: Vec<String>,
@@ -37,6 +42,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let origin = files.iter().chain(&ros_args.params_files).map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     let config_origin = if origin.is_empty() { "the default parameters".to_string() } else { origin };
     let (checkpoint, completion_detector, run_for_s, stats_json) = (a.checkpoint, a.completion_detector, a.run_for_s, a.stats_json);
-    serve(ServeOptions { config, config_origin, checkpoint, completion_detector, ros_args, run_for_s, stats_json })?;
+    serve(ServeOptions {
+        config,
+        config_origin,
+        checkpoint,
+        completion_detector,
+        ros_args,
+        run_for_s,
+        stats_json,
+        lifecycle: a.lifecycle,
+    })?;
     Ok(())
 }

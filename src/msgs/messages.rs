@@ -229,3 +229,80 @@ pub struct ExecuteInstructionFeedback {
     pub chunks_executed: u64,
 }
 impl Message for ExecuteInstructionFeedback {}
+
+/// lifecycle_msgs/State.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct LifecycleState {
+    pub id: u8,
+    pub label: String,
+}
+impl Message for LifecycleState {}
+
+/// lifecycle_msgs/Transition.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct LifecycleTransition {
+    pub id: u8,
+    pub label: String,
+}
+impl Message for LifecycleTransition {}
+
+/// lifecycle_msgs/TransitionDescription.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TransitionDescription {
+    pub transition: LifecycleTransition,
+    pub start_state: LifecycleState,
+    pub goal_state: LifecycleState,
+}
+impl Message for TransitionDescription {}
+
+/// lifecycle_msgs/TransitionEvent, on `~/transition_event`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TransitionEvent {
+    /// Nanoseconds since the epoch.
+    pub timestamp: u64,
+    pub transition: LifecycleTransition,
+    pub start_state: LifecycleState,
+    pub goal_state: LifecycleState,
+}
+impl Message for TransitionEvent {}
+
+/// The request of a service whose request has no fields (rosidl gives it one placeholder byte).
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+pub struct EmptyRequest {
+    pub structure_needs_at_least_one_member: u8,
+}
+impl Message for EmptyRequest {}
+
+/// lifecycle_msgs/srv/ChangeState.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ChangeStateRequest {
+    pub transition: LifecycleTransition,
+}
+impl Message for ChangeStateRequest {}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ChangeStateResponse {
+    pub success: bool,
+}
+impl Message for ChangeStateResponse {}
+
+/// lifecycle_msgs/srv/GetState.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GetStateResponse {
+    pub current_state: LifecycleState,
+}
+impl Message for GetStateResponse {}
+
+/// lifecycle_msgs/srv/GetAvailableStates.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GetAvailableStatesResponse {
+    pub available_states: Vec<LifecycleState>,
+}
+impl Message for GetAvailableStatesResponse {}
+
+/// lifecycle_msgs/srv/GetAvailableTransitions (also `~/get_transition_graph`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GetAvailableTransitionsResponse {
+    pub available_transitions: Vec<TransitionDescription>,
+}
+impl Message for GetAvailableTransitionsResponse {}

@@ -334,6 +334,10 @@ impl<'a> ControlLoop<'a> {
     }
 
     fn decide(&mut self, s: &mut Shared, now: f64) -> NodeState {
+        if let Some(fault) = s.fault.take() {
+            s.last_error = fault.clone();
+            self.fault = Some(fault);
+        }
         if self.fault.is_some() {
             self.hold();
             return NodeState::Fault;
@@ -353,6 +357,13 @@ impl<'a> ControlLoop<'a> {
         }
         if let Some(state) = self.track(s) {
             return state;
+        }
+        if !s.active() {
+            // A managed node that is not active: brake to a hold; the next instruction after
+            // activation starts a fresh plan.
+            self.hold();
+            self.in_flight = false;
+            return NodeState::Inactive;
         }
         let Some(text) = s.instruction.clone() else { return NodeState::WaitingForInstruction };
         if s.refused_version == Some(s.instruction_version) {

@@ -62,6 +62,8 @@ pub struct View {
     pub done_probability: f64,
     pub done: bool,
     pub chunks: u64,
+    /// The node takes instructions (not a managed node that is inactive).
+    pub active: bool,
 }
 
 impl View {
@@ -78,6 +80,7 @@ impl View {
             done_probability: p.map_or(f64::NAN, |p| p.done_probability),
             done: p.is_some_and(|p| p.done),
             chunks: s.counters.chunks_planned,
+            active: s.active(),
         }
     }
 }
@@ -106,13 +109,13 @@ fn aborted(reason: String, hold: bool) -> Option<Ending> {
 }
 
 /// Whether the goal has ended, and how; None while it runs. `now_s`: the node's clock; `wall`: for the
-/// stale-input grace (a stopped /clock must not stop it); `active`: the node accepts instructions (a
-/// managed node that is not active aborts its goal).
-pub fn judge(g: &mut Goalkeeping, v: &View, now_s: f64, wall: Instant, active: bool) -> Option<Ending> {
+/// stale-input grace (a stopped /clock must not stop it). A managed node that is deactivated aborts
+/// its goal.
+pub fn judge(g: &mut Goalkeeping, v: &View, now_s: f64, wall: Instant) -> Option<Ending> {
     if v.version != g.version {
         return aborted("preempted: a newer goal or an instruction on the topic replaced it".into(), false);
     }
-    if !active {
+    if !v.active {
         return aborted("the node was deactivated".into(), true);
     }
     if v.refused {
@@ -170,7 +173,6 @@ fn feedback(g: &Goalkeeping, v: &View, now_s: f64) -> Feedback {
 struct Context {
     server: AsyncActionServer<Goal, Outcome, Feedback>,
     shared: Arc<Mutex<Shared>>,
-    active: Arc<AtomicBool>,
     clock: NodeClock,
     max_instruction_bytes: usize,
     current: RefCell<Option<(ExecutingGoalHandle<Goal>, Goalkeeping)>>,
@@ -211,7 +213,6 @@ impl Context {
 pub fn spawn(
     server: Server,
     shared: Arc<Mutex<Shared>>,
-    active: Arc<AtomicBool>,
     clock: NodeClock,
     stop: Arc<AtomicBool>,
     max_instruction_bytes: usize,
@@ -221,14 +222,8 @@ pub fn spawn(
             Ok(rt) => rt,
             Err(e) => return tracing::error!("execute_instruction: no runtime ({e}); the action is not served"),
         };
-        let cx = Rc::new(Context {
-            server: AsyncActionServer::new(server),
-            shared,
-            active,
-            clock,
-            max_instruction_bytes,
-            current: RefCell::new(None),
-        });
+        let cx =
+            Rc::new(Context { server: AsyncActionServer::new(server), shared, clock, max_instruction_bytes, current: RefCell::new(None) });
         tokio::task::LocalSet::new().block_on(&rt, serve(cx, stop));
     })
 }
@@ -242,9 +237,8 @@ async fn serve(cx: Rc<Context>, stop: Arc<AtomicBool>) {
         ticks.tick().await;
         n = n.wrapping_add(1);
         let v = cx.view();
-        let active = cx.active.load(Ordering::Relaxed);
         let now_s = cx.clock.now_s();
-        let ending = cx.current.borrow_mut().as_mut().and_then(|(_, g)| judge(g, &v, now_s, Instant::now(), active));
+        let ending = cx.current.borrow_mut().as_mut().and_then(|(_, g)| judge(g, &v, now_s, Instant::now()));
         if let Some(ending) = ending {
             cx.end_current(ending, &v);
         } else if n.is_multiple_of(FEEDBACK_EVERY) {
@@ -287,7 +281,7 @@ async fn goals(cx: Rc<Context>) {
             chunks_at_start: v.chunks,
             stale_since: None,
         };
-        let refusal = if !cx.active.load(Ordering::Relaxed) {
+        let refusal = if !v.active {
             Some("the node is not active (a managed node: `ros2 lifecycle set NODE activate`)".to_string())
         } else {
             match clean_instruction(&goal.instruction, cx.max_instruction_bytes) {
@@ -355,6 +349,7 @@ mod tests {
             done_probability: 0.2,
             done: false,
             chunks: 10,
+            active: true,
         }
     }
 
@@ -366,19 +361,19 @@ mod tests {
     fn a_goal_ends_for_the_right_reason() {
         let w = Instant::now();
         let mut g = keeping(5.0);
-        assert_eq!(judge(&mut g, &view(NodeState::Running), 101.0, w, true), None);
-        let preempted = judge(&mut g, &View { version: 4, ..view(NodeState::Running) }, 101.0, w, true).unwrap();
+        assert_eq!(judge(&mut g, &view(NodeState::Running), 101.0, w), None);
+        let preempted = judge(&mut g, &View { version: 4, ..view(NodeState::Running) }, 101.0, w).unwrap();
         assert!(preempted.reason.starts_with("preempted") && !preempted.hold);
-        let refused = judge(&mut g, &View { refused: true, ..view(NodeState::RefusedInstruction) }, 100.1, w, true).unwrap();
+        let refused = judge(&mut g, &View { refused: true, ..view(NodeState::RefusedInstruction) }, 100.1, w).unwrap();
         assert!(refused.reason == "refused: why" && refused.hold);
-        let done = judge(&mut g, &View { done: true, ..view(NodeState::Running) }, 101.0, w, true).unwrap();
+        let done = judge(&mut g, &View { done: true, ..view(NodeState::Running) }, 101.0, w).unwrap();
         assert_eq!(done.status, GoalEndStatus::Succeeded);
-        let out = judge(&mut g, &view(NodeState::Running), 105.1, w, true).unwrap();
+        let out = judge(&mut g, &view(NodeState::Running), 105.1, w).unwrap();
         assert!(out.reason.starts_with("time budget of 5 s"), "{}", out.reason);
-        assert!(judge(&mut keeping(0.0), &view(NodeState::Running), 1e6, w, true).is_none(), "no budget");
-        let tracking = judge(&mut g, &view(NodeState::TrackingError), 101.0, w, true).unwrap();
+        assert!(judge(&mut keeping(0.0), &view(NodeState::Running), 1e6, w).is_none(), "no budget");
+        let tracking = judge(&mut g, &view(NodeState::TrackingError), 101.0, w).unwrap();
         assert!(tracking.reason.starts_with("TRACKING_ERROR: why"));
-        let inactive = judge(&mut g, &view(NodeState::Running), 101.0, w, false).unwrap();
+        let inactive = judge(&mut g, &View { active: false, ..view(NodeState::Running) }, 101.0, w).unwrap();
         assert!(inactive.reason.contains("deactivated"));
     }
 
@@ -387,10 +382,10 @@ mod tests {
         let w0 = Instant::now();
         let at = |s: f64| w0 + Duration::from_secs_f64(s);
         let mut g = keeping(0.0);
-        assert!(judge(&mut g, &view(NodeState::StaleInput), 100.0, at(1.0), true).is_none());
-        assert!(judge(&mut g, &view(NodeState::Running), 100.0, at(1.5), true).is_none(), "fresh again: the grace starts over");
-        assert!(judge(&mut g, &view(NodeState::StaleInput), 100.0, at(2.0), true).is_none());
-        let stale = judge(&mut g, &view(NodeState::StaleInput), 100.0, at(3.1), true).unwrap();
+        assert!(judge(&mut g, &view(NodeState::StaleInput), 100.0, at(1.0)).is_none());
+        assert!(judge(&mut g, &view(NodeState::Running), 100.0, at(1.5)).is_none(), "fresh again: the grace starts over");
+        assert!(judge(&mut g, &view(NodeState::StaleInput), 100.0, at(2.0)).is_none());
+        let stale = judge(&mut g, &view(NodeState::StaleInput), 100.0, at(3.1)).unwrap();
         assert!(stale.reason.starts_with("inputs stale"), "{}", stale.reason);
     }
 

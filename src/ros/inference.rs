@@ -119,6 +119,11 @@ impl RequestSlot {
         self.ready.notify_all();
     }
 
+    /// Opens a closed slot again, empty (a managed node configured after a cleanup).
+    pub fn reopen(&self) {
+        *self.pending.lock().expect("slot lock") = (None, false);
+    }
+
     fn take(&self) -> Option<Request> {
         let mut g = self.pending.lock().expect("slot lock");
         loop {

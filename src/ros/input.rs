@@ -162,6 +162,13 @@ fn on_joint_state(s: &mut Shared, msg: &JointState, clock: &NodeClock, cfg: &Nod
 
 /// An instruction: cleaned (clean_instruction), and a new one replaces the current one.
 fn on_instruction(s: &mut Shared, data: &str, max_bytes: usize, topic: &str) {
+    if !s.active() {
+        let state = s.managed.map_or("", |m| m.label());
+        return s.reject(
+            Input::Instruction,
+            format!("{topic}: the managed node is {state}, so instructions are refused (`ros2 lifecycle set NODE activate`); instruction dropped"),
+        );
+    }
     match clean_instruction(data, max_bytes) {
         // The same text again changes nothing, unless the arm holds on it (a goal was cancelled).
         Ok(text) if s.instruction.as_deref() == Some(text.as_str()) && s.hold_version != Some(s.instruction_version) => {}

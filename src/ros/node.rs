@@ -10,26 +10,23 @@ use super::control_loop::{ControlLoop, LoopIo};
 use super::dds_security::{self, Security};
 use super::endpoints::{self, Endpoints};
 use super::execute_instruction;
-use super::inference::{self, Planner, RequestSlot};
+use super::inference::{self, RequestSlot};
 use super::input;
+use super::lifecycle_services::LifecycleServices;
 use super::live_parameters::LiveParameters;
 use super::node_clock::NodeClock;
 use super::parameter_services::{self, ParameterServices};
 use super::reports::Counters;
 use super::robot_description_topic;
 use super::ros_args::RosArgs;
+use super::served_policy::{self, ManagedPolicy, Source};
 use super::shared_state::Shared;
 use super::topics;
-use crate::checkpoint::{self, Served};
+use crate::checkpoint;
 use crate::control::observation::ObservationBuffer;
 use crate::control::scheduler::Blend;
-use crate::model::config::ModelConfig;
-use crate::model::embedding_cache::EmbeddingCache;
-use crate::model::instruction_check::InstructionCheck;
-use crate::model::instruction_index::InstructionIndex;
-use crate::model::sentence_encoder::SentenceEncoder;
 use ros2_client::{Context, Node, NodeName, NodeOptions, ParameterValue};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -46,6 +43,9 @@ pub struct ServeOptions {
     pub run_for_s: Option<f64>,
     /// Write loop timing statistics (loop_stats.rs) here on exit.
     pub stats_json: Option<PathBuf>,
+    /// A managed node (lifecycle_services.rs): the policy is loaded at configure, instructions run
+    /// only while active.
+    pub lifecycle: bool,
 }
 
 /// Declares every config field as a ROS 2 parameter (nested fields joined with '.'), except the
@@ -81,42 +81,29 @@ fn declare_parameters(mut options: NodeOptions, prefix: &str, value: &serde_json
     }
 }
 
-/// Loads a completion detector and checks that it reads the policy's observations.
-fn load_completion(
-    path: &Path,
-    model: &crate::model::config::ModelConfig,
-    rule: crate::model::completion::CompletionRule,
-) -> anyhow::Result<inference::Completion> {
-    let (detector, report) = checkpoint::load_completion(path, tch::Device::Cpu)?;
-    let d = &detector.config;
-    if d.cameras != model.cameras
-        || d.obs_horizon != model.obs_horizon
-        || d.state_dim != model.state_dim
-        || d.language.embedding_dim != model.language.embedding_dim
-    {
-        anyhow::bail!("completion detector {} reads other observations than the policy (cameras, T_o, state or embedding size differ): train it beside this checkpoint with `playfusion train-completion --checkpoint ...`", path.display());
-    }
-    let segments = &report["held_out_segments"];
-    tracing::info!(
-        "completion detector {} (threshold {}, {} confirmations); held-out segments at training: {} on time, {} early, {} missed",
-        path.display(),
-        rule.threshold,
-        rule.confirmations,
-        segments["on_time"],
-        segments["early"],
-        segments["missed"]
-    );
-    Ok(inference::Completion { detector, rule })
-}
-
 pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     // Before anything slow: a node that must not start unsecured says so at once.
     let security = dds_security::decide(&opts.ros_args, |k| std::env::var(k).ok())?;
     let mut cfg = opts.config.clone();
     // The limits fail here if a description given as a parameter or file is bad; from the topic, below.
     let (mut limits, mut disagreements) = cfg.limits()?;
-    let loaded = load_policy(&opts, &cfg)?;
-    let (model, diffusion, method) = (loaded.model.clone(), loaded.policy.is_diffusion(), loaded.policy.name());
+    let source = Source {
+        checkpoint: opts.checkpoint.clone(),
+        completion_detector: opts.completion_detector.clone(),
+        config_origin: opts.config_origin.clone(),
+    };
+    // A managed node loads the policy at configure; its topics need only the checkpoint's config now.
+    let loaded = if opts.lifecycle { None } else { Some(served_policy::load_policy(&source, &cfg)?) };
+    let (model, diffusion, method) = match &loaded {
+        Some(l) => (l.model.clone(), l.policy.is_diffusion(), l.policy.name()),
+        None => (
+            checkpoint::read_config(&opts.checkpoint).map_err(|e| {
+                anyhow::anyhow!("{e}: serve --lifecycle serves PlayFusion checkpoints (a baseline: serve it without --lifecycle)")
+            })?,
+            true,
+            "PlayFusion",
+        ),
+    };
     let checkpoint_name = opts.checkpoint.display().to_string();
     if matches!(cfg.scheduler.blend, Blend::Inpaint { .. }) && !diffusion {
         // A baseline has no sampler to inpaint: without a cross-fade its chunks would meet with jumps.
@@ -165,6 +152,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let check: parameter_services::Check = Box::new(move |name, value| service_live.lock().expect("parameter lock").check(name, value));
     let services = ParameterServices::create(&mut node, check)?;
     let action = execute_instruction::create(&mut node)?;
+    let lifecycle = if opts.lifecycle { Some(LifecycleServices::create(&mut node)?) } else { None };
     let spinner = node.spinner()?;
     let spinner_thread =
         std::thread::Builder::new().name("ros-spinner".into()).spawn(move || futures::executor::block_on(spinner.spin()))?;
@@ -179,26 +167,27 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let counters = Counters { images_accepted: vec![0; model.cameras.len()], ..Counters::default() };
     let shared = Arc::new(Mutex::new(Shared::new(buffer, counters, cfg.warn_interval_s)));
     input::spawn(subs, names, shared.clone(), clock.clone(), &cfg, &model)?;
-    let active = Arc::new(AtomicBool::new(true));
-    let action_thread = execute_instruction::spawn(
-        action,
-        shared.clone(),
-        active.clone(),
-        clock.clone(),
-        services_stop.clone(),
-        cfg.max_instruction_bytes,
-    )?;
+    let action_thread =
+        execute_instruction::spawn(action, shared.clone(), clock.clone(), services_stop.clone(), cfg.max_instruction_bytes)?;
 
     let slot = Arc::new(RequestSlot::default());
     let (plan_tx, plan_rx) = mpsc::channel();
-    let worker = inference::spawn(planner(loaded, &cfg), slot.clone(), plan_tx);
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+    // Unmanaged, inference starts now; managed, at configure (the channel stays open between).
+    let worker = loaded.map(|l| inference::spawn(served_policy::planner(l, &cfg), slot.clone(), plan_tx.clone()));
+    let lifecycle_thread = match lifecycle {
+        Some(services) => {
+            let managed = ManagedPolicy { source, cfg: cfg.clone(), slot: slot.clone(), plans: plan_tx.clone(), worker: None };
+            Some(services.spawn(Box::new(managed), shared.clone(), stop.clone())?)
+        }
+        None => None,
+    };
 
     if cfg.realtime_priority > 0 {
         raise_priority(cfg.realtime_priority);
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     let io = LoopIo { out: &out, shared: &shared, clock: &clock, slot: &slot, plans: &plan_rx, stop: &stop, live: &live };
     let node_fqn = node.fully_qualified_name();
     let mut control = ControlLoop::new(&cfg, &model, io, limits, (&checkpoint_name, &node_fqn));
@@ -216,7 +205,15 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
         summary["dds_log_lines_suppressed"] = crate::util::log_limiter::suppressed().into();
         std::fs::write(path, serde_json::to_string_pretty(&summary)?)?;
     }
-    let worker_result = worker.join();
+    if let Some(t) = lifecycle_thread {
+        // It unloads the policy (and so ends a running inference thread) once `stop` is set.
+        stop.store(true, Ordering::Relaxed);
+        if t.join().is_err() {
+            tracing::warn!("the lifecycle thread panicked (see its message above)");
+        }
+    }
+    drop(plan_tx);
+    let worker_result = worker.map_or(Ok(()), |w| w.join());
     // Tear down in dependency order: dropping the node stops its spinner, whose parameter services
     // must be gone before the context (the DDS participant) is, or RustDDS logs an error per entity.
     drop(control);
@@ -234,106 +231,6 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     tracing::info!("node stopped");
     result?;
     worker_result.map_err(|_| anyhow::anyhow!("the inference thread panicked (see its message above)"))
-}
-
-/// The inference thread's planner, owning the policy, the language model and the instruction index.
-fn planner(l: Loaded, cfg: &NodeConfig) -> Planner {
-    Planner {
-        policy: l.policy,
-        encoder: l.encoder,
-        sampler: cfg.sampler,
-        inference_steps: cfg.inference_steps,
-        check: l.check,
-        verdict: None,
-        grounding: cfg.instruction_grounding,
-        completion: l.completion,
-        step_plan: None,
-    }
-}
-
-/// What the node serves, loaded and checked against its config before any ROS entity exists.
-struct Loaded {
-    policy: Served,
-    model: ModelConfig,
-    completion: Option<inference::Completion>,
-    encoder: SentenceEncoder,
-    check: InstructionCheck,
-}
-
-/// Everything that can fail before ROS: the checkpoint, its fit to this config, the language model,
-/// the completion detector and the training instructions' embeddings.
-fn load_policy(opts: &ServeOptions, cfg: &NodeConfig) -> anyhow::Result<Loaded> {
-    let mut policy = checkpoint::load_served(&opts.checkpoint, tch::Device::Cpu)?;
-    let model = policy.config().clone();
-    // Plans on consecutive frames share T_o - 1 of them: encode each frame once.
-    policy.cache_frames(2 * model.obs_horizon as usize);
-    check_fit(&model, cfg, &opts.config_origin)?;
-    let completion = opts.completion_detector.as_deref().map(|path| load_completion(path, &model, cfg.completion)).transpose()?;
-    let encoder = SentenceEncoder::load(cfg.language_model_dir.as_deref(), tch::Device::Cpu)?;
-    // Before any tensor work: more libtorch threads than free cores makes OpenMP spin against the
-    // other processes (the start-up embedding below took 6.2 s with 2 threads beside a trainer and the
-    // kitchen sim on 2 cores).
-    tch::set_num_threads(cfg.inference_threads);
-    let t_index = Instant::now();
-    let index = InstructionIndex::build(
-        &encoder,
-        &mut EmbeddingCache::new(policy.training_instructions().len().max(1)),
-        policy.training_instructions(),
-    )?;
-    tracing::info!(
-        "{} training instructions embedded in {:.0} ms (min_instruction_similarity {})",
-        index.len(),
-        t_index.elapsed().as_secs_f64() * 1e3,
-        cfg.min_instruction_similarity
-    );
-    if index.is_empty() && cfg.min_instruction_similarity > -1.0 {
-        tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");
-    }
-    let acceptance = checkpoint::read_acceptance(&opts.checkpoint)?;
-    match &acceptance {
-        Some(a) => tracing::info!(
-            "instructions are decided by the checkpoint's calibration ({}, held-out ROC area {:.3}); min_instruction_similarity is not used",
-            a.calibration_set,
-            a.auc
-        ),
-        None => tracing::warn!(
-            "the checkpoint carries no calibrated instruction decision: steps are refused below min_instruction_similarity {} only (run `playfusion calibrate-instructions`)",
-            cfg.min_instruction_similarity
-        ),
-    }
-    let mut cache = EmbeddingCache::new(256);
-    let check =
-        InstructionCheck::new(index, acceptance, cfg.min_instruction_similarity, &mut |t: &str| Ok(cache.get_or_embed(&encoder, t)?))?;
-    Ok(Loaded { policy, model, completion, encoder, check })
-}
-
-/// The checkpoint's joints and state against the node's `arm_joint_names`.
-fn check_fit(model: &ModelConfig, cfg: &NodeConfig, origin: &str) -> anyhow::Result<()> {
-    if model.action_dim as usize != cfg.arm_joint_names.len() + 1 {
-        anyhow::bail!(
-            "{}: the checkpoint drives {} arm joints, arm_joint_names lists {}",
-            origin,
-            model.action_dim - 1,
-            cfg.arm_joint_names.len()
-        );
-    }
-    if model.state_dim as usize != cfg.arm_joint_names.len() + 1 {
-        anyhow::bail!(
-            "{}: the checkpoint expects a state of {} values, the node builds {} (arm_joint_names plus the gripper width)",
-            origin,
-            model.state_dim,
-            cfg.arm_joint_names.len() + 1
-        );
-    }
-    if !model.joint_names.is_empty() && model.joint_names != cfg.arm_joint_names {
-        anyhow::bail!(
-            "{}: the checkpoint was trained on joints {:?}, arm_joint_names lists {:?}: they must name the same joints in the same order (edit arm_joint_names)",
-            origin,
-            model.joint_names,
-            cfg.arm_joint_names
-        );
-    }
-    Ok(())
 }
 
 /// ROS_DOMAIN_ID, 0 when unset or empty.

@@ -174,7 +174,7 @@ impl Reporter {
             self.next_diagnostics = wall + self.diagnostics_period;
             use NodeState as S;
             let level = match r.state {
-                S::Running | S::Holding | S::WaitingForInstruction => DiagnosticStatus::OK,
+                S::Running | S::Holding | S::WaitingForInstruction | S::Inactive => DiagnosticStatus::OK,
                 S::RefusedInstruction | S::StaleInput | S::WorkspaceLimit => DiagnosticStatus::WARN,
                 S::TrackingError | S::OutOfLimits | S::Fault => DiagnosticStatus::ERROR,
                 S::WaitingForObservations | S::WaitingForClock => DiagnosticStatus::STALE,

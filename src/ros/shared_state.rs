@@ -3,6 +3,7 @@
 //! interval, with the count of those suppressed, so a flood of bad messages never floods the log).
 
 use super::inference::StepProgress;
+use super::lifecycle::State as LifecycleState;
 use super::reports::{Counters, NodeState};
 use crate::control::observation::ObservationBuffer;
 use crate::model::instruction_index::Nearest;
@@ -94,6 +95,10 @@ pub struct Shared {
     /// The arm holds while this is the instruction version (a goal cancelled, done or out of time)
     /// until a new instruction arrives, as after a stop word.
     pub hold_version: Option<u64>,
+    /// A managed node's lifecycle state (serve --lifecycle); None when the node is not managed.
+    pub managed: Option<LifecycleState>,
+    /// An unrecoverable fault found outside the control loop (a managed node's inference died).
+    pub fault: Option<String>,
 }
 
 impl Shared {
@@ -111,7 +116,14 @@ impl Shared {
             statuses_without_loopback: 0,
             state: NodeState::WaitingForObservations,
             hold_version: None,
+            managed: None,
+            fault: None,
         }
+    }
+
+    /// Whether instructions may run: always, unless the node is managed and not active.
+    pub fn active(&self) -> bool {
+        self.managed.is_none_or(|m| m == LifecycleState::Active)
     }
 
     /// Makes `text` (already cleaned) the current instruction, from the topic or a goal; returns its version.

@@ -1,0 +1,146 @@
+"""`serve --lifecycle`: the node as a managed node, driven over real DDS with the lifecycle_msgs services
+as `ros2 lifecycle get/set/list` call them. Unconfigured, it refuses instructions and counts them;
+configure loads the policy, activate lets it move the arm, deactivate brakes to rest and nothing moves
+until activate again; the transition events arrive in order; a configure that cannot load (a checkpoint
+for other joints) fails, says why, and leaves the node unconfigured; shutdown ends it with exit 0."""
+
+import signal
+import time
+
+import node_process
+import numpy as np
+import pytest
+from lifecycle_msgs.msg import Transition, TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
+from node_topics import NodeTopics
+from observer import wait_for
+from robot import RobotRunner
+from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
+from test_node_safety import assert_within_velocity_limits
+
+NAME = "/pf_managed"
+
+
+def call(robot, srv, service, request, timeout=60):
+    client = robot.create_client(srv, NAME + "/" + service)
+    assert client.wait_for_service(timeout_sec=20), service
+    future = client.call_async(request)
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert future.done(), f"no reply from {service}"
+    return future.result()
+
+
+def state(robot):
+    return call(robot, GetState, "get_state", GetState.Request()).current_state.label
+
+
+def change(robot, label):
+    return call(robot, ChangeState, "change_state", ChangeState.Request(transition=Transition(label=label))).success
+
+
+@pytest.fixture
+def managed(root, tmp_path, request):
+    domain = node_process.fresh_domain()
+    log = open(tmp_path / "node.log", "w+")
+    ckpt, preset = request.param if hasattr(request, "param") else (None, "config/node/franka_fr3.yaml")
+    runner = RobotRunner(topics=NodeTopics(node="pf_managed"))
+    events = []
+    runner.robot.create_subscription(TransitionEvent, NAME + "/transition_event", events.append, 20)
+    yield (
+        lambda ckpt: node_process.start_node(
+            ckpt, root / preset, "--lifecycle", ros_args=["-r", "__node:=pf_managed"], domain=domain, log=log
+        ),
+        runner.robot,
+        events,
+        log,
+    )
+    runner.close()
+
+
+def test_a_managed_node_moves_only_while_active(managed, checkpoint):  # noqa: F811
+    start, robot, events, log = managed
+    node = start(checkpoint)
+    try:
+        assert state(robot) == "unconfigured"
+        labels = [s.label for s in call(robot, GetAvailableStates, "get_available_states", GetAvailableStates.Request()).available_states]
+        assert {"unconfigured", "inactive", "active", "finalized", "configuring"} <= set(labels)
+        here = call(robot, GetAvailableTransitions, "get_available_transitions", GetAvailableTransitions.Request()).available_transitions
+        assert sorted(t.transition.label for t in here) == ["configure", "shutdown"]
+        # Unconfigured: an instruction is refused and counted; nothing is commanded.
+        wait_for(lambda: (s := robot.last_status()) and s.state_name == "INACTIVE", 30, "INACTIVE status")
+        robot.say("open the microwave")
+        wait_for(lambda: robot.last_status().rejected_instructions >= 1, 10, "the instruction refused and counted")
+        assert "lifecycle set" in robot.last_status().last_error
+        assert not robot.snapshot(robot.commands), "an unconfigured node commands nothing"
+        assert not change(robot, "activate"), "activate is not a transition from unconfigured"
+
+        assert change(robot, "configure") and state(robot) == "inactive"
+        assert change(robot, "activate") and state(robot) == "active"
+        t_run = robot.say("open the microwave")
+        wait_for(lambda: (s := robot.last_status()) and s.state_name == "RUNNING", 30, "RUNNING once active")
+        time.sleep(1.0)
+        assert change(robot, "deactivate") and state(robot) == "inactive"
+        t_off = time.monotonic()
+        time.sleep(2.0)
+        after = [c for c in robot.snapshot(robot.commands) if c[0] >= t_off + 1.0]
+        assert after, "the stream goes on at rest"
+        q = np.array([m.data for _, m in after])
+        assert np.abs(q - q[0]).max() < 1e-6, "after deactivate the arm is at rest and stays there"
+        assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_run], "running, then braking on deactivate")
+        rejected = robot.last_status().rejected_instructions
+        robot.say("move the kettle")
+        wait_for(lambda: robot.last_status().rejected_instructions > rejected, 10, "refused while inactive")
+        assert change(robot, "activate")
+        robot.say("move the kettle")
+        wait_for(
+            lambda: (s := robot.last_status()) and s.state_name == "RUNNING" and s.instruction == "move the kettle", 30, "RUNNING again"
+        )
+        assert change(robot, "deactivate") and change(robot, "cleanup") and state(robot) == "unconfigured"
+        assert change(robot, "configure"), "configure again after cleanup"
+        assert change(robot, "shutdown")
+        assert node.wait(timeout=20) == 0, "shutdown ends the node with exit 0"
+        log.seek(0)
+        assert "braked to rest" in log.read()
+        time.sleep(0.5)
+        steps = [(e.start_state.label, e.goal_state.label) for e in events]
+        expected = [("unconfigured", "configuring"), ("configuring", "inactive"), ("inactive", "activating"), ("activating", "active")]
+        expected += [("active", "deactivating"), ("deactivating", "inactive"), ("inactive", "activating"), ("activating", "active")]
+        expected += [("active", "deactivating"), ("deactivating", "inactive"), ("inactive", "cleaningup"), ("cleaningup", "unconfigured")]
+        expected += [
+            ("unconfigured", "configuring"),
+            ("configuring", "inactive"),
+            ("inactive", "shuttingdown"),
+            ("shuttingdown", "finalized"),
+        ]
+        assert steps == expected, steps
+        assert [e.transition.label for e in events[:2]] == ["configure", "transition_success"]
+        assert all(a.timestamp <= b.timestamp for a, b in zip(events, events[1:]))
+    finally:
+        if node.poll() is None:
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
+
+
+@pytest.mark.parametrize("managed", [("config/policies/kitchen.safetensors", "config/node/franka_fr3.yaml")], indirect=True)
+def test_a_configure_that_cannot_load_says_why_and_stays_unconfigured(managed, root):
+    start, robot, events, log = managed
+    node = start(root / "config/policies/kitchen.safetensors")
+    try:
+        assert state(robot) == "unconfigured"
+        assert not change(robot, "configure"), "the kitchen policy drives Panda joints, the preset names FR3 ones"
+        assert state(robot) == "unconfigured"
+        status = wait_for(lambda: (s := robot.last_status()) and "configure failed" in s.last_error and s, 10, "the reason in the status")
+        assert "arm_joint_names" in status.last_error, status.last_error
+        time.sleep(0.3)
+        assert [(e.transition.label, e.goal_state.label) for e in events] == [
+            ("configure", "configuring"),
+            ("transition_failure", "unconfigured"),
+        ]
+        assert node.poll() is None, "a failed configure does not end the node"
+        assert change(robot, "shutdown") and node.wait(timeout=20) == 0
+    finally:
+        if node.poll() is None:
+            node.send_signal(signal.SIGINT)
+            node.wait(timeout=10)
