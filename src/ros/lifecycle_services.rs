@@ -40,6 +40,8 @@ pub struct LifecycleServices {
 const POLL: Duration = Duration::from_millis(10);
 /// How long deactivate waits for the control loop to have taken the arm to a hold.
 const SETTLE: Duration = Duration::from_secs(2);
+/// How long the node stays up after answering a shutdown, for the reply to arrive.
+const REPLY_LINGER: Duration = Duration::from_millis(500);
 
 fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
     node: &mut Node,
@@ -107,9 +109,14 @@ impl LifecycleServices {
         busy |= answer(&self.graph, |_| GetAvailableTransitionsResponse { available_transitions: lifecycle::graph() });
         match self.change.receive_request() {
             Ok(Some((id, request))) => {
-                let success = self.change_state(&request.transition, managed, shared, stop);
+                let success = self.change_state(&request.transition, managed, shared);
                 if let Err(e) = self.change.send_response(id, ChangeStateResponse { success }) {
                     tracing::warn!("lifecycle: the change_state reply was not sent: {e:?}");
+                }
+                if self.state == State::Finalized {
+                    // The reply must reach the client (and be repaired if lost) before the node goes.
+                    std::thread::sleep(REPLY_LINGER);
+                    stop.store(true, Ordering::Relaxed);
                 }
                 true
             }
@@ -121,13 +128,7 @@ impl LifecycleServices {
         }
     }
 
-    fn change_state(
-        &mut self,
-        request: &LifecycleTransition,
-        managed: &mut dyn Managed,
-        shared: &Mutex<Shared>,
-        stop: &AtomicBool,
-    ) -> bool {
+    fn change_state(&mut self, request: &LifecycleTransition, managed: &mut dyn Managed, shared: &Mutex<Shared>) -> bool {
         let step = match lifecycle::resolve(self.state, request) {
             Ok(step) => step,
             Err(why) => {
@@ -138,7 +139,7 @@ impl LifecycleServices {
         };
         self.publish(&step.msg(), step.from, step.via);
         set_managed(shared, step.via);
-        let outcome = self.work(&step, managed, shared, stop);
+        let outcome = self.work(&step, managed, shared);
         let land = if outcome.is_ok() { step.on_success } else { step.on_failure };
         if let Err(why) = &outcome {
             let msg = format!("lifecycle: {} failed, the node is {}: {why:#}", step.label, land.label());
@@ -153,7 +154,7 @@ impl LifecycleServices {
         outcome.is_ok()
     }
 
-    fn work(&self, step: &Step, managed: &mut dyn Managed, shared: &Mutex<Shared>, stop: &AtomicBool) -> anyhow::Result<()> {
+    fn work(&self, step: &Step, managed: &mut dyn Managed, shared: &Mutex<Shared>) -> anyhow::Result<()> {
         match step.work {
             Work::Configure => managed.configure(),
             Work::Activate => Ok(()),
@@ -173,7 +174,6 @@ impl LifecycleServices {
                 if step.from != State::Unconfigured {
                     managed.cleanup();
                 }
-                stop.store(true, Ordering::Relaxed);
                 Ok(())
             }
         }

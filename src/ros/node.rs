@@ -175,14 +175,16 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
-    // Unmanaged, inference starts now; managed, at configure (the channel stays open between).
-    let worker = loaded.map(|l| inference::spawn(served_policy::planner(l, &cfg), slot.clone(), plan_tx.clone()));
-    let lifecycle_thread = match lifecycle {
-        Some(services) => {
+    // Unmanaged, inference starts now and owns the only plan sender, so a dead inference thread is a
+    // closed channel to the control loop. Managed, the lifecycle thread starts it at configure and
+    // reports its death (Shared::fault); the sender kept here holds the channel open in between.
+    let (worker, lifecycle_thread, plans_open) = match (loaded, lifecycle) {
+        (Some(l), _) => (Some(inference::spawn(served_policy::planner(l, &cfg), slot.clone(), plan_tx)), None, None),
+        (None, Some(services)) => {
             let managed = ManagedPolicy { source, cfg: cfg.clone(), slot: slot.clone(), plans: plan_tx.clone(), worker: None };
-            Some(services.spawn(Box::new(managed), shared.clone(), stop.clone())?)
+            (None, Some(services.spawn(Box::new(managed), shared.clone(), stop.clone())?), Some(plan_tx))
         }
-        None => None,
+        (None, None) => unreachable!("the policy is loaded unless the node is managed"),
     };
 
     if cfg.realtime_priority > 0 {
@@ -212,7 +214,7 @@ pub fn serve(opts: ServeOptions) -> anyhow::Result<()> {
             tracing::warn!("the lifecycle thread panicked (see its message above)");
         }
     }
-    drop(plan_tx);
+    drop(plans_open);
     let worker_result = worker.map_or(Ok(()), |w| w.join());
     // Tear down in dependency order: dropping the node stops its spinner, whose parameter services
     // must be gone before the context (the DDS participant) is, or RustDDS logs an error per entity.
