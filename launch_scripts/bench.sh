@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The benchmark tables of docs/benchmarks.md: Rust (playfusion bench, bench-language, train, dataset import) and the
 # PyTorch-eager reference of the same networks (tests/harness/reference_bench.py), in one run on this
-# machine, then the running node (bench_node.py). JSON in .cache/bench/. PLAY=DIR scores annotate's proposals on
+# machine, then the running node (bench_node.py) and its ExecuteInstruction action (bench_action.py). JSON in .cache/bench/. PLAY=DIR scores annotate's proposals on
 # the completion detector's held-out recordings in that play folder (default: the bundled play).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -33,6 +33,7 @@ python tests/harness/bench_annotate.py > .cache/bench/annotate.md
 python tests/harness/score_proposals.py --play "${PLAY:-tests/data/kitchen_play}" > .cache/bench/proposals.md
 python tests/harness/bench_distributed.py > .cache/bench/distributed.md
 python tests/harness/bench_node.py 2>/dev/null | grep -E '^(\||reference)' > .cache/bench/node_table.md
+python tests/harness/bench_action.py > .cache/bench/action.md
 cargo bench --locked --bench dds_security 2>/dev/null > .cache/bench/dds_security.md
 python - <<'PY'
 import json

@@ -14,7 +14,8 @@ use crate::security::Grant;
 pub enum Role {
     /// `playfusion serve` itself: exactly its subscriptions, publications and parameter services.
     Node,
-    /// Sends instructions and sets parameters; reads status, diagnostics and chunks.
+    /// Sends instructions (topic and action) and sets parameters; reads status, diagnostics, chunks,
+    /// the action's feedback and the lifecycle's events.
     Operator,
     /// Reads status, diagnostics, chunks and commands; sends nothing to the node.
     Monitor,
@@ -38,7 +39,12 @@ pub fn grant(role: Role, t: &NodeTopics) -> Grant {
     let services_reply = format!("rr{}/*Reply", t.node);
     let sensors: Vec<String> = t.cameras.iter().chain([&t.joint_states, &t.clock, &t.robot_description]).map(|x| rt(x)).collect();
     let commands: Vec<String> = [&t.joint_command, &t.gripper_command, &t.joint_trajectory].iter().map(|x| rt(x)).collect();
-    let reports: Vec<String> = [&t.status, &t.diagnostics, &t.action_chunk].iter().map(|x| rt(x)).collect();
+    // The ExecuteInstruction action's feedback and goal status, and a managed node's transition events
+    // (its services, the action's included, are the `rq`/`rr` patterns below).
+    let action = format!("{}/execute_instruction/_action", t.node);
+    let node_events = [format!("{action}/feedback"), format!("{action}/status"), format!("{}/transition_event", t.node)];
+    let mut reports: Vec<String> = [&t.status, &t.diagnostics, &t.action_chunk].iter().map(|x| rt(x)).collect();
+    reports.extend(node_events.iter().map(|x| rt(x)));
     let (mut publish, mut subscribe) = (graph(), graph());
     match role {
         Role::Node => {
@@ -90,5 +96,8 @@ mod tests {
         let node = grant(Role::Node, &t);
         assert!(node.subscribe.contains(&instruction) && node.subscribe.contains(&"rt/robot2/camera/image_raw".to_string()));
         assert!(node.publish.contains(&"rr/robot2/playfusion/*Reply".to_string()));
+        let feedback = "rt/robot2/playfusion/execute_instruction/_action/feedback".to_string();
+        assert!(node.publish.contains(&feedback) && grant(Role::Operator, &t).subscribe.contains(&feedback));
+        assert!(node.publish.contains(&"rt/robot2/playfusion/transition_event".to_string()));
     }
 }

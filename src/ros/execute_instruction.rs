@@ -46,7 +46,12 @@ pub fn create(node: &mut Node) -> anyhow::Result<Server> {
     };
     let name = Name::new(&node.fully_qualified_name(), "execute_instruction").map_err(|e| anyhow::anyhow!("action name: {e:?}"))?;
     let ty = ActionTypeName::new("playfusion_msgs", "ExecuteInstruction");
-    Ok(node.create_action_server(ServiceMapping::Enhanced, &name, &ty, qos)?)
+    node.create_action_server(ServiceMapping::Enhanced, &name, &ty, qos).map_err(|e| {
+        anyhow::anyhow!(
+            "creating the action {name}: {e:?}. Under DDS security the node's enclave must grant the action's topics: \
+             an enclave made before the action existed does not; make it again with `playfusion security create-enclave KEYSTORE ENCLAVE --role node`"
+        )
+    })
 }
 
 /// What a goal needs to know about the node, copied out of Shared under its lock.

@@ -9,10 +9,11 @@
 
 use super::lifecycle::{self, State, Step, Work, STATES};
 use super::reports::NodeState;
+use super::service_server;
 use super::shared_state::Shared;
 use crate::msgs::messages::*;
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
-use ros2_client::{Message, MessageTypeName, Name, Node, Publisher, QosProfile, Server, ServiceMapping, ServiceTypeName};
+use ros2_client::{Message, MessageTypeName, Name, Node, Publisher, QosProfile, Server};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -48,9 +49,7 @@ fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
     service: &str,
     ty: &str,
 ) -> anyhow::Result<Server<Req, Resp>> {
-    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
-    let name = Name::new(&node.fully_qualified_name(), service).map_err(|e| anyhow::anyhow!("service name {service}: {e:?}"))?;
-    Ok(node.create_server(ServiceMapping::Enhanced, &name, &ServiceTypeName::new("lifecycle_msgs", ty), qos.clone(), qos)?)
+    service_server::create(node, service, ("lifecycle_msgs", ty))
 }
 
 impl LifecycleServices {
@@ -193,17 +192,5 @@ fn set_managed(shared: &Mutex<Shared>, state: State) {
 }
 
 fn answer<Req: Message + Clone + 'static, Resp: Message + 'static>(server: &Server<Req, Resp>, respond: impl FnOnce(&Req) -> Resp) -> bool {
-    match server.receive_request() {
-        Ok(Some((id, request))) => {
-            if let Err(e) = server.send_response(id, respond(&request)) {
-                tracing::warn!("lifecycle: a reply was not sent: {e:?}");
-            }
-            true
-        }
-        Ok(None) => false,
-        Err(e) => {
-            tracing::warn!("lifecycle: unreadable request ({e:?}); ignored");
-            true
-        }
-    }
+    service_server::answer(server, "lifecycle", respond)
 }

@@ -26,5 +26,6 @@ pub mod reports;
 pub mod robot_description_topic;
 pub mod ros_args;
 pub mod served_policy;
+pub mod service_server;
 pub mod shared_state;
 pub mod topics;

@@ -4,9 +4,10 @@
 //! `/parameter_events` stay ros2-client's: every set goes through `Node::set_parameter`.
 
 use super::parameter_descriptors::descriptor;
+use super::service_server;
 use ros2_client::parameters::raw;
 use ros2_client::rcl_interfaces::*;
-use ros2_client::{Message, Name, Node, ParameterValue, QosProfile, RmwRequestId, ServiceTypeName};
+use ros2_client::{Message, Node, ParameterValue};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -35,9 +36,11 @@ fn server<Req: Message + Clone + 'static, Resp: Message + 'static>(
     service: &str,
     ty: &str,
 ) -> anyhow::Result<Server<Req, Resp>> {
-    let qos = QosProfile::publisher_default().history(ros2_client::qos::History::KeepLast { depth: 10 });
-    let name = Name::new(&node.fully_qualified_name(), service).map_err(|e| anyhow::anyhow!("service name {service}: {e:?}"))?;
-    Ok(node.create_server(ros2_client::ServiceMapping::Enhanced, &name, &ServiceTypeName::new("rcl_interfaces", ty), qos.clone(), qos)?)
+    service_server::create(node, service, ("rcl_interfaces", ty))
+}
+
+fn answer<Req: Message + Clone + 'static, Resp: Message + 'static>(server: &Server<Req, Resp>, respond: impl FnOnce(&Req) -> Resp) -> bool {
+    service_server::answer(server, "parameter", respond)
 }
 
 impl ParameterServices {
@@ -127,22 +130,6 @@ fn unknown(name: &str) -> raw::ParameterDescriptor {
         floating_point_range: vec![],
         integer_range: vec![],
     }
-}
-
-/// Takes one waiting request, if any, and sends the response.
-fn answer<Req: Message + Clone + 'static, Resp: Message + 'static>(server: &Server<Req, Resp>, respond: impl FnOnce(&Req) -> Resp) -> bool {
-    let (id, request): (RmwRequestId, Req) = match server.receive_request() {
-        Ok(Some(r)) => r,
-        Ok(None) => return false,
-        Err(e) => {
-            tracing::warn!("parameter service request unreadable: {e:?}");
-            return false;
-        }
-    };
-    if let Err(e) = server.send_response(id, respond(&request)) {
-        tracing::warn!("parameter service response not sent: {e:?}");
-    }
-    true
 }
 
 /// ListParameters as rclcpp answers it: with no prefixes, the names with fewer than `depth` dots

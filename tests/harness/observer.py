@@ -35,6 +35,19 @@ def wait_for(pred, timeout, what):
     raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
 
 
+def call_service(node, srv, name, request, timeout=10):
+    """Calls service `name` as `ros2 service call` does, from `node` (spun on another thread); returns
+    the reply, or fails naming the service."""
+    client = node.create_client(srv, name)
+    assert client.wait_for_service(timeout_sec=20), f"no service {name}"
+    future = client.call_async(request)
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert future.done(), f"no reply from {name} in {timeout} s"
+    return future.result()
+
+
 class Observer(Node):
     def __init__(self, name="playfusion_observer", topics=None):
         super().__init__(name)

@@ -4,91 +4,21 @@ feedback and SUCCEEDED when the detector confirms the task (which the sim saw do
 preempts the first (ABORTED: preempted); a cancel brakes the arm to a hold (CANCELED), audited at the
 robot's side; a request far from every training instruction is ABORTED at once with the reason."""
 
-import argparse
-import json
 import math
 import time
 
-import numpy as np
+import action_session
 import pytest
-import rclpy
 from action_msgs.msg import GoalStatus
-from kitchen import evaluate
-from kitchen.world import DEFAULT_MSAA
-from playfusion_msgs.action import ExecuteInstruction
-from rclpy.action import ActionClient
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
-
-ACTION = "/playfusion/execute_instruction"
+from action_session import result, send
 
 
 @pytest.fixture(scope="module")
 def kitchen(root, tmp_path_factory):
-    import node_process
-
-    node_process.fresh_domain()
     out = tmp_path_factory.mktemp("execute_instruction")
-    policies = root / "config/policies"
-    args = argparse.Namespace(
-        seed=1000,
-        real_time_factor=3.0,
-        image_size=96,
-        msaa=DEFAULT_MSAA,
-        lockstep=True,
-        policy="node",
-        completion_detector=str(policies / "kitchen.completion.safetensors"),
-        checkpoint=str(policies / "kitchen.safetensors"),
-        node_config=str(root / "config/node/kitchen_sim.yaml"),
-        blend=None,
-        inference_delay_ms=None,
-        instruction_grounding=None,
-        node_param=[],
-    )
-    sim, node = evaluate.start_processes(0, args, out)
-    rclpy.init()
-    listener = evaluate.Listener()
-    robot = Robot(listener.node)
-    client = ActionClient(listener.node, ExecuteInstruction, ACTION)
-    assert client.wait_for_server(timeout_sec=60), f"no {ACTION}: {(out / 'node_000.log').read_text()[-3000:]}"
-    assert listener.spin_until(lambda: listener.node_state == "WAITING_FOR_INSTRUCTION", 120), listener.node_state
+    sim, node, listener, robot, client = action_session.start(root, out)
     yield listener, robot, client, out
-    listener.node.destroy_node()
-    rclpy.shutdown()
-    for proc in (node, sim):
-        node_process.stop_node(proc, timeout=20)
-
-
-class Robot:
-    """What the sim reports and is sent: joint positions, commands (arrival, wall) and its limit audit."""
-
-    def __init__(self, node):
-        self.positions, self.commands, self.audit = [], [], {}
-        node.create_subscription(JointState, "/joint_states", lambda m: self.positions.append((time.monotonic(), list(m.position[:7]))), 50)
-        node.create_subscription(
-            Float64MultiArray, "/playfusion/joint_command", lambda m: self.commands.append((time.monotonic(), list(m.data))), 50
-        )
-        node.create_subscription(String, "/kitchen/status", self._status, 10)
-
-    def _status(self, m):
-        self.audit = json.loads(m.data).get("counts", {})
-
-    def moved(self, t0, t1):
-        q = np.array([p for t, p in self.positions if t0 <= t <= t1])
-        return 0.0 if len(q) < 2 else float(np.abs(q - q[0]).max())
-
-
-def send(listener, client, text, budget_s=0.0, feedback=None):
-    future = client.send_goal_async(ExecuteInstruction.Goal(instruction=text, time_budget_s=budget_s), feedback_callback=feedback)
-    assert listener.spin_until(future.done, 30), f"goal {text!r} not answered"
-    handle = future.result()
-    assert handle.accepted, f"goal {text!r} rejected"
-    return handle, handle.get_result_async()
-
-
-def result(listener, future, timeout_s):
-    assert listener.spin_until(future.done, timeout_s), f"no result in {timeout_s} s"
-    return future.result()
+    action_session.stop(sim, node, listener)
 
 
 def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
@@ -96,7 +26,6 @@ def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
     listener.reset()
     feedback = []
     t_sent = time.monotonic()
-    commands_before = len(robot.commands)
     _, done = send(listener, client, "open the microwave", budget_s=60.0, feedback=lambda m: feedback.append(m.feedback))
     t_accepted = time.monotonic()
     r = result(listener, done, 300)
@@ -107,9 +36,7 @@ def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
     assert any(math.isfinite(f.done_probability) and f.step_instruction == "open the microwave" for f in feedback)
     assert feedback[-1].elapsed_s <= r.result.elapsed_s + 1e-6
     # The stream starts at rest at once; the first planned chunk moves the arm after one inference.
-    after = [(t, q) for t, q in robot.commands[commands_before:] if t >= t_accepted]
-    first = after[0][0]
-    moving = next(t for t, q in after if np.abs(np.array(q) - after[0][1]).max() > 1e-4)
+    first, moving = action_session.first_moving_command(robot, t_accepted)
     inference_ms = listener.chunks[0]["inference_ms"] if listener.chunks else float("nan")
     print(
         f"goal sent->accepted {1e3 * (t_accepted - t_sent):.0f} ms, accepted->first command {1e3 * (first - t_accepted):.0f} ms, "
@@ -141,6 +68,9 @@ def test_a_second_goal_preempts_and_a_cancel_holds_the_arm_within_the_limits(kit
     # Braking ends within a second; after it the arm stays where it stopped.
     listener.spin(3.0)
     assert robot.moved(t_cancel + 1.5, t_cancel + 3.0) < 2e-3, "the arm still moves after the cancel"
+    print(
+        f"cancel -> the arm at rest (joint states still within 1e-4 rad for 0.5 s): {1e3 * (robot.at_rest_after(t_cancel) - t_cancel):.0f} ms wall"
+    )
     assert robot.audit.get("limit_violations") == 0, f"the sim's limit audit: {robot.audit}"
 
 

@@ -13,7 +13,7 @@ import pytest
 from lifecycle_msgs.msg import Transition, TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
 from node_topics import NodeTopics
-from observer import wait_for
+from observer import call_service, wait_for
 from robot import RobotRunner
 from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 from test_node_safety import assert_within_velocity_limits
@@ -21,15 +21,8 @@ from test_node_safety import assert_within_velocity_limits
 NAME = "/pf_managed"
 
 
-def call(robot, srv, service, request, timeout=60):
-    client = robot.create_client(srv, NAME + "/" + service)
-    assert client.wait_for_service(timeout_sec=20), service
-    future = client.call_async(request)
-    deadline = time.monotonic() + timeout
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert future.done(), f"no reply from {service}"
-    return future.result()
+def call(robot, srv, service, request):
+    return call_service(robot, srv, f"{NAME}/{service}", request, timeout=60)
 
 
 def state(robot):

@@ -8,6 +8,7 @@ import time
 import node_process
 import pytest
 from node_topics import NodeTopics
+from observer import call_service
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
 from robot import RobotRunner
 from test_node import checkpoint, start_node, wait_for  # noqa: F401  (fixture re-use)
@@ -68,34 +69,25 @@ def test_follows_sim_time_and_exposes_parameters(sim_system):
     assert future.result().values[0].double_value == 100.0, "unchanged"
 
 
-def call(robot, srv, name, request, timeout=10):
-    client = robot.create_client(srv, name)
-    assert client.wait_for_service(timeout_sec=10), name
-    future = client.call_async(request)
-    deadline = time.monotonic() + timeout
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert future.done(), f"no reply from {name} in {timeout} s"
-    return future.result()
-
-
 def test_every_parameter_at_once_and_a_64_kb_reply_arrive(sim_system):
     """`ros2 param dump` lists the parameters, then gets all of them in one request: its reply is
     fragmented (over one datagram, about 1.3 kB), as is a DescribeParameters of all of them. A
     request naming every parameter 12 times gives a reply over 64 kB; it arrives too, intact."""
     _, robot = sim_system
-    names = call(robot, ListParameters, "/lab/pf_sim/list_parameters", ListParameters.Request()).result.names
+    names = call_service(robot, ListParameters, "/lab/pf_sim/list_parameters", ListParameters.Request()).result.names
     assert len(names) >= 40 and "workspace.keep_out_planes" in names, names
-    values = call(robot, GetParameters, "/lab/pf_sim/get_parameters", GetParameters.Request(names=names)).values
+    values = call_service(robot, GetParameters, "/lab/pf_sim/get_parameters", GetParameters.Request(names=names)).values
     assert len(values) == len(names)
     by_name = dict(zip(names, values))
     assert by_name["control_rate_hz"].double_value == 100.0
     assert by_name["workspace.enabled"].bool_value is False, "the preset's workspace block, as parameters"
-    described = call(robot, DescribeParameters, "/lab/pf_sim/describe_parameters", DescribeParameters.Request(names=names)).descriptors
+    described = call_service(
+        robot, DescribeParameters, "/lab/pf_sim/describe_parameters", DescribeParameters.Request(names=names)
+    ).descriptors
     assert [d.name for d in described] == list(names)
     assert all(d.description for d in described), [d.name for d in described if not d.description]
     many = list(names) * 12
-    big = call(robot, DescribeParameters, "/lab/pf_sim/describe_parameters", DescribeParameters.Request(names=many)).descriptors
+    big = call_service(robot, DescribeParameters, "/lab/pf_sim/describe_parameters", DescribeParameters.Request(names=many)).descriptors
     size = sum(len(d.name) + len(d.description) + len(d.additional_constraints) + 40 for d in big)
     assert size > 64_000, f"the reply is {size} bytes: ask for more names"
     assert [d.name for d in big] == many and all(d.description == by_name_d.description for d, by_name_d in zip(big, described * 12))

@@ -108,6 +108,7 @@ class Listener:
                 "step": m.step,
                 "steps": m.steps,
                 "done_probability": m.done_probability,
+                "instruction": m.instruction,
             }
         )
 
