@@ -17,7 +17,7 @@ import tempfile
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-import action_session  # noqa: E402
+import kitchen_action  # noqa: E402
 from action_msgs.msg import GoalStatus  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -28,18 +28,18 @@ TASKS = ["open the microwave", "move the kettle", "open the hinge cabinet", "sli
 def one_round(listener, robot, client, text):
     listener.reset()
     t0 = time.monotonic()
-    handle, done = action_session.send(listener, client, text)
+    handle, done = kitchen_action.send(listener, client, text)
     accepted = time.monotonic()
     ours = lambda: [c for c in listener.chunks if c["instruction"] == text]  # noqa: E731
-    if not listener.spin_until(lambda: ours() and not math.isnan(action_session.first_moving_command(robot, accepted)[1]), 30):
+    if not listener.spin_until(lambda: ours() and not math.isnan(kitchen_action.first_moving_command(robot, accepted)[1]), 30):
         raise RuntimeError(f"{text!r}: the arm did not move within 30 s")
     listener.spin(1.0)
-    first, moving = action_session.first_moving_command(robot, accepted)
+    first, moving = kitchen_action.first_moving_command(robot, accepted)
     inference_ms = ours()[0]["inference_ms"]
     t_cancel = time.monotonic()
     cancel = handle.cancel_goal_async()
     listener.spin_until(cancel.done, 10)
-    r = action_session.result(listener, done, 20)
+    r = kitchen_action.result(listener, done, 20)
     listener.spin(3.0)
     rest = robot.at_rest_after(t_cancel, tol=REST_TOL)
     return {
@@ -58,13 +58,13 @@ def main():
     p.add_argument("--rounds", type=int, default=8)
     a = p.parse_args()
     with tempfile.TemporaryDirectory() as out:
-        sim, node, listener, robot, client = action_session.start(ROOT, pathlib.Path(out))
+        sim, node, listener, robot, client = kitchen_action.start(ROOT, pathlib.Path(out))
         try:
             rounds = [one_round(listener, robot, client, TASKS[i % len(TASKS)]) for i in range(a.rounds)]
             listener.spin(1.0)
             audit = dict(robot.audit)
         finally:
-            action_session.stop(sim, node, listener)
+            kitchen_action.stop(sim, node, listener)
     med = {k: statistics.median(r[k] for r in rounds) for k in ("send_ms", "first_ms", "moving_ms", "inference_ms", "rest_ms")}
     canceled = sum(r["status"] == GoalStatus.STATUS_CANCELED for r in rounds)
     print(f"ExecuteInstruction, {a.rounds} goals (kitchen sim lockstep, real-time factor 3, 50 Hz control), medians in wall ms:\n")

@@ -7,18 +7,18 @@ robot's side; a request far from every training instruction is ABORTED at once w
 import math
 import time
 
-import action_session
+import kitchen_action
 import pytest
 from action_msgs.msg import GoalStatus
-from action_session import result, send
+from kitchen_action import result, send
 
 
 @pytest.fixture(scope="module")
 def kitchen(root, tmp_path_factory):
     out = tmp_path_factory.mktemp("execute_instruction")
-    sim, node, listener, robot, client = action_session.start(root, out)
+    sim, node, listener, robot, client = kitchen_action.start(root, out)
     yield listener, robot, client, out
-    action_session.stop(sim, node, listener)
+    kitchen_action.stop(sim, node, listener)
 
 
 def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
@@ -36,7 +36,7 @@ def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
     assert any(math.isfinite(f.done_probability) and f.step_instruction == "open the microwave" for f in feedback)
     assert feedback[-1].elapsed_s <= r.result.elapsed_s + 1e-6
     # The stream starts at rest at once; the first planned chunk moves the arm after one inference.
-    first, moving = action_session.first_moving_command(robot, t_accepted)
+    first, moving = kitchen_action.first_moving_command(robot, t_accepted)
     inference_ms = listener.chunks[0]["inference_ms"] if listener.chunks else float("nan")
     print(
         f"goal sent->accepted {1e3 * (t_accepted - t_sent):.0f} ms, accepted->first command {1e3 * (first - t_accepted):.0f} ms, "

@@ -1,4 +1,4 @@
-"""A session with the ExecuteInstruction action (tests/harness/test_execute_instruction.py and
+"""The ExecuteInstruction action against the kitchen (tests/harness/test_execute_instruction.py and
 bench_action.py): the kitchen sim and the node serving the bundled kitchen policy with its completion
 detector, an rclpy ActionClient, and what the sim reports (joint positions, commands, its limit audit)."""
 
