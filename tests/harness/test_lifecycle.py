@@ -15,8 +15,7 @@ from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTran
 from node_topics import NodeTopics
 from observer import call_service, wait_for
 from robot import RobotRunner
-from test_node import checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
-from test_node_safety import assert_within_velocity_limits
+from test_node import FR3_VEL, checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 
 NAME = "/pf_managed"
 
@@ -81,7 +80,14 @@ def test_a_managed_node_moves_only_while_active(managed, checkpoint):  # noqa: F
         assert after, "the stream goes on at rest"
         q = np.array([m.data for _, m in after])
         assert np.abs(q - q[0]).max() < 1e-6, "after deactivate the arm is at rest and stays there"
-        assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_run], "running, then braking on deactivate")
+        # Step by step: the node sends one command per 10 ms period. Arrival times are bunched on a loaded
+        # machine, so each step is held to one period at the velocity limit, or to as many periods as
+        # its arrival gap spans when a sample was dropped in between.
+        run = [(t, m.data) for t, m in robot.snapshot(robot.commands) if t >= t_run]
+        q_run, t_arr = np.array([q for _, q in run]), np.array([t for t, _ in run])
+        periods = np.maximum(1.0, np.round(np.diff(t_arr) / 0.01))[:, None]
+        step = (np.abs(np.diff(q_run, axis=0)) / (np.array(FR3_VEL) * 0.01 * periods)).max()
+        assert step <= 1.0 + 1e-6, f"running, then braking on deactivate: a step of {step:.2f}x the velocity limit"
         rejected = robot.last_status().rejected_instructions
         robot.say("move the kettle")
         wait_for(lambda: robot.last_status().rejected_instructions > rejected, 10, "refused while inactive")

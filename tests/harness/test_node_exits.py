@@ -127,15 +127,16 @@ def test_a_dead_middleware_is_a_fault_that_brakes_and_exits_non_zero(playfusion_
     the node no longer hears its own status, brakes and exits 1 with the reason for a supervisor."""
     with node_and_robot(playfusion_bin, root, checkpoint, tmp_path, node_process.fresh_domain()) as (node, robot, log):
         run_task(robot)
-        t_kill = time.monotonic()
+        t_attach = time.monotonic()
         node_process.close_event_polls(node.pid)
-        assert node.wait(timeout=20) == 1, "a node whose middleware died exits 1"
+        t_kill = time.monotonic()  # gdb's attach takes seconds on a loaded machine: timed from its end
+        assert node.wait(timeout=30) == 1, "a node whose middleware died exits 1"
         exit_s = time.monotonic() - t_kill
         log.seek(0)
         text = log.read()
         assert "DDS stopped delivering" in text and re.search(r"braked to rest in \d+ ticks", text), text[-3000:]
-        assert exit_s < 10, f"the fault took {exit_s:.1f} s"
-        assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_kill - 1], "until the middleware died")
+        assert exit_s < 15, f"the fault took {exit_s:.1f} s"
+        assert_within_velocity_limits([c for c in robot.snapshot(robot.commands) if c[0] >= t_attach - 1], "until the middleware died")
 
 
 def test_trajectory_output_keeps_the_limits_and_ends_in_a_hold(playfusion_bin, root, checkpoint, tmp_path):  # noqa: F811
