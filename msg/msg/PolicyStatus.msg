@@ -51,3 +51,9 @@ uint32 step
 uint32 steps
 string step_instruction
 float64 done_probability
+# Tasks completed that no step of the instruction asked for (a burner lit on the way to the kettle), as
+# the completion detector sees them: it watches every learned task while an instruction runs. The
+# count is over the node's life; unasked_tasks names those of the current instruction, in order, by
+# their first training instruction. Counted, not prevented; empty without a detector.
+uint64 unasked_tasks_completed
+string[] unasked_tasks

@@ -45,6 +45,15 @@ impl Served {
         }
     }
 
+    /// The policy's language code of each instruction row of `z_l` [B, embedding_dim] (the paper's
+    /// discrete skill; None: no language VQ).
+    pub fn language_codes(&self, z_l: &tch::Tensor) -> Option<Vec<i64>> {
+        match self {
+            Self::PlayFusion(p) => p.conditioning.language.code_of(z_l).map(|v| v.into_iter().map(|(c, _)| c).collect()),
+            Self::Baseline(_) => None,
+        }
+    }
+
     /// The training instructions the checkpoint lists (empty in GCBC files from before they were saved).
     pub fn training_instructions(&self) -> &[String] {
         match self {

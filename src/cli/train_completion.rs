@@ -33,6 +33,15 @@ pub struct Args {
     /// another task finished).
     #[arg(long, default_value_t = 0.5)]
     hard_fraction: f64,
+    /// Share of the not-done half drawn from other-task pairs: scenes against instructions surely
+    /// none of their recording's tasks (assumes the annotations name every task a recording completed;
+    /// 0 turns them off).
+    #[arg(long, default_value_t = 0.25)]
+    other_fraction: f64,
+    /// Instructions at this all-MiniLM-L6-v2 cosine or nearer (or on one language code) may name the
+    /// same task, and are never paired as other tasks.
+    #[arg(long, default_value_t = 0.5)]
+    same_task_cosine: f64,
     /// Fraction of recordings held out; with the policy's seed this is the policy's split.
     #[arg(long, default_value_t = 0.05)]
     validation_fraction: f64,
@@ -59,6 +68,12 @@ pub struct Args {
 
 pub fn run(a: Args) -> anyhow::Result<()> {
     anyhow::ensure!((0.0..=1.0).contains(&a.hard_fraction), "--hard-fraction {}: a share in [0, 1]", a.hard_fraction);
+    anyhow::ensure!(
+        a.other_fraction >= 0.0 && a.hard_fraction + a.other_fraction <= 1.0,
+        "--other-fraction {}: a share in [0, 1 - hard fraction {}]",
+        a.other_fraction,
+        a.hard_fraction
+    );
     anyhow::ensure!(a.steps >= 0 && a.batch >= 2, "--steps must be at least 0 and --batch at least 2");
     anyhow::ensure!((0.0..1.0).contains(&a.threshold), "--threshold {}: a probability in [0, 1)", a.threshold);
     let out = a.out.unwrap_or_else(|| default_out(&a.checkpoint));
@@ -74,6 +89,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         margin_s: a.margin_s,
         stride: a.stride,
         hard_fraction: a.hard_fraction,
+        other_fraction: a.other_fraction,
+        same_task_cosine: a.same_task_cosine,
         validation_fraction: a.validation_fraction,
         held_out: a.held_out,
         seed: a.seed,
@@ -98,5 +115,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             s.segments, s.threshold, s.confirmations, s.on_time, s.early, s.missed
         );
     }
+    let u = &r.held_out_unasked;
+    println!(
+        "  held-out tasks never done: the rule fired on {} of {} (recording, instruction) pairs; mean p(done) {:.3}",
+        u.fired, u.watched, u.mean_p
+    );
+    println!("  {} task groups of single-step training instructions (written into the report for the node)", r.tasks.len());
     Ok(())
 }

@@ -68,9 +68,14 @@ impl CompletionDetector {
     /// Logits \[B\] (train: with gradients).
     pub fn logits(&mut self, obs: &Observation, train: bool) -> Tensor {
         let g = self.conditioning.forward(obs, train).g;
-        let (h, u) = (self.head.forward(&g), self.selector.forward(&obs.instruction));
+        self.logits_of(&g, &obs.instruction)
+    }
+
+    /// <h(g), u(z_l)> / sqrt(width) + b(z_l) for conditions `g` [B, dim] and instructions `z_l` [B, e].
+    fn logits_of(&self, g: &Tensor, z_l: &Tensor) -> Tensor {
+        let (h, u) = (self.head.forward(g), self.selector.forward(z_l));
         (h * u).sum_dim_intlist([-1i64].as_slice(), false, Kind::Float) / (self.hidden_dim as f64).sqrt()
-            + self.bias.forward(&obs.instruction).view([-1])
+            + self.bias.forward(z_l).view([-1])
     }
 
     /// Binary cross-entropy against `done` \[B\] in {0, 1}.
@@ -81,6 +86,15 @@ impl CompletionDetector {
     /// p(done) per batch element.
     pub fn probability(&mut self, obs: &Observation) -> Vec<f64> {
         tch::no_grad(|| Vec::<f64>::try_from(&self.logits(obs, false).sigmoid().to_kind(Kind::Double)).unwrap_or_default())
+    }
+
+    /// p(done) of each of K instructions `z_l` [K, embedding_dim] in one scene (`obs`, a batch of 1,
+    /// its own instruction unused): the scene is encoded once.
+    pub fn probabilities_for(&mut self, obs: &Observation, z_l: &Tensor) -> Vec<f64> {
+        tch::no_grad(|| {
+            let g = self.conditioning.forward_instructions(obs, z_l);
+            Vec::<f64>::try_from(&self.logits_of(&g, z_l).sigmoid().to_kind(Kind::Double)).unwrap_or_default()
+        })
     }
 }
 

@@ -79,9 +79,27 @@ impl Conditioning {
     }
 
     pub fn forward(&mut self, obs: &Observation, train: bool) -> Condition {
-        let b = obs.batch_size();
         let goal = self.language.forward(&obs.instruction, train);
         let mut parts = vec![goal.goal];
+        parts.extend(self.scene(obs, train));
+        Condition { g: Tensor::cat(&parts, 1), language: goal.quantised }
+    }
+
+    /// g [K, dim] of one scene (`obs`, a batch of 1) under K instructions `z_l` [K, embedding_dim]:
+    /// the images and the state are encoded once (serving: the completion detector watching every
+    /// learned task at once, unasked_tasks.rs).
+    pub fn forward_instructions(&mut self, obs: &Observation, z_l: &Tensor) -> Tensor {
+        let k = z_l.size()[0];
+        let goal = self.language.forward(z_l, false).goal;
+        let mut parts = vec![goal];
+        parts.extend(self.scene(obs, false).iter().map(|t| t.expand([k, -1], false)));
+        Tensor::cat(&parts, 1)
+    }
+
+    /// The parts of g after the goal: the visual features of each camera, then the normalised state.
+    fn scene(&mut self, obs: &Observation, train: bool) -> Vec<Tensor> {
+        let b = obs.batch_size();
+        let mut parts = Vec::with_capacity(self.vision.len() + 1);
         let prepacked = self.prepacked_vision;
         for (i, (encoder, images)) in self.vision.iter().zip(&obs.images).enumerate() {
             let flat = images.flatten(0, 1);
@@ -97,6 +115,6 @@ impl Conditioning {
             parts.push(features.view([b, -1]));
         }
         parts.push(self.state_normalizer.normalize(&obs.state).view([b, -1]));
-        Condition { g: Tensor::cat(&parts, 1), language: goal.quantised }
+        parts
     }
 }

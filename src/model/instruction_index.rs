@@ -65,6 +65,11 @@ impl InstructionIndex {
         self.texts.len()
     }
 
+    /// How many steps each text names (instruction_plan::steps), in `texts` order.
+    pub fn steps(&self) -> &[usize] {
+        &self.steps
+    }
+
     pub fn is_empty(&self) -> bool {
         self.texts.is_empty()
     }

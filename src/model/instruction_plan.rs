@@ -4,6 +4,7 @@
 
 use super::completion::{CompletionRule, CompletionWatch};
 pub use super::instruction_steps::steps;
+use super::unasked_tasks::UnaskedWatch;
 
 /// Where the node is in one instruction's steps: the step executing and the watch on its completion.
 #[derive(Debug, Clone)]
@@ -15,6 +16,8 @@ pub struct StepPlan {
     pub current: usize,
     /// The detector confirmed the last step: the whole instruction is done.
     pub done: bool,
+    /// The watch on every learned task no step asks for (unasked_tasks.rs; None: not watched).
+    pub unasked: Option<UnaskedWatch>,
     watch: CompletionWatch,
     rule: CompletionRule,
 }
@@ -27,7 +30,16 @@ impl StepPlan {
     /// A plan over given steps (read with a task recogniser: instruction_steps::steps_with).
     pub fn with_steps(instruction: &str, version: u64, rule: CompletionRule, steps: Vec<String>) -> Self {
         assert!(!steps.is_empty(), "a plan has at least one step");
-        Self { instruction: instruction.to_string(), version, steps, current: 0, done: false, watch: CompletionWatch::new(rule), rule }
+        Self {
+            instruction: instruction.to_string(),
+            version,
+            steps,
+            current: 0,
+            done: false,
+            unasked: None,
+            watch: CompletionWatch::new(rule),
+            rule,
+        }
     }
 
     pub fn step(&self) -> &str {

@@ -29,6 +29,7 @@ pub mod sentence_encoder;
 pub mod serving_kernels;
 pub mod tensor_ffi;
 pub mod training_kernels;
+pub mod unasked_tasks;
 pub mod unet;
 pub mod vision;
 pub mod vq;

@@ -174,6 +174,8 @@ pub struct PolicyStatus {
     pub steps: u32,
     pub step_instruction: String,
     pub done_probability: f64,
+    pub unasked_tasks_completed: u64,
+    pub unasked_tasks: Vec<String>,
 }
 impl Message for PolicyStatus {}
 
@@ -213,6 +215,7 @@ pub struct ExecuteInstructionResult {
     pub steps: u32,
     pub elapsed_s: f64,
     pub chunks_executed: u64,
+    pub unasked_tasks: Vec<String>,
 }
 impl Message for ExecuteInstructionResult {}
 

@@ -8,7 +8,7 @@
 
 use super::config::NodeConfig;
 use super::hold_trajectory::HoldTrajectory;
-use super::inference::{Outcome, Plan, Request, RequestSlot};
+use super::inference::{Outcome, Plan, Request, RequestSlot, StepProgress};
 use super::live_parameters::LiveParameters;
 use super::loop_stats::LoopStats;
 use super::node_clock::{NodeClock, Pacer, Tick};
@@ -224,6 +224,7 @@ impl<'a> ControlLoop<'a> {
             }
             Ok(Outcome::Planned(plan)) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
                 s.nearest = plan.nearest.clone();
+                count_unasked(s, &plan.progress);
                 s.progress = Some(plan.progress.clone());
                 // On the node's clock (sim time under use_sim_time), which is what re-planning is timed on.
                 self.latency_s = 0.8 * self.latency_s + 0.2 * (now - self.submitted_at).max(plan.inference_ms / 1e3);
@@ -566,5 +567,22 @@ impl<'a> ControlLoop<'a> {
         self.reporter.force_due();
         let snap = report.snapshot(self.io.clock.now_s(), self.state, self.last_inference_ms);
         self.reporter.publish_due(&self.io.out.status, &self.io.out.diagnostics, &snap);
+    }
+}
+
+/// Counts and warns of the unasked tasks `progress` names that the instruction's last progress did
+/// not (each plan lists all of its instruction's so far; a new instruction starts with no progress).
+fn count_unasked(s: &mut Shared, progress: &StepProgress) {
+    let before = s.progress.as_ref().map_or(0, |p| p.unasked_tasks.len());
+    for task in progress.unasked_tasks.iter().skip(before) {
+        s.counters.unasked_tasks_completed += 1;
+        let msg = format!(
+            "completed a task no step asked for: {task:?} (at step {} of {}, {:?}; {} so far)",
+            progress.step + 1,
+            progress.steps,
+            progress.step_instruction,
+            s.counters.unasked_tasks_completed
+        );
+        s.warn.warn(WarningKind::UnaskedTask, &msg);
     }
 }

@@ -67,6 +67,8 @@ pub struct View {
     pub done_probability: f64,
     pub done: bool,
     pub chunks: u64,
+    /// Tasks completed that no step asked for (inference.rs StepProgress::unasked_tasks).
+    pub unasked_tasks: Vec<String>,
     /// The node takes instructions (not a managed node that is inactive).
     pub active: bool,
 }
@@ -85,6 +87,7 @@ impl View {
             done_probability: p.map_or(f64::NAN, |p| p.done_probability),
             done: p.is_some_and(|p| p.done),
             chunks: s.counters.chunks_planned,
+            unasked_tasks: p.map_or_else(Vec::new, |p| p.unasked_tasks.clone()),
             active: s.active(),
         }
     }
@@ -158,6 +161,7 @@ fn outcome(g: &Goalkeeping, v: &View, now_s: f64, reason: String) -> Outcome {
         steps: v.steps,
         elapsed_s: now_s - g.started_s,
         chunks_executed: v.chunks.saturating_sub(g.chunks_at_start),
+        unasked_tasks: v.unasked_tasks.clone(),
     }
 }
 
@@ -354,6 +358,7 @@ mod tests {
             done_probability: 0.2,
             done: false,
             chunks: 10,
+            unasked_tasks: Vec::new(),
             active: true,
         }
     }

@@ -6,7 +6,8 @@
 //! not a learned task is refused instead of planned, with the reason. With a completion detector, a
 //! compound instruction ("A, then B", "B after A", "A and B") is planned one step at a time: each
 //! request first asks the detector whether the current step is done, and moves the plan on when its
-//! rule fires.
+//! rule fires. While it runs, the detector also watches every learned task, and one that no step asks
+//! for and that completes is reported (model/unasked_tasks.rs).
 
 use crate::checkpoint::Served;
 use crate::control::observation::ObservationWindow;
@@ -22,6 +23,7 @@ use crate::model::instruction_check::{InstructionCheck, Verdict};
 use crate::model::instruction_index::{InstructionGrounding, InstructionIndex, Nearest};
 use crate::model::instruction_plan::StepPlan;
 use crate::model::sentence_encoder::SentenceEncoder;
+use crate::model::unasked_tasks::{LearnedTasks, UnaskedWatch};
 use std::sync::{mpsc, Arc, Condvar, Mutex};
 use std::time::Instant;
 use tch::{Kind, Tensor};
@@ -61,12 +63,17 @@ pub struct StepProgress {
     pub done_probability: f64,
     /// The detector confirmed the last step (never without a detector).
     pub done: bool,
+    /// Learned tasks no step asks for that the detector saw completed while this instruction ran, in
+    /// order (named by their first training instruction; empty when not watched).
+    pub unasked_tasks: Vec<String>,
 }
 
 /// The completion detector and the rule the node applies to it (`completion` block of the node config).
 pub struct Completion {
     pub detector: CompletionDetector,
     pub rule: CompletionRule,
+    /// The learned tasks watched for unasked completions (None: the policy has no language codes).
+    pub tasks: Option<LearnedTasks>,
 }
 
 /// An instruction the planner will not execute, and the decision that refused it.
@@ -233,13 +240,21 @@ impl Planner {
                 step_instruction: r.instruction.clone(),
                 done_probability: f64::NAN,
                 done: false,
+                unasked_tasks: Vec::new(),
             });
         };
+        let index = self.check.index();
         let plan = match self.step_plan.as_mut() {
             Some(p) if p.version == r.instruction_version && p.instruction == r.instruction => p,
-            _ => self.step_plan.insert(StepPlan::with_steps(&r.instruction, r.instruction_version, completion.rule, verdict.step_texts())),
+            _ => {
+                let mut plan = StepPlan::with_steps(&r.instruction, r.instruction_version, completion.rule, verdict.step_texts());
+                plan.unasked = match &completion.tasks {
+                    Some(tasks) => Some(unasked_watch(&self.policy, tasks, &plan.steps, completion.rule, index, cache, &self.encoder)?),
+                    None => None,
+                };
+                self.step_plan.insert(plan)
+            }
         };
-        let index = self.check.index();
         obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
         let mut p = first_or_nan(&completion.detector.probability(obs));
         if plan.observe(p) {
@@ -247,14 +262,48 @@ impl Planner {
             obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
+        let mut unasked_tasks = Vec::new();
+        if let (Some(watch), Some(tasks)) = (plan.unasked.as_mut(), completion.tasks.as_ref()) {
+            let per_task = tasks.per_task(&completion.detector.probabilities_for(obs, tasks.embeddings()));
+            for i in watch.observe(&per_task) {
+                tracing::info!("a task no step asked for looks done: {:?} (p {:.2})", tasks.tasks()[i].name(), per_task[i]);
+            }
+            unasked_tasks = watch.completed().iter().map(|&i| tasks.tasks()[i].name().to_string()).collect();
+        }
         Ok(StepProgress {
             step: plan.current,
             steps: plan.steps.len(),
             step_instruction: plan.step().to_string(),
             done_probability: p,
             done: plan.done,
+            unasked_tasks,
         })
     }
+}
+
+/// The watch for `steps` over `tasks`. A step asks for the task of its nearest training instruction
+/// and for every task sharing a language code with the step's own embedding or that instruction's
+/// (LearnedTasks::asked_by): when the VQ snaps a paraphrase to another code, the step asks for both,
+/// so a task done as asked is not counted as unasked.
+fn unasked_watch(
+    policy: &Served,
+    tasks: &LearnedTasks,
+    steps: &[String],
+    rule: CompletionRule,
+    index: &InstructionIndex,
+    cache: &mut EmbeddingCache,
+    encoder: &SentenceEncoder,
+) -> anyhow::Result<UnaskedWatch> {
+    let mut asked = Vec::new();
+    for step in steps {
+        let own = cache.get_or_embed(encoder, step)?;
+        let grounded = index.ground(step, &own);
+        let rows: Vec<Tensor> =
+            std::iter::once(&own).chain(grounded.as_ref().map(|g| &g.embedding)).map(|z| Tensor::from_slice(z)).collect();
+        let codes = policy.language_codes(&Tensor::stack(&rows, 0)).unwrap_or_default();
+        asked.extend(tasks.asked_by(grounded.as_ref().map(|g| g.nearest.instruction.as_str()), &codes));
+    }
+    Ok(UnaskedWatch::new(tasks.len(), &asked, rule))
 }
 
 /// The instruction tensor [1, 384] that conditions the policy and the detector: `embedding` itself, or

@@ -35,6 +35,8 @@ pub struct Counters {
     pub tracking_errors: u64,
     /// Steps the workspace refused (the arm braked instead).
     pub workspace_stops: u64,
+    /// Tasks completed that no step asked for (inference.rs StepProgress::unasked_tasks).
+    pub unasked_tasks_completed: u64,
     /// Accepted inputs, per camera (model order) and joint states: diagnostics report their rates.
     pub images_accepted: Vec<u64>,
     pub joint_states_accepted: u64,
@@ -168,6 +170,8 @@ impl Reporter {
                 steps: r.progress.map_or(0, |p| p.steps as u32),
                 step_instruction: r.progress.map_or_else(String::new, |p| p.step_instruction.clone()),
                 done_probability: r.progress.map_or(f64::NAN, |p| p.done_probability),
+                unasked_tasks_completed: c.unasked_tasks_completed,
+                unasked_tasks: r.progress.map_or_else(Vec::new, |p| p.unasked_tasks.clone()),
             });
         }
         if wall >= self.next_diagnostics {
@@ -197,6 +201,8 @@ impl Reporter {
                 kv("stale_chunks", c.stale_chunks.to_string()),
                 kv("tracking_errors", c.tracking_errors.to_string()),
                 kv("workspace_stops", c.workspace_stops.to_string()),
+                kv("unasked_tasks_completed", c.unasked_tasks_completed.to_string()),
+                kv("unasked_tasks", r.progress.map_or_else(String::new, |p| p.unasked_tasks.join("; "))),
                 // RustDDS warnings held back by the log limit (one line per message and 5 s), e.g. the
                 // packets an unauthenticated participant sends to a secured domain.
                 kv("dds_log_lines_suppressed", crate::util::log_limiter::suppressed().to_string()),

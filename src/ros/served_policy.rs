@@ -11,6 +11,7 @@ use crate::model::embedding_cache::EmbeddingCache;
 use crate::model::instruction_check::InstructionCheck;
 use crate::model::instruction_index::InstructionIndex;
 use crate::model::sentence_encoder::SentenceEncoder;
+use crate::model::unasked_tasks::LearnedTasks;
 use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Arc};
 use std::time::Instant;
@@ -20,7 +21,7 @@ fn load_completion(
     path: &Path,
     model: &crate::model::config::ModelConfig,
     rule: crate::model::completion::CompletionRule,
-) -> anyhow::Result<inference::Completion> {
+) -> anyhow::Result<(inference::Completion, Option<Vec<Vec<String>>>)> {
     let (detector, report) = checkpoint::load_completion(path, tch::Device::Cpu)?;
     let d = &detector.config;
     if d.cameras != model.cameras
@@ -40,7 +41,9 @@ fn load_completion(
         segments["early"],
         segments["missed"]
     );
-    Ok(inference::Completion { detector, rule })
+    let groups: Option<Vec<Vec<String>>> =
+        serde_json::from_value(report["tasks"].clone()).ok().filter(|g: &Vec<Vec<String>>| !g.is_empty());
+    Ok((inference::Completion { detector, rule, tasks: None }, groups))
 }
 
 /// The inference thread's planner, owning the policy, the language model and the instruction index.
@@ -140,6 +143,7 @@ pub fn load_policy(opts: &Source, cfg: &NodeConfig) -> anyhow::Result<Loaded> {
     if index.is_empty() && cfg.min_instruction_similarity > -1.0 {
         tracing::warn!("the checkpoint lists no training instructions: min_instruction_similarity cannot be applied and no nearest instruction is reported");
     }
+    let completion = completion.map(|(c, groups)| inference::Completion { tasks: learned_tasks(&policy, &index, groups), ..c });
     let acceptance = checkpoint::read_acceptance(&opts.checkpoint)?;
     match &acceptance {
         Some(a) => tracing::info!(
@@ -156,6 +160,51 @@ pub fn load_policy(opts: &Source, cfg: &NodeConfig) -> anyhow::Result<Loaded> {
     let check =
         InstructionCheck::new(index, acceptance, cfg.min_instruction_similarity, &mut |t: &str| Ok(cache.get_or_embed(&encoder, t)?))?;
     Ok(Loaded { policy, model, completion, encoder, check, sampling })
+}
+
+/// The policy's learned tasks, for the detector to watch for completions no step asks for: the
+/// detector's task groups when its report has them (train/completion_tasks.rs), else the single-step
+/// training instructions grouped by language code. None: neither is known.
+fn learned_tasks(policy: &Served, index: &InstructionIndex, groups: Option<Vec<Vec<String>>>) -> Option<LearnedTasks> {
+    let singles: Vec<usize> = (0..index.len()).filter(|&i| index.steps()[i] == 1).collect();
+    let rows: Vec<tch::Tensor> = singles.iter().map(|&i| tch::Tensor::from_slice(&index.embeddings()[i])).collect();
+    let codes = (!rows.is_empty()).then(|| policy.language_codes(&tch::Tensor::stack(&rows, 0))).flatten();
+    let known: std::collections::HashMap<&str, (Vec<f32>, Option<i64>)> = singles
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| (index.texts()[i].as_str(), (index.embeddings()[i].clone(), codes.as_ref().map(|c| c[k]))))
+        .collect();
+    let tasks = match (groups, &codes) {
+        (Some(groups), _) => {
+            // Instructions the policy does not list are left out: the index has no embedding for them.
+            let members =
+                |g: Vec<String>| g.into_iter().filter_map(|t| known.get(t.as_str()).map(|(e, c)| (t.clone(), e.clone(), *c))).collect();
+            let tasks = LearnedTasks::new(groups.into_iter().map(members).collect());
+            tracing::info!(
+                "the completion detector watches {} tasks (its own grouping of the training instructions) for completions no step asks for",
+                tasks.len()
+            );
+            tasks
+        }
+        (None, Some(codes)) => {
+            let tasks = LearnedTasks::by_code(
+                singles.iter().zip(codes).map(|(&i, &c)| (index.texts()[i].clone(), index.embeddings()[i].clone(), c)).collect(),
+            );
+            tracing::info!(
+                "the completion detector watches {} tasks (language codes; its report has no task groups, so one task with several codes is several) for completions no step asks for",
+                tasks.len()
+            );
+            tasks
+        }
+        (None, None) => {
+            tracing::warn!(
+                "tasks completed unasked are not watched: the detector's report has no task groups and {} has no language codes",
+                policy.name()
+            );
+            return None;
+        }
+    };
+    (!tasks.is_empty()).then_some(tasks)
 }
 
 /// The checkpoint's joints and state against the node's `arm_joint_names`.

@@ -29,6 +29,8 @@ pub enum WarningKind {
     Tracking,
     /// The workspace refused a step: the arm braked before a boundary.
     Workspace,
+    /// The completion detector saw a task done that no step asked for.
+    UnaskedTask,
     /// The observation window could not be assembled.
     Window,
 }

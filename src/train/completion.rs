@@ -6,8 +6,11 @@
 //! most play tasks do; a recording where a task is undone later would need shorter positive spans.
 //! Batches are half done, half not, and `hard_fraction` of the not-done half comes from the hard pairs:
 //! nearly done, or just after another task finished (a detector trained without them fired for a
-//! plan's next step the moment the previous one finished). Held out: the policy's validation recordings, scored per pair and
-//! per segment with the node's rule (model/completion.rs, CompletionWatch).
+//! plan's next step the moment the previous one finished). Another `other_fraction` comes from other-task
+//! pairs: a recording's scenes against instructions surely none of its tasks (completion_tasks.rs).
+//! Held out: the policy's validation recordings, scored per pair, per segment with the node's rule
+//! (model/completion.rs, CompletionWatch), and for fires on tasks a recording never did. The trained
+//! detector's task groups (which instructions name one task) go into its report for the node.
 
 use crate::checkpoint;
 use crate::data::batch::BatchBuilder;
@@ -20,6 +23,7 @@ use crate::model::instruction_plan;
 use crate::model::normalizer::LimitsNormalizer;
 use crate::model::sentence_encoder::SentenceEncoder;
 use crate::optimizer::{Optimizer, OptimizerSettings};
+use crate::train::completion_tasks::{self, InstructionTasks, UnaskedFires};
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -43,6 +47,10 @@ pub struct CompletionOptions {
     pub stride: usize,
     /// Share of the not-done half of a batch drawn from the hard pairs (see `Pairs`).
     pub hard_fraction: f64,
+    /// Share of the not-done half drawn from other-task pairs (completion_tasks.rs).
+    pub other_fraction: f64,
+    /// Instructions at this cosine or nearer may name the same task: never paired as other tasks.
+    pub same_task_cosine: f64,
     pub validation_fraction: f64,
     /// Recordings to hold out by name (instead of `validation_fraction` of them).
     pub held_out: Vec<String>,
@@ -97,7 +105,10 @@ pub struct CompletionReport {
     pub training_pairs_done: usize,
     pub training_pairs_not_done: usize,
     pub training_pairs_hard: usize,
+    pub training_pairs_other: usize,
     pub hard_fraction: f64,
+    pub other_fraction: f64,
+    pub same_task_cosine: f64,
     pub threshold: f64,
     pub confirmations: usize,
     pub held_out_recordings: Vec<String>,
@@ -106,6 +117,10 @@ pub struct CompletionReport {
     /// The same spans under other thresholds and confirmation counts, to choose the node's.
     pub held_out_sweep: Vec<SegmentScores>,
     pub held_out_traces: Vec<SegmentTrace>,
+    /// The rule's fires on tasks a held-out recording never did (each watched from start to end).
+    pub held_out_unasked: UnaskedFires,
+    /// The single-step training instructions grouped into tasks by the trained detector.
+    pub tasks: Vec<Vec<String>>,
 }
 
 /// The labelled pairs of some episodes: done, not done, and the hard part of not done (the last 3 s
@@ -115,13 +130,16 @@ struct Pairs {
     done: Vec<Window>,
     not_done: Vec<Window>,
     hard: Vec<Window>,
+    /// Scenes against instructions surely not done in their recording.
+    other: Vec<Window>,
 }
 
 /// Every `stride`-th step of the episodes `ids` against each of their single-step segments.
-fn labelled_pairs(set: &PlaySet, ids: &[usize], margin_steps: usize, stride: usize, dt_s: f64) -> Pairs {
+fn labelled_pairs(set: &PlaySet, ids: &[usize], margin_steps: usize, stride: usize, dt_s: f64, tasks: &InstructionTasks) -> Pairs {
     let near = (3.0 / dt_s).round() as usize;
-    let mut out = Pairs { done: Vec::new(), not_done: Vec::new(), hard: Vec::new() };
+    let mut out = Pairs { done: Vec::new(), not_done: Vec::new(), hard: Vec::new(), other: Vec::new() };
     for &e in ids {
+        out.other.extend(completion_tasks::other_task_pairs(set, e, stride, tasks));
         let ep = &set.episodes[e];
         let singles: Vec<_> = ep.index.segments.iter().filter(|s| instruction_plan::steps(&s.instruction).len() == 1).collect();
         for s in &singles {
@@ -297,7 +315,12 @@ fn fit_detector(
     for step in 0..o.steps {
         let mut picked: Vec<&Window> = (0..half).map(|_| &pairs.done[rng.random_range(0..pairs.done.len())]).collect();
         for _ in 0..half {
-            let pool = if !pairs.hard.is_empty() && rng.random_bool(o.hard_fraction) { &pairs.hard } else { &pairs.not_done };
+            let u: f64 = rng.random();
+            let pool = match () {
+                _ if u < o.hard_fraction && !pairs.hard.is_empty() => &pairs.hard,
+                _ if u >= o.hard_fraction && u < o.hard_fraction + o.other_fraction && !pairs.other.is_empty() => &pairs.other,
+                _ => &pairs.not_done,
+            };
             picked.push(&pool[rng.random_range(0..pool.len())]);
         }
         let labels: Vec<f32> = (0..2 * half).map(|i| if i < half { 1.0 } else { 0.0 }).collect();
@@ -322,33 +345,35 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
     let held: Vec<usize> = (0..set.episodes.len()).filter(|&i| set.held_out_recordings.contains(&set.index.episodes[i])).collect();
     let train: Vec<usize> = (0..set.episodes.len()).filter(|i| !held.contains(i)).collect();
     let margin = (o.margin_s / model.dt_s).round() as usize;
-    let Pairs { done, not_done, hard } = labelled_pairs(&set, &train, margin, o.stride, model.dt_s);
-    let held_pairs = labelled_pairs(&set, &held, margin, o.stride, model.dt_s);
+    let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
+    let all = set.all_instructions();
+    let embeddings = EmbeddingCache::embedding_map(&encoder, &all)?;
+    drop(encoder);
+    let tasks = InstructionTasks::new(&all, &embeddings, policy_codes(&o.checkpoint, &all, &embeddings), o.same_task_cosine);
+    let Pairs { done, not_done, hard, other } = labelled_pairs(&set, &train, margin, o.stride, model.dt_s, &tasks);
+    let held_pairs = labelled_pairs(&set, &held, margin, o.stride, model.dt_s, &tasks);
     anyhow::ensure!(
         !done.is_empty() && !not_done.is_empty(),
         "{}: no single-step segment gives both done and not-done pairs; the detector needs annotated task completions",
         o.dataset.display()
     );
-
-    let encoder = SentenceEncoder::load(o.language_model_dir.as_deref(), Device::Cpu)?;
-    let embeddings = EmbeddingCache::embedding_map(&encoder, &set.all_instructions())?;
-    drop(encoder);
     let builder = BatchBuilder { set: &set, model: &model, embeddings: &embeddings };
 
     tch::manual_seed(o.seed as i64);
     let (mut detector, warm) = initial_detector(o, &model)?;
     let settings = OptimizerSettings { learning_rate: o.learning_rate, warmup_steps: 100, ..Default::default() };
     let mut opt = Optimizer::new(&detector.vs, &settings, o.steps)?;
-    let counts = (done.len(), not_done.len(), hard.len());
+    let counts = (done.len(), not_done.len(), hard.len(), other.len());
     println!(
-        "completion detector: {} done / {} not-done training pairs from {} recordings; {warm} tensors warm-started from {}",
+        "completion detector: {} done / {} not-done / {} other-task training pairs from {} recordings; {warm} tensors warm-started from {}",
         done.len(),
         not_done.len(),
+        other.len(),
         train.len(),
         o.checkpoint.display()
     );
 
-    fit_detector(&mut detector, &mut opt, &builder, &Pairs { done, not_done, hard }, &model, o)?;
+    fit_detector(&mut detector, &mut opt, &builder, &Pairs { done, not_done, hard, other }, &model, o)?;
     let held_out_pairs = if held_pairs.done.is_empty() {
         PairScores::default()
     } else {
@@ -358,6 +383,9 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
     let held_out_segments = score_segments(&spans, o.threshold, o.confirmations, margin, model.dt_s);
     let held_out_sweep =
         [0.5, 0.7, 0.8, 0.9, 0.95].iter().flat_map(|&t| [3, 5, 8].map(|c| score_segments(&spans, t, c, margin, model.dt_s))).collect();
+    let rule = CompletionRule { threshold: o.threshold, confirmations: o.confirmations };
+    let held_out_unasked = completion_tasks::unasked_fires(&mut detector, &builder, &held, o.stride.max(5), &tasks, rule, o.device);
+    let task_groups = completion_tasks::task_groups(&mut detector, &builder, &train, &tasks, o.device);
     let report = CompletionReport {
         policy_checkpoint: o.checkpoint.display().to_string(),
         dataset: o.dataset.display().to_string(),
@@ -367,7 +395,10 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
         training_pairs_done: counts.0,
         training_pairs_not_done: counts.1,
         training_pairs_hard: counts.2,
+        training_pairs_other: counts.3,
         hard_fraction: o.hard_fraction,
+        other_fraction: o.other_fraction,
+        same_task_cosine: o.same_task_cosine,
         threshold: o.threshold,
         confirmations: o.confirmations,
         held_out_recordings: set.held_out_recordings.clone(),
@@ -375,9 +406,27 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
         held_out_segments,
         held_out_sweep,
         held_out_traces: traces(&spans, o.threshold, o.confirmations, margin, model.dt_s),
+        held_out_unasked,
+        tasks: task_groups,
     };
     checkpoint::save_completion(&detector, &serde_json::to_value(&report)?, &o.out)?;
     Ok(report)
+}
+
+/// The policy's language code of each instruction (empty for a policy without a language VQ).
+fn policy_codes(
+    policy: &Path,
+    texts: &[String],
+    embeddings: &std::collections::BTreeMap<String, Vec<f32>>,
+) -> std::collections::HashMap<String, i64> {
+    let Ok(served) = checkpoint::load_served(policy, Device::Cpu) else {
+        return Default::default();
+    };
+    let rows: Vec<Tensor> = texts.iter().map(|t| Tensor::from_slice(&embeddings[t])).collect();
+    match (rows.is_empty(), served.language_codes(&Tensor::stack(&rows, 0))) {
+        (false, Some(codes)) => texts.iter().cloned().zip(codes).collect(),
+        _ => Default::default(),
+    }
 }
 
 /// Where a detector is written by default: beside the policy, `<stem>.completion.safetensors`.

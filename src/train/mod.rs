@@ -5,6 +5,7 @@
 //! batches come from data/batch.rs.
 
 pub mod completion;
+pub mod completion_tasks;
 pub mod config;
 pub mod data_parallel;
 pub mod distillation;

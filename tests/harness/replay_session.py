@@ -40,10 +40,11 @@ class ReplaySession:
         self.node = self.replay = None
         self.replays = 0
 
-    def start_node(self, *ros_args):
+    def start_node(self, *ros_args, serve_args=()):
+        """The node, with `serve` options `serve_args` (e.g. ("--completion-detector", FILE)) and ROS arguments."""
         self.node_log = open(self.log_dir / "node.log", "w+")
         self.node = node_process.start_node(
-            self.checkpoint, self.node_config, ros_args=[*self.node_params, *ros_args], log=self.node_log, domain=self.domain
+            self.checkpoint, self.node_config, *serve_args, ros_args=[*self.node_params, *ros_args], log=self.node_log, domain=self.domain
         )
         return self.node
 

@@ -70,7 +70,7 @@ class Listener:
         self.node = rclpy.create_node("kitchen_eval")
         self.completed, self.chunks = [], []
         self.sim_time_s, self.joint_states, self.node_state, self.node_instruction = 0.0, 0, None, None
-        self.refusal = None
+        self.refusal, self.node_unasked = None, {}
         self.states_seen, self.workspace_error = set(), None
         self.node.create_subscription(Clock, TOPICS.clock, self._clock, 10)
         self.node.create_subscription(String, "/kitchen/task_completed", lambda m: self.completed.append((self.sim_time_s, m.data)), 10)
@@ -87,6 +87,9 @@ class Listener:
 
     def _status(self, m):
         self.node_state, self.node_instruction = m.state_name, m.instruction
+        if m.instruction:
+            # The tasks the node's detector saw completed that no step asked for (PolicyStatus).
+            self.node_unasked[m.instruction] = list(m.unasked_tasks)
         self.states_seen.add(m.state_name)
         if m.state_name == "WORKSPACE_LIMIT":
             self.workspace_error = m.last_error
@@ -116,6 +119,7 @@ class Listener:
         self.completed.clear()
         self.chunks.clear()
         self.node_state = self.node_instruction = self.refusal = None
+        self.node_unasked = {}
 
     def spin(self, seconds):
         end = time.monotonic() + seconds
@@ -281,6 +285,7 @@ def run_episode(ep, index, args, listener, out):
         "workspace_error": listener.workspace_error,
         "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
         "step_switches": switches,
+        "node_unasked_tasks": listener.node_unasked.get(ep["instruction"], []),
         "steps": max((c["steps"] for c in chunks), default=None),
     }
 
@@ -374,6 +379,9 @@ def summarise(results, mode):
         "unasked_task_rate": unasked / n if n else 0.0,
         "unasked_task_ci95": wilson(unasked, n),
         "mean_steps_in_a_row": sum(r.get("steps_in_a_row", 0) for r in results) / n if n else 0.0,
+        # What the node itself reported (PolicyStatus.unasked_tasks, with a completion detector) against the sim.
+        "node_unasked_task_episodes": sum(bool(r.get("node_unasked_tasks")) for r in results),
+        "node_unasked_agreement": sum(bool(r.get("node_unasked_tasks")) == bool(r["other_tasks"]) for r in results) / n if n else 0.0,
         "per_task": table,
         "wrong_task_rate": wrong / n if n else 0.0,
         "confusion": confusion(results),
@@ -401,7 +409,9 @@ def markdown(summary, label):
         f"(95 % CI {100 * summary['unasked_task_ci95'][0]:.0f}-{100 * summary['unasked_task_ci95'][1]:.0f} %); "
         f"asked steps completed in a row: {summary['mean_steps_in_a_row']:.2f} on average; "
         f"refused by the node: {summary['refusals']}/{summary['episodes']} "
-        f"(95 % CI {100 * summary['refusal_ci95'][0]:.0f}-{100 * summary['refusal_ci95'][1]:.0f} %).",
+        f"(95 % CI {100 * summary['refusal_ci95'][0]:.0f}-{100 * summary['refusal_ci95'][1]:.0f} %); "
+        f"the node itself reported an unasked task in {summary.get('node_unasked_task_episodes', 0)}/{summary['episodes']} "
+        f"(agreeing with the sim on {100 * summary.get('node_unasked_agreement', 0):.0f} % of episodes; with a completion detector only).",
         "",
         "| task | episodes | success | 95 % CI | other task done | mean time to success |",
         "|---|---|---|---|---|---|",
