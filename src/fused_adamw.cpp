@@ -45,5 +45,8 @@ extern "C" int pf_fused_adamw(const at::Tensor* const* params, const at::Tensor*
     const std::vector<at::Tensor> steps(n, step_tensor);
     at::_fused_adamw_(p, g, exp_avg, exp_avg_sq, {}, steps, lr, beta1, beta2, weight_decay, eps, false, false,
                       grad_scale, std::nullopt);
+    // The fused kernel writes through the data pointers without moving the variables' version counters,
+    // which is how weights derived from a variable (model/derived_weight.rs) know it changed.
+    for (const auto& t : p) t.unsafeGetTensorImpl()->bump_version();
   });
 }

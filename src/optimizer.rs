@@ -258,6 +258,20 @@ mod tests {
         assert_eq!(idle.double_value(&[0]), 0.5, "a variable without a gradient must not move");
     }
 
+    /// An update moves every updated variable's version counter, so weights derived from it for the
+    /// serving kernels (model/derived_weight.rs) are derived again; a variable without a gradient keeps its.
+    #[test]
+    fn an_update_moves_the_version_of_each_variable_it_changes() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let w = vs.root().var("w", &[2], nn::Init::Const(1.0));
+        let idle = vs.root().var("idle", &[2], nn::Init::Const(1.0));
+        let mut o = Optimizer::new(&vs, &OptimizerSettings { warmup_steps: 0, ..Default::default() }, 100).unwrap();
+        let (w0, idle0) = (w.internal_version(), idle.internal_version());
+        o.step(&(&w * &w).sum(Kind::Float));
+        assert!(w.internal_version() > w0, "version {w0} -> {}", w.internal_version());
+        assert_eq!(idle.internal_version(), idle0);
+    }
+
     /// A failure inside the fused kernel comes back as a panic with libtorch's reason, not an abort.
     #[test]
     fn a_variable_the_kernel_cannot_update_is_reported() {
