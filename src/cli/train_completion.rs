@@ -42,6 +42,10 @@ pub struct Args {
     /// same task, and are never paired as other tasks.
     #[arg(long, default_value_t = 0.5)]
     same_task_cosine: f64,
+    /// Training instructions name one task when the training recordings' last scenes the trained
+    /// detector calls each done overlap by this much on average (Jaccard); the groups go into its report.
+    #[arg(long, default_value_t = 0.4)]
+    group_agreement: f64,
     /// Fraction of recordings held out; with the policy's seed this is the policy's split.
     #[arg(long, default_value_t = 0.05)]
     validation_fraction: f64,
@@ -91,6 +95,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         hard_fraction: a.hard_fraction,
         other_fraction: a.other_fraction,
         same_task_cosine: a.same_task_cosine,
+        group_agreement: a.group_agreement,
         validation_fraction: a.validation_fraction,
         held_out: a.held_out,
         seed: a.seed,
@@ -115,11 +120,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             s.segments, s.threshold, s.confirmations, s.on_time, s.early, s.missed
         );
     }
-    let u = &r.held_out_unasked;
-    println!(
-        "  held-out tasks never done: the rule fired on {} of {} (recording, instruction) pairs; mean p(done) {:.3}",
-        u.fired, u.watched, u.mean_p
-    );
+    for u in std::iter::once(&r.held_out_unasked).chain(&r.held_out_unasked_sweep) {
+        println!(
+            "  held-out tasks never done, p >= {} for {} decisions: fired on {} of {} (recording, task) pairs; mean p(done) {:.3}",
+            u.threshold, u.confirmations, u.fired, u.watched, u.mean_p
+        );
+    }
     println!("  {} task groups of single-step training instructions (written into the report for the node)", r.tasks.len());
     Ok(())
 }

@@ -108,11 +108,21 @@ pub struct CompletionRule {
     pub threshold: f64,
     /// Decisions in a row at or above the threshold before the step counts as done.
     pub confirmations: usize,
+    /// The same for a task no step asked for (model/unasked_tasks.rs): longer, since a done task stays
+    /// done and a reading that only passes by (the arm near a knob) should not count.
+    pub unasked_confirmations: usize,
 }
 
 impl Default for CompletionRule {
     fn default() -> Self {
-        Self { threshold: 0.9, confirmations: 3 }
+        Self { threshold: 0.9, confirmations: 3, unasked_confirmations: 8 }
+    }
+}
+
+impl CompletionRule {
+    /// The rule the watch on unasked tasks applies.
+    pub fn for_unasked(self) -> Self {
+        Self { confirmations: self.unasked_confirmations, ..self }
     }
 }
 
@@ -148,11 +158,11 @@ mod tests {
 
     #[test]
     fn fires_only_after_seeing_the_step_not_done_then_done_for_long_enough() {
-        let mut w = CompletionWatch::new(CompletionRule { threshold: 0.5, confirmations: 3 });
+        let mut w = CompletionWatch::new(CompletionRule { threshold: 0.5, confirmations: 3, ..Default::default() });
         let fired: Vec<bool> = [0.9, 0.9, 0.9, 0.9, 0.2, 0.8, 0.8, 0.3, 0.7, 0.7, 0.7, 0.1].iter().map(|&p| w.update(p)).collect();
         assert_eq!(fired.iter().position(|&f| f), Some(10), "{fired:?}");
         assert!(!fired[11], "a later low reading re-arms the watch: {fired:?}");
-        let mut w = CompletionWatch::new(CompletionRule { threshold: 0.5, confirmations: 1 });
+        let mut w = CompletionWatch::new(CompletionRule { threshold: 0.5, confirmations: 1, ..Default::default() });
         assert!(!w.update(0.1) && !w.update(f64::NAN), "NaN is not done");
     }
 }

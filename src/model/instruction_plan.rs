@@ -74,7 +74,11 @@ mod tests {
 
     #[test]
     fn a_plan_advances_when_its_step_is_seen_done_and_stays_on_the_last() {
-        let mut plan = StepPlan::new("open the microwave, then move the kettle", 1, CompletionRule { threshold: 0.5, confirmations: 2 });
+        let mut plan = StepPlan::new(
+            "open the microwave, then move the kettle",
+            1,
+            CompletionRule { threshold: 0.5, confirmations: 2, ..Default::default() },
+        );
         assert_eq!(plan.step(), "open the microwave");
         let changed: Vec<bool> = [0.9, 0.1, 0.9, 0.9, 0.1, 0.9, 0.9, 0.9].iter().map(|&p| plan.observe(p)).collect();
         assert_eq!(changed, vec![false, false, false, true, false, false, false, false]);

@@ -122,10 +122,11 @@ pub struct UnaskedWatch {
 }
 
 impl UnaskedWatch {
-    /// A watch on `tasks` learned tasks, of which the instruction's steps ask for `asked`.
+    /// A watch on `tasks` learned tasks, of which the instruction's steps ask for `asked`, under `rule`'s
+    /// `unasked_confirmations`.
     pub fn new(tasks: usize, asked: &[usize], rule: CompletionRule) -> Self {
         let asked = (0..tasks).map(|i| asked.contains(&i)).collect();
-        Self { asked, watches: vec![CompletionWatch::new(rule); tasks], completed: Vec::new() }
+        Self { asked, watches: vec![CompletionWatch::new(rule.for_unasked()); tasks], completed: Vec::new() }
     }
 
     /// Feeds one decision's per-task p(done) (LearnedTasks::per_task); returns the unasked tasks this
@@ -196,7 +197,7 @@ mod tests {
 
     #[test]
     fn only_a_task_no_step_asked_for_seen_going_from_not_done_to_done_counts_once() {
-        let rule = CompletionRule { threshold: 0.5, confirmations: 2 };
+        let rule = CompletionRule { threshold: 0.5, confirmations: 1, unasked_confirmations: 2 };
         // Tasks: 0 asked, 1 unasked, 2 unasked but already done when the instruction came.
         let mut w = UnaskedWatch::new(3, &[0], rule);
         let frames = [

@@ -265,6 +265,7 @@ impl Planner {
         let mut unasked_tasks = Vec::new();
         if let (Some(watch), Some(tasks)) = (plan.unasked.as_mut(), completion.tasks.as_ref()) {
             let per_task = tasks.per_task(&completion.detector.probabilities_for(obs, tasks.embeddings()));
+            tracing::debug!("p(done) of each learned task: {:?}", per_task.iter().map(|p| (p * 100.0).round() / 100.0).collect::<Vec<_>>());
             for i in watch.observe(&per_task) {
                 tracing::info!("a task no step asked for looks done: {:?} (p {:.2})", tasks.tasks()[i].name(), per_task[i]);
             }

@@ -73,6 +73,7 @@ pub const BOUNDS: &[Bound] = &[
         allowed: "must be a probability strictly between 0 and 1",
     },
     integer("completion.confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
+    integer("completion.unasked_confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
 ];
 
 impl Bound {

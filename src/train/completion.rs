@@ -51,6 +51,8 @@ pub struct CompletionOptions {
     pub other_fraction: f64,
     /// Instructions at this cosine or nearer may name the same task: never paired as other tasks.
     pub same_task_cosine: f64,
+    /// Share of the training recordings' last scenes two instructions must agree on to name one task.
+    pub group_agreement: f64,
     pub validation_fraction: f64,
     /// Recordings to hold out by name (instead of `validation_fraction` of them).
     pub held_out: Vec<String>,
@@ -109,6 +111,7 @@ pub struct CompletionReport {
     pub hard_fraction: f64,
     pub other_fraction: f64,
     pub same_task_cosine: f64,
+    pub group_agreement: f64,
     pub threshold: f64,
     pub confirmations: usize,
     pub held_out_recordings: Vec<String>,
@@ -119,6 +122,8 @@ pub struct CompletionReport {
     pub held_out_traces: Vec<SegmentTrace>,
     /// The rule's fires on tasks a held-out recording never did (each watched from start to end).
     pub held_out_unasked: UnaskedFires,
+    /// The same under other thresholds and confirmation counts (the node's `completion.unasked`).
+    pub held_out_unasked_sweep: Vec<UnaskedFires>,
     /// The single-step training instructions grouped into tasks by the trained detector.
     pub tasks: Vec<Vec<String>>,
 }
@@ -246,7 +251,7 @@ fn segment_spans(detector: &mut CompletionDetector, builder: &BatchBuilder, ids:
 
 /// The step at which the node's rule (CompletionWatch) fires, watching from the span's start.
 fn fired(span: &Span, threshold: f64, confirmations: usize) -> Option<usize> {
-    let mut watch = CompletionWatch::new(CompletionRule { threshold, confirmations });
+    let mut watch = CompletionWatch::new(CompletionRule { threshold, confirmations, ..Default::default() });
     span.points.iter().find_map(|&(step, p)| watch.update(p).then_some(step))
 }
 
@@ -383,9 +388,14 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
     let held_out_segments = score_segments(&spans, o.threshold, o.confirmations, margin, model.dt_s);
     let held_out_sweep =
         [0.5, 0.7, 0.8, 0.9, 0.95].iter().flat_map(|&t| [3, 5, 8].map(|c| score_segments(&spans, t, c, margin, model.dt_s))).collect();
-    let rule = CompletionRule { threshold: o.threshold, confirmations: o.confirmations };
-    let held_out_unasked = completion_tasks::unasked_fires(&mut detector, &builder, &held, o.stride.max(5), &tasks, rule, o.device);
-    let task_groups = completion_tasks::task_groups(&mut detector, &builder, &train, &tasks, o.device);
+    let task_groups = completion_tasks::task_groups(&mut detector, &builder, &train, &tasks, o.group_agreement, o.device);
+    let rules: Vec<CompletionRule> = std::iter::once((o.threshold, CompletionRule::default().unasked_confirmations))
+        .chain([0.9, 0.95].iter().flat_map(|&t| [3, 5, 8, 12].map(|c| (t, c))))
+        .map(|(threshold, confirmations)| CompletionRule { threshold, confirmations, ..Default::default() })
+        .collect();
+    let mut unasked =
+        completion_tasks::unasked_fires(&mut detector, &builder, &held, o.stride.max(5), &tasks, &task_groups, &rules, o.device);
+    let held_out_unasked = unasked.remove(0);
     let report = CompletionReport {
         policy_checkpoint: o.checkpoint.display().to_string(),
         dataset: o.dataset.display().to_string(),
@@ -399,6 +409,7 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
         hard_fraction: o.hard_fraction,
         other_fraction: o.other_fraction,
         same_task_cosine: o.same_task_cosine,
+        group_agreement: o.group_agreement,
         threshold: o.threshold,
         confirmations: o.confirmations,
         held_out_recordings: set.held_out_recordings.clone(),
@@ -407,6 +418,7 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
         held_out_sweep,
         held_out_traces: traces(&spans, o.threshold, o.confirmations, margin, model.dt_s),
         held_out_unasked,
+        held_out_unasked_sweep: unasked,
         tasks: task_groups,
     };
     checkpoint::save_completion(&detector, &serde_json::to_value(&report)?, &o.out)?;

@@ -13,8 +13,9 @@
 //! **Task groups.** Which training instructions name one task, read from the trained detector: a
 //! recording's last scene shows every task it completed (play tasks stay done), so two instructions of
 //! one task are done on the same recordings' last scenes and two of different tasks are not. Grouped by
-//! agreement (`GROUP_AGREEMENT`) over the training recordings, the groups go into the detector's
-//! report; the node watches each group for completions no step asked for (model/unasked_tasks.rs).
+//! the overlap of those sets of scenes (`group_agreement`, Jaccard, average linkage) over the training
+//! recordings, the groups go into the detector's report; the node watches each group for completions no step asked for
+//! (model/unasked_tasks.rs).
 
 use crate::data::batch::BatchBuilder;
 use crate::data::play_set::PlaySet;
@@ -24,10 +25,6 @@ use crate::model::instruction_plan;
 use rand::SeedableRng;
 use std::collections::{BTreeMap, HashMap};
 use tch::{Device, Tensor};
-
-/// Share of the training recordings' last scenes on which two instructions must agree (done or not,
-/// at p 0.5) to name one task.
-pub const GROUP_AGREEMENT: f64 = 0.9;
 
 /// The single-step instructions of the dataset and the relation "may name the same task".
 pub struct InstructionTasks<'a> {
@@ -87,12 +84,14 @@ fn embeddings_of(texts: &[String], embeddings: &BTreeMap<String, Vec<f32>>) -> T
     Tensor::stack(&texts.iter().map(|t| Tensor::from_slice(&embeddings[t])).collect::<Vec<_>>(), 0)
 }
 
-/// Groups `tasks.singles` into tasks by their done-pattern over the last scenes of `ids`.
+/// Groups `tasks.singles` into tasks by the last scenes of `ids` each is done on (p >= 0.5): clusters
+/// whose mean Jaccard overlap is at least `agreement`.
 pub fn task_groups(
     detector: &mut CompletionDetector,
     builder: &BatchBuilder,
     ids: &[usize],
     tasks: &InstructionTasks,
+    agreement: f64,
     device: Device,
 ) -> Vec<Vec<String>> {
     if tasks.singles.is_empty() {
@@ -108,42 +107,60 @@ pub fn task_groups(
         })
         .collect();
     let n = tasks.singles.len();
-    let agree = |i: usize, j: usize| patterns.iter().filter(|p| p[i] == p[j]).count() as f64 / patterns.len().max(1) as f64;
-    // Union-find over instruction pairs that agree.
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
+    // Jaccard overlap of the scenes each is done on: one task's instructions are done on the same
+    // recordings; two tasks overlap only where both were done. Never done: overlaps nothing.
+    let agree = |i: usize, j: usize| {
+        let both = patterns.iter().filter(|p| p[i] && p[j]).count();
+        let either = patterns.iter().filter(|p| p[i] || p[j]).count();
+        if either == 0 {
+            0.0
+        } else {
+            both as f64 / either as f64
         }
-        i
-    }
-    for i in 0..n {
-        for j in i + 1..n {
-            if agree(i, j) >= GROUP_AGREEMENT {
-                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
-                parent[a.max(b)] = a.min(b);
-            }
-        }
-    }
-    let mut groups: Vec<Vec<String>> = Vec::new();
-    let mut of_root: HashMap<usize, usize> = HashMap::new();
-    for i in 0..n {
-        let r = root(&mut parent, i);
-        let g = *of_root.entry(r).or_insert_with(|| {
-            groups.push(Vec::new());
-            groups.len() - 1
-        });
-        groups[g].push(tasks.singles[i].clone());
-    }
-    groups
+    };
+    average_linkage(n, agreement, |i, j| agree(i, j))
+        .into_iter()
+        .map(|g| g.into_iter().map(|i| tasks.singles[i].clone()).collect())
+        .collect()
 }
 
-/// How often the node's rule would report a task nobody did, on held-out recordings: each recording
-/// watched from start to end (every `stride`-th step) for every instruction surely not done in it.
+/// Agglomerative clustering of `n` items: the two clusters with the highest mean pairwise `similarity`
+/// merge while that mean is at least `threshold` (average linkage: one noisy pair neither joins two
+/// tasks nor splits one). Clusters in order of their first item.
+fn average_linkage(n: usize, threshold: f64, similarity: impl Fn(usize, usize) -> f64) -> Vec<Vec<usize>> {
+    let sim: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| similarity(i, j)).collect()).collect();
+    let mut clusters: Vec<Vec<usize>> = (0..n).map(|i| vec![i]).collect();
+    loop {
+        let mean = |a: &[usize], b: &[usize]| {
+            a.iter().flat_map(|&i| b.iter().map(move |&j| (i, j))).map(|(i, j)| sim[i][j]).sum::<f64>() / (a.len() * b.len()) as f64
+        };
+        let best = (0..clusters.len())
+            .flat_map(|a| (a + 1..clusters.len()).map(move |b| (a, b)))
+            .map(|(a, b)| (a, b, mean(&clusters[a], &clusters[b])))
+            .max_by(|x, y| x.2.total_cmp(&y.2));
+        match best {
+            Some((a, b, m)) if m >= threshold => {
+                let merged = clusters.remove(b);
+                clusters[a].extend(merged);
+            }
+            _ => break,
+        }
+    }
+    for c in &mut clusters {
+        c.sort();
+    }
+    clusters.sort();
+    clusters
+}
+
+/// How often a rule would report a task nobody did, on held-out recordings, as the node watches:
+/// each recording watched from start to end (every `stride`-th step) for every task group surely not
+/// done in it (all its instructions surely none of the recording's tasks), p(done) the group's mean.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct UnaskedFires {
-    /// (recording, instruction) pairs watched.
+    pub threshold: f64,
+    pub confirmations: usize,
+    /// (recording, task group) pairs watched.
     pub watched: usize,
     /// Of those, how many the rule fired on.
     pub fired: usize,
@@ -151,16 +168,25 @@ pub struct UnaskedFires {
     pub mean_p: f64,
 }
 
+/// `unasked_fires` under each of `rules`, from one pass over the recordings.
+#[allow(clippy::too_many_arguments)]
 pub fn unasked_fires(
     detector: &mut CompletionDetector,
     builder: &BatchBuilder,
     ids: &[usize],
     stride: usize,
     tasks: &InstructionTasks,
-    rule: CompletionRule,
+    groups: &[Vec<String>],
+    rules: &[CompletionRule],
     device: Device,
-) -> UnaskedFires {
-    let mut out = UnaskedFires::default();
+) -> Vec<UnaskedFires> {
+    let mut out: Vec<UnaskedFires> =
+        rules.iter().map(|r| UnaskedFires { threshold: r.threshold, confirmations: r.confirmations, ..Default::default() }).collect();
+    if tasks.singles.is_empty() {
+        return out;
+    }
+    let texts = embeddings_of(&tasks.singles, tasks.embeddings);
+    let row = |t: &str| tasks.singles.iter().position(|x| x == t);
     let (mut p_sum, mut p_n) = (0.0, 0usize);
     for &e in ids {
         let ep = &builder.set.episodes[e];
@@ -171,24 +197,54 @@ pub fn unasked_fires(
             .filter(|s| instruction_plan::steps(&s.instruction).len() == 1)
             .map(|s| s.instruction.as_str())
             .collect();
-        let others: Vec<String> = tasks.surely_other(&done).into_iter().map(String::from).collect();
-        if others.is_empty() {
-            continue;
-        }
-        let texts = embeddings_of(&others, tasks.embeddings);
-        let mut watches = vec![CompletionWatch::new(rule); others.len()];
-        let mut fired = vec![false; others.len()];
+        let others = tasks.surely_other(&done);
+        let watched: Vec<Vec<usize>> = groups
+            .iter()
+            .filter(|g| g.iter().all(|t| others.contains(&t.as_str())))
+            .map(|g| g.iter().filter_map(|t| row(t)).collect())
+            .collect();
+        let mut watches: Vec<Vec<CompletionWatch>> = rules.iter().map(|&r| vec![CompletionWatch::new(r); watched.len()]).collect();
+        let mut fired = vec![vec![false; watched.len()]; rules.len()];
         for step in (0..ep.index.steps).step_by(stride.max(1)) {
-            let w = Window { episode: e, step, instruction: others[0].clone() };
-            for (i, p) in scene_probabilities(detector, builder, &w, &texts, device).into_iter().enumerate() {
-                fired[i] |= watches[i].update(p);
-                p_sum += p;
+            let w = Window { episode: e, step, instruction: tasks.singles[0].clone() };
+            let p = scene_probabilities(detector, builder, &w, &texts, device);
+            for (g, members) in watched.iter().enumerate() {
+                let mean = members.iter().map(|&i| p[i]).sum::<f64>() / members.len().max(1) as f64;
+                p_sum += mean;
                 p_n += 1;
+                for (k, ws) in watches.iter_mut().enumerate() {
+                    fired[k][g] |= ws[g].update(mean);
+                }
             }
         }
-        out.watched += others.len();
-        out.fired += fired.iter().filter(|&&f| f).count();
+        for (k, o) in out.iter_mut().enumerate() {
+            o.watched += watched.len();
+            o.fired += fired[k].iter().filter(|&&f| f).count();
+        }
     }
-    out.mean_p = p_sum / p_n.max(1) as f64;
+    for o in &mut out {
+        o.mean_p = p_sum / p_n.max(1) as f64;
+    }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::average_linkage;
+
+    #[test]
+    fn items_that_agree_on_average_form_one_cluster_and_one_noisy_pair_does_not_merge_two() {
+        // Items 0-2 agree with each other; 3-4 with each other; 2 and 3 agree by chance.
+        let sim = |i: usize, j: usize| {
+            let group = |k: usize| (k >= 3) as usize;
+            if i == j || group(i) == group(j) || (i.min(j), i.max(j)) == (2, 3) {
+                0.95
+            } else {
+                0.4
+            }
+        };
+        assert_eq!(average_linkage(5, 0.85, sim), vec![vec![0, 1, 2], vec![3, 4]]);
+        assert_eq!(average_linkage(5, 0.3, sim), vec![vec![0, 1, 2, 3, 4]]);
+        assert_eq!(average_linkage(2, 0.99, |i, j| if i == j { 1.0 } else { 0.5 }), vec![vec![0], vec![1]]);
+    }
 }

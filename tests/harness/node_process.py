@@ -12,7 +12,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SERVE = ROOT / "launch_scripts" / "serve.sh"
 DEFAULT_PRESET = ROOT / "config" / "node" / "franka_fr3.yaml"
-RUST_LOG = "info,rustdds=warn,ros2_client=warn"
+RUST_LOG = os.environ.get("PF_TEST_RUST_LOG", "info,rustdds=warn,ros2_client=warn")
 
 
 _ISSUED = itertools.count()
