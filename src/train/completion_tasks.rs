@@ -118,10 +118,7 @@ pub fn task_groups(
             both as f64 / either as f64
         }
     };
-    average_linkage(n, agreement, |i, j| agree(i, j))
-        .into_iter()
-        .map(|g| g.into_iter().map(|i| tasks.singles[i].clone()).collect())
-        .collect()
+    average_linkage(n, agreement, agree).into_iter().map(|g| g.into_iter().map(|i| tasks.singles[i].clone()).collect()).collect()
 }
 
 /// Agglomerative clustering of `n` items: the two clusters with the highest mean pairwise `similarity`
