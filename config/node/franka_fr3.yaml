@@ -25,7 +25,7 @@
     completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (docs/instructions.md "Sequences")
       threshold: 0.9                   # the detector's p(done) at or above this ...
       confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
-      unasked_confirmations: 8         # a task no step asked for counts as done after this many such decisions (done tasks stay done; a passing look of done does not; docs/instructions.md "Unasked tasks")
+      unasked_hold_s: 5.0              # a task no step asked for counts as done once it has looked done (p >= threshold) for this long in observation time: done tasks stay done, a passing look does not (docs/instructions.md "Unasked tasks")
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
     max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
     max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -108,21 +108,15 @@ pub struct CompletionRule {
     pub threshold: f64,
     /// Decisions in a row at or above the threshold before the step counts as done.
     pub confirmations: usize,
-    /// The same for a task no step asked for (model/unasked_tasks.rs): longer, since a done task stays
-    /// done and a reading that only passes by (the arm near a knob) should not count.
-    pub unasked_confirmations: usize,
+    /// A task no step asked for (model/unasked_tasks.rs) counts as done once it has read at or above
+    /// the threshold for this long, in observation time (seconds): a done task stays done, and a
+    /// reading that only passes by (the arm near a knob) should not count, however often the node plans.
+    pub unasked_hold_s: f64,
 }
 
 impl Default for CompletionRule {
     fn default() -> Self {
-        Self { threshold: 0.9, confirmations: 3, unasked_confirmations: 8 }
-    }
-}
-
-impl CompletionRule {
-    /// The rule the watch on unasked tasks applies.
-    pub fn for_unasked(self) -> Self {
-        Self { confirmations: self.unasked_confirmations, ..self }
+        Self { threshold: 0.9, confirmations: 3, unasked_hold_s: 5.0 }
     }
 }
 

@@ -18,6 +18,8 @@ pub struct StepPlan {
     pub done: bool,
     /// The watch on every learned task no step asks for (unasked_tasks.rs; None: not watched).
     pub unasked: Option<UnaskedWatch>,
+    /// What the node reports of those completed so far, in order.
+    pub unasked_names: Vec<String>,
     watch: CompletionWatch,
     rule: CompletionRule,
 }
@@ -37,6 +39,7 @@ impl StepPlan {
             current: 0,
             done: false,
             unasked: None,
+            unasked_names: Vec::new(),
             watch: CompletionWatch::new(rule),
             rule,
         }

@@ -12,7 +12,7 @@
 //! A step asks for the task holding its nearest training instruction and every task sharing a
 //! language code with the step.
 
-use super::completion::{CompletionRule, CompletionWatch};
+use super::completion::CompletionRule;
 use std::collections::BTreeMap;
 use tch::Tensor;
 
@@ -27,7 +27,7 @@ pub struct LearnedTask {
 }
 
 impl LearnedTask {
-    /// The task's name in reports: its first training instruction.
+    /// The task's name where no reading says more: its first training instruction.
     pub fn name(&self) -> &str {
         &self.instructions[0]
     }
@@ -98,6 +98,15 @@ impl LearnedTasks {
             .collect()
     }
 
+    /// The instruction of task `task` with the highest p(done) in `p` (rows of `embeddings`): what a
+    /// report names, since one group may hold phrasings the detector cannot tell apart (both burners).
+    pub fn surest(&self, task: usize, p: &[f64]) -> &str {
+        let rows = self.owner.iter().enumerate().filter(|(_, &t)| t == task).map(|(row, _)| row);
+        let first = self.owner.iter().position(|&t| t == task).unwrap_or(0);
+        let best = rows.max_by(|&a, &b| p.get(a).unwrap_or(&f64::NAN).total_cmp(p.get(b).unwrap_or(&f64::NAN))).unwrap_or(first);
+        &self.tasks[task].instructions[best - first]
+    }
+
     /// Per-task p(done): the mean over each task's instructions of the per-instruction `p` (rows of
     /// `embeddings`). NaN where `p` is short (a failed forward pass): never done.
     pub fn per_task(&self, p: &[f64]) -> Vec<f64> {
@@ -116,27 +125,39 @@ impl LearnedTasks {
 #[derive(Debug, Clone)]
 pub struct UnaskedWatch {
     asked: Vec<bool>,
-    watches: Vec<CompletionWatch>,
+    rule: CompletionRule,
+    /// Per task: seen below the threshold yet (a task done before the instruction never is).
+    armed: Vec<bool>,
+    /// Per task: the observation time since which it has read at or above the threshold.
+    since: Vec<Option<f64>>,
     /// Unasked tasks completed, by index, in the order they were seen done.
     completed: Vec<usize>,
 }
 
 impl UnaskedWatch {
-    /// A watch on `tasks` learned tasks, of which the instruction's steps ask for `asked`, under `rule`'s
-    /// `unasked_confirmations`.
+    /// A watch on `tasks` learned tasks, of which the instruction's steps ask for `asked`, under
+    /// `rule`'s threshold and `unasked_hold_s`.
     pub fn new(tasks: usize, asked: &[usize], rule: CompletionRule) -> Self {
         let asked = (0..tasks).map(|i| asked.contains(&i)).collect();
-        Self { asked, watches: vec![CompletionWatch::new(rule.for_unasked()); tasks], completed: Vec::new() }
+        Self { asked, rule, armed: vec![false; tasks], since: vec![None; tasks], completed: Vec::new() }
     }
 
-    /// Feeds one decision's per-task p(done) (LearnedTasks::per_task); returns the unasked tasks this
-    /// decision saw completed. A task already done when the instruction arrived is never seen not
-    /// done, so it never counts.
-    pub fn observe(&mut self, p: &[f64]) -> Vec<usize> {
+    /// Feeds one decision's per-task p(done) (LearnedTasks::per_task) on the observation of time
+    /// `t_s`; returns the unasked tasks this decision saw completed: read below the threshold once,
+    /// then at or above it for `unasked_hold_s`. NaN (a failed forward pass) is never done.
+    pub fn observe(&mut self, p: &[f64], t_s: f64) -> Vec<usize> {
         let mut new = Vec::new();
-        for (i, w) in self.watches.iter_mut().enumerate() {
-            let done = w.update(p.get(i).copied().unwrap_or(f64::NAN));
-            if done && !self.asked[i] && !self.completed.contains(&i) {
+        for i in 0..self.asked.len() {
+            let v = p.get(i).copied().unwrap_or(f64::NAN);
+            if v.is_nan() || v < self.rule.threshold {
+                (self.armed[i], self.since[i]) = (true, None);
+                continue;
+            }
+            if !self.armed[i] {
+                continue;
+            }
+            let since = *self.since[i].get_or_insert(t_s);
+            if t_s - since >= self.rule.unasked_hold_s && !self.asked[i] && !self.completed.contains(&i) {
                 self.completed.push(i);
                 new.push(i);
             }
@@ -177,6 +198,7 @@ mod tests {
         assert!(t.asked_by(Some("wave at me"), &[5]).is_empty());
         // Rows are grouped by task: light, microwave x2, cabinet.
         let p = t.per_task(&[0.2, 0.8, 1.0, 0.4]);
+        assert_eq!(t.surest(1, &[0.2, 0.8, 1.0, 0.4]), "pull the microwave open", "named by the surest of its instructions");
         assert!((p[0] - 0.2).abs() < 1e-12 && (p[1] - 0.9).abs() < 1e-12 && (p[2] - 0.4).abs() < 1e-12, "{p:?}");
         assert!(t.per_task(&[0.2]).iter().skip(1).all(|p| p.is_nan()), "missing probabilities are never done");
     }
@@ -196,28 +218,33 @@ mod tests {
     }
 
     #[test]
-    fn only_a_task_no_step_asked_for_seen_going_from_not_done_to_done_counts_once() {
-        let rule = CompletionRule { threshold: 0.5, confirmations: 1, unasked_confirmations: 2 };
-        // Tasks: 0 asked, 1 unasked, 2 unasked but already done when the instruction came.
-        let mut w = UnaskedWatch::new(3, &[0], rule);
+    fn only_a_task_no_step_asked_for_that_reads_done_for_the_hold_counts_once() {
+        let rule = CompletionRule { threshold: 0.5, confirmations: 1, unasked_hold_s: 1.0 };
+        // Tasks: 0 asked, 1 unasked, 2 unasked but already done when the instruction came, 3 a
+        // passing reading (done for 0.5 s only).
+        let mut w = UnaskedWatch::new(4, &[0], rule);
         let frames = [
-            [0.1, 0.1, 0.9],
-            [0.9, 0.2, 0.9],
-            [0.9, 0.8, 0.9],
-            [0.9, 0.9, 0.9],
-            [0.9, 0.9, 0.9],
-            [0.9, 0.1, 0.9],
-            [0.9, 0.9, 0.9],
-            [0.9, 0.9, 0.9],
+            (0.0, [0.1, 0.1, 0.9, 0.1]),
+            (0.5, [0.9, 0.2, 0.9, 0.9]),
+            (1.0, [0.9, 0.8, 0.9, 0.9]),
+            (1.5, [0.9, 0.9, 0.9, 0.2]),
+            (1.6, [0.9, 0.9, 0.9, 0.2]),
+            (2.0, [0.9, 0.9, 0.9, 0.2]),
+            (2.5, [0.9, 0.1, 0.9, 0.2]),
+            (4.0, [0.9, 0.9, 0.9, 0.2]),
+            (5.5, [0.9, 0.9, 0.9, 0.2]),
         ];
-        let seen: Vec<Vec<usize>> = frames.iter().map(|p| w.observe(p)).collect();
-        assert_eq!(seen[3], vec![1], "{seen:?}");
+        let seen: Vec<Vec<usize>> = frames.iter().map(|(t, p)| w.observe(p, *t)).collect();
+        assert_eq!(seen[5], vec![1], "task 1 read done from 1.0 s to 2.0 s: {seen:?}");
         assert!(
-            seen.iter().enumerate().all(|(i, s)| i == 3 || s.is_empty()),
-            "counted once, the asked and the already-done tasks never: {seen:?}"
+            seen.iter().enumerate().all(|(i, s)| i == 5 || s.is_empty()),
+            "counted once; the asked, the already-done and the passing task never: {seen:?}"
         );
         assert_eq!(w.completed(), &[1]);
+        // Many decisions on the same observation time do not make a hold.
+        let mut fast = UnaskedWatch::new(1, &[], rule);
+        assert!([0.1, 0.9, 0.9, 0.9, 0.9, 0.9].iter().all(|&p| fast.observe(&[p], 3.0).is_empty()));
         let mut nan = UnaskedWatch::new(2, &[], rule);
-        assert!((0..5).all(|_| nan.observe(&[f64::NAN]).is_empty()), "NaN and missing values are never done");
+        assert!((0..5).all(|k| nan.observe(&[f64::NAN], k as f64).is_empty()), "NaN and missing values are never done");
     }
 }

@@ -64,7 +64,7 @@ pub struct StepProgress {
     /// The detector confirmed the last step (never without a detector).
     pub done: bool,
     /// Learned tasks no step asks for that the detector saw completed while this instruction ran, in
-    /// order (named by their first training instruction; empty when not watched).
+    /// order, each named by its instruction the detector was surest of then (empty when not watched).
     pub unasked_tasks: Vec<String>,
 }
 
@@ -72,7 +72,8 @@ pub struct StepProgress {
 pub struct Completion {
     pub detector: CompletionDetector,
     pub rule: CompletionRule,
-    /// The learned tasks watched for unasked completions (None: the policy has no language codes).
+    /// The learned tasks watched for unasked completions (None: neither the detector's task groups
+    /// nor the policy's language codes are known).
     pub tasks: Option<LearnedTasks>,
 }
 
@@ -262,14 +263,15 @@ impl Planner {
             obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
-        let mut unasked_tasks = Vec::new();
         if let (Some(watch), Some(tasks)) = (plan.unasked.as_mut(), completion.tasks.as_ref()) {
-            let per_task = tasks.per_task(&completion.detector.probabilities_for(obs, tasks.embeddings()));
+            let p_rows = completion.detector.probabilities_for(obs, tasks.embeddings());
+            let per_task = tasks.per_task(&p_rows);
             tracing::debug!("p(done) of each learned task: {:?}", per_task.iter().map(|p| (p * 100.0).round() / 100.0).collect::<Vec<_>>());
-            for i in watch.observe(&per_task) {
-                tracing::info!("a task no step asked for looks done: {:?} (p {:.2})", tasks.tasks()[i].name(), per_task[i]);
+            for i in watch.observe(&per_task, r.window.t_obs_s) {
+                let name = tasks.surest(i, &p_rows).to_string();
+                tracing::info!("a task no step asked for looks done: {name:?} (p {:.2})", per_task[i]);
+                plan.unasked_names.push(name);
             }
-            unasked_tasks = watch.completed().iter().map(|&i| tasks.tasks()[i].name().to_string()).collect();
         }
         Ok(StepProgress {
             step: plan.current,
@@ -277,7 +279,7 @@ impl Planner {
             step_instruction: plan.step().to_string(),
             done_probability: p,
             done: plan.done,
-            unasked_tasks,
+            unasked_tasks: plan.unasked_names.clone(),
         })
     }
 }

@@ -73,7 +73,7 @@ pub const BOUNDS: &[Bound] = &[
         allowed: "must be a probability strictly between 0 and 1",
     },
     integer("completion.confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
-    integer("completion.unasked_confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
+    closed("completion.unasked_hold_s", 0.0, 60.0, "must be in 0..=60 s"),
 ];
 
 impl Bound {

@@ -389,7 +389,7 @@ pub fn train_completion(o: &CompletionOptions) -> anyhow::Result<CompletionRepor
     let held_out_sweep =
         [0.5, 0.7, 0.8, 0.9, 0.95].iter().flat_map(|&t| [3, 5, 8].map(|c| score_segments(&spans, t, c, margin, model.dt_s))).collect();
     let task_groups = completion_tasks::task_groups(&mut detector, &builder, &train, &tasks, o.group_agreement, o.device);
-    let rules: Vec<CompletionRule> = std::iter::once((o.threshold, CompletionRule::default().unasked_confirmations))
+    let rules: Vec<CompletionRule> = std::iter::once((o.threshold, 8))
         .chain([0.9, 0.95].iter().flat_map(|&t| [3, 5, 8, 12].map(|c| (t, c))))
         .map(|(threshold, confirmations)| CompletionRule { threshold, confirmations, ..Default::default() })
         .collect();

@@ -126,6 +126,7 @@ def main():
     )
     v.add_argument("--tasks", nargs="*", help="only these tasks (single) or first tasks (sequence)")
     v.add_argument("--out", default="kitchen_eval")
+    v.add_argument("--resume", action="store_true", help="keep the episodes an interrupted run of the same command finished in --out")
     v.add_argument("--timeout-s", type=float, default=40.0, help="sim-time budget per episode")
     v.add_argument("--real-time-factor", type=float, default=3.0, help="cap on sim seconds per wall second (0: none)")
     v.add_argument("--no-lockstep", dest="lockstep", action="store_false", help="free-running sim instead of one tick per command")

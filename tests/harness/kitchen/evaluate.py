@@ -515,7 +515,13 @@ def run(args):
     results = []
     try:
         for i, ep in enumerate(episodes):
+            # Each finished episode is kept on disk: `--resume` picks an interrupted evaluation up there.
+            done_file = out / f"episode_{i:03d}.json"
+            if args.resume and done_file.exists() and json.loads(done_file.read_text())["instruction"] == ep["instruction"]:
+                results.append(json.loads(done_file.read_text()))
+                continue
             r = run_episode(ep, i, args, listener, out)
+            done_file.write_text(json.dumps(r, indent=1))
             results.append(r)
             print(
                 f"episode {i + 1}/{len(episodes)}: {ep['instruction']!r} -> completed {r['completed']} {'SUCCESS' if r['success'] else 'failure'}",
