@@ -69,8 +69,8 @@ def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp
     on sequences that start with the card's guard task ("A, then B" from held-out phrases), one seeded
     episode at a time: the node plans two steps in every episode, and within 6 episodes one has both
     tasks complete in order with the move to the second step coming only after the sim reported the first
-    done. (The card records 12 of 18 sequences from the bottom burner completing; the detector moved on
-    early in 14 of 84 bundled sequence episodes, so the rule is checked on the good episode, not on all.
+    done. (The card records 5 of 6 sequences from the bottom burner completing with
+    this detector; the detector can move on early, so the rule is checked on the good episode, not on all.
     At a per-episode rate near 1/2, six misses in a row happen about once in 64 runs.)"""
     card = json.loads(CARD.read_text())
     first = card["completion_detector"]["guard_first_task"]
