@@ -56,13 +56,16 @@ impl<'a> InstructionTasks<'a> {
     }
 }
 
+/// The single-step instructions annotated in a recording: the tasks it completed.
+fn done_in(ep: &crate::data::cache::Episode) -> Vec<&str> {
+    ep.index.segments.iter().filter(|s| instruction_plan::steps(&s.instruction).len() == 1).map(|s| s.instruction.as_str()).collect()
+}
+
 /// Every `stride`-th step of episode `e` paired with an instruction surely not done in it, taking
 /// those instructions in turn (so each is paired with scenes all through the recording).
 pub fn other_task_pairs(set: &PlaySet, e: usize, stride: usize, tasks: &InstructionTasks) -> Vec<Window> {
     let ep = &set.episodes[e];
-    let done: Vec<&str> =
-        ep.index.segments.iter().filter(|s| instruction_plan::steps(&s.instruction).len() == 1).map(|s| s.instruction.as_str()).collect();
-    let others = tasks.surely_other(&done);
+    let others = tasks.surely_other(&done_in(ep));
     if others.is_empty() {
         return Vec::new();
     }
@@ -187,14 +190,7 @@ pub fn unasked_fires(
     let (mut p_sum, mut p_n) = (0.0, 0usize);
     for &e in ids {
         let ep = &builder.set.episodes[e];
-        let done: Vec<&str> = ep
-            .index
-            .segments
-            .iter()
-            .filter(|s| instruction_plan::steps(&s.instruction).len() == 1)
-            .map(|s| s.instruction.as_str())
-            .collect();
-        let others = tasks.surely_other(&done);
+        let others = tasks.surely_other(&done_in(ep));
         let watched: Vec<Vec<usize>> = groups
             .iter()
             .filter(|g| g.iter().all(|t| others.contains(&t.as_str())))
