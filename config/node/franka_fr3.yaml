@@ -26,6 +26,12 @@
       threshold: 0.9                   # the detector's p(done) at or above this ...
       confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
       unasked_hold_s: 5.0              # a task no step asked for counts as done once it has looked done (p >= threshold) for this long in observation time: done tasks stay done, a passing look does not (docs/instructions.md "Unasked tasks")
+    ready_pose:                        # with a completion detector: go here between the steps of a compound instruction, before the next is planned (docs/instructions.md "The ready pose between steps")
+      between_steps: false             # true once joints_rad is where your play recordings start
+      joints_rad: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]   # Franka's ready pose, in arm_joint_names order; inside the joint limits
+      tolerance_rad: 0.1               # reached when every measured arm joint is this close
+      speed_rad_s: 0.5                 # the joint with furthest to go moves at this speed (the limits still apply)
+      timeout_s: 8.0                   # plan the next step anyway after this long (an arm held by contact)
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
     max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
     max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -26,6 +26,12 @@
       threshold: 0.9                   # the detector's p(done) at or above this ...
       confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it
       unasked_hold_s: 5.0              # a task no step asked for counts as done once it has looked done (p >= threshold) for this long in observation time: done tasks stay done, a passing look does not (docs/instructions.md "Unasked tasks")
+    ready_pose:                        # with a completion detector: go here between the steps of a compound instruction, before the next is planned (docs/instructions.md "The ready pose between steps")
+      between_steps: true              # each step then starts where the kitchen play starts
+      joints_rad: [0.1484, -1.7528, 1.8439, -2.4769, 0.2603, 0.7125, 1.5952]   # the kitchen's home (joint 2 moved inside the Panda's -1.7628 limit, as the sim's reset does)
+      tolerance_rad: 0.1               # reached when every measured arm joint is this close (the sim resets within 0.05 of home)
+      speed_rad_s: 0.5                 # the joint with furthest to go moves at this speed (the limits still apply)
+      timeout_s: 8.0                   # plan the next step anyway after this long (an arm held by contact)
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
     max_future_stamp_ms: 200        # sim time runs up to 3x wall time, so a state can arrive 60 ms (sim) ahead of the last /clock
     max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -14,6 +14,17 @@ pub struct Args {
     /// latent plan with recognition, proposal and beta-KL; section `play_lmp:`).
     #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
     config: Option<PathBuf>,
+    #[command(flatten)]
+    run: Launch,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    launch(a.config, a.run, false)
+}
+
+/// What `train` and `distill` share besides their config: a run to resume, how far to go, and output.
+#[derive(clap::Args)]
+pub(crate) struct Launch {
     /// Continue the run in this folder exactly where it stopped (its train_config.yaml and
     /// train_state.safetensors).
     #[arg(long, value_name = "RUN_DIR")]
@@ -34,27 +45,10 @@ pub struct Args {
     json: bool,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
-    launch(
-        Launch { config: a.config, resume: a.resume, stop_after: a.stop_after, steps: a.steps, model_dir: a.model_dir, json: a.json },
-        false,
-    )
-}
-
-/// What `train` and `distill` share: a config or a run to resume, and how far to go.
-pub(crate) struct Launch {
-    pub config: Option<PathBuf>,
-    pub resume: Option<PathBuf>,
-    pub stop_after: Option<i64>,
-    pub steps: Option<i64>,
-    pub model_dir: Option<PathBuf>,
-    pub json: bool,
-}
-
-/// Runs (or resumes) the training a config describes; `distill` says which command asked, so each
+/// Runs (or resumes) the training `config` describes; `distill` says which command asked, so each
 /// refuses the other's configs with the command to use.
-pub(crate) fn launch(a: Launch, distill: bool) -> anyhow::Result<()> {
-    let (mut config, resume) = match (a.config, a.resume) {
+pub(crate) fn launch(config: Option<PathBuf>, a: Launch, distill: bool) -> anyhow::Result<()> {
+    let (mut config, resume) = match (config, a.resume) {
         (Some(path), None) => (TrainConfig::from_yaml_file(&path)?, false),
         (None, Some(dir)) => {
             (TrainConfig::from_yaml_file(&dir.join("train_config.yaml")).with_context(|| format!("resuming {}", dir.display()))?, true)

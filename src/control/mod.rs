@@ -8,6 +8,7 @@ pub mod kinematics;
 pub mod limits;
 pub mod observation;
 pub mod prefix;
+pub mod ready_pose;
 pub mod robot_description;
 pub mod scheduler;
 pub mod stop_words;

@@ -20,6 +20,10 @@ pub struct StepPlan {
     pub unasked: Option<UnaskedWatch>,
     /// What the node reports of those completed so far, in order.
     pub unasked_names: Vec<String>,
+    /// Since when (observation time, s) the arm has been on its way to the ready pose before the
+    /// current step is planned (control/ready_pose.rs): set by the planner when a step changes, cleared
+    /// when the pose is reached or the way there times out.
+    pub returning_since_s: Option<f64>,
     watch: CompletionWatch,
     rule: CompletionRule,
 }
@@ -40,6 +44,7 @@ impl StepPlan {
             done: false,
             unasked: None,
             unasked_names: Vec::new(),
+            returning_since_s: None,
             watch: CompletionWatch::new(rule),
             rule,
         }

@@ -5,6 +5,7 @@
 use super::parameter_bounds::BOUNDS;
 use crate::control::kinematics::{urdf_text, Chain};
 use crate::control::limits::ArmLimits;
+use crate::control::ready_pose::ReadyPoseConfig;
 use crate::control::robot_description::{from_joint_limits_yaml, from_urdf, narrowed, DescriptionError};
 use crate::control::scheduler::SchedulerConfig;
 use crate::control::stop_words::default_stop_words;
@@ -142,6 +143,9 @@ pub struct NodeConfig {
     /// How the completion detector (`serve --completion-detector`) decides that a step of a compound
     /// instruction is done; unused without a detector.
     pub completion: CompletionRule,
+    /// Whether the arm goes back to a ready pose between the steps of a compound instruction, and which
+    /// (control/ready_pose.rs; docs/instructions.md "Sequences"); unused without a detector.
+    pub ready_pose: ReadyPoseConfig,
     /// Where the arm's links may be (a box, keep-out planes, the column), checked by forward kinematics
     /// at the command path's last step (docs/workspace.md); a step that would leave it is not sent and
     /// the arm brakes (WORKSPACE_LIMIT).
@@ -187,6 +191,7 @@ impl Default for NodeConfig {
             realtime_priority: 80,
             scheduler: SchedulerConfig::default(),
             completion: CompletionRule::default(),
+            ready_pose: ReadyPoseConfig::default(),
             workspace: WorkspaceConfig::default(),
         }
     }
@@ -260,6 +265,14 @@ impl NodeConfig {
         }
         if self.arm_joint_names.len() != self.built_in_limits().joints.len() {
             return Err(bad("arm_joint_names", format!("{} names", self.arm_joint_names.len()), "must name the robot's 7 arm joints"));
+        }
+        let positions: Vec<(f64, f64)> = self.built_in_limits().joints.iter().map(|j| (j.position_min, j.position_max)).collect();
+        if let Err(problem) = self.ready_pose.check(self.arm_joint_names.len(), &positions) {
+            return Err(bad(
+                "ready_pose.joints_rad",
+                format!("{:?}", self.ready_pose.joints_rad),
+                &format!("{problem}: list one angle per arm joint inside its limits"),
+            ));
         }
         if self.stop_words.iter().all(|w| w.trim().is_empty()) {
             return Err(bad("stop_words", format!("{:?}", self.stop_words), "must list at least one word (default: stop, halt, freeze)"));

@@ -12,6 +12,7 @@
 use crate::checkpoint::Served;
 use crate::control::observation::ObservationWindow;
 use crate::control::prefix::Prefix;
+use crate::control::ready_pose::ReadyPoseConfig;
 use crate::control::trajectory::TimedChunk;
 use crate::model::completion::{CompletionDetector, CompletionRule};
 use crate::model::conditioning::Observation;
@@ -163,6 +164,9 @@ pub struct Planner {
     pub completion: Option<Completion>,
     /// The steps of the instruction being executed (with a detector).
     pub step_plan: Option<StepPlan>,
+    /// Go to this pose between the steps of a compound instruction (None: plan each step from where
+    /// the arm is).
+    pub ready_pose: Option<ReadyPoseConfig>,
 }
 
 impl Planner {
@@ -176,6 +180,20 @@ impl Planner {
             return Ok(Outcome::Refused(Refusal { instruction: r.instruction.clone(), verdict }));
         }
         let progress = self.step_progress(r, &verdict, &mut obs, cache)?;
+        if let Some(chunk) = self.way_to_ready_pose(r, c.horizon as usize, c.dt_s) {
+            let (frozen_steps, overlap_steps) = r.prefix.as_ref().map_or((0, 0), |p| (p.frozen_steps, 0));
+            return Ok(Outcome::Planned(Plan {
+                chunk,
+                instruction: r.instruction.clone(),
+                language_code: -1,
+                unet_codes: Vec::new(),
+                inference_ms: t0.elapsed().as_secs_f64() * 1e3,
+                nearest: None,
+                frozen_steps,
+                overlap_steps,
+                progress,
+            }));
+        }
         let embedding = cache.get_or_embed(&self.encoder, &progress.step_instruction)?;
         let nearest = self.check.index().nearest(&embedding);
         obs.instruction = condition(self.check.index(), self.grounding, &progress.step_instruction, embedding);
@@ -225,6 +243,24 @@ impl Planner {
         Ok(verdict)
     }
 
+    /// While the plan is returning to the ready pose between two steps, the next chunk of the way there;
+    /// None once the measured arm is within tolerance of it, or after `timeout_s` of trying (the step
+    /// is then planned by the policy from where the arm is).
+    fn way_to_ready_pose(&mut self, r: &Request, horizon: usize, dt_s: f64) -> Option<TimedChunk> {
+        let (pose, plan) = (self.ready_pose.as_ref()?, self.step_plan.as_mut()?);
+        let measured = r.window.states.last()?;
+        let since = plan.returning_since_s?;
+        let t = r.window.t_obs_s;
+        if pose.reached(measured) || t - since > pose.timeout_s {
+            plan.returning_since_s = None;
+            let how = if pose.reached(measured) { "at the ready pose" } else { "the ready pose not reached in time" };
+            tracing::info!("{how} ({:.1} s): planning step {} of {}, {:?}", t - since, plan.current + 1, plan.steps.len(), plan.step());
+            return None;
+        }
+        let prefix = r.prefix.as_ref().map(|p| (p.actions.as_slice(), p.frozen_steps));
+        Some(pose.chunk(measured, prefix, r.window.t_obs_s, horizon, dt_s))
+    }
+
     /// The step of `r.instruction` to execute now. With a detector: the current step's p(done) on this
     /// observation decides whether the plan moves on (and the new step is what gets planned).
     fn step_progress(
@@ -259,7 +295,9 @@ impl Planner {
         obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
         let mut p = first_or_nan(&completion.detector.probability(obs));
         if plan.observe(p) {
-            tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}", plan.current, plan.steps.len(), plan.step());
+            plan.returning_since_s = self.ready_pose.as_ref().map(|_| r.window.t_obs_s);
+            let then = if plan.returning_since_s.is_some() { ", after the ready pose" } else { "" };
+            tracing::info!("step {} of {} looks done (p {p:.2}): now {:?}{then}", plan.current, plan.steps.len(), plan.step());
             obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }

@@ -74,6 +74,9 @@ pub const BOUNDS: &[Bound] = &[
     },
     integer("completion.confirmations", 1.0, 100.0, "must be in 1..=100 planning decisions"),
     closed("completion.unasked_hold_s", 0.0, 60.0, "must be in 0..=60 s"),
+    closed("ready_pose.tolerance_rad", 0.001, 1.0, "must be in 0.001..=1 rad"),
+    closed("ready_pose.timeout_s", 0.1, 60.0, "must be in 0.1..=60 s"),
+    closed("ready_pose.speed_rad_s", 0.01, 2.0, "must be in 0.01..=2 rad/s (the arm's limits still apply)"),
 ];
 
 impl Bound {

@@ -203,6 +203,19 @@ mod tests {
     }
 
     #[test]
+    fn a_ready_pose_of_the_wrong_length_outside_the_limits_or_too_fast_is_refused_naming_it() {
+        let e = node_config(&[], &ros("--ros-args -p ready_pose.joints_rad:=[0.0,0.0]")).unwrap_err().to_string();
+        assert!(e.contains("ready_pose.joints_rad") && e.contains("lists 2 joints, the arm has 7"), "{e}");
+        let e =
+            node_config(&[], &ros("--ros-args -p ready_pose.joints_rad:=[0.0,-0.785,0.0,-2.356,0.0,1.571,9.0]")).unwrap_err().to_string();
+        assert!(e.contains("joint 7 is 9 rad, outside the arm's position limits"), "{e}");
+        let e = node_config(&[], &ros("--ros-args -p ready_pose.speed_rad_s:=5.0")).unwrap_err().to_string();
+        assert!(e.contains("ready_pose.speed_rad_s") && e.contains("0.01..=2 rad/s"), "{e}");
+        let c = node_config(&[], &ros("--ros-args -p ready_pose.between_steps:=true")).unwrap();
+        assert!(c.ready_pose.between_steps && c.ready_pose.joints_rad.len() == 7);
+    }
+
+    #[test]
     fn a_text_parameter_takes_a_urdf_or_a_path_as_it_is() {
         let urdf = "<robot name=\"r\"><joint name=\"fr3_joint1\" type=\"revolute\"><limit lower=\"-1\" upper=\"1\" velocity=\"0.5\"/></joint></robot>";
         let c = node_config(

@@ -58,6 +58,7 @@ pub fn planner(l: Loaded, cfg: &NodeConfig) -> Planner {
         grounding: cfg.instruction_grounding,
         completion: l.completion,
         step_plan: None,
+        ready_pose: cfg.ready_pose.between_steps.then(|| cfg.ready_pose.clone()),
     }
 }
 

@@ -3,6 +3,7 @@ stop it: `launch_scripts/serve.sh CHECKPOINT PRESET [serve options] [--ros-args 
 on a chosen ROS domain, logging to a file."""
 
 import itertools
+import json
 import os
 import pathlib
 import signal
@@ -35,6 +36,18 @@ def kitchen_eval(*args, timeout=900) -> subprocess.CompletedProcess:
     harness = pathlib.Path(__file__).resolve().parent
     cmd = [sys.executable, "-m", "kitchen", "eval", *map(str, args)]
     return subprocess.run(cmd, cwd=harness, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def guard_eval(checkpoint, instructions, task, out, timeout_s=30):
+    """The closed-loop guard: 3 seeded episodes (seed 5000) of one task from `instructions`' held-out
+    phrases, served by the node with the kitchen sim as the robot. Returns results.json's content, or
+    raises with the eval's stderr when it did not finish."""
+    proc = kitchen_eval(
+        "--checkpoint", checkpoint, "--instructions", instructions, "--tasks", task, "--episodes", 3, "--seed", 5000,
+        "--timeout-s", timeout_s, "--image-size", 32, "--out", out,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads((pathlib.Path(out) / "results.json").read_text())
 
 
 def start_node(checkpoint, preset=DEFAULT_PRESET, *serve_args, ros_args=(), domain=None, log=None, rust_log=RUST_LOG, env_extra=None):

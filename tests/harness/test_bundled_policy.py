@@ -32,26 +32,7 @@ def test_the_bundled_policy_checkpoint_loads_and_names_its_provenance(run):
 def test_the_bundled_policy_does_its_most_reliable_task_in_closed_loop(tmp_path):
     card = json.loads(CARD.read_text())
     task = card["guard_task"]
-    proc = node_process.kitchen_eval(
-        "--checkpoint",
-        POLICY,
-        "--instructions",
-        ROOT / card["data"]["eval_instructions"],
-        "--tasks",
-        task,
-        "--episodes",
-        3,
-        "--seed",
-        5000,
-        "--timeout-s",
-        card.get("guard_timeout_s", 30),
-        "--image-size",
-        32,
-        "--out",
-        tmp_path / "eval",
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    r = json.loads((tmp_path / "eval" / "results.json").read_text())
+    r = node_process.guard_eval(POLICY, ROOT / card["data"]["eval_instructions"], task, tmp_path / "eval", card.get("guard_timeout_s", 30))
     done = [e["completed"] for e in r["episodes"]]
     if r["summary"]["successes"] < 2:
         pytest.fail(

@@ -29,26 +29,9 @@ def test_the_student_says_what_it_is(run):
 def test_the_student_does_the_guard_task_in_closed_loop_within_the_limits(tmp_path):
     card, teacher = json.loads(CARD.read_text()), json.loads(TEACHER_CARD.read_text())
     task = card["guard_task"]  # the student's most reliable task in its own evaluation
-    proc = node_process.kitchen_eval(
-        "--checkpoint",
-        STUDENT,
-        "--instructions",
-        ROOT / teacher["data"]["eval_instructions"],
-        "--tasks",
-        task,
-        "--episodes",
-        3,
-        "--seed",
-        5000,
-        "--timeout-s",
-        teacher.get("guard_timeout_s", 30),
-        "--image-size",
-        32,
-        "--out",
-        tmp_path / "eval",
+    r = node_process.guard_eval(
+        STUDENT, ROOT / teacher["data"]["eval_instructions"], task, tmp_path / "eval", teacher.get("guard_timeout_s", 30)
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    r = json.loads((tmp_path / "eval" / "results.json").read_text())
     if r["summary"]["successes"] < 2:
         pytest.fail(f"the student completed '{task}' in {r['summary']['successes']}/3 episodes: {[e['completed'] for e in r['episodes']]}")
     for e in r["episodes"]:

@@ -283,6 +283,7 @@ def run_episode(ep, index, args, listener, out):
         "lowest_link_z_m": sim_status.get("lowest_link_z_m"),
         "node_states": sorted(listener.states_seen),
         "workspace_error": listener.workspace_error,
+        "instruction_sim_time_s": round(sim_t0, 3),  # sim time of the instruction, which the *_s times count from
         "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
         "step_switches": switches,
         "node_unasked_tasks": listener.node_unasked.get(ep["instruction"], []),

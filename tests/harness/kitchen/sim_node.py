@@ -45,6 +45,7 @@ from .world import ARM_JOINTS, FINGER_JOINTS, PANDA_POS, TICK_S, KitchenWorld
 CAMERA_EVERY = 5
 TOPICS = NodeTopics(robot="panda")  # the policy node at its default name and namespace
 VIDEO_EVERY = 5  # ticks: the video camera at 10 Hz of sim time
+ARM_TRACE_EVERY = 10  # ticks: the measured arm joints in the status file at 5 Hz of sim time
 PENDING_MAX = 4  # lockstep: arm commands waiting to be applied, one a tick (at most 80 ms of sim time late)
 STREAM_GAP_S = 0.5  # wall seconds without a command after which no command stream is running
 # The Panda's velocity, acceleration and jerk limits, as in src/control/limits.rs (ArmLimits::panda).
@@ -121,6 +122,9 @@ class KitchenSim(Node):
         # The robot side's own pose audit: the lowest point, in the arm's base frame, that the elbow, the
         # flange and the TCP reached while a command stream ran (MuJoCo's body poses, not the commands).
         self.lowest_link_z_m = None
+        # The measured arm joints every ARM_TRACE_EVERY ticks once commands run, [sim time s, q1..q7], as
+        # the robot's joint states report them: where the arm went, for checks made at the robot's side.
+        self.arm_trace = []
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.js_pub = self.create_publisher(JointState, TOPICS.joint_states, reliable)
@@ -248,6 +252,8 @@ class KitchenSim(Node):
             if self.counts["commands"]:
                 z = self.world.link_heights()
                 self.lowest_link_z_m = z if self.lowest_link_z_m is None else min(self.lowest_link_z_m, z)
+                if ticks % ARM_TRACE_EVERY == 0:
+                    self.arm_trace.append([round(self.sim_time_s(), 3)] + [round(float(x), 4) for x in self.world.arm_q()])
             ticks += 1
             self.ticks = ticks
             self.wall_s = time.monotonic() - start
@@ -353,7 +359,7 @@ def run(args):
     finally:
         if args.status_json:
             with open(args.status_json, "w") as f:
-                json.dump(sim.status(), f, indent=1)
+                json.dump(sim.status() | {"arm_trace": sim.arm_trace}, f)
         if args.video and sim.video:
             write_gif(args.video, sim.video, sim.completions)
         sim.world.close()

@@ -1,0 +1,75 @@
+"""The ready pose between the steps of a compound instruction (control/ready_pose.rs), in closed loop:
+the bundled policy and detector served by the node with the kitchen preset, the simulator as the
+robot. When the detector moves the plan to the second step, the arm goes back to the preset's
+`ready_pose.joints_rad` before the policy plans that step. Checked at the robot's side, on the joints
+the simulator measured (its status file's arm trace): at the switch the arm is away from the pose,
+within the preset's `timeout_s` after it every joint is within tolerance of it, and no target the
+simulator applied broke a limit."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import node_process
+import pytest
+import yaml
+
+HARNESS = pathlib.Path(__file__).resolve().parent
+ROOT = HARNESS.parents[1]
+POLICY = ROOT / "config" / "policies" / "kitchen.safetensors"
+DETECTOR = ROOT / "config" / "policies" / "kitchen.completion.safetensors"
+CARD = ROOT / "config" / "policies" / "kitchen.json"
+PRESET = ROOT / "config" / "node" / "kitchen_sim.yaml"
+
+
+def ready_pose():
+    return yaml.safe_load(PRESET.read_text())["/**"]["ros__parameters"]["ready_pose"]
+
+
+def episode(tmp_path, item, i):
+    instructions = tmp_path / f"sequence_{i}.yaml"
+    instructions.write_text(yaml.safe_dump({"sequence": [item]}))
+    out = tmp_path / f"eval_{i}"
+    cmd = [sys.executable, "-m", "kitchen", "eval", "--checkpoint", POLICY, "--completion-detector", DETECTOR]
+    cmd += ["--instructions", instructions, "--mode", "sequence", "--episodes", 1, "--seed", 7000 + i]
+    cmd += ["--timeout-s", 40, "--image-size", 32, "--out", out]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
+    proc = subprocess.run(list(map(str, cmd)), cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    e = json.loads((out / "results.json").read_text())["episodes"][0]
+    sim = json.loads((out / "sim_000.json").read_text())
+    return e, sim, (out / "node_000.log").read_text()
+
+
+def farthest(q, pose):
+    return max(abs(a - b) for a, b in zip(q, pose))
+
+
+def test_between_two_steps_the_arm_goes_to_the_ready_pose_before_the_next_is_planned(tmp_path):
+    pose = ready_pose()
+    assert pose["between_steps"], "the kitchen preset returns to the ready pose between steps"
+    card = json.loads(CARD.read_text())
+    first = card["completion_detector"]["guard_first_task"]
+    items = [it for it in yaml.safe_load((ROOT / card["data"]["eval_instructions"]).read_text())["sequence"] if it["tasks"][0] == first]
+    tried = []
+    for i in range(3):  # the first step must be seen done for there to be a return: 5 of 6 with this detector
+        e, sim, log = episode(tmp_path, items[i % len(items)], i)
+        assert e["sim_counts"]["limit_violations"] == 0 and e["sim_counts"]["rejected_out_of_limits"] == 0, e["sim_counts"]
+        tried.append((e["tasks"], e["completions_s"], e["step_switches"]))
+        if e["step_switches"]:
+            break
+    else:
+        pytest.fail(f"the detector never moved a plan to its second step: {tried}")
+    switch = e["instruction_sim_time_s"] + e["step_switches"][0]["t_obs_s"]
+    trace = [(t, q) for t, *q in sim["arm_trace"]]
+    at_switch = min(trace, key=lambda p: abs(p[0] - switch))[1]
+    assert farthest(at_switch, pose["joints_rad"]) > 3 * pose["tolerance_rad"], (
+        f"at the switch the arm was already near the ready pose, so nothing was checked: {at_switch}"
+    )
+    after = [(t - switch, farthest(q, pose["joints_rad"])) for t, q in trace if switch <= t <= switch + pose["timeout_s"] + 1.0]
+    closest = min(d for _, d in after)
+    # The node decides on joint states it measured up to a tick earlier: a margin of 0.02 rad.
+    assert closest <= pose["tolerance_rad"] + 0.02, f"the arm came no closer than {closest:.3f} rad to the ready pose: {after}"
+    assert "at the ready pose" in log, log[-3000:]
