@@ -19,6 +19,7 @@ fn main() {
         ("src/control/tracking_monitor.rs", "TrackingConfig", "tracking."),
         ("src/model/completion.rs", "CompletionRule", "completion."),
         ("src/control/workspace.rs", "WorkspaceConfig", "workspace."),
+        ("src/control/ready_pose.rs", "ReadyPoseConfig", "ready_pose."),
     ]);
 }
 
