@@ -6,8 +6,10 @@
 //! not a learned task is refused instead of planned, with the reason. With a completion detector, a
 //! compound instruction ("A, then B", "B after A", "A and B") is planned one step at a time: each
 //! request first asks the detector whether the current step is done, and moves the plan on when its
-//! rule fires. While it runs, the detector also watches every learned task, and one that no step asks
-//! for and that completes is reported (model/unasked_tasks.rs).
+//! rule fires; with `ready_pose.between_steps`, the arm first goes back to the ready pose
+//! (control/ready_pose.rs) and the next step is planned from there. While it runs, the detector also
+//! watches every learned task, and one that no step asks for and that completes is reported
+//! (model/unasked_tasks.rs).
 
 use crate::checkpoint::Served;
 use crate::control::observation::ObservationWindow;
