@@ -253,9 +253,10 @@ impl Planner {
         let measured = r.window.states.last()?;
         let since = plan.returning_since_s?;
         let t = r.window.t_obs_s;
-        if pose.reached(measured) || t - since > pose.timeout_s {
+        let reached = pose.reached(measured);
+        if reached || t - since > pose.timeout_s {
             plan.returning_since_s = None;
-            let how = if pose.reached(measured) { "at the ready pose" } else { "the ready pose not reached in time" };
+            let how = if reached { "at the ready pose" } else { "the ready pose not reached in time" };
             tracing::info!("{how} ({:.1} s): planning step {} of {}, {:?}", t - since, plan.current + 1, plan.steps.len(), plan.step());
             return None;
         }

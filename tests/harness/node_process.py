@@ -10,6 +10,8 @@ import signal
 import subprocess
 import time
 
+import yaml
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SERVE = ROOT / "launch_scripts" / "serve.sh"
 DEFAULT_PRESET = ROOT / "config" / "node" / "franka_fr3.yaml"
@@ -48,6 +50,24 @@ def guard_eval(checkpoint, instructions, task, out, timeout_s=30):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads((pathlib.Path(out) / "results.json").read_text())
+
+
+def sequence_episode(checkpoint, detector, item, seed, out, timeout_s=60):
+    """One seeded closed-loop episode of one compound instruction (`item`: its `instruction` and
+    `tasks`), served with the completion detector. Returns (the episode's results.json entry, the
+    simulator's status file, the node's log), or raises with the eval's stderr when it did not finish."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    instructions = out / "sequence.yaml"
+    instructions.write_text(yaml.safe_dump({"sequence": [item]}))
+    proc = kitchen_eval(
+        "--checkpoint", checkpoint, "--completion-detector", detector, "--instructions", instructions, "--mode", "sequence",
+        "--episodes", 1, "--seed", seed, "--timeout-s", timeout_s, "--image-size", 32, "--out", out / "eval",
+        timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    episode = json.loads((out / "eval" / "results.json").read_text())["episodes"][0]
+    return episode, json.loads((out / "eval" / "sim_000.json").read_text()), (out / "eval" / "node_000.log").read_text()
 
 
 def start_node(checkpoint, preset=DEFAULT_PRESET, *serve_args, ros_args=(), domain=None, log=None, rust_log=RUST_LOG, env_extra=None):

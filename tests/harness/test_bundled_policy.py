@@ -56,45 +56,9 @@ def test_the_bundled_detector_runs_a_compound_instruction_one_step_at_a_time(tmp
     card = json.loads(CARD.read_text())
     first = card["completion_detector"]["guard_first_task"]
     items = [it for it in yaml.safe_load((ROOT / card["data"]["eval_instructions"]).read_text())["sequence"] if it["tasks"][0] == first]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
 
     def episode(i):
-        instructions = tmp_path / f"sequence_{i}.yaml"
-        instructions.write_text(yaml.safe_dump({"sequence": [items[i % len(items)]]}))
-        out = tmp_path / f"eval_{i}"
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "kitchen",
-                "eval",
-                "--checkpoint",
-                str(POLICY),
-                "--completion-detector",
-                str(DETECTOR),
-                "--instructions",
-                str(instructions),
-                "--mode",
-                "sequence",
-                "--episodes",
-                "1",
-                "--seed",
-                str(6000 + i),
-                "--timeout-s",
-                "60",
-                "--image-size",
-                "32",
-                "--out",
-                str(out),
-            ],
-            cwd=HARNESS,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        e = json.loads((out / "results.json").read_text())["episodes"][0]
+        e, _, _ = node_process.sequence_episode(POLICY, DETECTOR, items[i % len(items)], 6000 + i, tmp_path / f"episode_{i}")
         assert e["steps"] == 2, e
         assert e["sim_counts"]["limit_violations"] == 0, e["sim_counts"]
         return e

@@ -7,17 +7,13 @@ within the preset's `timeout_s` after it every joint is within tolerance of it, 
 simulator applied broke a limit."""
 
 import json
-import os
 import pathlib
-import subprocess
-import sys
 
 import node_process
 import pytest
 import yaml
 
-HARNESS = pathlib.Path(__file__).resolve().parent
-ROOT = HARNESS.parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 POLICY = ROOT / "config" / "policies" / "kitchen.safetensors"
 DETECTOR = ROOT / "config" / "policies" / "kitchen.completion.safetensors"
 CARD = ROOT / "config" / "policies" / "kitchen.json"
@@ -26,21 +22,6 @@ PRESET = ROOT / "config" / "node" / "kitchen_sim.yaml"
 
 def ready_pose():
     return yaml.safe_load(PRESET.read_text())["/**"]["ros__parameters"]["ready_pose"]
-
-
-def episode(tmp_path, item, i):
-    instructions = tmp_path / f"sequence_{i}.yaml"
-    instructions.write_text(yaml.safe_dump({"sequence": [item]}))
-    out = tmp_path / f"eval_{i}"
-    cmd = [sys.executable, "-m", "kitchen", "eval", "--checkpoint", POLICY, "--completion-detector", DETECTOR]
-    cmd += ["--instructions", instructions, "--mode", "sequence", "--episodes", 1, "--seed", 7000 + i]
-    cmd += ["--timeout-s", 40, "--image-size", 32, "--out", out]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(node_process.fresh_domain()))
-    proc = subprocess.run(list(map(str, cmd)), cwd=HARNESS, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    e = json.loads((out / "results.json").read_text())["episodes"][0]
-    sim = json.loads((out / "sim_000.json").read_text())
-    return e, sim, (out / "node_000.log").read_text()
 
 
 def farthest(q, pose):
@@ -55,7 +36,9 @@ def test_between_two_steps_the_arm_goes_to_the_ready_pose_before_the_next_is_pla
     items = [it for it in yaml.safe_load((ROOT / card["data"]["eval_instructions"]).read_text())["sequence"] if it["tasks"][0] == first]
     tried = []
     for i in range(3):  # the first step must be seen done for there to be a return: 5 of 6 with this detector
-        e, sim, log = episode(tmp_path, items[i % len(items)], i)
+        e, sim, log = node_process.sequence_episode(
+            POLICY, DETECTOR, items[i % len(items)], 7000 + i, tmp_path / f"episode_{i}", timeout_s=40
+        )
         assert e["sim_counts"]["limit_violations"] == 0 and e["sim_counts"]["rejected_out_of_limits"] == 0, e["sim_counts"]
         tried.append((e["tasks"], e["completions_s"], e["step_switches"]))
         if e["step_switches"]:
