@@ -1,5 +1,7 @@
 //! The consistency student (train/distillation.rs, model/consistency.rs) on the multimodality test's
-//! two-mode task: a tiny teacher is trained, distilled, and the student is checked against it.
+//! two-mode task: a tiny teacher is trained, distilled, and the student is checked against it. It is
+//! distilled as the bundled student is, on the teacher's own DDIM trajectories (`teacher_trajectory`)
+//! and chained deterministically; `PF_TARGET=next_step` distils by eq. 7 and chains with fresh noise.
 //! - Its 2- and 3-step samples land on one mode or the other, not between them, under the teacher's
 //!   bound (tests/multimodality.rs), and cover both. At 1 step that bound is not met in this test's
 //!   budget: distillation brings the 1-step samples toward the modes, not onto them (printed).
@@ -15,7 +17,7 @@ use playfusion::checkpoint;
 use playfusion::control::prefix::weights;
 use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use playfusion::model::config::{ModelConfig, SamplerKind};
-use playfusion::model::consistency::ConsistencySettings;
+use playfusion::model::consistency::{ConsistencySettings, Renoise};
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::{Optimizer, OptimizerSettings};
@@ -57,6 +59,7 @@ fn teacher_and_student(
     play: &SyntheticPlay,
     obs: &playfusion::model::conditioning::Observation,
     dir: &std::path::Path,
+    (target, renoise): (DistillationTarget, Renoise),
 ) -> (PlayFusionPolicy, PlayFusionPolicy, Tensor) {
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let mut teacher = PlayFusionPolicy::new(config, Device::Cpu);
@@ -66,9 +69,9 @@ fn teacher_and_student(
     let distill = DistillationSettings {
         teacher: path,
         discretisation_steps: 10,
-        target: DistillationTarget::NextStep,
+        target,
         dsm_weight: 0.0,
-        sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0 },
+        sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise },
     };
     let mut d = ConsistencyDistillation::new(&distill, config, Device::Cpu).unwrap();
     let before = d.student.sample(obs, SamplerKind::Consistency, 1, Some(5)).unwrap().actions;
@@ -111,7 +114,11 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
     let (play, a, b, threshold) = two_mode_play(&config);
     let dir = tempfile::tempdir().unwrap();
     let obs = play.observation(0, 32);
-    let (mut teacher, mut student, before) = teacher_and_student(&config, &play, &obs, dir.path());
+    let method = match std::env::var("PF_TARGET").as_deref() {
+        Ok("next_step") => (DistillationTarget::NextStep, Renoise::Fresh),
+        _ => (DistillationTarget::TeacherTrajectory, Renoise::Deterministic),
+    };
+    let (mut teacher, mut student, before) = teacher_and_student(&config, &play, &obs, dir.path(), method);
     let reference = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(5)).unwrap().actions;
     let other = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(99)).unwrap().actions;
     let samples: Vec<Tensor> = (1..=3).map(|n| student.sample(&obs, SamplerKind::Consistency, n, Some(5)).unwrap().actions).collect();
@@ -134,7 +141,7 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
     eprintln!("1-step student's mode = the teacher's from the same noise: {same} of 32 (against the teacher's from other noise: {chance})");
 
     // 2 steps (what the node serves by default) and 3: on a mode, not between them, under the teacher's
-    // bound (tests/multimodality.rs), both modes covered (measured: 1 and 0 of 32 on neither).
+    // bound (tests/multimodality.rs), both modes covered (measured: 2 and 0 of 32 on neither; next_step 1 and 0).
     for (n, s) in samples.iter().enumerate().skip(1) {
         let (na, nb, neither) = mode_counts(s, &a, &b, threshold);
         assert!(
@@ -192,4 +199,36 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
     assert!(e.contains("playfusion distill"), "{e}");
     let e = student.sample(&obs, SamplerKind::Consistency, 4, Some(0)).err().expect("4 of 3 steps").to_string();
     assert!(e.contains("1..=3"), "{e}");
+}
+
+/// `renoise: deterministic` re-noises with the last evaluation's epsilon, i.e. each chaining step is a
+/// DDIM jump: a student that still has its teacher's weights, chained deterministically over the whole
+/// DDIM-10 grid, is the teacher's DDIM-10 sampler, chunk for chunk from the same seed. Re-noised with
+/// fresh noise it is not.
+#[test]
+fn deterministic_chaining_over_the_grid_is_the_teachers_ddim() {
+    tch::set_num_threads(1);
+    tch::manual_seed(3);
+    let config = common::tiny_config();
+    let (play, ..) = two_mode_play(&config);
+    let dir = tempfile::tempdir().unwrap();
+    let mut teacher = PlayFusionPolicy::new(&config, Device::Cpu);
+    let path = dir.path().join("teacher.safetensors");
+    checkpoint::save(&teacher, &path).unwrap();
+    let grid: Vec<usize> = (0..10).rev().map(|i| i * 5).collect();
+    let student = |renoise| {
+        let sampling = ConsistencySettings { chain_timesteps: grid.clone(), steps: 10, initial_noise_scale: 1.0, renoise };
+        let distill = DistillationSettings { teacher: path.clone(), sampling, ..Default::default() };
+        ConsistencyDistillation::new(&distill, &config, Device::Cpu).unwrap().student
+    };
+    let obs = play.observation(0, 8);
+    let ddim = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(7)).unwrap().actions;
+    let gap = |renoise| {
+        let chunk = student(renoise).sample(&obs, SamplerKind::Consistency, 10, Some(7)).unwrap().actions;
+        (chunk - &ddim).abs().max().double_value(&[])
+    };
+    let (det, fresh) = (gap(Renoise::Deterministic), gap(Renoise::Fresh));
+    eprintln!("largest gap to the teacher's DDIM-10 chunk: deterministic {det:.2e}, fresh {fresh:.2e}");
+    assert!(det < 1e-4, "deterministic chaining is DDIM: off by {det}");
+    assert!(fresh > 100.0 * det.max(1e-6), "fresh noise makes another chunk: off by only {fresh}");
 }

@@ -138,7 +138,7 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
     let chain = vec![9 * r, 5 * r, 2 * r].into_iter().filter(|&t| t < d.train_steps).collect::<Vec<_>>();
     let saved = policy.consistency.take();
     policy.consistency = Some(ConsistencyStudent {
-        sampling: ConsistencySettings { steps: 1, chain_timesteps: chain, initial_noise_scale: 1.0 },
+        sampling: ConsistencySettings { steps: 1, chain_timesteps: chain, initial_noise_scale: 1.0, ..Default::default() },
         teacher: "(timing only)".into(),
         discretisation_steps: 10,
         dsm_weight: 0.0,

@@ -7,7 +7,10 @@
 //! trains f to map every point of the teacher's ODE trajectory to the trajectory's end.
 //!
 //! An n-step sample: x = s z, z ~ N(0, I) (s = `initial_noise_scale`); x_0 = f(x, c_1); then for each
-//! further chaining timestep c_i: x = q(x_{c_i} | x_0) with fresh noise, x_0 = f(x, c_i).
+//! further chaining timestep c_i: x = q(x_{c_i} | x_0) with fresh noise, x_0 = f(x, c_i). With
+//! `renoise: deterministic` the noise is the epsilon the last evaluation gave instead, so each chaining
+//! step is a DDIM jump from c_{i-1} to c_i (the gamma = 0 sampler of Kim et al. 2024, "Consistency
+//! Trajectory Models"): a chunk is a function of its initial noise, as the teacher's DDIM chunk is.
 //!
 //! Real-time chunking: the frozen prefix enters each evaluation the way it enters DDIM's steps
 //! (inpainting.rs): before f at c_i the sample is blended toward the executing chunk noised to c_i
@@ -19,6 +22,17 @@ use super::inpainting::Inpainting;
 use super::policy::{NoiseSource, PlayFusionPolicy};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
+
+/// What x is re-noised with between chaining timesteps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Renoise {
+    /// Fresh N(0, I) noise (Song et al.'s Algorithm 1).
+    #[default]
+    Fresh,
+    /// The epsilon of the last evaluation (a DDIM jump to the next chaining timestep).
+    Deterministic,
+}
 
 /// How a consistency student samples (saved in its checkpoint's `consistency` metadata).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,11 +46,14 @@ pub struct ConsistencySettings {
     /// Standard deviation of the initial sample (Consistency Policy's reduced initial sample variance;
     /// 1: the prior the teacher samples from).
     pub initial_noise_scale: f64,
+    /// What x is re-noised with between chaining timesteps: `fresh` noise or the last evaluation's
+    /// epsilon (`deterministic`). Files written before this field sample `fresh`.
+    pub renoise: Renoise,
 }
 
 impl Default for ConsistencySettings {
     fn default() -> Self {
-        Self { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0 }
+        Self { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise: Renoise::Fresh }
     }
 }
 
@@ -101,6 +118,7 @@ pub(crate) fn sample(
     cond: &Condition,
     chain: &[usize],
     noise_scale: f64,
+    renoise: Renoise,
     seed: Option<i64>,
     inpainting: Option<&Inpainting>,
 ) -> (Tensor, Option<Tensor>) {
@@ -117,13 +135,19 @@ pub(crate) fn sample(
         let serving = policy.fast_sampling() && device == tch::Device::Cpu;
         let film = serving.then(|| policy.film_for_every_step(chain, &cond.g, b));
         let mut x0 = noise.randn(&shape) * noise_scale;
+        let mut eps: Option<Tensor> = None;
         let mut codes = None;
         for (i, &t) in chain.iter().enumerate() {
-            let mut x = if i == 0 {
-                x0.shallow_clone()
-            } else {
-                let tk = Tensor::full([b], t as i64, (Kind::Int64, device));
-                policy.scheduler.add_noise(&x0, &noise.randn(&shape), &tk)
+            let mut x = match &eps {
+                None => x0.shallow_clone(),
+                Some(e) => {
+                    let tk = Tensor::full([b], t as i64, (Kind::Int64, device));
+                    let z = match renoise {
+                        Renoise::Fresh => noise.randn(&shape),
+                        Renoise::Deterministic => e.shallow_clone(),
+                    };
+                    policy.scheduler.add_noise(&x0, &z, &tk)
+                }
             };
             if let (Some(p), Some(k)) = (inpainting, &known) {
                 x = p.blend(&x, k, Some(t), &policy.scheduler, &blend_noise.randn(&shape));
@@ -137,6 +161,7 @@ pub(crate) fn sample(
             };
             let abar = policy.scheduler.alpha_bar_at(&Tensor::full([b], t as i64, (Kind::Int64, device)), &x);
             x0 = policy.scheduler.predicted_original_at(&x, &out.eps, &abar, true);
+            eps = Some(out.eps);
             codes = out.codes;
         }
         if let (Some(p), Some(k)) = (inpainting, &known) {

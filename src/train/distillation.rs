@@ -15,6 +15,8 @@
 //!    U-Net codebook and commitment losses as in L_PlayFusion (eq. 5).
 //!
 //! `target: trajectory_end` replaces step 3's bootstrap with the teacher's ODE solved to the clean end.
+//! `target: teacher_trajectory` replaces steps 1-3: the student's inputs are the points of the teacher's
+//! DDIM trajectories from the initial noise, and each target that trajectory's end.
 //! The condition g is the teacher's, frozen (vision, state, the language MLP and its codebook), and
 //! the U-Net's codebook is not re-seeded: the student keeps the codes the teacher's skills go through.
 //!
@@ -42,6 +44,11 @@ pub enum DistillationTarget {
     /// fixed point eq. 7 converges to, reached without bootstrapping, at up to M teacher evaluations a
     /// batch.
     TrajectoryEnd,
+    /// The teacher's own sampling trajectories: DDIM over the grid from the initial noise (s z at the
+    /// top, as sampling starts), and every point of each trajectory pulled to that trajectory's end. The
+    /// student learns where it is evaluated when it samples `renoise: deterministic`; each trajectory
+    /// gives M training points for its M teacher evaluations (ceil(B / M) trajectories a batch).
+    TeacherTrajectory,
 }
 
 /// `consistency:` in a distillation's train config (`policy: consistency`).
@@ -53,7 +60,7 @@ pub struct DistillationSettings {
     /// M, the time grid's steps: the teacher's DDIM timesteps for M steps, each ODE step one DDIM step
     /// of the teacher (train_steps must be a multiple of it).
     pub discretisation_steps: usize,
-    /// `next_step` (the consistency objective as published) or `trajectory_end`.
+    /// `next_step` (the consistency objective as published), `trajectory_end` or `teacher_trajectory`.
     pub target: DistillationTarget,
     /// Weight of the denoising (DSM) term; 0: the consistency loss alone.
     pub dsm_weight: f64,
@@ -155,6 +162,11 @@ impl ConsistencyDistillation {
             });
         }
         let (beta_u, dev) = (c.unet.vq.beta, actions.device());
+        if self.target == DistillationTarget::TeacherTrajectory {
+            let g = tch::no_grad(|| self.teacher.conditioning.forward(obs, false).g);
+            let (x, t, g, target) = tch::no_grad(|| self.along_teacher_trajectories(&g));
+            return Ok(self.student_loss(&x, &t, &g, &target, None, beta_u));
+        }
         let x0 = self.student.action_normalizer.normalize(actions);
         let grid = Tensor::from_slice(&self.grid).to_device(dev);
         let n = Tensor::randint(self.grid.len() as i64 - 1, [b], (Kind::Int64, dev));
@@ -166,32 +178,64 @@ impl ConsistencyDistillation {
         let top = n.eq(0).to_kind(Kind::Float).view([-1, 1, 1]);
         let start = &noise * self.noise_scale;
         let x_hi = &start * &top + s.add_noise(&x0, &noise, &t_hi) * (top.ones_like() - &top);
-        let abar_hi = s.alpha_bar_at(&t_hi, &x0);
         // The conditioning is the teacher's, frozen: the student keeps its language and vision codes.
         let g = tch::no_grad(|| self.teacher.conditioning.forward(obs, false).g);
         let target = tch::no_grad(|| match self.target {
             DistillationTarget::NextStep => self.next_step_target(&x_hi, &n, &g),
-            DistillationTarget::TrajectoryEnd => self.trajectory_end(&x_hi, &n, &g),
+            // (teacher_trajectory returned above: its points are not the forward process's)
+            DistillationTarget::TrajectoryEnd | DistillationTarget::TeacherTrajectory => self.trajectory_end(&x_hi, &n, &g),
         });
         // No codebook maintenance (re-seeding would move the codes the teacher's skills went through).
         let _ = train;
-        let out = self.student.unet.forward(&x_hi, &t_hi, &g, false);
-        let f_hi = self.student.scheduler.predicted_original_at(&x_hi, &out.eps, &abar_hi, false);
-        let consistency = f_hi.mse_loss(&target, tch::Reduction::Mean);
+        Ok(self.student_loss(&x_hi, &t_hi, &g, &target, Some(&noise), beta_u))
+    }
+
+    /// ||f_theta(x, t) - target||^2, plus the DSM term against `noise` when there is one and it is
+    /// weighted, plus the U-Net codebook terms.
+    fn student_loss(&mut self, x: &Tensor, t: &Tensor, g: &Tensor, target: &Tensor, noise: Option<&Tensor>, beta_u: f64) -> LossTerms {
+        let out = self.student.unet.forward(x, t, g, false);
+        let abar = self.student.scheduler.alpha_bar_at(t, x);
+        let f = self.student.scheduler.predicted_original_at(x, &out.eps, &abar, false);
+        let consistency = f.mse_loss(target, tch::Reduction::Mean);
         let mut total = consistency.shallow_clone();
-        if self.dsm_weight > 0.0 {
-            total = &total + out.eps.mse_loss(&noise, tch::Reduction::Mean) * self.dsm_weight;
+        if let Some(z) = noise.filter(|_| self.dsm_weight > 0.0) {
+            total = &total + out.eps.mse_loss(z, tch::Reduction::Mean) * self.dsm_weight;
         }
         if let Some(q) = &out.quantised {
             total = &total + (&q.codebook_loss + &q.commitment_loss) * beta_u;
         }
-        Ok(LossTerms {
+        LossTerms {
             diffusion: consistency.double_value(&[]),
             unet_vq: out.quantised.as_ref().map(VqStats::of),
             language_vq: None,
             total,
             diffusion_loss: consistency,
-        })
+        }
+    }
+
+    /// The teacher's DDIM trajectories over the grid for the first ceil(B / M) conditions of `g`, from
+    /// the initial noise: every point of them (x, t), its condition, and its trajectory's end.
+    fn along_teacher_trajectories(&mut self, g: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+        let c = &self.teacher.config;
+        let m = self.grid.len() as i64 - 1; // the grid's points; the last entry is the clean end
+        let k = ((g.size()[0] + m - 1) / m).max(1);
+        let g_k = g.narrow(0, 0, k);
+        let dev = g.device();
+        let s = &self.teacher.scheduler;
+        let mut x = Tensor::randn([k, c.horizon, c.action_dim], (Kind::Float, dev)) * self.noise_scale;
+        let (mut points, mut times) = (Vec::new(), Vec::new());
+        for i in 0..m as usize {
+            let (t, t_next) = (self.grid[i], self.grid[i + 1]);
+            let tk = Tensor::full([k], t, (Kind::Int64, dev));
+            let eps = self.teacher.unet.forward(&x, &tk, &g_k, false).eps;
+            let next =
+                s.ddim_step_at(&eps, &x, &s.alpha_bar_at(&tk, &x), &s.alpha_bar_at(&Tensor::full([k], t_next, (Kind::Int64, dev)), &x));
+            points.push(x);
+            times.push(tk);
+            x = next;
+        }
+        let tiles: Vec<i64> = std::iter::once(m).chain(std::iter::repeat_n(1, g_k.dim() - 1)).collect();
+        (Tensor::cat(&points, 0), Tensor::cat(&times, 0), g_k.repeat(tiles.as_slice()), x.repeat([m, 1, 1]))
     }
 
     /// Eq. 7's target for chunks `x_hi` at grid indices `n` (condition `g`): one teacher DDIM step to

@@ -1,0 +1,31 @@
+# playfusion distill --config config/distill/kitchen_trajectory.yaml: a kitchen consistency student
+# distilled on the teacher's own sampling trajectories (docs/distillation.md), from the bundled kitchen
+# policy on the play it was trained on. Resumable: `playfusion distill --resume runs/kitchen_consistency_trajectory`.
+# Fields: src/train/config.rs and src/train/distillation.rs.
+model: ../model/kitchen.yaml               # the teacher's model config (checked against the teacher's file)
+dataset: ../../.cache/datasets/kitchen_200
+out_dir: ../../runs/kitchen_consistency_trajectory
+policy: consistency
+consistency:
+  teacher: ../policies/kitchen.safetensors
+  discretisation_steps: 10                 # the grid: the teacher's DDIM-10 timesteps 45, 40, ..., 0, then the clean chunk
+  target: teacher_trajectory               # every point of the teacher's DDIM-10 trajectories from the initial noise, pulled to its end
+  dsm_weight: 0.0                          # the consistency loss alone
+  sampling:
+    chain_timesteps: [45, 25, 10]          # 1 step: 45; 2 steps: 45 then 25; 3 steps: 45, 25, 10
+    steps: 2                               # what serve uses unless told otherwise
+    initial_noise_scale: 1.0               # the teacher's prior
+    renoise: deterministic                 # chain by the last epsilon (a DDIM jump): where the student was trained
+steps: 12000
+batch_size: 96                             # ceil(96 / 10) = 10 trajectories, 100 training points a batch
+seed: 0
+optimizer: {learning_rate: 2.0e-4, beta1: 0.95, beta2: 0.999, weight_decay: 1.0e-6, warmup_steps: 100, grad_clip_norm: 1.0}
+ema: {enabled: true, power: 0.75, max_decay: 0.9999}
+validation:
+  fraction: 0.05                           # the teacher's 10 held-out recordings (same seed and fraction)
+  every_steps: 1000
+  windows: 64
+augmentation: {random_shift_px: 2}
+checkpoint_every_steps: 1000
+log_every_steps: 50
+prefetch_batches: 4
