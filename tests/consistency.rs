@@ -1,7 +1,8 @@
 //! The consistency student (train/distillation.rs, model/consistency.rs) on the multimodality test's
 //! two-mode task: a tiny teacher is trained, distilled, and the student is checked against it. It is
 //! distilled as the bundled student is, on the teacher's own DDIM trajectories (`teacher_trajectory`)
-//! and chained deterministically; `PF_TARGET=next_step` distils by eq. 7 and chains with fresh noise.
+//! and its own chain's points (`chain_points`), and chained deterministically; `PF_TARGET=next_step`
+//! distils by eq. 7 and chains with fresh noise.
 //! - Its 2- and 3-step samples land on one mode or the other, not between them, under the teacher's
 //!   bound (tests/multimodality.rs), and cover both. At 1 step that bound is not met in this test's
 //!   budget: distillation brings the 1-step samples toward the modes, not onto them (printed).
@@ -59,7 +60,7 @@ fn teacher_and_student(
     play: &SyntheticPlay,
     obs: &playfusion::model::conditioning::Observation,
     dir: &std::path::Path,
-    (target, renoise): (DistillationTarget, Renoise),
+    (target, renoise, chain_points): (DistillationTarget, Renoise, bool),
 ) -> (PlayFusionPolicy, PlayFusionPolicy, Tensor) {
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let mut teacher = PlayFusionPolicy::new(config, Device::Cpu);
@@ -72,6 +73,7 @@ fn teacher_and_student(
         target,
         dsm_weight: 0.0,
         sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise },
+        chain_points,
     };
     let mut d = ConsistencyDistillation::new(&distill, config, Device::Cpu).unwrap();
     let before = d.student.sample(obs, SamplerKind::Consistency, 1, Some(5)).unwrap().actions;
@@ -115,8 +117,8 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
     let dir = tempfile::tempdir().unwrap();
     let obs = play.observation(0, 32);
     let method = match std::env::var("PF_TARGET").as_deref() {
-        Ok("next_step") => (DistillationTarget::NextStep, Renoise::Fresh),
-        _ => (DistillationTarget::TeacherTrajectory, Renoise::Deterministic),
+        Ok("next_step") => (DistillationTarget::NextStep, Renoise::Fresh, false),
+        _ => (DistillationTarget::TeacherTrajectory, Renoise::Deterministic, true),
     };
     let (mut teacher, mut student, before) = teacher_and_student(&config, &play, &obs, dir.path(), method);
     let reference = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(5)).unwrap().actions;

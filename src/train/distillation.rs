@@ -26,7 +26,7 @@
 use crate::checkpoint::{self, CheckpointError};
 use crate::model::conditioning::Observation;
 use crate::model::config::ModelConfig;
-use crate::model::consistency::{ConsistencySettings, ConsistencyStudent};
+use crate::model::consistency::{ConsistencySettings, ConsistencyStudent, Renoise};
 use crate::model::instruction_acceptance::AcceptanceModel;
 use crate::model::policy::{LossTerms, PlayFusionPolicy, ShapeError, VqStats};
 use serde::{Deserialize, Serialize};
@@ -66,6 +66,11 @@ pub struct DistillationSettings {
     pub dsm_weight: f64,
     /// How the student samples: chaining timesteps (on the grid), default steps, initial noise scale.
     pub sampling: ConsistencySettings,
+    /// With `teacher_trajectory` and `sampling.renoise: deterministic`: also train at the points the
+    /// student's own chain reaches from each trajectory's start (its evaluations under stop-gradient,
+    /// jumped to each later chaining timestep), each pulled to that trajectory's end, so that the later
+    /// evaluations learn to mend the earlier ones' errors.
+    pub chain_points: bool,
 }
 
 impl Default for DistillationSettings {
@@ -76,6 +81,7 @@ impl Default for DistillationSettings {
             target: DistillationTarget::NextStep,
             dsm_weight: 0.0,
             sampling: ConsistencySettings::default(),
+            chain_points: false,
         }
     }
 }
@@ -100,6 +106,13 @@ impl DistillationSettings {
         if !(self.dsm_weight >= 0.0 && self.dsm_weight.is_finite()) {
             return Some(("consistency.dsm_weight".into(), self.dsm_weight.to_string(), "at least 0".into()));
         }
+        if self.chain_points && (self.target != DistillationTarget::TeacherTrajectory || self.sampling.renoise != Renoise::Deterministic) {
+            return Some((
+                "consistency.chain_points".into(),
+                "true".into(),
+                "only with target: teacher_trajectory and sampling.renoise: deterministic (the chain it trains on)".into(),
+            ));
+        }
         let grid = self.grid(train_steps);
         self.sampling.check(train_steps, Some(&grid)).map(|(f, v, a)| (format!("consistency.sampling.{f}"), v, a))
     }
@@ -115,6 +128,8 @@ pub struct ConsistencyDistillation {
     target: DistillationTarget,
     /// The student's initial noise scale (its sampling's).
     noise_scale: f64,
+    /// The chaining timesteps whose points the student's own chain reaches are trained at (empty: none).
+    chain_points: Vec<i64>,
     /// The teacher's calibrated instruction decision, carried into every student checkpoint (the same
     /// training instructions, so the same decision).
     acceptance: Option<AcceptanceModel>,
@@ -144,6 +159,11 @@ impl ConsistencyDistillation {
             dsm_weight: settings.dsm_weight,
             target: settings.target,
             noise_scale: settings.sampling.initial_noise_scale,
+            chain_points: if settings.chain_points {
+                settings.sampling.chain_timesteps.iter().map(|&t| t as i64).collect()
+            } else {
+                Vec::new()
+            },
             acceptance,
         })
     }
@@ -234,8 +254,31 @@ impl ConsistencyDistillation {
             times.push(tk);
             x = next;
         }
-        let tiles: Vec<i64> = std::iter::once(m).chain(std::iter::repeat_n(1, g_k.dim() - 1)).collect();
-        (Tensor::cat(&points, 0), Tensor::cat(&times, 0), g_k.repeat(tiles.as_slice()), x.repeat([m, 1, 1]))
+        let start = points[0].shallow_clone();
+        let chained = self.along_own_chain(&start, &g_k);
+        let rows = m + chained.len() as i64;
+        for (x_c, t_c) in chained {
+            points.push(x_c);
+            times.push(t_c);
+        }
+        let tiles: Vec<i64> = std::iter::once(rows).chain(std::iter::repeat_n(1, g_k.dim() - 1)).collect();
+        (Tensor::cat(&points, 0), Tensor::cat(&times, 0), g_k.repeat(tiles.as_slice()), x.repeat([rows, 1, 1]))
+    }
+
+    /// The points the student's deterministic chain reaches from `start` (at the first chaining
+    /// timestep) at each later chaining timestep: (x, t) per timestep (`chain_points`; none when off).
+    fn along_own_chain(&mut self, start: &Tensor, g: &Tensor) -> Vec<(Tensor, Tensor)> {
+        let (k, dev) = (start.size()[0], start.device());
+        let s = &self.student.scheduler;
+        let mut out = Vec::new();
+        let mut x = start.shallow_clone();
+        for w in self.chain_points.windows(2) {
+            let (from, to) = (Tensor::full([k], w[0], (Kind::Int64, dev)), Tensor::full([k], w[1], (Kind::Int64, dev)));
+            let eps = self.student.unet.forward(&x, &from, g, false).eps;
+            x = s.ddim_step_at(&eps, &x, &s.alpha_bar_at(&from, &x), &s.alpha_bar_at(&to, &x));
+            out.push((x.shallow_clone(), to));
+        }
+        out
     }
 
     /// Eq. 7's target for chunks `x_hi` at grid indices `n` (condition `g`): one teacher DDIM step to
@@ -295,5 +338,26 @@ impl ConsistencyDistillation {
             Some(a) => checkpoint::write_acceptance(path, a, path),
             None => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chain_points_need_the_trajectory_target_and_a_deterministic_chain() {
+        let mut s = DistillationSettings { chain_points: true, ..Default::default() };
+        s.sampling.renoise = Renoise::Deterministic;
+        assert_eq!(s.check(50).map(|e| e.0), Some("consistency.chain_points".to_string()), "next_step has no chain to train on");
+        s.target = DistillationTarget::TeacherTrajectory;
+        assert_eq!(s.check(50), None);
+        s.sampling.renoise = Renoise::Fresh;
+        let e = s.check(50).expect("fresh noise is not the chain it trains on");
+        assert!(e.2.contains("renoise: deterministic"), "{e:?}");
+        assert_eq!(
+            DistillationSettings { discretisation_steps: 7, ..Default::default() }.check(50).map(|e| e.0),
+            Some("consistency.discretisation_steps".to_string())
+        );
     }
 }
