@@ -143,7 +143,7 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
     eprintln!("1-step student's mode = the teacher's from the same noise: {same} of 32 (against the teacher's from other noise: {chance})");
 
     // 2 steps (what the node serves by default) and 3: on a mode, not between them, under the teacher's
-    // bound (tests/multimodality.rs), both modes covered (measured: 2 and 0 of 32 on neither; next_step 1 and 0).
+    // bound (tests/multimodality.rs), both modes covered (measured: 4 and 0 of 32 on neither; next_step 1 and 0).
     for (n, s) in samples.iter().enumerate().skip(1) {
         let (na, nb, neither) = mode_counts(s, &a, &b, threshold);
         assert!(
@@ -160,7 +160,7 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
 
     // Golden: from the same initial noise (the same seed draws the same x_T for both samplers) the
     // 1-step student chooses the mode the teacher's DDIM-10 trajectory ends on (measured: 31 of 32),
-    // far more often than it matches the teacher's samples from other noise (16 of 32).
+    // far more often than it matches the teacher's samples from other noise (16 to 19 of 32).
     assert!(
         same >= 26 && same > chance + 6,
         "the student follows the teacher's trajectories ({same} of 32), not just its distribution ({chance})"
