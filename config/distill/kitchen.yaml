@@ -1,7 +1,7 @@
 # playfusion distill --config config/distill/kitchen.yaml: the bundled kitchen consistency student
 # (config/policies/kitchen_consistency.safetensors; docs/distillation.md), distilled from the bundled
-# kitchen policy on the play it was trained on, to step 8752 of these 12000:
-#   playfusion --threads 1 distill --config config/distill/kitchen.yaml --stop-after 8752
+# kitchen policy on the play it was trained on:
+#   playfusion --threads 2 distill --config config/distill/kitchen.yaml
 # Resumable: `playfusion distill --resume runs/kitchen_consistency`.
 # Fields: src/train/config.rs and src/train/distillation.rs.
 model: ../model/kitchen.yaml               # the teacher's model config (checked against the teacher's file)
@@ -11,14 +11,16 @@ policy: consistency
 consistency:
   teacher: ../policies/kitchen.safetensors
   discretisation_steps: 10                 # the grid: the teacher's DDIM-10 timesteps 45, 40, ..., 0, then the clean chunk
-  target: next_step                        # Song et al.'s eq. 7 (one teacher DDIM step, then the student's own target) | trajectory_end
+  target: teacher_trajectory               # every point of the teacher's DDIM-10 trajectories from the initial noise, pulled to its end | next_step (eq. 7) | trajectory_end
+  chain_points: true                       # also the points the student's own chain reaches, pulled to the same end
   dsm_weight: 0.0                          # the consistency loss alone
   sampling:
-    chain_timesteps: [45, 25, 10]          # 1 step: 45; 2 steps: 45 then 25; 3 steps: 45, 25, 10
+    chain_timesteps: [45, 10, 5]           # 1 step: 45; 2 steps: 45 then 10; 3 steps: 45, 10, 5
     steps: 2                               # what serve uses unless told otherwise
     initial_noise_scale: 1.0               # the teacher's prior
-steps: 12000
-batch_size: 64
+    renoise: deterministic                 # chain by the last epsilon (a DDIM jump), where the student was trained | fresh
+steps: 20000
+batch_size: 96                             # ceil(96 / 10) = 10 teacher trajectories a batch: 100 trajectory points and 20 chain points
 seed: 0
 optimizer: {learning_rate: 2.0e-4, beta1: 0.95, beta2: 0.999, weight_decay: 1.0e-6, warmup_steps: 100, grad_clip_norm: 1.0}
 ema: {enabled: true, power: 0.75, max_decay: 0.9999}
