@@ -113,6 +113,13 @@ impl DistillationSettings {
                 "only with target: teacher_trajectory and sampling.renoise: deterministic (the chain it trains on)".into(),
             ));
         }
+        if self.dsm_weight > 0.0 && self.target == DistillationTarget::TeacherTrajectory {
+            return Some((
+                "consistency.dsm_weight".into(),
+                self.dsm_weight.to_string(),
+                "0 with target: teacher_trajectory (its points are not noised training chunks, so there is no noise to denoise)".into(),
+            ));
+        }
         let grid = self.grid(train_steps);
         self.sampling.check(train_steps, Some(&grid)).map(|(f, v, a)| (format!("consistency.sampling.{f}"), v, a))
     }
@@ -352,6 +359,8 @@ mod tests {
         assert_eq!(s.check(50).map(|e| e.0), Some("consistency.chain_points".to_string()), "next_step has no chain to train on");
         s.target = DistillationTarget::TeacherTrajectory;
         assert_eq!(s.check(50), None);
+        let dsm = DistillationSettings { dsm_weight: 0.5, ..s.clone() };
+        assert_eq!(dsm.check(50).map(|e| e.0), Some("consistency.dsm_weight".to_string()), "no DSM term on teacher trajectories");
         s.sampling.renoise = Renoise::Fresh;
         let e = s.check(50).expect("fresh noise is not the chain it trains on");
         assert!(e.2.contains("renoise: deterministic"), "{e:?}");
