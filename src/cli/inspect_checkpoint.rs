@@ -40,7 +40,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     s.sampling.steps,
                     s.sampling.chain_timesteps,
                     s.sampling.initial_noise_scale,
-                    format!("{:?}", s.sampling.renoise).to_lowercase()
+                    s.sampling.renoise
                 );
             }
         }

@@ -34,6 +34,16 @@ pub enum Renoise {
     Deterministic,
 }
 
+impl std::fmt::Display for Renoise {
+    /// The config's spelling: `fresh` or `deterministic`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Renoise::Fresh => "fresh",
+            Renoise::Deterministic => "deterministic",
+        })
+    }
+}
+
 /// How a consistency student samples (saved in its checkpoint's `consistency` metadata).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

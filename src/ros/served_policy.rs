@@ -93,7 +93,7 @@ fn serving_sampler(policy: &Served, cfg: &NodeConfig, origin: &str) -> anyhow::R
                 s.teacher,
                 s.sampling.steps,
                 &s.sampling.chain_timesteps[..s.sampling.steps],
-                format!("{:?}", s.sampling.renoise).to_lowercase(),
+                s.sampling.renoise,
                 configured,
                 s.sampling.chain_timesteps.len()
             );
