@@ -64,6 +64,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         c.ddim_steps,
         c.ddim_chunk_ms_median
     );
+    let stream: Vec<String> = c.streaming_chunk_ms_median.iter().map(|(n, ms)| format!("{n} step(s) {ms:.1} ms")).collect();
+    println!("    on a camera stream (one new frame per camera, the rest cached): {}", stream.join(", "));
     println!(
         "  the condition g: median {:.1} ms; with Winograd {:.1} ms against {:.1} ms direct, interleaved ({:.2}x faster)",
         r.condition_ms_median, r.condition_winograd_ms_median, r.condition_direct_conv_ms_median, r.winograd_speedup

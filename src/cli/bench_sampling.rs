@@ -103,12 +103,17 @@ pub fn streaming(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usize)
     policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
     let mut current = obs.shallow_clone();
     let ms = median_ms(iters, |i| {
-        current.images =
-            current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
+        next_frame(&mut current);
         ddim(policy, &current, i);
     });
     policy.conditioning.frame_caches = None;
     ms
+}
+
+/// The camera stream's next observation: each camera's oldest frame out, a new one in.
+fn next_frame(current: &mut Observation) {
+    current.images =
+        current.images.iter().map(|im| Tensor::cat(&[im.narrow(1, 1, im.size()[1] - 1), im.narrow(1, 0, 1).rand_like()], 1)).collect();
 }
 
 /// Median time of `f` over `iters` runs after one warm-up.
@@ -127,6 +132,9 @@ pub struct ConsistencyBench {
     pub consistency_chunk_ms_median: Vec<(usize, f64)>,
     /// DDIM's median over each step count's.
     pub speedup_over_ddim: Vec<(usize, f64)>,
+    /// (steps, median ms) at 1, 2 and 3 steps on a camera stream: each chunk's observation brings one
+    /// new frame per camera, the frame cache keeps the others' features (as `streaming` for DDIM).
+    pub streaming_chunk_ms_median: Vec<(usize, f64)>,
 }
 
 /// Times DDIM and 1-, 2- and 3-step consistency sampling round-robin, one chunk of each per iteration
@@ -159,6 +167,7 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
             }
         }
     }
+    let streaming = consistency_streaming(policy, obs, &counts, iters);
     policy.consistency = saved;
     let ddim_ms = median(&times[0]);
     let steps: Vec<(usize, f64)> = counts.iter().zip(&times[1..]).map(|(&n, t)| (n, median(t))).collect();
@@ -167,5 +176,26 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
         ddim_chunk_ms_median: ddim_ms,
         speedup_over_ddim: steps.iter().map(|&(n, ms)| (n, ddim_ms / ms)).collect(),
         consistency_chunk_ms_median: steps,
+        streaming_chunk_ms_median: streaming,
     }
+}
+
+/// Each step count's median chunk on a camera stream, round-robin, a new frame before every chunk.
+fn consistency_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, counts: &[usize], iters: usize) -> Vec<(usize, f64)> {
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let mut times = vec![Vec::new(); counts.len()];
+    for i in 0..=iters {
+        for (k, &n) in counts.iter().enumerate() {
+            next_frame(&mut current);
+            let ms = time_ms(|| {
+                policy.sample(&current, SamplerKind::Consistency, n, Some(i as i64)).expect("observation matches");
+            });
+            if i > 0 {
+                times[k].push(ms);
+            }
+        }
+    }
+    policy.conditioning.frame_caches = None;
+    counts.iter().zip(&times).map(|(&n, t)| (n, median(t))).collect()
 }

@@ -351,7 +351,9 @@ impl<'a> ControlLoop<'a> {
                 }
                 sch.hold();
             }
-            if self.state != NodeState::StaleInput {
+            // Refreshes its own reason, but never buries a newer one (a failed configure, say) under it.
+            let waiting = matches!(self.state, NodeState::StaleInput | NodeState::WaitingForObservations);
+            if !waiting || s.last_error.starts_with("watchdog:") {
                 s.last_error = format!("watchdog: {e}");
             }
             return if self.scheduler.is_some() { NodeState::StaleInput } else { NodeState::WaitingForObservations };

@@ -128,9 +128,12 @@ def test_a_configure_that_cannot_load_says_why_and_stays_unconfigured(managed, r
     node = start(root / "config/policies/kitchen.safetensors")
     try:
         assert state(robot) == "unconfigured"
+        asked = time.monotonic()
         assert not change(robot, "configure"), "the kitchen policy drives Panda joints, the preset names FR3 ones"
         assert state(robot) == "unconfigured"
-        status = wait_for(lambda: (s := robot.last_status()) and "configure failed" in s.last_error and s, 10, "the reason in the status")
+        # Any status since the request: on a loaded machine a later watchdog hold may already have
+        # replaced the reason as the latest error.
+        status = wait_for(lambda: next((m for t, m in robot.snapshot(robot.statuses) if t > asked and "configure failed" in m.last_error), None), 10, "the reason in the status")
         assert "arm_joint_names" in status.last_error, status.last_error
         time.sleep(0.3)
         assert [(e.transition.label, e.goal_state.label) for e in events] == [
