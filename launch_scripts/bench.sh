@@ -68,8 +68,8 @@ for t in [2, 1]:
     l = sorted(x["ddim10_chunk_ms_median"] for x in theirs)[1]
     print(f"| {t} | {o:.1f} ms | {g:.1f} ms | {st:.1f} ms | {l:.1f} ms (torch {theirs[0]['torch']}) | {l / o:.2f}x | {l / st:.2f}x |")
 print()
-print("| preset, threads | DDIM 10 | consistency 1 step | 2 steps | 3 steps | 2 steps against DDIM 10 | LeRobot 0.4.4 DDIM 10 | 2 steps against LeRobot |")
-print("|---|---|---|---|---|---|---|---|")
+print("| preset, threads | DDIM 10 | consistency 1 step | 2 steps | 3 steps | 2 steps on a camera stream | 2 steps against DDIM 10 | LeRobot 0.4.4 DDIM 10 | 2 steps against LeRobot | on a stream against LeRobot |")
+print("|---|---|---|---|---|---|---|---|---|---|")
 rows = [(f"kitchen, {r['policy_cpu']['threads']}", [json.load(open(".cache/bench/policy_kitchen.json"))], None)]
 rows += [(f"lerobot_small, {t}", [json.load(open(f".cache/bench/lerobot_small_t{t}_r{i}.json")) for i in (1, 2, 3)],
           [json.load(open(f".cache/bench/lerobot_t{t}_r{i}.json")) for i in (1, 2, 3)]) for t in (2, 1)]
@@ -77,9 +77,10 @@ for name, ours, theirs in rows:
     mid = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
     ddim = mid([x["consistency"]["ddim_chunk_ms_median"] for x in ours])
     few = {n: mid([dict(map(tuple, x["consistency"]["consistency_chunk_ms_median"]))[n] for x in ours]) for n in (1, 2, 3)}
+    stream = mid([dict(map(tuple, x["consistency"]["streaming_chunk_ms_median"]))[2] for x in ours])
     lr = mid([x["ddim10_chunk_ms_median"] for x in theirs]) if theirs else None
-    print(f"| {name} | {ddim:.1f} ms | {few[1]:.1f} ms | {few[2]:.1f} ms | {few[3]:.1f} ms | {ddim / few[2]:.2f}x | "
-          f"{f'{lr:.1f} ms' if lr else ''} | {f'{lr / few[2]:.1f}x' if lr else ''} |")
+    print(f"| {name} | {ddim:.1f} ms | {few[1]:.1f} ms | {few[2]:.1f} ms | {few[3]:.1f} ms | {stream:.1f} ms | {ddim / few[2]:.2f}x | "
+          f"{f'{lr:.1f} ms' if lr else ''} | {f'{lr / few[2]:.1f}x' if lr else ''} | {f'{lr / stream:.1f}x' if lr else ''} |")
 l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")
