@@ -74,6 +74,7 @@ fn teacher_and_student(
         dsm_weight: 0.0,
         sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise },
         chain_points,
+        unrolled_chain_weight: std::env::var("PF_UNROLLED").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0),
     };
     let mut d = ConsistencyDistillation::new(&distill, config, Device::Cpu).unwrap();
     let before = d.student.sample(obs, SamplerKind::Consistency, 1, Some(5)).unwrap().actions;

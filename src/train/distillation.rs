@@ -71,6 +71,11 @@ pub struct DistillationSettings {
     /// jumped to each later chaining timestep), each pulled to that trajectory's end, so that the later
     /// evaluations learn to mend the earlier ones' errors.
     pub chain_points: bool,
+    /// With `teacher_trajectory` and `sampling.renoise: deterministic`: weight of the unrolled chain's
+    /// term. The student samples as it serves (its `sampling.steps` evaluations along the chain,
+    /// deterministic re-noising) from each trajectory's start, with the gradient through every
+    /// evaluation, and its chunk is pulled to the trajectory's end; 0: off.
+    pub unrolled_chain_weight: f64,
 }
 
 impl Default for DistillationSettings {
@@ -82,6 +87,7 @@ impl Default for DistillationSettings {
             dsm_weight: 0.0,
             sampling: ConsistencySettings::default(),
             chain_points: false,
+            unrolled_chain_weight: 0.0,
         }
     }
 }
@@ -113,6 +119,17 @@ impl DistillationSettings {
                 "only with target: teacher_trajectory and sampling.renoise: deterministic (the chain it trains on)".into(),
             ));
         }
+        let w = self.unrolled_chain_weight;
+        if !(w >= 0.0 && w.is_finite()) {
+            return Some(("consistency.unrolled_chain_weight".into(), w.to_string(), "at least 0".into()));
+        }
+        if w > 0.0 && (self.target != DistillationTarget::TeacherTrajectory || self.sampling.renoise != Renoise::Deterministic) {
+            return Some((
+                "consistency.unrolled_chain_weight".into(),
+                w.to_string(),
+                "0 unless target: teacher_trajectory and sampling.renoise: deterministic (the trajectory ends it is pulled to)".into(),
+            ));
+        }
         if self.dsm_weight > 0.0 && self.target == DistillationTarget::TeacherTrajectory {
             return Some((
                 "consistency.dsm_weight".into(),
@@ -137,6 +154,9 @@ pub struct ConsistencyDistillation {
     noise_scale: f64,
     /// The chaining timesteps whose points the student's own chain reaches are trained at (empty: none).
     chain_points: Vec<i64>,
+    /// The served chain (`sampling.steps` of the chaining timesteps) and its term's weight (0: off).
+    unrolled_chain: Vec<i64>,
+    unrolled_chain_weight: f64,
     /// The teacher's calibrated instruction decision, carried into every student checkpoint (the same
     /// training instructions, so the same decision).
     acceptance: Option<AcceptanceModel>,
@@ -171,6 +191,8 @@ impl ConsistencyDistillation {
             } else {
                 Vec::new()
             },
+            unrolled_chain: settings.sampling.chain_timesteps.iter().take(settings.sampling.steps).map(|&t| t as i64).collect(),
+            unrolled_chain_weight: settings.unrolled_chain_weight,
             acceptance,
         })
     }
@@ -192,7 +214,14 @@ impl ConsistencyDistillation {
         if self.target == DistillationTarget::TeacherTrajectory {
             let g = tch::no_grad(|| self.teacher.conditioning.forward(obs, false).g);
             let (x, t, g, target) = tch::no_grad(|| self.along_teacher_trajectories(&g));
-            return Ok(self.student_loss(&x, &t, &g, &target, None, beta_u));
+            let mut terms = self.student_loss(&x, &t, &g, &target, None, beta_u);
+            if self.unrolled_chain_weight > 0.0 {
+                // The first rows are each trajectory's start, its condition and its end.
+                let k = (b + self.grid.len() as i64 - 2) / (self.grid.len() as i64 - 1);
+                let unrolled = self.unrolled_chain_loss(&x.narrow(0, 0, k), &g.narrow(0, 0, k), &target.narrow(0, 0, k));
+                terms.total = &terms.total + unrolled * self.unrolled_chain_weight;
+            }
+            return Ok(terms);
         }
         let x0 = self.student.action_normalizer.normalize(actions);
         let grid = Tensor::from_slice(&self.grid).to_device(dev);
@@ -288,6 +317,27 @@ impl ConsistencyDistillation {
         out
     }
 
+    /// ||chunk - end||^2 for the student's served chain from `start` (condition `g`), the gradient
+    /// through every evaluation: as model/consistency.rs samples with `renoise: deterministic`, each
+    /// later evaluation at the clipped chunk re-noised by the last epsilon.
+    fn unrolled_chain_loss(&mut self, start: &Tensor, g: &Tensor, end: &Tensor) -> Tensor {
+        let (k, dev) = (start.size()[0], start.device());
+        let s = &self.student.scheduler;
+        let mut x = start.shallow_clone();
+        let mut chunk = x.zeros_like();
+        for (i, &t) in self.unrolled_chain.iter().enumerate() {
+            let tk = Tensor::full([k], t, (Kind::Int64, dev));
+            let eps = self.student.unet.forward(&x, &tk, g, false).eps;
+            let abar = s.alpha_bar_at(&tk, &x);
+            chunk = s.predicted_original_at(&x, &eps, &abar, false);
+            if let Some(&next) = self.unrolled_chain.get(i + 1) {
+                let clipped = s.predicted_original_at(&x, &eps, &abar, true);
+                x = s.add_noise(&clipped, &eps, &Tensor::full([k], next, (Kind::Int64, dev)));
+            }
+        }
+        chunk.mse_loss(end, tch::Reduction::Mean)
+    }
+
     /// Eq. 7's target for chunks `x_hi` at grid indices `n` (condition `g`): one teacher DDIM step to
     /// t_n, then the student's consistency function there, or the chunk itself where t_n is the clean end.
     fn next_step_target(&mut self, x_hi: &Tensor, n: &Tensor, g: &Tensor) -> Tensor {
@@ -361,6 +411,12 @@ mod tests {
         assert_eq!(s.check(50), None);
         let dsm = DistillationSettings { dsm_weight: 0.5, ..s.clone() };
         assert_eq!(dsm.check(50).map(|e| e.0), Some("consistency.dsm_weight".to_string()), "no DSM term on teacher trajectories");
+        let unrolled = DistillationSettings { unrolled_chain_weight: 1.0, ..s.clone() };
+        assert_eq!(unrolled.check(50), None);
+        let next_step = DistillationSettings { target: DistillationTarget::NextStep, chain_points: false, ..unrolled.clone() };
+        assert_eq!(next_step.check(50).map(|e| e.0), Some("consistency.unrolled_chain_weight".to_string()), "no trajectory ends to pull to");
+        let negative = DistillationSettings { unrolled_chain_weight: -1.0, ..s.clone() };
+        assert_eq!(negative.check(50).map(|e| e.0), Some("consistency.unrolled_chain_weight".to_string()));
         s.sampling.renoise = Renoise::Fresh;
         let e = s.check(50).expect("fresh noise is not the chain it trains on");
         assert!(e.2.contains("renoise: deterministic"), "{e:?}");
