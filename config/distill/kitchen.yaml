@@ -3,6 +3,9 @@
 # kitchen policy on the play it was trained on:
 #   playfusion --threads 2 distill --config config/distill/kitchen.yaml
 # Resumable: `playfusion distill --resume runs/kitchen_consistency`.
+# This is the first stage, 20000 updates. The bundled student had a second: the run resumed to 26000
+# updates with `unrolled_chain_weight` set to 1.0 in runs/kitchen_consistency/train_config.yaml
+# (`playfusion distill --resume runs/kitchen_consistency --steps 26000`).
 # Fields: src/train/config.rs and src/train/distillation.rs.
 model: ../model/kitchen.yaml               # the teacher's model config (checked against the teacher's file)
 dataset: ../../.cache/datasets/kitchen_200
@@ -13,6 +16,7 @@ consistency:
   discretisation_steps: 10                 # the grid: the teacher's DDIM-10 timesteps 45, 40, ..., 0, then the clean chunk
   target: teacher_trajectory               # every point of the teacher's DDIM-10 trajectories from the initial noise, pulled to its end | next_step (eq. 7) | trajectory_end
   chain_points: true                       # also the points the student's own chain reaches, pulled to the same end
+  unrolled_chain_weight: 0.0               # the first stage; 1.0 in the second: the served chain sampled end to end with gradients, its chunk pulled to the same end
   dsm_weight: 0.0                          # the consistency loss alone
   sampling:
     chain_timesteps: [45, 10, 5]           # 1 step: 45; 2 steps: 45 then 10; 3 steps: 45, 10, 5

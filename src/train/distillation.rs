@@ -414,7 +414,11 @@ mod tests {
         let unrolled = DistillationSettings { unrolled_chain_weight: 1.0, ..s.clone() };
         assert_eq!(unrolled.check(50), None);
         let next_step = DistillationSettings { target: DistillationTarget::NextStep, chain_points: false, ..unrolled.clone() };
-        assert_eq!(next_step.check(50).map(|e| e.0), Some("consistency.unrolled_chain_weight".to_string()), "no trajectory ends to pull to");
+        assert_eq!(
+            next_step.check(50).map(|e| e.0),
+            Some("consistency.unrolled_chain_weight".to_string()),
+            "no trajectory ends to pull to"
+        );
         let negative = DistillationSettings { unrolled_chain_weight: -1.0, ..s.clone() };
         assert_eq!(negative.check(50).map(|e| e.0), Some("consistency.unrolled_chain_weight".to_string()));
         s.sampling.renoise = Renoise::Fresh;

@@ -133,7 +133,11 @@ def test_a_configure_that_cannot_load_says_why_and_stays_unconfigured(managed, r
         assert state(robot) == "unconfigured"
         # Any status since the request: on a loaded machine a later watchdog hold may already have
         # replaced the reason as the latest error.
-        status = wait_for(lambda: next((m for t, m in robot.snapshot(robot.statuses) if t > asked and "configure failed" in m.last_error), None), 10, "the reason in the status")
+        status = wait_for(
+            lambda: next((m for t, m in robot.snapshot(robot.statuses) if t > asked and "configure failed" in m.last_error), None),
+            10,
+            "the reason in the status",
+        )
         assert "arm_joint_names" in status.last_error, status.last_error
         time.sleep(0.3)
         assert [(e.transition.label, e.goal_state.label) for e in events] == [
