@@ -131,8 +131,7 @@ def test_a_configure_that_cannot_load_says_why_and_stays_unconfigured(managed, r
         asked = time.monotonic()
         assert not change(robot, "configure"), "the kitchen policy drives Panda joints, the preset names FR3 ones"
         assert state(robot) == "unconfigured"
-        # Any status since the request: on a loaded machine a later watchdog hold may already have
-        # replaced the reason as the latest error.
+        # Any status since the request: a later error may already be the latest.
         status = wait_for(
             lambda: next((m for t, m in robot.snapshot(robot.statuses) if t > asked and "configure failed" in m.last_error), None),
             10,
