@@ -351,9 +351,10 @@ impl<'a> ControlLoop<'a> {
                 }
                 sch.hold();
             }
-            // Refreshes its own reason, but never buries a newer one (a failed configure, say) under it.
+            // Says why on entering the wait and refreshes its own reason, but never buries a newer one
+            // (a failed configure, say) under it.
             let waiting = matches!(self.state, NodeState::StaleInput | NodeState::WaitingForObservations);
-            if !waiting || s.last_error.starts_with("watchdog:") {
+            if !waiting || s.last_error.is_empty() || s.last_error.starts_with("watchdog:") {
                 s.last_error = format!("watchdog: {e}");
             }
             return if self.scheduler.is_some() { NodeState::StaleInput } else { NodeState::WaitingForObservations };

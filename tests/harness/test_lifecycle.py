@@ -13,7 +13,7 @@ import pytest
 from lifecycle_msgs.msg import Transition, TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetAvailableStates, GetAvailableTransitions, GetState
 from node_topics import NodeTopics
-from observer import call_service, wait_for
+from observer import Observer, Spinner, call_service, wait_for
 from robot import RobotRunner
 from test_node import FR3_VEL, checkpoint  # noqa: F401  (the fixture: a briefly trained demo policy)
 
@@ -149,3 +149,18 @@ def test_a_configure_that_cannot_load_says_why_and_stays_unconfigured(managed, r
         if node.poll() is None:
             node.send_signal(signal.SIGINT)
             node.wait(timeout=10)
+
+
+def test_a_node_with_no_observations_says_what_it_waits_for(root, checkpoint):  # noqa: F811
+    """Nobody publishes joint states or images: the status is WAITING_FOR_OBSERVATIONS and its
+    last_error is the watchdog's reason, not empty."""
+    domain = node_process.fresh_domain()
+    spinner = Spinner(Observer)
+    node = node_process.start_node(checkpoint, root / "config/node/franka_fr3.yaml", domain=domain)
+    try:
+        status = wait_for(lambda: spinner.node.last_status(), 30, "a status")
+        assert status.state_name == "WAITING_FOR_OBSERVATIONS", status.state_name
+        assert status.last_error.startswith("watchdog:") and "joint state" in status.last_error, status.last_error
+    finally:
+        node_process.stop_node(node)
+        spinner.close()
