@@ -14,16 +14,8 @@ use tch::{Device, Tensor};
 
 /// Medians of `run(false, i)` and `run(true, i)` over `iters` iterations after one warm-up each.
 fn interleaved(iters: usize, mut run: impl FnMut(bool, usize)) -> (f64, f64) {
-    let (mut a, mut b) = (Vec::new(), Vec::new());
-    for i in 0..=iters {
-        for (variant, out) in [(false, &mut a), (true, &mut b)] {
-            let ms = time_ms(|| run(variant, i));
-            if i > 0 {
-                out.push(ms);
-            }
-        }
-    }
-    (median(&a), median(&b))
+    let m = round_robin_medians(2, iters, |i, k| time_ms(|| run(k == 1, i)));
+    (m[0], m[1])
 }
 
 fn ddim(policy: &mut PlayFusionPolicy, obs: &Observation, seed: usize) {
@@ -152,25 +144,17 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
         dsm_weight: 0.0,
     });
     let counts = [1usize, 2, 3];
-    let mut times: [Vec<f64>; 4] = Default::default();
-    for i in 0..=iters {
-        let ms = time_ms(|| ddim(policy, obs, i));
-        if i > 0 {
-            times[0].push(ms);
-        }
-        for (k, &n) in counts.iter().enumerate() {
-            let ms = time_ms(|| {
-                policy.sample(obs, SamplerKind::Consistency, n, Some(i as i64)).expect("observation matches");
-            });
-            if i > 0 {
-                times[k + 1].push(ms);
-            }
-        }
-    }
+    // Run 0 is DDIM, run k the student at counts[k - 1] steps.
+    let medians = round_robin_medians(1 + counts.len(), iters, |i, k| match k {
+        0 => time_ms(|| ddim(policy, obs, i)),
+        _ => time_ms(|| {
+            policy.sample(obs, SamplerKind::Consistency, counts[k - 1], Some(i as i64)).expect("observation matches");
+        }),
+    });
     let streaming = consistency_streaming(policy, obs, &counts, iters);
     policy.consistency = saved;
-    let ddim_ms = median(&times[0]);
-    let steps: Vec<(usize, f64)> = counts.iter().zip(&times[1..]).map(|(&n, t)| (n, median(t))).collect();
+    let ddim_ms = medians[0];
+    let steps: Vec<(usize, f64)> = counts.iter().copied().zip(medians[1..].iter().copied()).collect();
     ConsistencyBench {
         ddim_steps: d.inference_steps,
         ddim_chunk_ms_median: ddim_ms,
@@ -184,18 +168,27 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
 fn consistency_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, counts: &[usize], iters: usize) -> Vec<(usize, f64)> {
     policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
     let mut current = obs.shallow_clone();
-    let mut times = vec![Vec::new(); counts.len()];
+    let medians = round_robin_medians(counts.len(), iters, |i, k| {
+        next_frame(&mut current);
+        time_ms(|| {
+            policy.sample(&current, SamplerKind::Consistency, counts[k], Some(i as i64)).expect("observation matches");
+        })
+    });
+    policy.conditioning.frame_caches = None;
+    counts.iter().copied().zip(medians).collect()
+}
+
+/// Each of `runs` timed round-robin, one of each per iteration (the same load for all), the first
+/// iteration a warm-up: their median ms. `run(i, k)` runs the k-th at iteration i and returns its ms.
+fn round_robin_medians(runs: usize, iters: usize, mut run: impl FnMut(usize, usize) -> f64) -> Vec<f64> {
+    let mut times = vec![Vec::new(); runs];
     for i in 0..=iters {
-        for (k, &n) in counts.iter().enumerate() {
-            next_frame(&mut current);
-            let ms = time_ms(|| {
-                policy.sample(&current, SamplerKind::Consistency, n, Some(i as i64)).expect("observation matches");
-            });
+        for (k, t) in times.iter_mut().enumerate() {
+            let ms = run(i, k);
             if i > 0 {
-                times[k].push(ms);
+                t.push(ms);
             }
         }
     }
-    policy.conditioning.frame_caches = None;
-    counts.iter().zip(&times).map(|(&n, t)| (n, median(t))).collect()
+    times.iter().map(|t| median(t)).collect()
 }

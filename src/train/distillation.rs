@@ -213,11 +213,10 @@ impl ConsistencyDistillation {
         let (beta_u, dev) = (c.unet.vq.beta, actions.device());
         if self.target == DistillationTarget::TeacherTrajectory {
             let g = tch::no_grad(|| self.teacher.conditioning.forward(obs, false).g);
-            let (x, t, g, target) = tch::no_grad(|| self.along_teacher_trajectories(&g));
+            let (x, t, g, target, k) = tch::no_grad(|| self.along_teacher_trajectories(&g));
             let mut terms = self.student_loss(&x, &t, &g, &target, None, beta_u);
             if self.unrolled_chain_weight > 0.0 {
-                // The first rows are each trajectory's start, its condition and its end.
-                let k = (b + self.grid.len() as i64 - 2) / (self.grid.len() as i64 - 1);
+                // The first k rows are each trajectory's start, its condition and its end.
                 let unrolled = self.unrolled_chain_loss(&x.narrow(0, 0, k), &g.narrow(0, 0, k), &target.narrow(0, 0, k));
                 terms.total = &terms.total + unrolled * self.unrolled_chain_weight;
             }
@@ -270,8 +269,9 @@ impl ConsistencyDistillation {
     }
 
     /// The teacher's DDIM trajectories over the grid for the first ceil(B / M) conditions of `g`, from
-    /// the initial noise: every point of them (x, t), its condition, and its trajectory's end.
-    fn along_teacher_trajectories(&mut self, g: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+    /// the initial noise: every point of them (x, t), its condition, its trajectory's end, and the
+    /// number of trajectories k (the first k rows are their starts).
+    fn along_teacher_trajectories(&mut self, g: &Tensor) -> (Tensor, Tensor, Tensor, Tensor, i64) {
         let c = &self.teacher.config;
         let m = self.grid.len() as i64 - 1; // the grid's points; the last entry is the clean end
         let k = ((g.size()[0] + m - 1) / m).max(1);
@@ -298,7 +298,7 @@ impl ConsistencyDistillation {
             times.push(t_c);
         }
         let tiles: Vec<i64> = std::iter::once(rows).chain(std::iter::repeat_n(1, g_k.dim() - 1)).collect();
-        (Tensor::cat(&points, 0), Tensor::cat(&times, 0), g_k.repeat(tiles.as_slice()), x.repeat([rows, 1, 1]))
+        (Tensor::cat(&points, 0), Tensor::cat(&times, 0), g_k.repeat(tiles.as_slice()), x.repeat([rows, 1, 1]), k)
     }
 
     /// The points the student's deterministic chain reaches from `start` (at the first chaining
