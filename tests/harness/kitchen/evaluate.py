@@ -287,6 +287,12 @@ def run_episode(ep, index, args, listener, out):
         "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
         "step_switches": switches,
         "node_unasked_tasks": listener.node_unasked.get(ep["instruction"], []),
+        # The detector's p(done) for the step each chunk was planned for: [sim s after the instruction, step, p].
+        "done_probability_trace": [
+            [round(c["t_obs_s"] - sim_t0, 2), c["step"], round(c["done_probability"], 3)]
+            for c in chunks
+            if c["steps"] and math.isfinite(c["done_probability"])
+        ],
         "steps": max((c["steps"] for c in chunks), default=None),
     }
 
@@ -535,7 +541,11 @@ def run(args):
     label = "scripted experts" if args.policy == "expert" else str(args.checkpoint)
     if args.policy == "node" and args.completion_detector:
         label += f" + completion detector {args.completion_detector.name}"
-    (out / "results.json").write_text(json.dumps({"summary": summary, "episodes": results, "policy": label}, indent=1))
+    # What the node ran with: its config file and the parameters the flags set over it.
+    node = {"node_config": str(args.node_config), "node_parameters": node_overrides(args)} if args.policy == "node" else {}
+    if node.get("node_parameters"):
+        label += f" (node parameters {json.dumps(node['node_parameters'])})"
+    (out / "results.json").write_text(json.dumps({"summary": summary, "episodes": results, "policy": label, **node}, indent=1))
     (out / "results.md").write_text(markdown(summary, label))
     print(markdown(summary, label))
     return summary
