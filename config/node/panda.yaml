@@ -22,8 +22,8 @@
     min_instruction_similarity: 0.7    # for a checkpoint without a calibrated decision: refuse steps farther than this (cosine, all-MiniLM-L6-v2) from every training instruction; -1 accepts all that are no negation or opposite (docs/serving.md "Instructions it cannot do")
     instruction_grounding: nearest_training_instruction   # condition on the nearest training instruction (same number of steps) | embedding: the instruction's own, as the paper (docs/instructions.md "Instruction grounding")
     completion:                        # with `serve --completion-detector`: when a step of a compound instruction ("A, then B") is done (docs/instructions.md "Sequences")
-      threshold: 0.97                  # the detector's p(done) at or above this ...
-      confirmations: 6                 # ... for this many planning decisions in a row, after at least one reading below it (docs/instructions.md "The completion rule in closed loop")
+      threshold: 0.9                   # the detector's p(done) at or above this ...
+      confirmations: 3                 # ... for this many planning decisions in a row, after at least one reading below it (0.97 for 6: fewer early moves, more missed ones; docs/instructions.md "The completion rule in closed loop")
       unasked_hold_s: 5.0              # a task no step asked for counts as done once it has looked done (p >= threshold) for this long in observation time: done tasks stay done, a passing look does not (docs/instructions.md "Unasked tasks")
     ready_pose:                        # with a completion detector: go here between the steps of a compound instruction, before the next is planned (docs/instructions.md "The ready pose between steps")
       between_steps: false             # true once joints_rad is where your play recordings start
