@@ -30,8 +30,12 @@
       between_steps: true              # each step then starts where the kitchen play starts
       joints_rad: [0.1484, -1.7528, 1.8439, -2.4769, 0.2603, 0.7125, 1.5952]   # the kitchen's home (joint 2 moved inside the Panda's -1.7628 limit, as the sim's reset does)
       tolerance_rad: 0.1               # reached when every measured arm joint is this close (the sim resets within 0.05 of home)
+      gripper_width_m: 0.08            # open the gripper there (m; the kitchen's home opens it fully): a step after a grasp then does not begin with a closed hand, which the play never shows at home (docs/instructions.md "The ready pose between steps")
       speed_rad_s: 0.5                 # the joint with furthest to go moves at this speed (the limits still apply)
+      settle_s: 1.0                    # hold the pose this long once reached, so the policy's observation window shows an arm at rest, as at a reset
       timeout_s: 8.0                   # plan the next step anyway after this long (an arm held by contact)
+      retry_after_s: 0.0               # a step not seen done this long after the policy began it goes back here and starts over (0: never; docs/instructions.md "Trying a stuck step again")
+      max_retries: 2                   # times one step starts over so; then the policy keeps at it
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
     max_future_stamp_ms: 200        # sim time runs up to 3x wall time, so a state can arrive 60 ms (sim) ahead of the last /clock
     max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -29,8 +29,12 @@
       between_steps: false             # true once joints_rad is where your play recordings start
       joints_rad: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]   # Franka's ready pose, in arm_joint_names order; inside the joint limits
       tolerance_rad: 0.1               # reached when every measured arm joint is this close
+      gripper_width_m: null            # the gripper width there (m): null keeps the width; where play starts, so a step after a grasp does not begin with a closed hand
       speed_rad_s: 0.5                 # the joint with furthest to go moves at this speed (the limits still apply)
+      settle_s: 0.0                    # hold the pose this long once reached, so the policy's observation window shows an arm at rest
       timeout_s: 8.0                   # plan the next step anyway after this long (an arm held by contact)
+      retry_after_s: 0.0               # a step not seen done this long after the policy began it goes back here and starts over (0: never; docs/instructions.md "Trying a stuck step again")
+      max_retries: 2                   # times one step starts over so; then the policy keeps at it
     stop_words: [stop, halt, freeze]   # an instruction containing one of these (after NFKC, any case) holds the arm; so does an empty one
     max_future_stamp_ms: 50        # clocks of the sensor computers may differ by this much
     max_image_pixels: 16777216      # frames over 4096x4096 are rejected from their header, before decoding

@@ -1,7 +1,7 @@
 //! The ready pose between the steps of a compound instruction. When a step is done, the arm can go
 //! back to the pose its play recordings start from before the next step is planned: each step then
 //! begins where the policy saw most of its training starts, instead of wherever the last task left
-//! the arm. The way back is a plain chunk, a straight line in joint space at a capped speed, and
+//! the arm. A step that is not seen done in `retry_after_s` can go back there too, and start over. The way back is a plain chunk, a straight line in joint space at a capped speed, and
 //! passes the same scheduler, limits and workspace guard as the policy's chunks. Plain data: the
 //! inference thread decides when it is used (ros/inference.rs).
 
@@ -19,11 +19,24 @@ pub struct ReadyPoseConfig {
     pub joints_rad: Vec<f64>,
     /// The pose counts as reached when every measured arm joint is this close to it.
     pub tolerance_rad: f64,
+    /// The gripper width at the ready pose (m, as the gripper is commanded): where play starts, so a
+    /// step after a grasp does not begin with a hand the policy never saw at home. None: the gripper
+    /// keeps its width.
+    pub gripper_width_m: Option<f64>,
     /// The joint that has furthest to go moves at this speed; the others arrive with it.
     pub speed_rad_s: f64,
+    /// Once reached, hold the pose this long (observation time, s) before the next step is planned,
+    /// so the policy's observation window shows an arm at rest, as at the start of a recording.
+    pub settle_s: f64,
     /// Plan the next step anyway when the pose is not reached in this long (observation time, s): an
     /// arm held by contact does not wait forever.
     pub timeout_s: f64,
+    /// A step the detector has not seen done this long (observation time) after the policy began it
+    /// is given up and tried again from the ready pose: a policy stuck in a changed scene starts over
+    /// where its play recordings start. 0: never.
+    pub retry_after_s: f64,
+    /// How many times one step is tried again so; after that the policy keeps at it.
+    pub max_retries: u32,
 }
 
 impl Default for ReadyPoseConfig {
@@ -33,8 +46,12 @@ impl Default for ReadyPoseConfig {
             between_steps: false,
             joints_rad: vec![0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4],
             tolerance_rad: 0.1,
+            gripper_width_m: None,
             speed_rad_s: 0.5,
+            settle_s: 0.0,
             timeout_s: 8.0,
+            retry_after_s: 0.0,
+            max_retries: 2,
         }
     }
 }
@@ -48,7 +65,7 @@ impl ReadyPoseConfig {
     /// A chunk of `horizon` actions of `dt_s` from `t_obs_s` toward the pose. `from` is where the
     /// reference is at t_obs (arm joints then gripper). The first `frozen` rows repeat `prefix` (the
     /// executing chunk's, so that the hand-over is seamless), and the line starts from the last of
-    /// them. The gripper keeps its width.
+    /// them. The gripper goes to `gripper_width_m` with the arm, or keeps its width.
     pub fn chunk(&self, from: &[f64], prefix: Option<(&[Vec<f64>], usize)>, t_obs_s: f64, horizon: usize, dt_s: f64) -> TimedChunk {
         let (kept, frozen) = match prefix {
             Some((rows, frozen)) => (rows, frozen.min(rows.len()).min(horizon)),
@@ -68,6 +85,9 @@ impl ReadyPoseConfig {
                 let mut row = start.clone();
                 for j in 0..arm {
                     row[j] = start[j] + s * delta[j];
+                }
+                if let (Some(w), Some(g)) = (self.gripper_width_m, row.get_mut(arm)) {
+                    *g = start[arm] + s * (w - start[arm]);
                 }
                 row
             })
@@ -94,7 +114,14 @@ mod tests {
     use super::ReadyPoseConfig;
 
     fn pose() -> ReadyPoseConfig {
-        ReadyPoseConfig { between_steps: true, joints_rad: vec![0.0, 0.0], tolerance_rad: 0.05, speed_rad_s: 1.0, timeout_s: 5.0 }
+        ReadyPoseConfig {
+            between_steps: true,
+            joints_rad: vec![0.0, 0.0],
+            tolerance_rad: 0.05,
+            speed_rad_s: 1.0,
+            timeout_s: 5.0,
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -109,6 +136,9 @@ mod tests {
             assert_eq!(&row[..2], &[0.0, 0.0]);
         }
         assert!(c.actions.iter().all(|r| r[2] == 0.04), "the gripper keeps its width");
+        let opening = ReadyPoseConfig { gripper_width_m: Some(0.08), ..pose() }.chunk(&[1.0, -0.5, 0.04], None, 2.0, 16, 0.1);
+        assert!((opening.actions[4][2] - 0.06).abs() < 1e-12, "half way with the arm: {:?}", opening.actions[4]);
+        assert!(opening.actions[9..].iter().all(|r| (r[2] - 0.08).abs() < 1e-12), "open on arrival");
     }
 
     #[test]

@@ -24,6 +24,16 @@ pub struct StepPlan {
     /// current step is planned (control/ready_pose.rs): set by the planner when a step changes, cleared
     /// when the pose is reached or the way there times out.
     pub returning_since_s: Option<f64>,
+    /// Since when (observation time, s) the measured arm has been within tolerance of the ready pose on
+    /// that way (the pose is held `settle_s` before the step is planned).
+    pub at_pose_since_s: Option<f64>,
+    /// Since when (observation time, s) the policy has been planning the current step: from its first
+    /// request after any way to the ready pose (None until then).
+    pub step_since_s: Option<f64>,
+    /// How often the current step was given up and tried again (`retry_if_stuck`), and the whole
+    /// instruction's count.
+    pub step_retries: u32,
+    pub retries: u32,
     watch: CompletionWatch,
     rule: CompletionRule,
 }
@@ -45,6 +55,10 @@ impl StepPlan {
             unasked: None,
             unasked_names: Vec::new(),
             returning_since_s: None,
+            at_pose_since_s: None,
+            step_since_s: None,
+            step_retries: 0,
+            retries: 0,
             watch: CompletionWatch::new(rule),
             rule,
         }
@@ -71,6 +85,25 @@ impl StepPlan {
         }
         self.current += 1;
         self.watch = CompletionWatch::new(self.rule);
+        (self.step_since_s, self.step_retries) = (None, 0);
+        true
+    }
+
+    /// At observation time `t_s`: whether the current step, planned by the policy for `after_s`
+    /// without being seen done, is given up to be tried again (at most `max_retries` times). The
+    /// planner then sends the arm to the ready pose (control/ready_pose.rs), and the step's clock starts
+    /// over. Never while on the way there, once the plan is done, or with `after_s` 0.
+    pub fn retry_if_stuck(&mut self, t_s: f64, after_s: f64, max_retries: u32) -> bool {
+        if self.done || self.returning_since_s.is_some() || after_s <= 0.0 {
+            return false;
+        }
+        let since = *self.step_since_s.get_or_insert(t_s);
+        if t_s - since < after_s || self.step_retries >= max_retries {
+            return false;
+        }
+        self.step_retries += 1;
+        self.retries += 1;
+        self.step_since_s = None;
         true
     }
 }
@@ -92,5 +125,31 @@ mod tests {
         assert_eq!(changed, vec![false, false, false, true, false, false, false, false]);
         assert_eq!(plan.step(), "move the kettle");
         assert!(plan.is_last());
+    }
+
+    #[test]
+    fn a_step_not_seen_done_in_time_is_tried_again_at_most_max_retries_times_and_a_new_step_starts_afresh() {
+        let rule = CompletionRule { threshold: 0.5, confirmations: 1, ..Default::default() };
+        let mut plan = StepPlan::new("open the microwave, then move the kettle", 1, rule);
+        assert!(!plan.retry_if_stuck(3.0, 0.0, 2), "0 s: never");
+        assert!(!plan.retry_if_stuck(3.0, 10.0, 2), "its clock starts at its first request");
+        assert!(!plan.retry_if_stuck(12.9, 10.0, 2));
+        assert!(plan.retry_if_stuck(13.0, 10.0, 2));
+        plan.returning_since_s = Some(13.0);
+        assert!(!plan.retry_if_stuck(40.0, 10.0, 2), "not while on the way to the ready pose");
+        plan.returning_since_s = None;
+        assert!(!plan.retry_if_stuck(41.0, 10.0, 2), "the clock restarts after the way back");
+        assert!(plan.retry_if_stuck(51.0, 10.0, 2));
+        assert!(!plan.retry_if_stuck(52.0, 10.0, 2));
+        assert!(!plan.retry_if_stuck(80.0, 10.0, 2), "2 retries are all: the policy keeps at it");
+        assert_eq!((plan.step_retries, plan.retries), (2, 2));
+        assert!(!plan.observe(0.1));
+        assert!(plan.observe(0.9), "the step is seen done");
+        assert_eq!((plan.step_retries, plan.retries, plan.step_since_s), (0, 2, None));
+        assert!(!plan.retry_if_stuck(81.0, 10.0, 2));
+        assert!(plan.retry_if_stuck(91.0, 10.0, 2), "the new step has its own retries");
+        assert!(!plan.observe(0.1) && !plan.observe(0.9) && plan.done, "the last step is done");
+        plan.step_since_s = Some(0.0);
+        assert!(!plan.retry_if_stuck(500.0, 10.0, 5), "nothing is tried again once the plan is done");
     }
 }

@@ -274,6 +274,14 @@ impl NodeConfig {
                 &format!("{problem}: list one angle per arm joint inside its limits"),
             ));
         }
+        let lim = self.built_in_limits();
+        if let Some(w) = self.ready_pose.gripper_width_m.filter(|w| !(*w >= lim.gripper_min_m && *w <= lim.gripper_max_m)) {
+            return Err(bad(
+                "ready_pose.gripper_width_m",
+                w.to_string(),
+                &format!("must be inside the gripper's {}..={} m, or null to keep the width", lim.gripper_min_m, lim.gripper_max_m),
+            ));
+        }
         if self.stop_words.iter().all(|w| w.trim().is_empty()) {
             return Err(bad("stop_words", format!("{:?}", self.stop_words), "must list at least one word (default: stop, halt, freeze)"));
         }

@@ -75,6 +75,9 @@ pub struct ControlLoop<'a> {
     /// The instruction version during which the tracking monitor stopped the arm.
     tracking_fault_version: Option<u64>,
     fault: Option<String>,
+    /// What the watchdog last wrote to `last_error`: its own reason may be refreshed, any other
+    /// writer's newer one is kept.
+    watchdog_said: String,
     /// The participant is secured: its own status cannot come back (RustDDS 0.15 does not deliver
     /// between a secured participant's own writer and reader), so liveness watches RustDDS's threads.
     pub secured_dds: bool,
@@ -117,6 +120,7 @@ impl<'a> ControlLoop<'a> {
             hold_trajectory: HoldTrajectory::default(),
             tracking_fault_version: None,
             fault: None,
+            watchdog_said: String::new(),
             secured_dds: false,
             thread_checked_at: 0,
             delayed: std::collections::VecDeque::new(),
@@ -225,6 +229,7 @@ impl<'a> ControlLoop<'a> {
             Ok(Outcome::Planned(plan)) if s.instruction.as_deref() == Some(plan.instruction.as_str()) => {
                 s.nearest = plan.nearest.clone();
                 count_unasked(s, &plan.progress);
+                s.counters.step_retries += u64::from(plan.progress.retries.saturating_sub(s.progress.as_ref().map_or(0, |p| p.retries)));
                 s.progress = Some(plan.progress.clone());
                 // On the node's clock (sim time under use_sim_time), which is what re-planning is timed on.
                 self.latency_s = 0.8 * self.latency_s + 0.2 * (now - self.submitted_at).max(plan.inference_ms / 1e3);
@@ -354,8 +359,9 @@ impl<'a> ControlLoop<'a> {
             // Says why on entering the wait and refreshes its own reason, but never buries a newer one
             // (a failed configure, say) under it.
             let waiting = matches!(self.state, NodeState::StaleInput | NodeState::WaitingForObservations);
-            if !waiting || s.last_error.is_empty() || s.last_error.starts_with("watchdog:") {
-                s.last_error = format!("watchdog: {e}");
+            if !waiting || s.last_error.is_empty() || s.last_error == self.watchdog_said {
+                self.watchdog_said = format!("watchdog: {e}");
+                s.last_error.clone_from(&self.watchdog_said);
             }
             return if self.scheduler.is_some() { NodeState::StaleInput } else { NodeState::WaitingForObservations };
         }

@@ -7,7 +7,8 @@
 //! compound instruction ("A, then B", "B after A", "A and B") is planned one step at a time: each
 //! request first asks the detector whether the current step is done, and moves the plan on when its
 //! rule fires; with `ready_pose.between_steps`, the arm first goes back to the ready pose
-//! (control/ready_pose.rs) and the next step is planned from there. While it runs, the detector also
+//! (control/ready_pose.rs) and the next step is planned from there, and with `ready_pose.retry_after_s`
+//! a step not seen done in that long goes back there and starts over. While it runs, the detector also
 //! watches every learned task, and one that no step asks for and that completes is reported
 //! (model/unasked_tasks.rs).
 
@@ -69,6 +70,9 @@ pub struct StepProgress {
     /// Learned tasks no step asks for that the detector saw completed while this instruction ran, in
     /// order, each named by its instruction the detector was surest of then (empty when not watched).
     pub unasked_tasks: Vec<String>,
+    /// Times a step of this instruction was not seen done in `ready_pose.retry_after_s` and was tried
+    /// again from the ready pose.
+    pub retries: u32,
 }
 
 /// The completion detector and the rule the node applies to it (`completion` block of the node config).
@@ -246,16 +250,19 @@ impl Planner {
     }
 
     /// While the plan is returning to the ready pose between two steps, the next chunk of the way there;
-    /// None once the measured arm is within tolerance of it, or after `timeout_s` of trying (the step
-    /// is then planned by the policy from where the arm is).
+    /// None once the measured arm has been within tolerance of it for `settle_s`, or after `timeout_s`
+    /// of trying (the step is then planned by the policy from where the arm is).
     fn way_to_ready_pose(&mut self, r: &Request, horizon: usize, dt_s: f64) -> Option<TimedChunk> {
         let (pose, plan) = (self.ready_pose.as_ref()?, self.step_plan.as_mut()?);
         let measured = r.window.states.last()?;
         let since = plan.returning_since_s?;
         let t = r.window.t_obs_s;
-        let reached = pose.reached(measured);
-        if reached || t - since > pose.timeout_s {
-            plan.returning_since_s = None;
+        let at_pose = if pose.reached(measured) { Some(*plan.at_pose_since_s.get_or_insert(t)) } else { None };
+        plan.at_pose_since_s = at_pose;
+        let reached = at_pose.is_some_and(|a| t - a >= pose.settle_s);
+        // The timeout is for an arm that does not get there; one settling at the pose finishes its hold.
+        if reached || (at_pose.is_none() && t - since > pose.timeout_s) {
+            (plan.returning_since_s, plan.at_pose_since_s) = (None, None);
             let how = if reached { "at the ready pose" } else { "the ready pose not reached in time" };
             tracing::info!("{how} ({:.1} s): planning step {} of {}, {:?}", t - since, plan.current + 1, plan.steps.len(), plan.step());
             return None;
@@ -281,6 +288,7 @@ impl Planner {
                 done_probability: f64::NAN,
                 done: false,
                 unasked_tasks: Vec::new(),
+                retries: 0,
             });
         };
         let index = self.check.index();
@@ -304,6 +312,20 @@ impl Planner {
             obs.instruction = condition(index, self.grounding, plan.step(), cache.get_or_embed(&self.encoder, plan.step())?);
             p = first_or_nan(&completion.detector.probability(obs));
         }
+        if let Some(pose) = self.ready_pose.as_ref() {
+            if plan.retry_if_stuck(r.window.t_obs_s, pose.retry_after_s, pose.max_retries) {
+                plan.returning_since_s = Some(r.window.t_obs_s);
+                tracing::info!(
+                    "step {} of {} not seen done in {:.0} s (p {p:.2}): back to the ready pose to try {:?} again ({} of {})",
+                    plan.current + 1,
+                    plan.steps.len(),
+                    pose.retry_after_s,
+                    plan.step(),
+                    plan.step_retries,
+                    pose.max_retries
+                );
+            }
+        }
         if let (Some(watch), Some(tasks)) = (plan.unasked.as_mut(), completion.tasks.as_ref()) {
             let p_rows = completion.detector.probabilities_for(obs, tasks.embeddings());
             let per_task = tasks.per_task(&p_rows);
@@ -321,6 +343,7 @@ impl Planner {
             done_probability: p,
             done: plan.done,
             unasked_tasks: plan.unasked_names.clone(),
+            retries: plan.retries,
         })
     }
 }

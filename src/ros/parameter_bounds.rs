@@ -77,6 +77,9 @@ pub const BOUNDS: &[Bound] = &[
     closed("ready_pose.tolerance_rad", 0.001, 1.0, "must be in 0.001..=1 rad"),
     closed("ready_pose.timeout_s", 0.1, 60.0, "must be in 0.1..=60 s"),
     closed("ready_pose.speed_rad_s", 0.01, 2.0, "must be in 0.01..=2 rad/s (the arm's limits still apply)"),
+    closed("ready_pose.settle_s", 0.0, 10.0, "must be in 0..=10 s"),
+    closed("ready_pose.retry_after_s", 0.0, 3600.0, "must be in 0..=3600 s (0: a stuck step is never tried again)"),
+    integer("ready_pose.max_retries", 0.0, 100.0, "must be in 0..=100"),
 ];
 
 impl Bound {

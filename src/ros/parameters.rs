@@ -213,6 +213,10 @@ mod tests {
         assert!(e.contains("ready_pose.speed_rad_s") && e.contains("0.01..=2 rad/s"), "{e}");
         let c = node_config(&[], &ros("--ros-args -p ready_pose.between_steps:=true")).unwrap();
         assert!(c.ready_pose.between_steps && c.ready_pose.joints_rad.len() == 7);
+        let c = node_config(&[], &ros("--ros-args -p ready_pose.gripper_width_m:=0.08 -p ready_pose.settle_s:=1.0")).unwrap();
+        assert_eq!((c.ready_pose.gripper_width_m, c.ready_pose.settle_s), (Some(0.08), 1.0));
+        let e = node_config(&[], &ros("--ros-args -p ready_pose.gripper_width_m:=0.5")).unwrap_err().to_string();
+        assert!(e.contains("ready_pose.gripper_width_m") && e.contains("0..=0.08 m, or null"), "{e}");
     }
 
     #[test]

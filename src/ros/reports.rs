@@ -37,6 +37,8 @@ pub struct Counters {
     pub workspace_stops: u64,
     /// Tasks completed that no step asked for (inference.rs StepProgress::unasked_tasks).
     pub unasked_tasks_completed: u64,
+    /// Steps given up and tried again from the ready pose (`ready_pose.retry_after_s`).
+    pub step_retries: u64,
     /// Accepted inputs, per camera (model order) and joint states: diagnostics report their rates.
     pub images_accepted: Vec<u64>,
     pub joint_states_accepted: u64,
@@ -202,6 +204,7 @@ impl Reporter {
                 kv("tracking_errors", c.tracking_errors.to_string()),
                 kv("workspace_stops", c.workspace_stops.to_string()),
                 kv("unasked_tasks_completed", c.unasked_tasks_completed.to_string()),
+                kv("step_retries", c.step_retries.to_string()),
                 kv("unasked_tasks", r.progress.map_or_else(String::new, |p| p.unasked_tasks.join("; "))),
                 // RustDDS warnings held back by the log limit (one line per message and 5 s), e.g. the
                 // packets an unauthenticated participant sends to a secured domain.

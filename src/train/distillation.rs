@@ -376,16 +376,26 @@ impl ConsistencyDistillation {
         x
     }
 
-    /// Held-out score: the mean squared gap (normalised units) between the student's 1-step chunk and
-    /// the teacher's own sample (its configured sampler) from the same initial noise, the end of the ODE
-    /// trajectory the student was distilled to reach in one evaluation (0 for a perfect student).
-    pub fn teacher_gap(&mut self, obs: &Observation, seed: i64) -> Result<f64, ShapeError> {
+    /// Held-out scores: for each of `steps`, the mean squared gap (normalised units) between the
+    /// student's chunk in that many evaluations and the teacher's own sample (its configured sampler,
+    /// drawn once) from the same initial noise, the end of the ODE trajectory the student was distilled
+    /// to reach (0 for a perfect student).
+    pub fn teacher_gaps(&mut self, obs: &Observation, seed: i64, steps: &[usize]) -> Result<Vec<f64>, ShapeError> {
         let d = &self.teacher.config.diffusion;
-        let (sampler, steps) = (d.sampler, d.inference_steps);
-        let reference = self.teacher.sample(obs, sampler, steps, Some(seed))?.actions;
-        let one = self.student.sample(obs, crate::model::config::SamplerKind::Consistency, 1, Some(seed))?.actions;
-        let n = &self.student.action_normalizer;
-        Ok(n.normalize(&one).mse_loss(&n.normalize(&reference), tch::Reduction::Mean).double_value(&[]))
+        let (sampler, teacher_steps) = (d.sampler, d.inference_steps);
+        let reference = self.student.action_normalizer.normalize(&self.teacher.sample(obs, sampler, teacher_steps, Some(seed))?.actions);
+        steps
+            .iter()
+            .map(|&k| {
+                let chunk = self.student.sample(obs, crate::model::config::SamplerKind::Consistency, k, Some(seed))?.actions;
+                Ok(self.student.action_normalizer.normalize(&chunk).mse_loss(&reference, tch::Reduction::Mean).double_value(&[]))
+            })
+            .collect()
+    }
+
+    /// The steps the student is served at (its checkpoint's `consistency.sampling.steps`).
+    pub fn served_steps(&self) -> usize {
+        self.student.consistency.as_ref().map_or(1, |c| c.sampling.steps)
     }
 
     /// Writes the student, with the teacher's instruction calibration when it has one.

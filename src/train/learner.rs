@@ -134,15 +134,18 @@ impl Learner {
     }
 
     /// The action loss on held-out data (no gradient, no codebook maintenance); for a consistency
-    /// student, the mean squared gap of its 1-step chunk to its teacher's sample from the same noise.
-    pub fn validation_loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<f64, ShapeError> {
+    /// student, the mean squared gap of its 1-step chunk to its teacher's sample from the same noise, and
+    /// beside it the same gap at the steps it is served at, the chain the node runs (None for anything
+    /// else).
+    pub fn validation_loss(&mut self, obs: &Observation, actions: &Tensor) -> Result<(f64, Option<f64>), ShapeError> {
         match self {
-            Self::PlayFusion(p) => Ok(p.validation_loss(obs, actions)?.diffusion),
-            Self::Baseline(p) => tch::no_grad(|| p.loss(obs, actions, false).map(|l| l.action_loss)),
-            // The gap to the teacher's own sample from the same noise (distillation.rs `teacher_gap`).
+            Self::PlayFusion(p) => Ok((p.validation_loss(obs, actions)?.diffusion, None)),
+            Self::Baseline(p) => tch::no_grad(|| p.loss(obs, actions, false).map(|l| (l.action_loss, None))),
+            // The gaps to the teacher's own sample from the same noise (distillation.rs `teacher_gaps`).
             Self::Student(d) => {
-                let _ = actions;
-                d.teacher_gap(obs, VALIDATION_GAP_SEED)
+                let served = d.served_steps();
+                let gaps = d.teacher_gaps(obs, VALIDATION_GAP_SEED, &[1, served])?;
+                Ok((gaps[0], Some(gaps[1])))
             }
         }
     }
@@ -157,7 +160,7 @@ impl Learner {
             }
             Self::Baseline(p) => Ok(p.predict(obs, Some(seed))),
             Self::Student(d) => {
-                let steps = d.student.consistency.as_ref().map_or(1, |c| c.sampling.steps);
+                let steps = d.served_steps();
                 Ok(d.student.sample(obs, SamplerKind::Consistency, steps, Some(seed))?.actions)
             }
         }

@@ -11,6 +11,7 @@ macro_rules! metrics_row {
     ($(#[doc = $doc:literal] $field:ident),* $(,)?) => {
         /// One row of metrics.csv; None is an empty cell.
         #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+        #[serde(default)] // a column an older log lacks is an empty cell
         pub struct Row {
             $(#[doc = $doc] pub $field: Option<f64>,)*
         }
@@ -69,6 +70,8 @@ metrics_row! {
     val_action_rmse_rad,
     /// The same over the executed part (T_a), rad.
     val_executed_rmse_rad,
+    /// A consistency student's held-out gap to its teacher at its served steps (val_action_loss: 1 step).
+    val_teacher_gap_served,
 }
 
 pub struct MetricsLog {
@@ -160,7 +163,14 @@ impl MetricsLog {
                 "fraction",
                 vec![self.series("unet_fraction_used", "U-Net VQ", 0), self.series("language_fraction_used", "language VQ", 1)],
             ),
-            panel("held-out action loss", "loss", vec![self.series("val_action_loss", "validation", 0)]),
+            panel(
+                "held-out action loss",
+                "loss",
+                vec![
+                    self.series("val_action_loss", "validation", 0),
+                    self.series("val_teacher_gap_served", "student at its served steps", 1),
+                ],
+            ),
             panel(
                 "held-out open-loop error",
                 "RMS (rad)",
@@ -191,5 +201,16 @@ mod tests {
         assert!(all.unwrap().rows().len() == 2, "the reopen at step 10 rewrote the file");
         let text = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
         assert_eq!(text.lines().next().unwrap(), COLUMNS.join(","));
+    }
+
+    #[test]
+    fn a_log_written_before_a_column_existed_resumes_with_that_cell_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        let older: Vec<&str> = COLUMNS.iter().copied().filter(|c| *c != "val_teacher_gap_served").collect();
+        let row: Vec<String> = older.iter().map(|c| if *c == "step" { "10".into() } else { String::new() }).collect();
+        std::fs::write(dir.path().join("metrics.csv"), format!("{}\n{}\n", older.join(","), row.join(","))).unwrap();
+        let log = MetricsLog::open(dir.path(), Some(10)).unwrap();
+        assert_eq!(log.rows().len(), 1, "the row is kept, not skipped");
+        assert_eq!((log.rows()[0].step, log.rows()[0].val_teacher_gap_served), (Some(10.0), None));
     }
 }

@@ -84,6 +84,7 @@ fn val_row(step: i64, s: &Scores) -> Row {
         val_action_loss: Some(s.action_loss),
         val_action_rmse_rad: Some(s.action_rmse_rad),
         val_executed_rmse_rad: Some(s.executed_rmse_rad),
+        val_teacher_gap_served: s.teacher_gap_served,
         ..Row::default()
     }
 }
@@ -449,8 +450,9 @@ impl<'a> Run<'a> {
         let Some(metrics) = self.metrics.as_mut() else { return Ok(()) }; // rank 0 validates for all
         let s = v.score(&mut self.shadow)?;
         metrics.push(val_row(step, &s))?;
+        let served = s.teacher_gap_served.map_or(String::new(), |g| format!(", gap to the teacher at the served steps {g:.4}"));
         let line = format!(
-            "step {step}: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed {:.4})",
+            "step {step}: held-out action loss {:.4}, open-loop RMS {:.4} rad (executed {:.4}){served}",
             s.action_loss, s.action_rmse_rad, s.executed_rmse_rad
         );
         if self.bar.is_hidden() {

@@ -16,6 +16,8 @@ pub struct Scores {
     pub action_loss: f64,
     pub action_rmse_rad: f64,
     pub executed_rmse_rad: f64,
+    /// A consistency student's gap to its teacher at its served steps (Learner::validation_loss).
+    pub teacher_gap_served: Option<f64>,
 }
 
 pub struct ValidationSet {
@@ -44,10 +46,15 @@ impl ValidationSet {
 
     pub fn score(&self, model: &mut Learner) -> Result<Scores, ShapeError> {
         let (mut loss, mut sq_all, mut sq_exec, mut n_all, mut n_exec) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut served_gap: Option<f64> = None;
         for (i, (obs, actions)) in self.batches.iter().enumerate() {
             tch::manual_seed(LOSS_SEED + i as i64);
             let b = obs.batch_size() as f64;
-            loss += model.validation_loss(obs, actions)? * b;
+            let (action_loss, served) = model.validation_loss(obs, actions)?;
+            loss += action_loss * b;
+            if let Some(gap) = served {
+                *served_gap.get_or_insert(0.0) += gap * b;
+            }
             let predicted = model.predict(obs, SAMPLE_SEED + i as i64)?;
             let err = (predicted - actions).narrow(2, 0, self.arm_joints).pow_tensor_scalar(2);
             sq_all += err.sum(Kind::Double).double_value(&[]);
@@ -60,6 +67,7 @@ impl ValidationSet {
             action_loss: loss / self.windows as f64,
             action_rmse_rad: (sq_all / n_all).sqrt(),
             executed_rmse_rad: (sq_exec / n_exec).sqrt(),
+            teacher_gap_served: served_gap.map(|g| g / self.windows as f64),
         })
     }
 }

@@ -52,10 +52,11 @@ def guard_eval(checkpoint, instructions, task, out, timeout_s=30):
     return json.loads((pathlib.Path(out) / "results.json").read_text())
 
 
-def sequence_episode(checkpoint, detector, item, seed, out, timeout_s=60):
+def sequence_episode(checkpoint, detector, item, seed, out, timeout_s=60, node_params=()):
     """One seeded closed-loop episode of one compound instruction (`item`: its `instruction` and
-    `tasks`), served with the completion detector. Returns (the episode's results.json entry, the
-    simulator's status file, the node's log), or raises with the eval's stderr when it did not finish."""
+    `tasks`), served with the completion detector and the kitchen preset (`node_params`: NAME=VALUE
+    over it). Returns (the episode's results.json entry, the simulator's status file, the node's log),
+    or raises with the eval's stderr when it did not finish."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     instructions = out / "sequence.yaml"
@@ -63,6 +64,7 @@ def sequence_episode(checkpoint, detector, item, seed, out, timeout_s=60):
     proc = kitchen_eval(
         "--checkpoint", checkpoint, "--completion-detector", detector, "--instructions", instructions, "--mode", "sequence",
         "--episodes", 1, "--seed", seed, "--timeout-s", timeout_s, "--image-size", 32, "--out", out / "eval",
+        *[a for p in node_params for a in ("--node-param", p)],
         timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-3000:]

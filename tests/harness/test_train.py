@@ -226,6 +226,36 @@ def test_gcbc_and_ablations_train_from_the_same_config(run, tmp_path, play_cache
     assert all(r["unet_perplexity"] is None for r in metrics(tmp_path / "abl") if r["loss"] is not None)
 
 
+def test_a_distillation_logs_the_students_gap_to_its_teacher_at_one_step_and_at_its_served_steps(run, tmp_path, play_cache):
+    # A tiny teacher, then `playfusion distill` on it: every validation row has the 1-step gap
+    # (val_action_loss) and the gap at the 2 steps it is served at (val_teacher_gap_served); training
+    # rows leave the second empty.
+    teacher = train_config(tmp_path / "teacher.yaml", play_cache, tmp_path / "teacher", steps=20)
+    assert run("train", "--config", str(teacher)).returncode == 0
+    cfg = yaml.safe_load(teacher.read_text())
+    cfg.update(
+        out_dir=str(tmp_path / "student"),
+        policy="consistency",
+        steps=10,
+        validation={"fraction": 0.25, "every_steps": 5, "windows": 16},
+        checkpoint_every_steps=5,
+        consistency={
+            "teacher": str(tmp_path / "teacher" / "checkpoints" / "last.safetensors"),
+            "sampling": {"chain_timesteps": [45, 10], "steps": 2, "renoise": "deterministic"},
+        },
+    )
+    (tmp_path / "student.yaml").write_text(yaml.safe_dump(cfg))
+    proc = run("distill", "--config", str(tmp_path / "student.yaml"))
+    assert proc.returncode == 0, proc.stderr
+    assert "gap to the teacher at the served steps" in proc.stdout + proc.stderr
+    rows = metrics(tmp_path / "student")
+    validated = [r for r in rows if r["val_action_loss"] is not None]
+    assert [r["step"] for r in validated] == [0, 5, 10], rows
+    assert all(r["val_teacher_gap_served"] is not None and r["val_teacher_gap_served"] >= 0 for r in validated), validated
+    assert any(r["val_teacher_gap_served"] != r["val_action_loss"] for r in validated), "2 steps are not 1"
+    assert all(r["val_teacher_gap_served"] is None for r in rows if r["val_action_loss"] is None)
+
+
 def test_bad_setups_are_refused_with_what_to_do(run, tmp_path, play_cache):
     cfg = train_config(tmp_path / "a.yaml", play_cache.parent / "nowhere", tmp_path / "a")
     proc = run("train", "--config", str(cfg))

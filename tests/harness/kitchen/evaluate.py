@@ -254,6 +254,13 @@ def run_episode(ep, index, args, listener, out):
     switches = [
         {"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)} for a, c in zip(chunks, chunks[1:]) if c["step"] != a["step"]
     ]
+    # With ready_pose.retry_after_s: when the node gave a step up and sent the arm back to the ready pose
+    # (a chunk toward it, language code -1, that follows a policy chunk of the same step).
+    retries = [
+        {"step": c["step"], "t_obs_s": round(c["t_obs_s"] - sim_t0, 3)}
+        for a, c in zip(chunks, chunks[1:])
+        if c["step"] == a["step"] and c["language_code"] < 0 <= a["language_code"]
+    ]
     return {
         "index": index,
         "instruction": ep["instruction"],
@@ -286,6 +293,7 @@ def run_episode(ep, index, args, listener, out):
         "instruction_sim_time_s": round(sim_t0, 3),  # sim time of the instruction, which the *_s times count from
         "completions_s": [[round(ts - sim_t0, 3), t] for ts, t in done],
         "step_switches": switches,
+        "step_retries": retries,
         "node_unasked_tasks": listener.node_unasked.get(ep["instruction"], []),
         # The detector's p(done) for the step each chunk was planned for: [sim s after the instruction, step, p].
         "done_probability_trace": [
@@ -386,6 +394,8 @@ def summarise(results, mode):
         "unasked_task_rate": unasked / n if n else 0.0,
         "unasked_task_ci95": wilson(unasked, n),
         "mean_steps_in_a_row": sum(r.get("steps_in_a_row", 0) for r in results) / n if n else 0.0,
+        "step_retries": sum(len(r.get("step_retries", [])) for r in results),
+        "episodes_with_step_retries": sum(bool(r.get("step_retries")) for r in results),
         # What the node itself reported (PolicyStatus.unasked_tasks, with a completion detector) against the sim.
         "node_unasked_task_episodes": sum(bool(r.get("node_unasked_tasks")) for r in results),
         "node_unasked_agreement": sum(bool(r.get("node_unasked_tasks")) == bool(r["other_tasks"]) for r in results) / n if n else 0.0,
@@ -415,6 +425,7 @@ def markdown(summary, label):
         f"episodes with an unasked task completed: {summary['unasked_task_episodes']}/{summary['episodes']} "
         f"(95 % CI {100 * summary['unasked_task_ci95'][0]:.0f}-{100 * summary['unasked_task_ci95'][1]:.0f} %); "
         f"asked steps completed in a row: {summary['mean_steps_in_a_row']:.2f} on average; "
+        f"steps tried again from the ready pose: {summary.get('step_retries', 0)} in {summary.get('episodes_with_step_retries', 0)} episodes; "
         f"refused by the node: {summary['refusals']}/{summary['episodes']} "
         f"(95 % CI {100 * summary['refusal_ci95'][0]:.0f}-{100 * summary['refusal_ci95'][1]:.0f} %); "
         f"the node itself reported an unasked task in {summary.get('node_unasked_task_episodes', 0)}/{summary['episodes']} "

@@ -125,6 +125,7 @@ class KitchenSim(Node):
         # The measured arm joints every ARM_TRACE_EVERY ticks once commands run, [sim time s, q1..q7], as
         # the robot's joint states report them: where the arm went, for checks made at the robot's side.
         self.arm_trace = []
+        self.gripper_trace = []  # [sim time s, measured gripper width m] at the same ticks
         self.last_command_s = -1e9
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.js_pub = self.create_publisher(JointState, TOPICS.joint_states, reliable)
@@ -254,6 +255,7 @@ class KitchenSim(Node):
                 self.lowest_link_z_m = z if self.lowest_link_z_m is None else min(self.lowest_link_z_m, z)
                 if ticks % ARM_TRACE_EVERY == 0:
                     self.arm_trace.append([round(self.sim_time_s(), 3)] + [round(float(x), 4) for x in self.world.arm_q()])
+                    self.gripper_trace.append([round(self.sim_time_s(), 3), round(self.world.gripper_width(), 4)])
             ticks += 1
             self.ticks = ticks
             self.wall_s = time.monotonic() - start
@@ -359,7 +361,7 @@ def run(args):
     finally:
         if args.status_json:
             with open(args.status_json, "w") as f:
-                json.dump(sim.status() | {"arm_trace": sim.arm_trace}, f)
+                json.dump(sim.status() | {"arm_trace": sim.arm_trace, "gripper_trace": sim.gripper_trace}, f)
         if args.video and sim.video:
             write_gif(args.video, sim.video, sim.completions)
         sim.world.close()
