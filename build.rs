@@ -48,6 +48,7 @@ fn c10d_shim(lib: &std::path::Path) {
     println!("cargo:rerun-if-changed=src/model/tensor_ffi.h");
     println!("cargo:rerun-if-changed=src/model/time_major.h");
     println!("cargo:rerun-if-changed=src/model/panel_matrix.h");
+    println!("cargo:rerun-if-changed=src/model/panel_block_avx512.h");
     println!("cargo:rerun-if-changed=src/model/fast_mish.h");
     println!("cargo:rerun-if-changed=src/model/cpu_features.h");
     let include = lib.parent().expect("libtorch's lib folder has a parent").join("include");

@@ -66,6 +66,13 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let stream: Vec<String> = c.streaming_chunk_ms_median.iter().map(|(n, ms)| format!("{n} step(s) {ms:.1} ms")).collect();
     println!("    on a camera stream (one new frame per camera, the rest cached): {}", stream.join(", "));
+    let h = &c.half_panels;
+    println!(
+        "    {} step(s) on the stream, weights of {}+ values in half precision: {:.1} ms against {:.1} ms in float32, alternating blocks ({:.2}x; actions differ by at most {:.1e})",
+        h.steps, h.from_values, h.half_ms_median, h.float32_ms_median, h.speedup, h.max_action_difference
+    );
+    let (avx2, widest, ratio) = c.avx2_against_widest_ms_median;
+    println!("    {} step(s) on the stream, the panel products' widest block: {widest:.1} ms against {avx2:.1} ms held to AVX2, round-robin ({ratio:.2}x)", h.steps);
     println!(
         "  the condition g: median {:.1} ms; with Winograd {:.1} ms against {:.1} ms direct, interleaved ({:.2}x faster)",
         r.condition_ms_median, r.condition_winograd_ms_median, r.condition_direct_conv_ms_median, r.winograd_speedup

@@ -127,6 +127,27 @@ pub struct ConsistencyBench {
     /// (steps, median ms) at 1, 2 and 3 steps on a camera stream: each chunk's observation brings one
     /// new frame per camera, the frame cache keeps the others' features (as `streaming` for DDIM).
     pub streaming_chunk_ms_median: Vec<(usize, f64)>,
+    /// The 2-step chunk on the stream with the largest weights in float32 and in half-precision panels.
+    pub half_panels: HalfPanelsBench,
+    /// The 2-step chunk on the stream with the panel products held to AVX2, against the AVX-512 block
+    /// (the same where the CPU has no AVX-512), round-robin: (AVX2 ms, widest ms, AVX2 / widest).
+    pub avx2_against_widest_ms_median: (f64, f64, f64),
+}
+
+/// One chunk on a camera stream with the largest weights served from float32 and from half-precision
+/// panels (`serving_kernels::set_half_panels`), in alternating blocks: a switch derives every serving
+/// weight again, so each block starts with an untimed chunk.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct HalfPanelsBench {
+    pub steps: usize,
+    /// Weights of this many values or more go to half precision.
+    pub from_values: i64,
+    pub float32_ms_median: f64,
+    pub half_ms_median: f64,
+    /// float32 / half.
+    pub speedup: f64,
+    /// The largest difference of the chunk's actions between the two, on the same seed and frames.
+    pub max_action_difference: f64,
 }
 
 /// Times DDIM and 1-, 2- and 3-step consistency sampling round-robin, one chunk of each per iteration
@@ -152,6 +173,8 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
         }),
     });
     let streaming = consistency_streaming(policy, obs, &counts, iters);
+    let half_panels = half_panels_streaming(policy, obs, 2, iters);
+    let avx2_against_widest_ms_median = widest_instructions_streaming(policy, obs, 2, iters);
     policy.consistency = saved;
     let ddim_ms = medians[0];
     let steps: Vec<(usize, f64)> = counts.iter().copied().zip(medians[1..].iter().copied()).collect();
@@ -161,6 +184,63 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
         speedup_over_ddim: steps.iter().map(|&(n, ms)| (n, ddim_ms / ms)).collect(),
         consistency_chunk_ms_median: steps,
         streaming_chunk_ms_median: streaming,
+        half_panels,
+        avx2_against_widest_ms_median,
+    }
+}
+
+/// The chunk at `steps` on a camera stream with the products held to AVX2 and on the widest block,
+/// round-robin.
+fn widest_instructions_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> (f64, f64, f64) {
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let (avx2, widest) = interleaved(iters, |widest, i| {
+        let _ceiling = (!widest).then(|| serving_kernels::instructions_at_most(serving_kernels::Instructions::Avx2));
+        next_frame(&mut current);
+        policy.sample(&current, SamplerKind::Consistency, steps, Some(i as i64)).expect("observation matches");
+    });
+    policy.conditioning.frame_caches = None;
+    (avx2, widest, avx2 / widest)
+}
+
+/// `HalfPanelsBench` at `steps` steps: 4 blocks of each, alternating, of iters / 4 timed chunks each.
+fn half_panels_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> HalfPanelsBench {
+    let sample = |policy: &mut PlayFusionPolicy, current: &Observation, seed: i64| {
+        policy.sample(current, SamplerKind::Consistency, steps, Some(seed)).expect("observation matches").actions
+    };
+    let mut differences = Vec::new();
+    for half in [false, true] {
+        serving_kernels::set_half_panels(half);
+        differences.push(sample(policy, obs, 7));
+    }
+    let max_action_difference = (&differences[0] - &differences[1]).abs().max().double_value(&[]);
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let (block, mut times) = ((iters / 4).max(1), [Vec::new(), Vec::new()]);
+    for _ in 0..4 {
+        for (k, half) in [false, true].into_iter().enumerate() {
+            serving_kernels::set_half_panels(half);
+            for i in 0..=block {
+                next_frame(&mut current);
+                let ms = time_ms(|| {
+                    let _ = sample(policy, &current, i as i64);
+                });
+                if i > 0 {
+                    times[k].push(ms);
+                }
+            }
+        }
+    }
+    policy.conditioning.frame_caches = None;
+    serving_kernels::set_half_panels(true);
+    let (float32_ms_median, half_ms_median) = (median(&times[0]), median(&times[1]));
+    HalfPanelsBench {
+        steps,
+        from_values: serving_kernels::HALF_PANELS_FROM_VALUES,
+        float32_ms_median,
+        half_ms_median,
+        speedup: float32_ms_median / half_ms_median,
+        max_action_difference,
     }
 }
 

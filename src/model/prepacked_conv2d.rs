@@ -162,6 +162,21 @@ mod tests {
     }
 
     #[test]
+    fn the_last_stages_weights_are_served_in_half_precision_to_its_rounding() {
+        // The ResNet-18's last stage at 96 x 96 input: 512 -> 512 channels over 3 x 3 positions, a
+        // weight of 2.4 M values, which the panels hold in half precision.
+        tch::manual_seed(5);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let conv = Conv2d::new(vs.root(), 512, 512, 3, 1, false);
+        let x = channels_last(&Tensor::rand([1, 512, 3, 3], (Kind::Float, Device::Cpu)));
+        let plain = tch::no_grad(|| conv.forward(&x));
+        let ours = tch::no_grad(|| conv.forward_prepacked(&x));
+        let (err, scale) = (max_diff(&plain, &ours), plain.abs().max().double_value(&[]));
+        assert!(err < 2e-3 * scale, "max difference {err} of {scale}");
+        assert!(err > 1e-6 * scale, "the product is float32's to {err}: its panels are not half precision");
+    }
+
+    #[test]
     fn every_packed_weight_follows_an_in_place_update() {
         let vs = nn::VarStore::new(Device::Cpu);
         let conv = Conv2d::new(vs.root(), 8, 16, 3, 1, false);

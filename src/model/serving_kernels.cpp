@@ -35,9 +35,15 @@ extern "C" at::Tensor* pf_pack_panels(const at::Tensor* rows) {
   return guarded([&] { return pf::panel::pack(dense(rows, "weight matrix")); });
 }
 
-// With `on` 1, the panel products run their plain C++ loops even where AVX2 is available (a test's
-// switch, so both paths are held to libtorch's).
-extern "C" void pf_panel_portable_only(int on) { pf::panel::portable_only().store(on != 0); }
+// The same panels in half precision, for the largest weights (panel_matrix.h).
+extern "C" at::Tensor* pf_pack_panels_half(const at::Tensor* rows) {
+  return guarded([&] { return pf::panel::pack_half(dense(rows, "weight matrix")); });
+}
+
+// The widest instructions the panel products and the Winograd transforms may use: 0 plain C++, 1 AVX2,
+// 2 AVX-512 (the default; each only where the CPU has it). The tests' switch, so every path is held to
+// libtorch's, and the benchmark's A/B.
+extern "C" void pf_panel_instructions_at_most(int isa) { pf::panel::isa_ceiling().store(isa); }
 
 // With `on` 1, the panel products stay on the calling thread even when libtorch may use more (the
 // benchmark's A/B of the second core, panel_matrix.h).
@@ -49,6 +55,19 @@ void check_panels(const at::Tensor& panels, int64_t k, int64_t n, const char* wh
   TORCH_CHECK(panels.dim() == 3 && panels.size(1) == k && panels.size(2) == pf::panel::kWidth &&
                   panels.size(0) == (n + pf::panel::kWidth - 1) / pf::panel::kWidth,
               what, ": weight panels ", panels.sizes(), " do not hold a ", k, " x ", n, " matrix");
+  TORCH_CHECK(panels.is_contiguous() && (panels.scalar_type() == at::kFloat || panels.scalar_type() == at::kHalf), what,
+              ": weight panels must be contiguous float32 or half, got ", panels.scalar_type());
+}
+
+// y [M, N] = a [M, K] times the [K, N] matrix in `panels` (float32 or half), plus `bias` (may be null).
+void multiply(const float* a, int64_t m, int64_t k, const at::Tensor& panels, int64_t n, const at::Tensor* bias,
+              float* y) {
+  const float* b = bias ? bias->data_ptr<float>() : nullptr;
+  if (panels.scalar_type() == at::kHalf) {
+    pf::panel::multiply(a, m, k, panels.data_ptr<at::Half>(), n, b, y);
+  } else {
+    pf::panel::multiply(a, m, k, panels.data_ptr<float>(), n, b, y);
+  }
 }
 }  // namespace
 
@@ -64,8 +83,7 @@ extern "C" at::Tensor* pf_conv1d_time_major(const at::Tensor* input, const at::T
     check_panels(*weight, kernel * c, c_out, "conv1d");
     const at::Tensor rows = pf::time_major::im2col(*x, kernel, stride, padding, t_out);
     at::Tensor out = at::empty({b, t_out, c_out}, x->options());
-    pf::panel::multiply(rows.data_ptr<float>(), b * t_out, kernel * c, weight->data_ptr<float>(), c_out,
-                        bias ? bias->data_ptr<float>() : nullptr, out.data_ptr<float>());
+    multiply(rows.data_ptr<float>(), b * t_out, kernel * c, *weight, c_out, bias, out.data_ptr<float>());
     return out;
   });
 }
@@ -118,8 +136,7 @@ extern "C" at::Tensor* pf_conv2d_channels_last(const at::Tensor* input, const at
     check_panels(*weight, kernel * kernel * c, c_out, "conv2d");
     const at::Tensor rows = im2col_2d(x, kernel, stride, padding, oh, ow);
     at::Tensor out = at::empty({n, oh, ow, c_out}, x.options());
-    pf::panel::multiply(rows.data_ptr<float>(), n * oh * ow, kernel * kernel * c, weight->data_ptr<float>(), c_out,
-                        bias ? bias->data_ptr<float>() : nullptr, out.data_ptr<float>());
+    multiply(rows.data_ptr<float>(), n * oh * ow, kernel * kernel * c, *weight, c_out, bias, out.data_ptr<float>());
     return out.permute({0, 3, 1, 2});  // [N, C_out, OH, OW] over the same channels-last memory
   });
 }
@@ -137,8 +154,7 @@ extern "C" at::Tensor* pf_conv_transpose1d_time_major(const at::Tensor* input, c
     check_panels(*weight, c, kernel * c_out, "conv_transpose1d");
     const int64_t t_out = (t - 1) * stride - 2 * padding + kernel;
     at::Tensor parts = at::empty({b * t, kernel * c_out}, x->options());  // [B T, k C_out]
-    pf::panel::multiply(x->data_ptr<float>(), b * t, c, weight->data_ptr<float>(), kernel * c_out, nullptr,
-                        parts.data_ptr<float>());
+    multiply(x->data_ptr<float>(), b * t, c, *weight, kernel * c_out, nullptr, parts.data_ptr<float>());
     at::Tensor out = pf::time_major::filled_with_bias(bias, b, t_out, c_out, x->options());
     pf::time_major::col2im_add(parts, kernel, stride, padding, t, out);  // input position i, tap j -> i stride - padding + j
     return out;

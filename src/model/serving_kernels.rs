@@ -7,13 +7,14 @@
 //! Inference only: nothing here records autograd.
 
 use super::tensor_ffi::{opt, ptr, Cv};
+use std::sync::atomic::{AtomicBool, Ordering};
 use tch::Tensor;
 
 extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
+    fn pf_pack_panels_half(rows: *const Cv) -> *mut Cv;
     fn pf_panel_one_core(on: i32);
-    #[cfg(test)]
-    fn pf_panel_portable_only(on: i32);
+    fn pf_panel_instructions_at_most(isa: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv2d_channels_last(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv_transpose1d_time_major(
@@ -47,6 +48,37 @@ pub(crate) fn panels(rows: &Tensor) -> Tensor {
     take(unsafe { pf_pack_panels(ptr(rows)) }, "pack_panels")
 }
 
+/// The vision encoder's convolution weights of at least this many values (1 MiB in float32) are served
+/// from half-precision panels (`set_half_panels`): at batch 1 their product is the time to stream
+/// them, and the ResNet-18's last stage alone (8.4 M values) outgrows this CPU's 32 MiB L3 in float32.
+/// Below it the weights stay in cache between calls and float32 costs nothing; the kitchen preset's
+/// encoder is all under it. The U-Net's weights stay float32: a chunk passes them 1-100 times, and
+/// the sampler's tests hold its serving pass to the training pass's to 1e-5.
+pub const HALF_PANELS_FROM_VALUES: i64 = 256 * 1024;
+
+static HALF_PANELS: AtomicBool = AtomicBool::new(true);
+
+/// Whether the vision encoder's weights of `HALF_PANELS_FROM_VALUES` or more are served from
+/// half-precision panels (the default) or from float32 ones. Process-wide: the benchmark's A/B and the tests' reference. Every
+/// serving weight is derived again at its next use. Half precision keeps 11 significant bits: a product
+/// differs from float32's by about 1e-3 of its magnitude (the sums stay float32).
+pub fn set_half_panels(on: bool) {
+    if HALF_PANELS.swap(on, Ordering::Relaxed) != on {
+        super::derived_weight::derive_all_again();
+    }
+}
+
+/// A vision weight's [K, N] matrix as the panels the serving products take: half precision when it has
+/// at least `HALF_PANELS_FROM_VALUES` values and `set_half_panels` is on, else float32.
+fn vision_panels(rows: &Tensor) -> Tensor {
+    if rows.numel() as i64 >= HALF_PANELS_FROM_VALUES && HALF_PANELS.load(Ordering::Relaxed) {
+        // SAFETY: as in `panels`.
+        take(unsafe { pf_pack_panels_half(ptr(rows)) }, "pack_panels_half")
+    } else {
+        panels(rows)
+    }
+}
+
 /// Convolution of x [B, T, C_in] -> [B, T_out, C_out] with `weight` the [k * C_in, C_out] matrix in
 /// panels (tap-major: `conv_weight_rows`) and `bias` \[C_out\].
 pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, stride: i64, padding: i64, c_out: i64) -> Tensor {
@@ -54,7 +86,7 @@ pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, s
     take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv1d")
 }
 
-/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes, in panels.
+/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes, in float32 panels.
 pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
     let (c_out, c_in, k) = weight.size3().expect("a Conv1d weight is [C_out, C_in, k]");
     panels(&weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous())
@@ -67,10 +99,11 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, s
     take(unsafe { pf_conv2d_channels_last(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv2d")
 }
 
-/// A Conv2d weight [C_out, C_in, k, k] as the [k * k * C_in, C_out] matrix `conv2d` takes, in panels.
+/// A Conv2d weight [C_out, C_in, k, k] as the [k * k * C_in, C_out] matrix `conv2d` takes, in panels
+/// (`vision_panels`).
 pub fn conv2d_weight_rows(weight: &Tensor) -> Tensor {
     let (c_out, c_in, kh, kw) = weight.size4().expect("a Conv2d weight is [C_out, C_in, kh, kw]");
-    panels(&weight.permute([2, 3, 1, 0]).reshape([kh * kw * c_in, c_out]).contiguous())
+    vision_panels(&weight.permute([2, 3, 1, 0]).reshape([kh * kw * c_in, c_out]).contiguous())
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
@@ -81,7 +114,7 @@ pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kern
 }
 
 /// A ConvTranspose1d weight [C_in, C_out, k] as the [C_in, k * C_out] matrix `conv_transpose1d` takes,
-/// in panels.
+/// in float32 panels.
 pub fn conv_transpose_weight_rows(weight: &Tensor) -> Tensor {
     let (c_in, c_out, k) = weight.size3().expect("a ConvTranspose1d weight is [C_in, C_out, k]");
     panels(&weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous())
@@ -110,25 +143,35 @@ pub fn set_split_products(on: bool) {
     unsafe { pf_panel_one_core(i32::from(!on)) };
 }
 
-/// While the returned guard lives, the panel products and the Winograd transforms run their plain C++
-/// loops even where AVX2 is available: a test's switch, so both paths are held to libtorch's. It is
-/// switched back when the guard drops, a failing test's panic included. Process-wide; both paths compute
-/// the same values to rounding, so a test running beside it is unaffected.
-#[cfg(test)]
-pub(crate) fn portable_only() -> PortableOnly {
-    // SAFETY: a plain integer; the shim only stores it.
-    unsafe { pf_panel_portable_only(1) };
-    PortableOnly
+/// The instruction sets the serving products can be held to (`instructions_at_most`).
+#[derive(Clone, Copy, Debug)]
+pub enum Instructions {
+    /// The plain C++ loops.
+    Plain = 0,
+    /// The AVX2 block, never the AVX-512 one.
+    Avx2 = 1,
+    /// The widest the CPU has (the default).
+    Avx512 = 2,
 }
 
-#[cfg(test)]
-pub(crate) struct PortableOnly;
+/// While the returned guard lives, the panel products and the Winograd transforms use no wider
+/// instructions than `isa`, even where the CPU has them: the tests' switch, so every path is held to
+/// libtorch's, and the benchmark's A/B. It is switched back when the guard drops, a failing test's panic
+/// included. Process-wide; all paths compute the same values to rounding, so a test running beside it
+/// is unaffected.
+pub fn instructions_at_most(isa: Instructions) -> InstructionCeiling {
+    // SAFETY: a plain integer; the shim only stores it.
+    unsafe { pf_panel_instructions_at_most(isa as i32) };
+    InstructionCeiling
+}
 
-#[cfg(test)]
-impl Drop for PortableOnly {
+/// Lifts the ceiling of `instructions_at_most` when dropped.
+pub struct InstructionCeiling;
+
+impl Drop for InstructionCeiling {
     fn drop(&mut self) {
-        // SAFETY: as in `portable_only`.
-        unsafe { pf_panel_portable_only(0) };
+        // SAFETY: as in `instructions_at_most`.
+        unsafe { pf_panel_instructions_at_most(Instructions::Avx512 as i32) };
     }
 }
 
@@ -153,7 +196,13 @@ mod tests {
 
     #[test]
     fn the_convolution_equals_libtorchs_on_the_portable_loops() {
-        let _plain = portable_only();
+        let _plain = instructions_at_most(Instructions::Plain);
+        convolutions_equal_libtorchs();
+    }
+
+    #[test]
+    fn the_convolution_equals_libtorchs_on_the_avx2_block() {
+        let _avx2 = instructions_at_most(Instructions::Avx2);
         convolutions_equal_libtorchs();
     }
 
@@ -168,13 +217,38 @@ mod tests {
             (1, 16, 40, 3, 1, 1, 3), // 1, 2 and 3 rows, a panel 1 column wide
             (1, 32, 17, 3, 1, 1, 2),
             (1, 16, 24, 3, 1, 1, 1),
+            (1, 64, 40, 3, 1, 1, 9),  // 9 rows: one AVX-512 block of 9, AVX2 blocks of 6 and 3
+            (1, 32, 24, 3, 1, 1, 30), // 30 rows: AVX-512 blocks of 12, 12 and 6
         ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
-            let ours = conv1d(&x.transpose(1, 2), &conv_weight_rows(&w), Some(&bias), k, stride, pad, c_out).transpose(1, 2);
+            let rows = conv_weight_rows(&w);
+            assert_eq!(rows.kind(), Kind::Float, "the U-Net's weights stay float32");
+            let ours = conv1d(&x.transpose(1, 2), &rows, Some(&bias), k, stride, pad, c_out).transpose(1, 2);
             let err = max_diff(&plain, &ours);
             assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
         }
+    }
+
+    #[test]
+    fn a_large_vision_weights_half_panels_round_it_and_no_more() {
+        // The ResNet-18's last stage, [4608, 512]: its product from half panels against float32 panels
+        // of the same weight rounded to half precision, which must agree to float32 rounding; and
+        // against the float32 weight, to half precision's.
+        let (x, w) = (randn(&[1, 512, 3, 3]), randn(&[512, 512, 3, 3]));
+        let rows = conv2d_weight_rows(&w);
+        assert_eq!(rows.kind(), Kind::Half);
+        let rounded = w.to_kind(Kind::Half).to_kind(Kind::Float).permute([2, 3, 1, 0]).reshape([4608, 512]).contiguous();
+        let ours = conv2d(&x, &rows, None, 3, 1, 1, 512);
+        let of_rounded = conv2d(&x, &panels(&rounded), None, 3, 1, 1, 512);
+        let scale = of_rounded.abs().max().double_value(&[]);
+        let err = max_diff(&ours, &of_rounded);
+        assert!(err < 1e-5 * scale, "differs from the rounded weight's float32 product by {err} of {scale}");
+        let plain = x.conv2d(&w, None::<Tensor>, [1, 1], [1, 1], [1, 1], 1);
+        let err = max_diff(&plain, &ours);
+        assert!(err < 2e-3 * scale && err > 0.0, "half precision moved the product by {err} of {scale}");
+        let small = conv2d_weight_rows(&randn(&[64, 64, 3, 3]));
+        assert_eq!(small.kind(), Kind::Float, "a weight of 36 k values stays float32");
     }
 
     #[test]

@@ -88,6 +88,7 @@ pub fn conv2d(x: &Tensor, u: &Tensor, bias: Option<&Tensor>, c_out: i64) -> Tens
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serving_kernels::Instructions;
     use tch::Device;
 
     fn reference(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Tensor {
@@ -113,11 +114,11 @@ mod tests {
             let b = bias.then(|| Tensor::randn([c_out], (Kind::Float, Device::Cpu)));
             let expected = reference(&x, &wt, b.as_ref());
             let u = transformed_weight(&wt, m);
-            for portable in [false, true] {
-                let plain = portable.then(serving_kernels::portable_only);
+            for ceiling in [None, Some(Instructions::Avx2), Some(Instructions::Plain)] {
+                let capped = ceiling.map(serving_kernels::instructions_at_most);
                 let ours = conv2d(&super::super::prepacked_conv2d::channels_last(&x), &u, b.as_ref(), c_out);
-                drop(plain);
-                let case = format!("F({m}, 3), N{n} {c_in}->{c_out} {h}x{w} bias {bias}, plain loops {portable}");
+                drop(capped);
+                let case = format!("F({m}, 3), N{n} {c_in}->{c_out} {h}x{w} bias {bias}, instructions at most {ceiling:?}");
                 assert_eq!(ours.size(), expected.size(), "{case}");
                 let err = (&ours - &expected).abs().max().double_value(&[]);
                 let scale = expected.abs().max().double_value(&[]);
@@ -131,9 +132,12 @@ mod tests {
     fn an_nchw_input_gives_the_same_convolution() {
         let x = Tensor::randn([1, 8, 10, 11], (Kind::Float, Device::Cpu));
         let wt = Tensor::randn([16, 8, 3, 3], (Kind::Float, Device::Cpu));
+        let expected = reference(&x, &wt, None);
+        let scale = expected.abs().max().double_value(&[]);
         for m in [2, 4] {
-            let err = (conv2d(&x, &transformed_weight(&wt, m), None, 16) - reference(&x, &wt, None)).abs().max().double_value(&[]);
-            assert!(err < 1e-4, "F({m}, 3): max difference {err}");
+            // Relative, as above: a test beside this one may hold the transforms to the plain loops.
+            let err = (conv2d(&x, &transformed_weight(&wt, m), None, 16) - &expected).abs().max().double_value(&[]);
+            assert!(err < 2e-5 * scale.max(1.0), "F({m}, 3): max difference {err} at scale {scale}");
         }
     }
 
