@@ -81,6 +81,13 @@ for name, ours, theirs in rows:
     lr = mid([x["ddim10_chunk_ms_median"] for x in theirs]) if theirs else None
     print(f"| {name} | {ddim:.1f} ms | {few[1]:.1f} ms | {few[2]:.1f} ms | {few[3]:.1f} ms | {stream:.1f} ms | {ddim / few[2]:.2f}x | "
           f"{f'{lr:.1f} ms' if lr else ''} | {f'{lr / few[2]:.1f}x' if lr else ''} | {f'{lr / stream:.1f}x' if lr else ''} |")
+print()
+for name, ours, _ in rows:
+    c = [x["consistency"] for x in ours]
+    widest = ", ".join(f"{x['avx2_against_widest_ms_median'][2]:.2f}x" for x in c)
+    half = ", ".join(f"{x['half_panels']['speedup']:.2f}x" for x in c)
+    moved = max(x["half_panels"]["max_action_difference"] for x in c)
+    print(f"{name}, 2 steps on a stream: AVX-512 block against AVX2 {widest}; half-precision vision panels against float32 {half} (actions moved by at most {moved:.1e})")
 l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")

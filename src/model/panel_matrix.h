@@ -5,11 +5,11 @@
 // weight [K, N] is laid out once as panels [ceil(N / 16), K, 16] (zero-padded), so a product streams
 // each panel contiguously, keeping 16 columns of up to 12 rows in AVX-512 registers
 // (panel_block_avx512.h) or of up to 6 in AVX2 ones (FMA), and falls back to the same loops in plain C++
-// on a CPU without AVX2 and FMA. Large weights share their panels out
-// over libtorch's threads. Inputs are contiguous float32; the panels are float32 or, for the largest
-// weights, half precision (`pack_half`): at batch 1 the ResNet-18's last stage streams 34 MB of weights a
-// frame, more than this CPU's 32 MiB L3, and half the bytes take less time than the conversion costs
-// (F16C's vcvtph2ps; the sums stay float32).
+// on a CPU without AVX2 and FMA. Large weights share their panels out over libtorch's threads. Inputs
+// are contiguous float32; the panels are float32 or, for the vision encoder's largest weights, half
+// precision (`pack_half`): at batch 1 the ResNet-18's last two stages read 42 MB of weights a frame, more
+// than the test machine's 32 MiB L3, and halving the bytes saves more than the conversion to float32
+// costs (F16C's or AVX-512's vcvtph2ps; the sums stay float32).
 #pragma once
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
@@ -139,8 +139,8 @@ __attribute__((target("avx2,fma,f16c"))) void block_avx2(const float* a, int64_t
 
 #endif
 
-// The widest instructions the products may use: a test's ceiling (pf_panel_instructions_at_most), so
-// each path is held to libtorch's on a CPU that has them all.
+// The widest instructions the products may use (pf_panel_instructions_at_most): the tests' ceiling, so
+// each path is held to libtorch's on a CPU that has them all, and the benchmark's A/B.
 enum class Isa : int { kPlain = 0, kAvx2 = 1, kAvx512 = 2 };
 
 inline std::atomic<int>& isa_ceiling() {

@@ -50,18 +50,21 @@ pub(crate) fn panels(rows: &Tensor) -> Tensor {
 
 /// The vision encoder's convolution weights of at least this many values (1 MiB in float32) are served
 /// from half-precision panels (`set_half_panels`): at batch 1 their product is the time to stream
-/// them, and the ResNet-18's last stage alone (8.4 M values) outgrows this CPU's 32 MiB L3 in float32.
-/// Below it the weights stay in cache between calls and float32 costs nothing; the kitchen preset's
-/// encoder is all under it. The U-Net's weights stay float32: a chunk passes them 1-100 times, and
-/// the sampler's tests hold its serving pass to the training pass's to 1e-5.
+/// them, and the ResNet-18's last two stages (10.5 M values) outgrow the test machine's 32 MiB L3 in
+/// float32. Below it the weights stay in cache between calls and float32 costs nothing; the kitchen
+/// preset's encoder is all under it. The U-Net's weights stay float32: a chunk passes them 1-100 times,
+/// and the sampler's tests hold its serving pass to the training pass's to 1e-5.
 pub const HALF_PANELS_FROM_VALUES: i64 = 256 * 1024;
+
+/// The largest magnitude half precision holds; a weight with a larger value stays float32.
+const HALF_MAX: f64 = 65504.0;
 
 static HALF_PANELS: AtomicBool = AtomicBool::new(true);
 
 /// Whether the vision encoder's weights of `HALF_PANELS_FROM_VALUES` or more are served from
-/// half-precision panels (the default) or from float32 ones. Process-wide: the benchmark's A/B and the tests' reference. Every
-/// serving weight is derived again at its next use. Half precision keeps 11 significant bits: a product
-/// differs from float32's by about 1e-3 of its magnitude (the sums stay float32).
+/// half-precision panels (the default) or from float32 ones. Process-wide, the benchmark's A/B: every
+/// serving weight is derived again at its next use. Half precision keeps 11 significant bits, so a
+/// product differs from float32's by about 1e-3 of its magnitude or less (the sums stay float32).
 pub fn set_half_panels(on: bool) {
     if HALF_PANELS.swap(on, Ordering::Relaxed) != on {
         super::derived_weight::derive_all_again();
@@ -69,9 +72,11 @@ pub fn set_half_panels(on: bool) {
 }
 
 /// A vision weight's [K, N] matrix as the panels the serving products take: half precision when it has
-/// at least `HALF_PANELS_FROM_VALUES` values and `set_half_panels` is on, else float32.
+/// at least `HALF_PANELS_FROM_VALUES` values, all within half precision's range, and `set_half_panels`
+/// is on; else float32.
 fn vision_panels(rows: &Tensor) -> Tensor {
-    if rows.numel() as i64 >= HALF_PANELS_FROM_VALUES && HALF_PANELS.load(Ordering::Relaxed) {
+    let large = rows.numel() as i64 >= HALF_PANELS_FROM_VALUES;
+    if large && HALF_PANELS.load(Ordering::Relaxed) && rows.abs().max().double_value(&[]) <= HALF_MAX {
         // SAFETY: as in `panels`.
         take(unsafe { pf_pack_panels_half(ptr(rows)) }, "pack_panels_half")
     } else {
@@ -249,6 +254,8 @@ mod tests {
         assert!(err < 2e-3 * scale && err > 0.0, "half precision moved the product by {err} of {scale}");
         let small = conv2d_weight_rows(&randn(&[64, 64, 3, 3]));
         assert_eq!(small.kind(), Kind::Float, "a weight of 36 k values stays float32");
+        let beyond = conv2d_weight_rows(&(w * 1e5));
+        assert_eq!(beyond.kind(), Kind::Float, "a weight beyond half precision's range stays float32");
     }
 
     #[test]
