@@ -73,6 +73,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     );
     let (avx2, widest, ratio) = c.avx2_against_widest_ms_median;
     println!("    {} step(s) on the stream, the panel products' widest block: {widest:.1} ms against {avx2:.1} ms held to AVX2, round-robin ({ratio:.2}x)", h.steps);
+    let (one, grouped, ratio) = c.one_panel_against_groups_ms_median;
+    println!("    {} step(s) on the stream, AVX-512 products in groups of panels: {grouped:.1} ms against {one:.1} ms one panel at a time, round-robin ({ratio:.2}x)", h.steps);
     println!(
         "  the condition g: median {:.1} ms; with Winograd {:.1} ms against {:.1} ms direct, interleaved ({:.2}x faster)",
         r.condition_ms_median, r.condition_winograd_ms_median, r.condition_direct_conv_ms_median, r.winograd_speedup

@@ -132,6 +132,10 @@ pub struct ConsistencyBench {
     /// The 2-step chunk on the stream with the panel products held to AVX2, against the AVX-512 block
     /// (the same where the CPU has no AVX-512), round-robin: (AVX2 ms, widest ms, AVX2 / widest).
     pub avx2_against_widest_ms_median: (f64, f64, f64),
+    /// The 2-step chunk on the stream with the AVX-512 products one panel at a time, against groups of
+    /// panels (`serving_kernels::set_panel_groups`; the same where the CPU has no AVX-512), round-robin:
+    /// (one panel ms, grouped ms, one panel / grouped).
+    pub one_panel_against_groups_ms_median: (f64, f64, f64),
 }
 
 /// One chunk on a camera stream with the largest weights served from float32 and from half-precision
@@ -175,6 +179,7 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
     let streaming = consistency_streaming(policy, obs, &counts, iters);
     let half_panels = half_panels_streaming(policy, obs, 2, iters);
     let avx2_against_widest_ms_median = widest_instructions_streaming(policy, obs, 2, iters);
+    let one_panel_against_groups_ms_median = panel_groups_streaming(policy, obs, 2, iters);
     policy.consistency = saved;
     let ddim_ms = medians[0];
     let steps: Vec<(usize, f64)> = counts.iter().copied().zip(medians[1..].iter().copied()).collect();
@@ -186,6 +191,7 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
         streaming_chunk_ms_median: streaming,
         half_panels,
         avx2_against_widest_ms_median,
+        one_panel_against_groups_ms_median,
     }
 }
 
@@ -201,6 +207,21 @@ fn widest_instructions_streaming(policy: &mut PlayFusionPolicy, obs: &Observatio
     });
     policy.conditioning.frame_caches = None;
     (avx2, widest, avx2 / widest)
+}
+
+/// The chunk at `steps` on a camera stream with the AVX-512 products one panel at a time and in groups
+/// of panels, round-robin.
+fn panel_groups_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> (f64, f64, f64) {
+    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
+    let mut current = obs.shallow_clone();
+    let (one, grouped) = interleaved(iters, |grouped, i| {
+        serving_kernels::set_panel_groups(grouped);
+        next_frame(&mut current);
+        policy.sample(&current, SamplerKind::Consistency, steps, Some(i as i64)).expect("observation matches");
+    });
+    serving_kernels::set_panel_groups(true);
+    policy.conditioning.frame_caches = None;
+    (one, grouped, one / grouped)
 }
 
 /// `HalfPanelsBench` at `steps` steps: 4 blocks of each, alternating, of iters / 4 timed chunks each.

@@ -3,8 +3,8 @@
 // MKL's sgemm on an AMD EPYC took its generic path, repacking the whole weight on every call (2x the
 // time of the arithmetic in perf), and its packed-B interface was no faster at these shapes. Here the
 // weight [K, N] is laid out once as panels [ceil(N / 16), K, 16] (zero-padded), so a product streams
-// each panel contiguously, keeping 16 columns of up to 12 rows in AVX-512 registers
-// (panel_block_avx512.h) or of up to 6 in AVX2 ones (FMA), and falls back to the same loops in plain C++
+// each panel contiguously, keeping 16 columns of up to 6 rows in AVX2 registers (FMA), or 32-64 columns
+// of up to 12 rows in AVX-512 ones (panel_block_avx512.h), and falls back to the same loops in plain C++
 // on a CPU without AVX2 and FMA. Large weights share their panels out over libtorch's threads. Inputs
 // are contiguous float32; the panels are float32 or, for the vision encoder's largest weights, half
 // precision (`pack_half`): at batch 1 the ResNet-18's last two stages read 42 MB of weights a frame, more
@@ -184,13 +184,6 @@ struct Avx2Block {
     block_avx2<R, W>(a, k, p, b, y, ldy, width);
   }
 };
-
-template <int R, typename W>
-struct Avx512Block {
-  static void run(const float* a, int64_t k, const W* p, const float* b, float* y, int64_t ldy, int64_t width) {
-    block_avx512<R, W>(a, k, p, b, y, ldy, width);
-  }
-};
 #endif
 
 // The last `rows` (< R + 1) rows of a panel's product, by the block for exactly that many.
@@ -216,21 +209,23 @@ void rows_times_panel(const float* a, int64_t m, int64_t k, const W* panel, cons
 }
 
 // y [M, N] = a [M, K] times panels [q0, q1) of a [K, N] matrix, plus `bias` [N] (may be null). Panel by
-// panel, every row block with one panel before the next, so each panel is read from memory once and
-// again from cache.
+// panel (AVX-512: by groups of panels), every row block with one panel before the next, so each panel
+// is read from memory once and again from cache.
 template <typename W>
 void multiply_panels(const float* a, int64_t m, int64_t k, const W* panels, int64_t n, const float* bias, float* y,
                      int64_t q0, int64_t q1) {
-  const bool avx512 = use_avx512(), avx2 = use_avx2();
+#if defined(__x86_64__)
+  if (use_avx512()) {
+    multiply_panels_avx512(a, m, k, panels, n, bias, y, q0, q1);
+    return;
+  }
+#endif
+  const bool avx2 = use_avx2();
   for (int64_t q = q0; q < q1; ++q) {
     const int64_t c0 = q * kWidth, width = std::min(kWidth, n - c0);
     const W* panel = panels + q * k * kWidth;
     const float* b = bias ? bias + c0 : nullptr;
 #if defined(__x86_64__)
-    if (avx512) {
-      rows_times_panel<Avx512Block, kMaxRowsAvx512>(a, m, k, panel, b, y + c0, n, width);
-      continue;
-    }
     if (avx2) {
       rows_times_panel<Avx2Block, kMaxRows>(a, m, k, panel, b, y + c0, n, width);
       continue;

@@ -45,6 +45,10 @@ extern "C" at::Tensor* pf_pack_panels_half(const at::Tensor* rows) {
 // libtorch's, and the benchmark's A/B.
 extern "C" void pf_panel_instructions_at_most(int isa) { pf::panel::isa_ceiling().store(isa); }
 
+// With `on` 0, the AVX-512 panel products sum one panel at a time instead of groups of two and four
+// (panel_block_avx512.h): the benchmark's A/B. The sums are the same either way.
+extern "C" void pf_panel_groups(int on) { pf::panel::panel_groups().store(on != 0); }
+
 // With `on` 1, the panel products stay on the calling thread even when libtorch may use more (the
 // benchmark's A/B of the second core, panel_matrix.h).
 extern "C" void pf_panel_one_core(int on) { pf::panel::one_core().store(on != 0); }

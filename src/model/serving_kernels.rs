@@ -14,6 +14,7 @@ extern "C" {
     fn pf_pack_panels(rows: *const Cv) -> *mut Cv;
     fn pf_pack_panels_half(rows: *const Cv) -> *mut Cv;
     fn pf_panel_one_core(on: i32);
+    fn pf_panel_groups(on: i32);
     fn pf_panel_instructions_at_most(isa: i32);
     fn pf_conv1d_time_major(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
     fn pf_conv2d_channels_last(x: *const Cv, w: *const Cv, b: *const Cv, kernel: i64, stride: i64, padding: i64, c_out: i64) -> *mut Cv;
@@ -148,6 +149,14 @@ pub fn set_split_products(on: bool) {
     unsafe { pf_panel_one_core(i32::from(!on)) };
 }
 
+/// Whether the AVX-512 products sum groups of four and two neighbouring panels at once (the default) or
+/// one panel at a time (panel_block_avx512.h). Process-wide; the benchmark's A/B. Results are the same
+/// either way, bit for bit: each output is one sum over the inputs in order.
+pub fn set_panel_groups(on: bool) {
+    // SAFETY: a plain integer; the shim only stores it.
+    unsafe { pf_panel_groups(i32::from(on)) };
+}
+
 /// The instruction sets the serving products can be held to (`instructions_at_most`).
 #[derive(Clone, Copy, Debug)]
 pub enum Instructions {
@@ -222,8 +231,10 @@ mod tests {
             (1, 16, 40, 3, 1, 1, 3), // 1, 2 and 3 rows, a panel 1 column wide
             (1, 32, 17, 3, 1, 1, 2),
             (1, 16, 24, 3, 1, 1, 1),
-            (1, 64, 40, 3, 1, 1, 9),  // 9 rows: one AVX-512 block of 9, AVX2 blocks of 6 and 3
-            (1, 32, 24, 3, 1, 1, 30), // 30 rows: AVX-512 blocks of 12, 12 and 6
+            (1, 64, 40, 3, 1, 1, 9),   // 9 rows, 3 panels: AVX-512 groups of 2 and 1 panels, AVX2 blocks of 6 and 3
+            (1, 32, 24, 3, 1, 1, 30),  // 30 rows, 2 panels: AVX-512 blocks of 10
+            (1, 16, 100, 3, 1, 1, 13), // 7 panels, the last 4 columns wide: groups of 4, 2 and 1; blocks of 5, 5 and 3
+            (1, 32, 64, 5, 1, 2, 16),  // 16 rows, one group of 4 panels: blocks of 6, 5 and 5
         ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
@@ -319,6 +330,24 @@ mod tests {
             let (one, shared) = (run(false), run(true));
             set_split_products(true);
             assert!(one.equal(&shared), "{c_in}->{c_out}, T {t}: the shared product differs by {}", max_diff(&one, &shared));
+        }
+    }
+
+    #[test]
+    fn grouped_panels_equal_one_panel_at_a_time_bit_for_bit() {
+        // Every group size (4, 2, 1), a narrow last panel inside a group and alone, and row counts from
+        // 1 to 37 (one block to several, even and uneven). Where the CPU has no AVX-512 both runs take
+        // the AVX2 block and agree trivially.
+        for &(c_in, c_out, t) in &[(64, 100, 13), (32, 17, 1), (48, 40, 5), (256, 256, 4), (128, 64, 16), (16, 33, 37), (24, 112, 7)] {
+            let (x, w, bias) = (randn(&[1, t, c_in]), randn(&[c_out, c_in, 3]), randn(&[c_out]));
+            let rows = conv_weight_rows(&w);
+            let run = |groups: bool| {
+                set_panel_groups(groups);
+                conv1d(&x, &rows, Some(&bias), 3, 1, 1, c_out)
+            };
+            let (one, grouped) = (run(false), run(true));
+            set_panel_groups(true);
+            assert!(one.equal(&grouped), "{c_in}->{c_out}, T {t}: grouped panels differ by {}", max_diff(&one, &grouped));
         }
     }
 
