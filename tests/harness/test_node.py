@@ -49,7 +49,11 @@ def start_node(playfusion_bin, root, checkpoint, domain, *extra, log=None, confi
 def system(playfusion_bin, root, checkpoint, tmp_path_factory):
     domain = node_process.fresh_domain()
     log = open(tmp_path_factory.mktemp("log") / "node.log", "w+")
-    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_under_test", log=log)
+    # The stand-in robot reports its last command as its pose from a Python thread, which a loaded machine
+    # can starve for a few hundred ms: past the FR3 preset's 300 ms tracking window, the node rightly
+    # stops the arm with TRACKING_ERROR. This module checks the stream; test_node_safety.py checks tracking.
+    tolerant = ["-p", "tracking.max_duration_ms:=2000"]
+    node = start_node(playfusion_bin, root, checkpoint, domain, "--ros-args", "-r", "__node:=pf_under_test", *tolerant, log=log)
     runner = RobotRunner(topics=NodeTopics(node="pf_under_test"))
     yield node, runner.robot
     runner.close()
