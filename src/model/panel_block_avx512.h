@@ -1,9 +1,10 @@
 // The panel product's row block with AVX-512 (panel_matrix.h): one 16-column panel row is one zmm
 // register, and a block sums R rows times P neighbouring panels at once, R x P sums in registers. Each
 // broadcast of an input value then feeds P FMAs: with one panel a block did one broadcast per FMA and ran
-// at about a third of the FMA rate, far from the memory's bandwidth (the ResNet-18's last stage read its
-// weights at 10 GB/s where the machine streams 30-40). P panels also give the short U-Net products (4-8
-// rows) P times as many independent sums to hide the FMA's latency. Each output is still one register
+// at about a third of the FMA rate, far from the memory's bandwidth (on the test machine, an AMD EPYC
+// Zen 5, the ResNet-18's last stage read its weights at about 10 GB/s where a plain read streams 30-40).
+// P panels also give the short U-Net products (4-8 rows) P times as many independent sums to hide the
+// FMA's latency. Each output is still one register
 // summed over the inputs in order, so the sums are the one-panel block's and the AVX2 block's, bit for
 // bit. Half-precision panels load their 16 weights with one vcvtph2ps from 32 bytes.
 #pragma once
@@ -76,8 +77,8 @@ void block_of_rows_avx512(int64_t rows, const float* a, int64_t k, const W* pane
   }
 }
 
-// All M rows times P panels, in blocks as even as the block's row limit allows (16 rows as 8 + 8, not
-// 12 + 4, so that no block is short of independent sums).
+// All M rows times P panels, in blocks as even as the block's row limit allows (at 12 rows a block, 16
+// rows as 8 + 8, not 12 + 4), so that no block is short of independent sums.
 template <int P, typename W>
 void rows_times_panels_avx512(const float* a, int64_t m, int64_t k, const W* panel, int64_t stride, const float* b,
                               float* y, int64_t n, int64_t last_width) {
@@ -97,8 +98,9 @@ inline std::atomic<bool>& panel_groups() {
 }
 
 // The panels [q0, q1) of a product with M rows (panel_matrix.h `multiply_panels`): in groups of four
-// panels, then of two, then one at a time. Four beat two and three at every row count the U-Net and
-// the ResNet-18 use (4-36): 1.16-1.20x over one panel for a whole 2-step chunk at LeRobot's size.
+// panels, then of two, then one at a time. In a probe of the 2-step chunk at LeRobot's size, four at every
+// row count beat one, two for products of more than 6 rows, three, and six; the benchmark's A/B gives 1.13x over one panel at 2 threads
+// and 1.30x at 1 (docs/benchmarks.md "Groups of panels in the AVX-512 block").
 template <typename W>
 void multiply_panels_avx512(const float* a, int64_t m, int64_t k, const W* panels, int64_t n, const float* bias,
                             float* y, int64_t q0, int64_t q1) {

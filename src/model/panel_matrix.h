@@ -3,8 +3,8 @@
 // MKL's sgemm on an AMD EPYC took its generic path, repacking the whole weight on every call (2x the
 // time of the arithmetic in perf), and its packed-B interface was no faster at these shapes. Here the
 // weight [K, N] is laid out once as panels [ceil(N / 16), K, 16] (zero-padded), so a product streams
-// each panel contiguously, keeping 16 columns of up to 6 rows in AVX2 registers (FMA), or 32-64 columns
-// of up to 12 rows in AVX-512 ones (panel_block_avx512.h), and falls back to the same loops in plain C++
+// each panel contiguously, keeping 16 columns of up to 6 rows in AVX2 registers (FMA), or 64 columns of
+// up to 6 rows (32 of up to 12) in AVX-512 ones (panel_block_avx512.h), and falls back to the same loops in plain C++
 // on a CPU without AVX2 and FMA. Large weights share their panels out over libtorch's threads. Inputs
 // are contiguous float32; the panels are float32 or, for the vision encoder's largest weights, half
 // precision (`pack_half`): at batch 1 the ResNet-18's last two stages read 42 MB of weights a frame, more
