@@ -195,33 +195,39 @@ pub fn consistency(policy: &mut PlayFusionPolicy, obs: &Observation, iters: usiz
     }
 }
 
-/// The chunk at `steps` on a camera stream with the products held to AVX2 and on the widest block,
-/// round-robin.
-fn widest_instructions_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> (f64, f64, f64) {
+/// The chunk at `steps` on a camera stream in two variants, round-robin: `variant(on)` sets one up and
+/// returns what must live while its chunk runs (a guard, or nothing). (off ms, on ms, off / on).
+fn streaming_ab<G>(
+    policy: &mut PlayFusionPolicy,
+    obs: &Observation,
+    steps: usize,
+    iters: usize,
+    mut variant: impl FnMut(bool) -> G,
+) -> (f64, f64, f64) {
     policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
     let mut current = obs.shallow_clone();
-    let (avx2, widest) = interleaved(iters, |widest, i| {
-        let _ceiling = (!widest).then(|| serving_kernels::instructions_at_most(serving_kernels::Instructions::Avx2));
+    let (off, on) = interleaved(iters, |on, i| {
+        let _live = variant(on);
         next_frame(&mut current);
         policy.sample(&current, SamplerKind::Consistency, steps, Some(i as i64)).expect("observation matches");
     });
     policy.conditioning.frame_caches = None;
-    (avx2, widest, avx2 / widest)
+    (off, on, off / on)
+}
+
+/// The chunk at `steps` on a camera stream with the products held to AVX2 and on the widest block.
+fn widest_instructions_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> (f64, f64, f64) {
+    streaming_ab(policy, obs, steps, iters, |widest| {
+        (!widest).then(|| serving_kernels::instructions_at_most(serving_kernels::Instructions::Avx2))
+    })
 }
 
 /// The chunk at `steps` on a camera stream with the AVX-512 products one panel at a time and in groups
-/// of panels, round-robin.
+/// of panels.
 fn panel_groups_streaming(policy: &mut PlayFusionPolicy, obs: &Observation, steps: usize, iters: usize) -> (f64, f64, f64) {
-    policy.conditioning.cache_frames(2 * policy.config.obs_horizon as usize);
-    let mut current = obs.shallow_clone();
-    let (one, grouped) = interleaved(iters, |grouped, i| {
-        serving_kernels::set_panel_groups(grouped);
-        next_frame(&mut current);
-        policy.sample(&current, SamplerKind::Consistency, steps, Some(i as i64)).expect("observation matches");
-    });
+    let out = streaming_ab(policy, obs, steps, iters, serving_kernels::set_panel_groups);
     serving_kernels::set_panel_groups(true);
-    policy.conditioning.frame_caches = None;
-    (one, grouped, one / grouped)
+    out
 }
 
 /// `HalfPanelsBench` at `steps` steps: 4 blocks of each, alternating, of iters / 4 timed chunks each.
