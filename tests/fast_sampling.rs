@@ -15,6 +15,7 @@ use playfusion::model::conditioning::Observation;
 use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::model::inpainting::Inpainting;
 use playfusion::model::policy::{Chunk, PlayFusionPolicy};
+use playfusion::model::serving_kernels::HALF_PANELS_FROM_VALUES;
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
@@ -99,12 +100,26 @@ fn the_bundled_policy_samples_the_same_chunk_either_way() {
     assert_same_chunks(&mut policy, &play.observation(0, 3), "kitchen policy", 1e-3);
 }
 
-/// A randomly initialised cpu-preset policy, its normalisers fitted on synthetic play.
+/// A randomly initialised cpu-preset policy, its normalisers fitted on synthetic play. Its U-Net has
+/// LeRobot's widths, so the serving pass holds its 256-channel convolutions in half-precision panels
+/// (serving_kernels.rs `HALF_PANELS_FROM_VALUES`); those weights are rounded to half precision here, so
+/// that the plain pass computes with the very values the panels hold and the two passes are compared at
+/// float32's rounding. The rounding itself is held to its own bound in serving_kernels.rs's tests.
 fn cpu_preset() -> (PlayFusionPolicy, SyntheticPlay) {
     let config = ModelConfig::from_yaml_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("config/model/cpu.yaml")).unwrap();
     let play = SyntheticPlay::new(&config, &["open the microwave"], &[1], 0, Device::Cpu);
     let mut policy = PlayFusionPolicy::new(&config, Device::Cpu);
     policy.fit_normalizers(&play.all_actions(), &play.all_states());
+    let mut rounded = 0;
+    tch::no_grad(|| {
+        for (_, mut w) in policy.vs.variables() {
+            if w.numel() as i64 >= HALF_PANELS_FROM_VALUES {
+                w.copy_(&w.to_kind(Kind::Half).to_kind(Kind::Float));
+                rounded += 1;
+            }
+        }
+    });
+    assert_eq!(rounded, 8, "the cpu preset's U-Net has 8 convolutions of 327 k values");
     (policy, play)
 }
 

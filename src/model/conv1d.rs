@@ -94,6 +94,11 @@ mod tests {
                 .enumerate()
         {
             let conv = Conv1d::new(vs.root() / i, c_in, c_out, k, stride, pad);
+            if conv.inner.ws.numel() as i64 >= serving_kernels::HALF_PANELS_FROM_VALUES {
+                // Served from half-precision panels (256 -> 256, k 5): both forms on the weight rounded
+                // to half precision, so they compare at float32's rounding.
+                tch::no_grad(|| conv.inner.ws.shallow_clone().copy_(&conv.inner.ws.to_kind(Kind::Half).to_kind(Kind::Float)));
+            }
             let (plain, fast) = both_forms(&conv, &Tensor::randn([1, c_in, t], (Kind::Float, Device::Cpu)));
             assert_eq!(plain.size(), fast.size(), "shape for {c_in}->{c_out} k{k} s{stride} T{t}");
             let err = (&plain - &fast).abs().max().double_value(&[]);

@@ -49,12 +49,13 @@ pub(crate) fn panels(rows: &Tensor) -> Tensor {
     take(unsafe { pf_pack_panels(ptr(rows)) }, "pack_panels")
 }
 
-/// The vision encoder's convolution weights of at least this many values (1 MiB in float32) are served
-/// from half-precision panels (`set_half_panels`): at batch 1 their product is the time to stream
-/// them, and the ResNet-18's last two stages (10.5 M values) outgrow the test machine's 32 MiB L3 in
-/// float32. Below it the weights stay in cache between calls and float32 costs nothing; the kitchen
-/// preset's encoder is all under it. The U-Net's weights stay float32: a chunk passes them 1-100 times,
-/// and the sampler's tests hold its serving pass to the training pass's to 1e-5.
+/// Serving weights of at least this many values (1 MiB in float32) are served from half-precision
+/// panels (`set_half_panels`), the vision encoder's and the U-Net's alike: at batch 1 their product is
+/// the time to stream them from memory. The ResNet-18's last two stages (10.5 M values) outgrow the test
+/// machine's 32 MiB L3 in float32, and the vision pass of each new frame evicts the U-Net's weights
+/// before the chunk's evaluations read them. Below it the weights stay in cache between calls and
+/// float32 costs nothing; the kitchen presets are all under it (their largest U-Net weight has 82 k
+/// values), LeRobot's U-Net size has 8 convolutions over it (its 256-channel level, 327 k values each).
 pub const HALF_PANELS_FROM_VALUES: i64 = 256 * 1024;
 
 /// The largest magnitude half precision holds; a weight with a larger value stays float32.
@@ -62,8 +63,8 @@ const HALF_MAX: f64 = 65504.0;
 
 static HALF_PANELS: AtomicBool = AtomicBool::new(true);
 
-/// Whether the vision encoder's weights of `HALF_PANELS_FROM_VALUES` or more are served from
-/// half-precision panels (the default) or from float32 ones. Process-wide, the benchmark's A/B: every
+/// Whether the serving weights of `HALF_PANELS_FROM_VALUES` or more (vision encoder and U-Net) are
+/// served from half-precision panels (the default) or from float32 ones. Process-wide, the benchmark's A/B: every
 /// serving weight is derived again at its next use. Half precision keeps 11 significant bits, so a
 /// product differs from float32's by about 1e-3 of its magnitude or less (the sums stay float32).
 pub fn set_half_panels(on: bool) {
@@ -72,10 +73,10 @@ pub fn set_half_panels(on: bool) {
     }
 }
 
-/// A vision weight's [K, N] matrix as the panels the serving products take: half precision when it has
-/// at least `HALF_PANELS_FROM_VALUES` values, all within half precision's range, and `set_half_panels`
-/// is on; else float32.
-fn vision_panels(rows: &Tensor) -> Tensor {
+/// A serving weight's [K, N] matrix as the panels the products take: half precision when it has at
+/// least `HALF_PANELS_FROM_VALUES` values, all within half precision's range, and `set_half_panels` is
+/// on; else float32.
+fn serving_panels(rows: &Tensor) -> Tensor {
     let large = rows.numel() as i64 >= HALF_PANELS_FROM_VALUES;
     if large && HALF_PANELS.load(Ordering::Relaxed) && rows.abs().max().double_value(&[]) <= HALF_MAX {
         // SAFETY: as in `panels`.
@@ -92,10 +93,16 @@ pub fn conv1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, s
     take(unsafe { pf_conv1d_time_major(ptr(x), ptr(weight), opt(bias), kernel, stride, padding, c_out) }, "conv1d")
 }
 
-/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes, in float32 panels.
+/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix `conv1d` takes, in panels
+/// (`serving_panels`).
 pub fn conv_weight_rows(weight: &Tensor) -> Tensor {
+    serving_panels(&conv_weight_matrix(weight))
+}
+
+/// A Conv1d weight [C_out, C_in, k] as the [k * C_in, C_out] matrix (tap-major), in float32.
+fn conv_weight_matrix(weight: &Tensor) -> Tensor {
     let (c_out, c_in, k) = weight.size3().expect("a Conv1d weight is [C_out, C_in, k]");
-    panels(&weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous())
+    weight.permute([2, 1, 0]).reshape([k * c_in, c_out]).contiguous()
 }
 
 /// 2-D convolution of images x [N, C_in, H, W] -> [N, C_out, OH, OW] (channels-last in and out) with
@@ -106,10 +113,10 @@ pub fn conv2d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kernel: i64, s
 }
 
 /// A Conv2d weight [C_out, C_in, k, k] as the [k * k * C_in, C_out] matrix `conv2d` takes, in panels
-/// (`vision_panels`).
+/// (`serving_panels`).
 pub fn conv2d_weight_rows(weight: &Tensor) -> Tensor {
     let (c_out, c_in, kh, kw) = weight.size4().expect("a Conv2d weight is [C_out, C_in, kh, kw]");
-    vision_panels(&weight.permute([2, 3, 1, 0]).reshape([kh * kw * c_in, c_out]).contiguous())
+    serving_panels(&weight.permute([2, 3, 1, 0]).reshape([kh * kw * c_in, c_out]).contiguous())
 }
 
 /// Transposed convolution of x [B, T, C_in] -> [B, (T - 1) stride - 2 padding + k, C_out] with `weight`
@@ -120,10 +127,10 @@ pub fn conv_transpose1d(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, kern
 }
 
 /// A ConvTranspose1d weight [C_in, C_out, k] as the [C_in, k * C_out] matrix `conv_transpose1d` takes,
-/// in float32 panels.
+/// in panels (`serving_panels`).
 pub fn conv_transpose_weight_rows(weight: &Tensor) -> Tensor {
     let (c_in, c_out, k) = weight.size3().expect("a ConvTranspose1d weight is [C_in, C_out, k]");
-    panels(&weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous())
+    serving_panels(&weight.permute([0, 2, 1]).reshape([c_in, k * c_out]).contiguous())
 }
 
 /// Mish(GroupNorm(x)) for x \[B, T, C\] with `groups` groups and affine `gamma`, `beta` \[C\]; then, when
@@ -238,8 +245,8 @@ mod tests {
         ] {
             let (x, w, bias) = (randn(&[b, c_in, t]), randn(&[c_out, c_in, k]), randn(&[c_out]));
             let plain = x.conv1d(&w, Some(&bias), [stride], [pad], [1], 1);
-            let rows = conv_weight_rows(&w);
-            assert_eq!(rows.kind(), Kind::Float, "the U-Net's weights stay float32");
+            // Float32 panels, to hold the products to libtorch's (the half ones: the test below).
+            let rows = panels(&conv_weight_matrix(&w));
             let ours = conv1d(&x.transpose(1, 2), &rows, Some(&bias), k, stride, pad, c_out).transpose(1, 2);
             let err = max_diff(&plain, &ours);
             assert!(err < 1e-3, "B{b} {c_in}->{c_out} k{k} s{stride} T{t}: max difference {err}");
@@ -267,6 +274,24 @@ mod tests {
         assert_eq!(small.kind(), Kind::Float, "a weight of 36 k values stays float32");
         let beyond = conv2d_weight_rows(&(w * 1e5));
         assert_eq!(beyond.kind(), Kind::Float, "a weight beyond half precision's range stays float32");
+    }
+
+    #[test]
+    fn a_large_unet_weights_half_panels_round_it_and_no_more() {
+        // LeRobot's U-Net size at its 256-channel level, [1280, 256]: as for the vision weight above.
+        let (x, w) = (randn(&[1, 4, 256]), randn(&[256, 256, 5]));
+        let rows = conv_weight_rows(&w);
+        assert_eq!(rows.kind(), Kind::Half, "a weight of 327 k values is served in half precision");
+        let ours = conv1d(&x, &rows, None, 5, 1, 2, 256);
+        let of_rounded = conv1d(&x, &panels(&conv_weight_matrix(&w.to_kind(Kind::Half).to_kind(Kind::Float))), None, 5, 1, 2, 256);
+        let scale = of_rounded.abs().max().double_value(&[]);
+        let err = max_diff(&ours, &of_rounded);
+        assert!(err < 1e-5 * scale, "differs from the rounded weight's float32 product by {err} of {scale}");
+        let plain = conv1d(&x, &panels(&conv_weight_matrix(&w)), None, 5, 1, 2, 256);
+        let err = max_diff(&plain, &ours);
+        assert!(err < 2e-3 * scale && err > 0.0, "half precision moved the product by {err} of {scale}");
+        // The kitchen presets' largest U-Net weight, [1280, 64] (82 k values), stays float32.
+        assert_eq!(conv_weight_rows(&randn(&[64, 256, 5])).kind(), Kind::Float);
     }
 
     #[test]
