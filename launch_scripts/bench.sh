@@ -88,7 +88,7 @@ for name, ours, _ in rows:
     groups = ", ".join(f"{x['one_panel_against_groups_ms_median'][2]:.2f}x" for x in c)
     half = ", ".join(f"{x['half_panels']['speedup']:.2f}x" for x in c)
     moved = max(x["half_panels"]["max_action_difference"] for x in c)
-    print(f"{name}, 2 steps on a stream: AVX-512 block against AVX2 {widest}; groups of panels against one {groups}; half-precision vision panels against float32 {half} (actions moved by at most {moved:.1e})")
+    print(f"{name}, 2 steps on a stream: AVX-512 block against AVX2 {widest}; groups of panels against one {groups}; half-precision panels (vision and U-Net) against float32 {half} (actions moved by at most {moved:.1e})")
 l, rl = r["language"], ref["language"]
 print(f"| MiniLM: one instruction | {l['single_ms_median']:.2f} ms | {rl['single_ms_median']:.2f} ms | {rl['single_ms_median'] / l['single_ms_median']:.2f}x |")
 print(f"| MiniLM: batch of 64 | {l['batch_ms_median']:.1f} ms ({l['batch_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median']:.1f} ms ({rl['batch64_sentences_per_s']:.0f}/s) | {rl['batch64_ms_median'] / l['batch_ms_median']:.2f}x |")
