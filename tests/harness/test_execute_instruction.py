@@ -26,7 +26,11 @@ def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
     listener.reset()
     # The policy does a single task in about 9 of 10 episodes (docs/results.md), and one that fails can
     # leave the arm where the same task keeps failing: up to three goals, each a different task from
-    # where the last left the arm; the first that succeeds is checked.
+    # where the last left the arm; the first that succeeds, as the sim sees it, is checked. The detector
+    # can also confirm a half-done attempt (docs/known-limits.md "The completion rule trades early moves
+    # for missed ones"): a goal SUCCEEDED that the sim never saw done is such a failed try, printed and
+    # counted, and at least one of the three must succeed for real.
+    early_confirmations = []
     for text, task in [("open the microwave", "microwave"), ("move the kettle", "kettle"), ("turn on the light switch", "light switch")]:  # noqa: B007
         listener.reset()
         feedback = []
@@ -35,14 +39,19 @@ def test_a_goal_gets_feedback_and_succeeds_when_the_task_is_done(kitchen):
         t_accepted = time.monotonic()
         r = result(listener, done, 300)
         if r.status == GoalStatus.STATUS_SUCCEEDED:
-            break
+            # The detector may confirm a moment before the sim counts the task.
+            if listener.spin_until(lambda: any(done_task == task for _, done_task in listener.completed), 10):  # noqa: B023
+                break
+            early_confirmations.append(text)
+            print(f"{text!r}: SUCCEEDED, but the sim saw {listener.completed}")
+            continue
         assert r.status == GoalStatus.STATUS_ABORTED, (r.status, r.result.reason)
         print(f"{text!r}: {r.result.reason}")
-    assert r.status == GoalStatus.STATUS_SUCCEEDED, f"{r.status}: {r.result.reason}\n{(out / 'node_000.log').read_text()[-3000:]}"
-    # The detector may confirm a moment before the sim counts the task.
-    assert listener.spin_until(lambda: any(done_task == task for _, done_task in listener.completed), 10), (
-        f"the sim saw {listener.completed}"
-    )  # noqa: B023
+    sim_saw = any(done_task == task for _, done_task in listener.completed)
+    assert r.status == GoalStatus.STATUS_SUCCEEDED and sim_saw, (
+        f"{r.status}: {r.result.reason}; confirmed early: {early_confirmations}; the sim saw {listener.completed}\n"
+        f"{(out / 'node_000.log').read_text()[-3000:]}"
+    )
     assert r.result.steps_completed == r.result.steps == 1 and r.result.chunks_executed >= 1, r.result
     assert len(feedback) >= 3 and {f.state_name for f in feedback} >= {"RUNNING"}, feedback[-3:]
     assert any(math.isfinite(f.done_probability) and f.step_instruction == text for f in feedback)
