@@ -3,9 +3,9 @@
 //! distilled as the bundled student is, on the teacher's own DDIM trajectories (`teacher_trajectory`)
 //! and its own chain's points (`chain_points`), and chained deterministically; `PF_TARGET=next_step`
 //! distils by eq. 7 and chains with fresh noise.
-//! - Its 2- and 3-step samples land on one mode or the other, not between them, under the teacher's
-//!   bound (tests/multimodality.rs), and cover both. At 1 step that bound is not met in this test's
-//!   budget: distillation brings the 1-step samples toward the modes, not onto them (printed).
+//! - Its output read as `v` (parameterisation.rs), its 1-, 2- and 3-step samples land on one mode or
+//!   the other, not between them, under the teacher's bound (tests/multimodality.rs), and cover both.
+//!   `PF_PARAM=epsilon` reads it as the bundled student is read, which misses the bound at 1 step.
 //! - Golden: from the same initial noise, the 1-step student ends on the mode of the teacher's DDIM-10
 //!   sample (the end of the teacher's ODE trajectory it was distilled on) more often than it matches
 //!   the teacher's samples from other noise.
@@ -20,6 +20,7 @@ use playfusion::data::synthetic::{chunk_rms, SyntheticPlay};
 use playfusion::model::config::{ModelConfig, SamplerKind};
 use playfusion::model::consistency::{ConsistencySettings, Renoise};
 use playfusion::model::inpainting::Inpainting;
+use playfusion::model::parameterisation::Parameterisation;
 use playfusion::model::policy::PlayFusionPolicy;
 use playfusion::optimizer::{Optimizer, OptimizerSettings};
 use playfusion::train::distillation::{ConsistencyDistillation, DistillationSettings, DistillationTarget};
@@ -53,15 +54,14 @@ fn mode_counts(chunks: &Tensor, a: &Tensor, b: &Tensor, threshold: f64) -> (usiz
 }
 
 /// A teacher trained on `play`, saved to `dir`, and its consistency student distilled on the same play
-/// (loaded back from its file).
-/// Also returns the student's 1-step chunks for `obs` (seed 5) before distillation (the teacher's weights).
+/// (loaded back from its file), its output read as `parameterisation`.
 fn teacher_and_student(
     config: &ModelConfig,
     play: &SyntheticPlay,
-    obs: &playfusion::model::conditioning::Observation,
     dir: &std::path::Path,
     (target, renoise, chain_points): (DistillationTarget, Renoise, bool),
-) -> (PlayFusionPolicy, PlayFusionPolicy, Tensor) {
+    parameterisation: Parameterisation,
+) -> (PlayFusionPolicy, PlayFusionPolicy) {
     let settings = OptimizerSettings { learning_rate: 2e-3, warmup_steps: 50, ..Default::default() };
     let mut teacher = PlayFusionPolicy::new(config, Device::Cpu);
     fit(&mut teacher, play, steps("PF_STEPS", 1200), 64, &settings, |_, _, _| {}).unwrap();
@@ -72,12 +72,11 @@ fn teacher_and_student(
         discretisation_steps: 10,
         target,
         dsm_weight: 0.0,
-        sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise },
+        sampling: ConsistencySettings { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise, parameterisation },
         chain_points,
         unrolled_chain_weight: std::env::var("PF_UNROLLED").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0),
     };
     let mut d = ConsistencyDistillation::new(&distill, config, Device::Cpu).unwrap();
-    let before = d.student.sample(obs, SamplerKind::Consistency, 1, Some(5)).unwrap().actions;
     let n = steps("PF_DISTILL_STEPS", 2000);
     let mut opt = Optimizer::new(
         &d.student.vs,
@@ -100,7 +99,7 @@ fn teacher_and_student(
     // The student as it is served: saved and loaded back (fresh serving-kernel weights from the file).
     let path = dir.join("distilled.safetensors");
     checkpoint::save(&d.student, &path).unwrap();
-    (teacher, checkpoint::load(&path, Device::Cpu).unwrap(), before)
+    (teacher, checkpoint::load(&path, Device::Cpu).unwrap())
 }
 
 /// The mode (0: a, 1: b) nearer to each chunk of [N, H, A].
@@ -108,10 +107,15 @@ fn nearer_mode(chunks: &Tensor, a: &Tensor, b: &Tensor) -> Vec<usize> {
     (0..chunks.size()[0]).map(|i| usize::from(chunk_rms(&chunks.get(i), b) < chunk_rms(&chunks.get(i), a))).collect()
 }
 
+/// libtorch's random generator is the process's: the two tests take turns, so that each draws from its
+/// own seed alone and measures the same on every run.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_prefix() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     common::keep_freed_memory();
-    tch::set_num_threads(1); // the harness runs two of these tests at once on the 2 cores
+    tch::set_num_threads(1); // the figures below were measured at one thread
     tch::manual_seed(0);
     let config = common::tiny_config();
     let (play, a, b, threshold) = two_mode_play(&config);
@@ -121,7 +125,14 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
         Ok("next_step") => (DistillationTarget::NextStep, Renoise::Fresh, false),
         _ => (DistillationTarget::TeacherTrajectory, Renoise::Deterministic, true),
     };
-    let (mut teacher, mut student, before) = teacher_and_student(&config, &play, &obs, dir.path(), method);
+    // `v`, as a student served at 1 step should be read; PF_PARAM=epsilon (the bundled student's
+    // reading) or sample to compare.
+    let parameterisation = match std::env::var("PF_PARAM").as_deref() {
+        Ok("epsilon") => Parameterisation::Epsilon,
+        Ok("sample") => Parameterisation::Sample,
+        _ => Parameterisation::V,
+    };
+    let (mut teacher, mut student) = teacher_and_student(&config, &play, dir.path(), method, parameterisation);
     let reference = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(5)).unwrap().actions;
     let other = teacher.sample(&obs, SamplerKind::Ddim, 10, Some(99)).unwrap().actions;
     let samples: Vec<Tensor> = (1..=3).map(|n| student.sample(&obs, SamplerKind::Consistency, n, Some(5)).unwrap().actions).collect();
@@ -133,31 +144,26 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
 
     let nearest =
         |s: &Tensor| (0..s.size()[0]).map(|i| chunk_rms(&s.get(i), &a).min(chunk_rms(&s.get(i), &b))).sum::<f64>() / s.size()[0] as f64;
-    let (d_before, d_after) = (nearest(&before), nearest(&samples[0]));
+    let d_one = nearest(&samples[0]);
     let teacher_modes = nearer_mode(&reference, &a, &b);
     let agree = |s: &Tensor, r: &[usize]| nearer_mode(s, &a, &b).iter().zip(r).filter(|(x, y)| x == y).count();
     let (same, chance) = (agree(&samples[0], &teacher_modes), agree(&samples[0], &nearer_mode(&other, &a, &b)));
-    eprintln!(
-        "1 step, mean distance to the nearer mode: {d_before:.4} before distillation, {d_after:.4} after (modes {:.4} apart)",
-        4.0 * threshold
-    );
+    eprintln!("1 step ({parameterisation}), mean distance to the nearer mode: {d_one:.4} (modes {:.4} apart)", 4.0 * threshold);
     eprintln!("1-step student's mode = the teacher's from the same noise: {same} of 32 (against the teacher's from other noise: {chance})");
 
-    // 2 steps (what the node serves by default) and 3: on a mode, not between them, under the teacher's
-    // bound (tests/multimodality.rs), both modes covered (measured: 4 and 0 of 32 on neither; next_step 1 and 0).
-    for (n, s) in samples.iter().enumerate().skip(1) {
+    // 1, 2 (what the node serves by default) and 3 steps: on a mode, not between them, under the
+    // teacher's bound (tests/multimodality.rs), both modes covered. Measured, of 32 on neither at 1, 2
+    // and 3 steps: `v` 3, 1, 0 (1-step mean distance 0.066); `sample` 2, 1, 1 (0.059). Read as
+    // `epsilon`, 1 step misses the bound (24 of 32 on neither even after 6000 updates, 0.140): the
+    // chunk is then the network's error in reproducing x_T, amplified 8x (parameterisation.rs).
+    for (n, s) in samples.iter().enumerate() {
         let (na, nb, neither) = mode_counts(s, &a, &b, threshold);
         assert!(
             neither <= 8 && na >= 5 && nb >= 5,
-            "{} steps: {na} near A, {nb} near B, {neither} on neither (threshold {threshold:.4})",
+            "{} step(s), {parameterisation}: {na} near A, {nb} near B, {neither} on neither (threshold {threshold:.4})",
             n + 1
         );
     }
-    // 1 step misses that bound in this test's budget (2000 updates of a tiny model; measured: none of 32
-    // within a quarter of the modes' distance, 18 within half), so it is printed, not asserted; what
-    // distillation does at 1 step is bring the samples toward the modes from the teacher's blurred
-    // one-step estimate (measured: the mean distance to the nearer mode 0.33 -> 0.21).
-    assert!(d_after < 0.75 * d_before, "1 step: mean distance to the nearer mode {d_after:.4}, before distillation {d_before:.4}");
 
     // Golden: from the same initial noise (the same seed draws the same x_T for both samplers) the
     // 1-step student chooses the mode the teacher's DDIM-10 trajectory ends on (measured: 31 of 32),
@@ -210,6 +216,7 @@ fn the_student_lands_on_the_modes_follows_its_teacher_and_continues_a_committed_
 /// fresh noise it is not.
 #[test]
 fn deterministic_chaining_over_the_grid_is_the_teachers_ddim() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     tch::set_num_threads(1);
     tch::manual_seed(3);
     let config = common::tiny_config();
@@ -220,7 +227,8 @@ fn deterministic_chaining_over_the_grid_is_the_teachers_ddim() {
     checkpoint::save(&teacher, &path).unwrap();
     let grid: Vec<usize> = (0..10).rev().map(|i| i * 5).collect();
     let student = |renoise| {
-        let sampling = ConsistencySettings { chain_timesteps: grid.clone(), steps: 10, initial_noise_scale: 1.0, renoise };
+        let sampling =
+            ConsistencySettings { chain_timesteps: grid.clone(), steps: 10, initial_noise_scale: 1.0, renoise, ..Default::default() };
         let distill = DistillationSettings { teacher: path.clone(), sampling, ..Default::default() };
         ConsistencyDistillation::new(&distill, &config, Device::Cpu).unwrap().student
     };

@@ -23,6 +23,7 @@ consistency:
     steps: 2                               # what serve uses unless told otherwise
     initial_noise_scale: 1.0               # the teacher's prior
     renoise: deterministic                 # chain by the last epsilon (a DDIM jump), where the student was trained | fresh
+    parameterisation: epsilon              # the output read as epsilon, the teacher's reading | v (no amplification where the chain starts) | sample
 steps: 20000
 batch_size: 96                             # ceil(96 / 10) = 10 teacher trajectories a batch: 100 trajectory points and 20 chain points
 seed: 0

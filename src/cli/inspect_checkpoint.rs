@@ -33,14 +33,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             print_playfusion(&c);
             if let Some(s) = &p.consistency {
                 println!(
-                    "  consistency student of {} (playfusion distill, {} grid steps, DSM weight {}): {} steps by default, chaining timesteps {:?}, initial noise scale {}, re-noised {}",
+                    "  consistency student of {} (playfusion distill, {} grid steps, DSM weight {}): {} steps by default, chaining timesteps {:?}, initial noise scale {}, re-noised {}, output read as {}",
                     s.teacher,
                     s.discretisation_steps,
                     s.dsm_weight,
                     s.sampling.steps,
                     s.sampling.chain_timesteps,
                     s.sampling.initial_noise_scale,
-                    s.sampling.renoise
+                    s.sampling.renoise,
+                    s.sampling.parameterisation
                 );
             }
         }

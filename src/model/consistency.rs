@@ -1,14 +1,15 @@
 //! Few-step sampling of a consistency student (Song et al. 2023, "Consistency Models", Algorithm 1,
 //! multistep consistency sampling; Prasad et al. 2024, "Consistency Policy", for the policy form and its
 //! reduced initial sample variance and preset chaining steps). The student is a PlayFusion network of
-//! the teacher's architecture and conditioning whose output is read the teacher's way, as epsilon at
-//! timestep t; its consistency function is the clean chunk that epsilon implies,
-//! f(x_t, t) = (x_t - sqrt(1 - abar_t) eps(x_t, t)) / sqrt(abar_t). Distillation (train/distillation.rs)
-//! trains f to map every point of the teacher's ODE trajectory to the trajectory's end.
+//! the teacher's architecture and conditioning. By default its output is read the teacher's way, as
+//! epsilon at timestep t, and its consistency function is the clean chunk that epsilon implies,
+//! f(x_t, t) = (x_t - sqrt(1 - abar_t) eps(x_t, t)) / sqrt(abar_t); `parameterisation` may read it as
+//! v or as the clean chunk instead (parameterisation.rs). Distillation (train/distillation.rs) trains f
+//! to map every point of the teacher's ODE trajectory to the trajectory's end.
 //!
 //! An n-step sample: x = s z, z ~ N(0, I) (s = `initial_noise_scale`); x_0 = f(x, c_1); then for each
 //! further chaining timestep c_i: x = q(x_{c_i} | x_0) with fresh noise, x_0 = f(x, c_i). With
-//! `renoise: deterministic` the noise is the epsilon the last evaluation gave instead, so each chaining
+//! `renoise: deterministic` the noise is the epsilon the last evaluation implies instead, so each chaining
 //! step is a DDIM jump from c_{i-1} to c_i (the gamma = 0 sampler of Kim et al. 2024, "Consistency
 //! Trajectory Models"): a chunk is a function of its initial noise, as the teacher's DDIM chunk is.
 //!
@@ -19,6 +20,7 @@
 
 use super::conditioning::Condition;
 use super::inpainting::Inpainting;
+use super::parameterisation::Parameterisation;
 use super::policy::{NoiseSource, PlayFusionPolicy};
 use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
@@ -59,11 +61,20 @@ pub struct ConsistencySettings {
     /// What x is re-noised with between chaining timesteps: `fresh` noise or the last evaluation's
     /// epsilon (`deterministic`). Files written before this field sample `fresh`.
     pub renoise: Renoise,
+    /// How the student's output is read as its consistency function: `epsilon` (the teacher's
+    /// reading), `v` or `sample` (parameterisation.rs). Files written before this field read `epsilon`.
+    pub parameterisation: Parameterisation,
 }
 
 impl Default for ConsistencySettings {
     fn default() -> Self {
-        Self { chain_timesteps: vec![45, 25, 10], steps: 2, initial_noise_scale: 1.0, renoise: Renoise::Fresh }
+        Self {
+            chain_timesteps: vec![45, 25, 10],
+            steps: 2,
+            initial_noise_scale: 1.0,
+            renoise: Renoise::Fresh,
+            parameterisation: Parameterisation::Epsilon,
+        }
     }
 }
 
@@ -127,8 +138,7 @@ pub(crate) fn sample(
     policy: &mut PlayFusionPolicy,
     cond: &Condition,
     chain: &[usize],
-    noise_scale: f64,
-    renoise: Renoise,
+    settings: &ConsistencySettings,
     seed: Option<i64>,
     inpainting: Option<&Inpainting>,
 ) -> (Tensor, Option<Tensor>) {
@@ -144,7 +154,7 @@ pub(crate) fn sample(
             .map(|p| p.weights.ge(0.999).to_kind(Kind::Float).unsqueeze(-1));
         let serving = policy.fast_sampling() && device == tch::Device::Cpu;
         let film = serving.then(|| policy.film_for_every_step(chain, &cond.g, b));
-        let mut x0 = noise.randn(&shape) * noise_scale;
+        let mut x0 = noise.randn(&shape) * settings.initial_noise_scale;
         let mut eps: Option<Tensor> = None;
         let mut codes = None;
         for (i, &t) in chain.iter().enumerate() {
@@ -152,7 +162,7 @@ pub(crate) fn sample(
                 None => x0.shallow_clone(),
                 Some(e) => {
                     let tk = Tensor::full([b], t as i64, (Kind::Int64, device));
-                    let z = match renoise {
+                    let z = match settings.renoise {
                         Renoise::Fresh => noise.randn(&shape),
                         Renoise::Deterministic => e.shallow_clone(),
                     };
@@ -170,8 +180,9 @@ pub(crate) fn sample(
                 None => policy.unet.forward_plain(&x, &Tensor::full([b], t as i64, (Kind::Int64, device)), &cond.g),
             };
             let abar = policy.scheduler.alpha_bar_at(&Tensor::full([b], t as i64, (Kind::Int64, device)), &x);
-            x0 = policy.scheduler.predicted_original_at(&x, &out.eps, &abar, true);
-            eps = Some(out.eps);
+            let (f, implied) = settings.parameterisation.read(&policy.scheduler, &x, &out.eps, &abar, true);
+            x0 = f;
+            eps = Some(implied);
             codes = out.codes;
         }
         if let (Some(p), Some(k)) = (inpainting, &known) {

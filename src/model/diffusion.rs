@@ -82,11 +82,7 @@ impl NoiseScheduler {
     }
 
     fn predicted_original(&self, sample: &Tensor, eps: &Tensor, abar_t: f64) -> Tensor {
-        let x0 = (sample - eps * (1.0 - abar_t).sqrt()) / abar_t.sqrt();
-        match self.clip_sample {
-            Some(r) => x0.clamp(-r, r),
-            None => x0,
-        }
+        self.clipped((sample - eps * (1.0 - abar_t).sqrt()) / abar_t.sqrt())
     }
 
     /// alpha_bar at each of a batch of timesteps, shaped [B, 1, ..] to broadcast over `like`; the index
@@ -102,7 +98,16 @@ impl NoiseScheduler {
     /// clipped as the sampler clips it when `clip`.
     pub fn predicted_original_at(&self, sample: &Tensor, eps: &Tensor, abar: &Tensor, clip: bool) -> Tensor {
         let x0 = (sample - eps * (abar.ones_like() - abar).sqrt()) / abar.sqrt();
-        match self.clip_sample.filter(|_| clip) {
+        if clip {
+            self.clipped(x0)
+        } else {
+            x0
+        }
+    }
+
+    /// `x0` clipped as the sampler clips a predicted clean sample (unchanged when it does not clip).
+    pub fn clipped(&self, x0: Tensor) -> Tensor {
+        match self.clip_sample {
             Some(r) => x0.clamp(-r, r),
             None => x0,
         }

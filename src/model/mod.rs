@@ -23,6 +23,7 @@ pub mod instruction_plan;
 pub mod instruction_steps;
 pub mod language_goal;
 pub mod normalizer;
+pub mod parameterisation;
 pub mod policy;
 pub mod prepacked_conv2d;
 pub mod sentence_encoder;

@@ -406,7 +406,7 @@ impl PlayFusionPolicy {
         })?;
         let chain =
             settings.chain(steps).map_err(|e| ShapeError { what: "consistency steps".into(), got: vec![steps as i64], expected: e })?;
-        let (x, codes) = consistency::sample(self, cond, chain, settings.initial_noise_scale, settings.renoise, seed, inpainting);
+        let (x, codes) = consistency::sample(self, cond, chain, &settings, seed, inpainting);
         let b = cond.g.size()[0];
         let unet_codes = codes.map(|c| {
             let idx = c.view([b, -1]);

@@ -89,11 +89,12 @@ fn serving_sampler(policy: &Served, cfg: &NodeConfig, origin: &str) -> anyhow::R
         }
         (Some(s), configured) => {
             tracing::info!(
-                "consistency student (distilled from {}): {} steps at timesteps {:?}, re-noised {}; sampler {:?} applies to diffusion policies (set sampler: consistency and inference_steps 1..={} to choose the steps)",
+                "consistency student (distilled from {}): {} steps at timesteps {:?}, re-noised {}, output read as {}; sampler {:?} applies to diffusion policies (set sampler: consistency and inference_steps 1..={} to choose the steps)",
                 s.teacher,
                 s.sampling.steps,
                 &s.sampling.chain_timesteps[..s.sampling.steps],
                 s.sampling.renoise,
+                s.sampling.parameterisation,
                 configured,
                 s.sampling.chain_timesteps.len()
             );

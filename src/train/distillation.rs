@@ -20,14 +20,16 @@
 //! The condition g is the teacher's, frozen (vision, state, the language MLP and its codebook), and
 //! the U-Net's codebook is not re-seeded: the student keeps the codes the teacher's skills go through.
 //!
-//! f is model/consistency.rs's: the clean chunk the student's epsilon implies (unclipped in the loss; the
-//! targets clipped as the sampler clips).
+//! f is model/consistency.rs's: the student's output read by its `sampling.parameterisation`
+//! (parameterisation.rs; by default the clean chunk its epsilon implies), unclipped in the loss, the
+//! targets clipped as the sampler clips.
 
 use crate::checkpoint::{self, CheckpointError};
 use crate::model::conditioning::Observation;
 use crate::model::config::ModelConfig;
 use crate::model::consistency::{ConsistencySettings, ConsistencyStudent, Renoise};
 use crate::model::instruction_acceptance::AcceptanceModel;
+use crate::model::parameterisation::Parameterisation;
 use crate::model::policy::{LossTerms, PlayFusionPolicy, ShapeError, VqStats};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -157,6 +159,8 @@ pub struct ConsistencyDistillation {
     /// The served chain (`sampling.steps` of the chaining timesteps) and its term's weight (0: off).
     unrolled_chain: Vec<i64>,
     unrolled_chain_weight: f64,
+    /// How the student's output is read (its sampling's).
+    parameterisation: Parameterisation,
     /// The teacher's calibrated instruction decision, carried into every student checkpoint (the same
     /// training instructions, so the same decision).
     acceptance: Option<AcceptanceModel>,
@@ -193,6 +197,7 @@ impl ConsistencyDistillation {
             },
             unrolled_chain: settings.sampling.chain_timesteps.iter().take(settings.sampling.steps).map(|&t| t as i64).collect(),
             unrolled_chain_weight: settings.unrolled_chain_weight,
+            parameterisation: settings.sampling.parameterisation,
             acceptance,
         })
     }
@@ -250,7 +255,7 @@ impl ConsistencyDistillation {
     fn student_loss(&mut self, x: &Tensor, t: &Tensor, g: &Tensor, target: &Tensor, noise: Option<&Tensor>, beta_u: f64) -> LossTerms {
         let out = self.student.unet.forward(x, t, g, false);
         let abar = self.student.scheduler.alpha_bar_at(t, x);
-        let f = self.student.scheduler.predicted_original_at(x, &out.eps, &abar, false);
+        let f = self.parameterisation.read(&self.student.scheduler, x, &out.eps, &abar, false).0;
         let consistency = f.mse_loss(target, tch::Reduction::Mean);
         let mut total = consistency.shallow_clone();
         if let Some(z) = noise.filter(|_| self.dsm_weight > 0.0) {
@@ -310,7 +315,8 @@ impl ConsistencyDistillation {
         let mut x = start.shallow_clone();
         for w in self.chain_points.windows(2) {
             let (from, to) = (Tensor::full([k], w[0], (Kind::Int64, dev)), Tensor::full([k], w[1], (Kind::Int64, dev)));
-            let eps = self.student.unet.forward(&x, &from, g, false).eps;
+            let o = self.student.unet.forward(&x, &from, g, false).eps;
+            let eps = self.parameterisation.read(s, &x, &o, &s.alpha_bar_at(&from, &x), false).1;
             x = s.ddim_step_at(&eps, &x, &s.alpha_bar_at(&from, &x), &s.alpha_bar_at(&to, &x));
             out.push((x.shallow_clone(), to));
         }
@@ -327,11 +333,12 @@ impl ConsistencyDistillation {
         let mut chunk = x.zeros_like();
         for (i, &t) in self.unrolled_chain.iter().enumerate() {
             let tk = Tensor::full([k], t, (Kind::Int64, dev));
-            let eps = self.student.unet.forward(&x, &tk, g, false).eps;
+            let out = self.student.unet.forward(&x, &tk, g, false).eps;
             let abar = s.alpha_bar_at(&tk, &x);
-            chunk = s.predicted_original_at(&x, &eps, &abar, false);
+            let (c, eps) = self.parameterisation.read(s, &x, &out, &abar, false);
+            chunk = c;
             if let Some(&next) = self.unrolled_chain.get(i + 1) {
-                let clipped = s.predicted_original_at(&x, &eps, &abar, true);
+                let clipped = s.clipped(chunk.shallow_clone());
                 x = s.add_noise(&clipped, &eps, &Tensor::full([k], next, (Kind::Int64, dev)));
             }
         }
@@ -349,8 +356,8 @@ impl ConsistencyDistillation {
         let end = s.train_steps as i64;
         let at_end = t_lo.eq(end).to_kind(Kind::Float).view([-1, 1, 1]);
         let k_lo = t_lo.clamp_max(end - 1);
-        let eps_lo = self.student.unet.forward(&x_lo, &k_lo, g, false).eps;
-        let f_lo = s.predicted_original_at(&x_lo, &eps_lo, &s.alpha_bar_at(&k_lo, x_hi), true);
+        let out_lo = self.student.unet.forward(&x_lo, &k_lo, g, false).eps;
+        let f_lo = self.parameterisation.read(&self.student.scheduler, &x_lo, &out_lo, &s.alpha_bar_at(&k_lo, x_hi), true).0;
         &x_lo * &at_end + f_lo * (at_end.ones_like() - &at_end)
     }
 
