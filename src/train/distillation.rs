@@ -255,11 +255,11 @@ impl ConsistencyDistillation {
     fn student_loss(&mut self, x: &Tensor, t: &Tensor, g: &Tensor, target: &Tensor, noise: Option<&Tensor>, beta_u: f64) -> LossTerms {
         let out = self.student.unet.forward(x, t, g, false);
         let abar = self.student.scheduler.alpha_bar_at(t, x);
-        let f = self.parameterisation.read(&self.student.scheduler, x, &out.eps, &abar, false).0;
+        let (f, eps) = self.parameterisation.read(&self.student.scheduler, x, &out.eps, &abar, false);
         let consistency = f.mse_loss(target, tch::Reduction::Mean);
         let mut total = consistency.shallow_clone();
         if let Some(z) = noise.filter(|_| self.dsm_weight > 0.0) {
-            total = &total + out.eps.mse_loss(z, tch::Reduction::Mean) * self.dsm_weight;
+            total = &total + eps.mse_loss(z, tch::Reduction::Mean) * self.dsm_weight;
         }
         if let Some(q) = &out.quantised {
             total = &total + (&q.codebook_loss + &q.commitment_loss) * beta_u;
