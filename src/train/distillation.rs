@@ -315,9 +315,9 @@ impl ConsistencyDistillation {
         let mut x = start.shallow_clone();
         for w in self.chain_points.windows(2) {
             let (from, to) = (Tensor::full([k], w[0], (Kind::Int64, dev)), Tensor::full([k], w[1], (Kind::Int64, dev)));
-            let o = self.student.unet.forward(&x, &from, g, false).eps;
-            let eps = self.parameterisation.read(s, &x, &o, &s.alpha_bar_at(&from, &x), false).1;
-            x = s.ddim_step_at(&eps, &x, &s.alpha_bar_at(&from, &x), &s.alpha_bar_at(&to, &x));
+            let (o, abar_from) = (self.student.unet.forward(&x, &from, g, false).eps, s.alpha_bar_at(&from, &x));
+            let eps = self.parameterisation.read(s, &x, &o, &abar_from, false).1;
+            x = s.ddim_step_at(&eps, &x, &abar_from, &s.alpha_bar_at(&to, &x));
             out.push((x.shallow_clone(), to));
         }
         out
